@@ -1,0 +1,219 @@
+"""
+The two buffers of paper 2.2:
+
+- ``DynaReplayBuffer``: SB3's replay buffer holding real experience plus accepted imagined transitions
+  (marked, so the imagined share of sampled batches can be logged); it feeds the Q-learning.
+- ``RecentRealBuffer``: the most recent real transitions (frames, actions, rewards, episode boundaries);
+  it trains the environment model and the validator and provides planning start states.
+"""
+
+from typing import Any, NamedTuple
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.vec_env import VecNormalize
+
+from sb3_dyna.frames import FrameSpec
+
+
+class DynaReplayBuffer(ReplayBuffer):
+    """
+    A ``ReplayBuffer`` that also accepts batches of imagined transitions (``add_imagined``).
+
+    Imagined transitions fill whole rows of ``n_envs`` cells, so the imagined mark is kept per row.
+    ``optimize_memory_usage`` is refused: it stores each next observation in the following row,
+    which an inserted imagined row would overwrite.
+
+    :param buffer_size: max number of rows (each of ``n_envs`` transitions)
+    :param observation_space: observation space
+    :param action_space: action space
+    :param device: PyTorch device
+    :param n_envs: number of parallel environments
+    :param optimize_memory_usage: must be False
+    :param handle_timeout_termination: handle timeout termination separately (see ``ReplayBuffer``)
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: Any = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+    ) -> None:
+        if optimize_memory_usage:
+            raise ValueError(
+                "optimize_memory_usage=True is not supported with planning: that layout stores each next "
+                "observation in the following row, which imagined rows would overwrite. Use optimize_memory_usage=False."
+            )
+        super().__init__(buffer_size, observation_space, action_space, device, n_envs, False, handle_timeout_termination)
+        self.imagined = np.zeros(self.buffer_size, dtype=bool)
+        self.sampled_rows = 0
+        self.sampled_imagined_rows = 0
+
+    def add(self, obs, next_obs, action, reward, done, infos) -> None:  # type: ignore[override]
+        self.imagined[self.pos] = False
+        super().add(obs, next_obs, action, reward, done, infos)
+
+    def add_imagined(self, obs: np.ndarray, next_obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> int:
+        """
+        Insert a batch of imagined transitions with one slice write, wrapping around the circular buffer.
+        Whole rows of ``n_envs`` transitions are written; the last ``len(obs) % n_envs`` transitions are dropped.
+
+        :param obs: observations, ``(N, *obs_shape)`` in the buffer's dtype
+        :param next_obs: next observations, ``(N, *obs_shape)``
+        :param actions: actions, ``(N,)``
+        :param rewards: predicted clipped rewards, ``(N,)``
+        :return: the number of transitions inserted
+        """
+        n_rows = len(obs) // self.n_envs
+        if n_rows == 0:
+            return 0
+        count = n_rows * self.n_envs
+        if n_rows > self.buffer_size:  # more than fits: keep the newest
+            obs, next_obs = obs[count - self.buffer_size * self.n_envs : count], next_obs[count - self.buffer_size * self.n_envs : count]
+            actions, rewards = actions[count - self.buffer_size * self.n_envs : count], rewards[count - self.buffer_size * self.n_envs : count]
+            n_rows, count = self.buffer_size, self.buffer_size * self.n_envs
+        rows = (self.pos + np.arange(n_rows)) % self.buffer_size
+        shape = (n_rows, self.n_envs)
+        self.observations[rows] = obs[:count].reshape(*shape, *self.obs_shape)
+        self.next_observations[rows] = next_obs[:count].reshape(*shape, *self.obs_shape)
+        self.actions[rows] = actions[:count].reshape(*shape, self.action_dim)
+        self.rewards[rows] = rewards[:count].reshape(shape)
+        self.dones[rows] = 0.0
+        if self.handle_timeout_termination:
+            self.timeouts[rows] = 0.0
+        self.imagined[rows] = True
+        self.full = self.full or self.pos + n_rows >= self.buffer_size
+        self.pos = (self.pos + n_rows) % self.buffer_size
+        return count
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None):  # type: ignore[override]
+        self.sampled_rows += len(batch_inds)
+        self.sampled_imagined_rows += int(self.imagined[batch_inds].sum())
+        return super()._get_samples(batch_inds, env)
+
+    def pop_imagined_fraction(self) -> float | None:
+        """The imagined share of the transitions sampled since the last call (None if nothing was sampled)."""
+        if self.sampled_rows == 0:
+            return None
+        fraction = self.sampled_imagined_rows / self.sampled_rows
+        self.sampled_rows = self.sampled_imagined_rows = 0
+        return fraction
+
+
+class Windows(NamedTuple):
+    """``length`` consecutive real transitions of one episode, from start observation ``obs``."""
+
+    obs: np.ndarray  # (B, *obs_shape), storage dtype
+    reward_history: np.ndarray  # (B, n_stack - 1), clipped rewards of the transitions inside the start stack
+    previous_actions: np.ndarray  # (B,), the action taken before the start state (for sticky actions)
+    actions: np.ndarray  # (B, length)
+    rewards: np.ndarray  # (B, length), clipped to [-1, 1]
+    next_frames: np.ndarray  # (B, length, *frame_shape), storage dtype
+
+
+class RecentRealBuffer:
+    """
+    A circular buffer of the most recent real transitions, laid out ``(capacity, n_envs)`` like SB3's.
+
+    Each row keeps the observation, the action, the reward, the newest frame of the next observation
+    (the terminal one at an episode end), an episode id and the global step, so windows of consecutive
+    transitions can be sampled without ever straddling an episode boundary or the write position.
+
+    :param buffer_size: total number of transitions kept (split over ``n_envs``)
+    :param spec: the frame layout
+    :param n_envs: number of parallel environments
+    """
+
+    def __init__(self, buffer_size: int, spec: FrameSpec, n_envs: int) -> None:
+        self.capacity = max(buffer_size // n_envs, 1)
+        self.n_envs = n_envs
+        self.spec = spec
+        history = max(spec.n_stack - 1, 0)
+        dtype = np.int64 if spec.kind == "discrete" else spec.dtype
+        self.obs = np.zeros((self.capacity, n_envs, *spec.obs_shape), dtype=dtype)
+        self.next_frames = np.zeros((self.capacity, n_envs, *spec.frame_shape), dtype=dtype)
+        self.actions = np.zeros((self.capacity, n_envs), dtype=np.int64)
+        self.rewards = np.zeros((self.capacity, n_envs), dtype=np.float32)
+        self.reward_history = np.zeros((self.capacity, n_envs, history), dtype=np.float32)
+        self.previous_actions = np.zeros((self.capacity, n_envs), dtype=np.int64)
+        self.episode_ids = np.zeros((self.capacity, n_envs), dtype=np.int64)
+        self.steps = np.full((self.capacity, n_envs), -1, dtype=np.int64)  # -1: never written
+        # running per-env state of the episode being recorded
+        self._episode = np.arange(n_envs, dtype=np.int64)
+        self._history = np.zeros((n_envs, history), dtype=np.float32)
+        self._previous = np.zeros(n_envs, dtype=np.int64)
+        self._step = 0
+        self.pos = 0
+
+    def __len__(self) -> int:
+        return int((self.steps[:, 0] >= 0).sum()) * self.n_envs
+
+    def add(self, obs: np.ndarray, next_obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, dones: np.ndarray) -> None:
+        """
+        Record one vectorised step (``n_envs`` transitions).
+
+        :param obs: observations, ``(n_envs, *obs_shape)``
+        :param next_obs: next observations (terminal ones at episode ends), ``(n_envs, *obs_shape)``
+        :param actions: actions, ``(n_envs,)``
+        :param rewards: rewards, ``(n_envs,)``
+        :param dones: episode ends (termination or truncation), ``(n_envs,)``
+        """
+        clipped = np.clip(np.asarray(rewards, dtype=np.float32).reshape(-1), -1.0, 1.0)
+        actions = np.asarray(actions).reshape(-1)
+        dones = np.asarray(dones, dtype=bool).reshape(-1)
+        p = self.pos
+        self.obs[p] = np.asarray(obs).reshape(self.n_envs, *self.spec.obs_shape)
+        self.next_frames[p] = self.spec.newest(np.asarray(next_obs).reshape(self.n_envs, *self.spec.obs_shape))
+        self.actions[p] = actions
+        self.rewards[p] = clipped
+        self.reward_history[p] = self._history
+        self.previous_actions[p] = self._previous
+        self.episode_ids[p] = self._episode
+        self.steps[p] = self._step
+        # advance the per-env episode state: the reward joins the history, an episode end resets it
+        if self._history.shape[1]:
+            self._history = np.concatenate([self._history[:, 1:], clipped[:, None]], axis=1)
+        self._previous = actions.copy()
+        self._history[dones] = 0.0
+        self._previous[dones] = 0
+        self._episode[dones] += self.n_envs  # ids stay unique across envs
+        self._step += 1
+        self.pos = (p + 1) % self.capacity
+
+    def valid_starts(self, length: int) -> tuple[np.ndarray, np.ndarray]:
+        """Rows and envs from which ``length`` consecutive transitions of one episode are stored."""
+        if length > self.capacity:
+            return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
+        end = (np.arange(self.capacity) + length - 1) % self.capacity
+        valid = (
+            (self.steps >= 0)
+            & (self.steps[end] - self.steps == length - 1)  # contiguous in time, not across the write position
+            & (self.episode_ids[end] == self.episode_ids)  # one episode
+        )
+        return np.nonzero(valid)
+
+    def sample(self, batch_size: int, length: int, rng: np.random.Generator) -> Windows | None:
+        """
+        Sample ``batch_size`` windows of ``length`` consecutive transitions (with replacement).
+
+        :return: the windows, or None when no window of that length is stored yet
+        """
+        rows, envs = self.valid_starts(length)
+        if len(rows) == 0:
+            return None
+        pick = rng.integers(0, len(rows), size=batch_size)
+        rows, envs = rows[pick], envs[pick]
+        span = (rows[:, None] + np.arange(length)) % self.capacity
+        return Windows(
+            obs=self.obs[rows, envs],
+            reward_history=self.reward_history[rows, envs],
+            previous_actions=self.previous_actions[rows, envs],
+            actions=self.actions[span, envs[:, None]],
+            rewards=self.rewards[span, envs[:, None]],
+            next_frames=self.next_frames[span, envs[:, None]],
+        )

@@ -1,0 +1,26 @@
+"""The model-learning callback: refines the environment model and the validator from real experience."""
+
+from typing import TYPE_CHECKING
+
+from stable_baselines3.common.callbacks import BaseCallback
+
+if TYPE_CHECKING:
+    from sb3_dyna.dyna_dqn import DynaDQN
+
+
+class ModelLearningCallback(BaseCallback):
+    """
+    Every ``model_train_freq`` real steps after ``model_learning_starts``, trains the environment model
+    (``model_gradient_steps`` updates of eq. 4) and then the validator (``validator_gradient_steps`` updates
+    of eq. 6), so D is retrained whenever G is refined. ``DynaDQN.learn()`` adds it to the user's callbacks.
+
+    :param verbose: verbosity level
+    """
+
+    model: "DynaDQN"
+
+    def _on_step(self) -> bool:
+        if self.model.num_timesteps >= self.model._next_model_update:
+            self.model.train_dynamics()
+            self.model._next_model_update = self.model.num_timesteps + self.model.model_train_freq
+        return True

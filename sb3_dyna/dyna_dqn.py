@@ -1,0 +1,574 @@
+"""DynaDQN: SB3's DQN with a learned environment model, validator-controlled planning and SA-greedy exploration."""
+
+import copy
+import io
+import math
+import os
+import pathlib
+from collections.abc import Sequence
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import DQN
+from stable_baselines3.common.base_class import maybe_make_env
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback, ConvertCallback
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.vec_env import VecEnv, VecFrameStack, unwrap_vec_wrapper
+from stable_baselines3.dqn.policies import DQNPolicy
+
+from sb3_dyna.buffers import DynaReplayBuffer, RecentRealBuffer
+from sb3_dyna.callbacks import ModelLearningCallback
+from sb3_dyna.compat import check_sb3_internals
+from sb3_dyna.env_model import MODEL_ARCHS, EnvironmentModel, resolve_arch
+from sb3_dyna.frames import FrameSpec
+from sb3_dyna.planner import ImaginedTransitions, Planner
+from sb3_dyna.policies import CnnPolicy, MinAtarPolicy, MlpPolicy, MultiInputPolicy
+from sb3_dyna.schedules import SAGreedySchedule, curriculum_horizon, estimate_total_episodes
+from sb3_dyna.trainer import DynamicsTrainer
+from sb3_dyna.validator import Validator
+
+SelfDynaDQN = TypeVar("SelfDynaDQN", bound="DynaDQN")
+
+EXPLORATION_STRATEGIES = ("sa_greedy", "linear")
+
+
+class DynaDQN(DQN):
+    """
+    Dyna-Validator (Zhang et al., IJCCC 2023): DQN whose replay buffer also receives imagined transitions.
+
+    A learned action-conditional model of the next frame and reward (Oh et al. 2015) is rolled out up to
+    ``planning_horizon`` (K) steps from ``n_rollouts`` (m) recent real states; a GAN-style validator stops
+    each rollout at the first frame it judges fake (probability <= ``validator_threshold``, T), and only
+    the accepted prefix enters the replay buffer. Exploration follows SA-greedy (eq. 2).
+
+    The paper's three methods come out of this class by switches, under otherwise identical settings:
+
+    - Dyna-Validator: the defaults;
+    - Rollout-Dyna-DQN (Holland et al. 2018): ``use_validator=False`` (every rollout runs K steps);
+    - DQN: ``planning_horizon=0`` (no model, no planning; SA-greedy or ``exploration_strategy="linear"``).
+
+    The DQN parameters are SB3's (see ``stable_baselines3.DQN``); the defaults below that differ from
+    SB3's follow the paper (``exploration_final_eps=0.01``) or bound memory on CPU (``buffer_size``).
+
+    :param policy: the policy model to use (MlpPolicy, CnnPolicy, MinAtarPolicy, ...)
+    :param env: the environment to learn from (if registered in Gym, can be str)
+    :param learning_rate: learning rate of the Q-network (paper: 1e-4)
+    :param buffer_size: size of the replay buffer (paper: 500k; the default keeps an Atari buffer near 5.6 GB)
+    :param learning_starts: how many steps of the model to collect transitions for before Q-learning starts
+    :param batch_size: minibatch size of each Q-learning gradient update
+    :param tau: the soft update coefficient ("Polyak update", between 0 and 1), 1 for a hard update
+    :param gamma: the discount factor (paper: 0.95)
+    :param train_freq: update the Q-network every ``train_freq`` real steps
+    :param gradient_steps: how many Q-learning gradient steps to do after each rollout
+    :param replay_buffer_class: replay buffer class; with planning it must subclass ``DynaReplayBuffer``
+    :param replay_buffer_kwargs: keyword arguments to pass to the replay buffer on creation
+    :param optimize_memory_usage: SB3's memory-efficient buffer; not supported with planning
+    :param n_steps: n-step returns; only 1 with planning (imagined rows would break the n-step sums)
+    :param target_update_interval: update the target network every ``target_update_interval`` environment steps
+    :param exploration_fraction: fraction of training over which epsilon decreases (``"linear"`` strategy only)
+    :param exploration_initial_eps: initial exploration rate (eps_0 of eq. 2)
+    :param exploration_final_eps: final exploration rate (eps_f of eq. 2)
+    :param max_grad_norm: the maximum value for the gradient clipping (Q-network, model and validator)
+    :param planning_horizon: K, the maximal length of an imagined rollout; 0 disables planning (plain DQN)
+    :param n_rollouts: m, the number of start states of one planning round (paper: 100)
+    :param planning_freq: plan every ``planning_freq`` real steps once the model has been trained
+    :param use_validator: stop rollouts at the first frame the validator rejects (False: Rollout-Dyna-DQN)
+    :param validator_threshold: T: a predicted frame is accepted when D's probability is greater than T (paper: 0.8)
+    :param sticky_action_prob: probability of repeating the previous action inside a rollout (paper: 0.25)
+    :param imagined_train_freq: one extra Q-learning gradient step per ``imagined_train_freq`` imagined transitions
+        injected ("every 4 steps of real and model experience", paper); None: Q-updates follow real steps only
+    :param model_arch: the environment model preset: ``"auto"`` (by observation space), ``"oh2015"``
+        (the paper's model, a GPU setting), ``"nature"`` (light Atari-sized model), ``"small"`` (MinAtar-sized
+        images) or ``"mlp"`` (vector and Discrete observations)
+    :param model_learning_starts: real steps collected before the model and validator start training
+    :param model_train_freq: train the model and the validator every ``model_train_freq`` real steps
+    :param model_gradient_steps: model updates per training round
+    :param model_batch_size: minibatch size of the model updates
+    :param model_curriculum: prediction horizons of the curriculum stages (paper: 1, then 3, then 5 steps)
+    :param model_curriculum_switch: model updates after which each next stage starts (one fewer than stages)
+    :param model_learning_rate: the model's learning rate, one per stage or one for all (paper: 1e-4, then 1e-5)
+    :param frame_loss_clip: C of the clipped frame loss ``max(loss, C)``, per pixel on the 0..255 scale (paper: 15)
+    :param validator_gradient_steps: validator updates per training round
+    :param validator_batch_size: minibatch size of the validator updates (m of eq. 6)
+    :param validator_learning_rate: the validator's learning rate
+    :param recent_buffer_size: real transitions kept for model training and start states (paper: 10,000)
+    :param frame_stack: frames per observation; None reads ``n_stack`` from a ``VecFrameStack`` of ``env`` (else 1)
+    :param exploration_strategy: ``"sa_greedy"`` (eq. 2) or ``"linear"`` (SB3's linear epsilon schedule)
+    :param sa_beta: beta, the scale factor of eq. 2 (paper: 0.5)
+    :param sa_total_episodes: N of eq. 2; None estimates it from the timestep budget (see ``estimate_total_episodes``)
+    :param stats_window_size: window size for the rollout logging
+    :param tensorboard_log: the log location for tensorboard (if None, no logging)
+    :param policy_kwargs: additional arguments to be passed to the policy on creation
+    :param verbose: verbosity level: 0 no output, 1 info messages (such as device or wrappers used), 2 debug
+    :param seed: seed for the pseudo random generators
+    :param device: device (cpu, cuda, ...) on which the code should be run; "auto" uses the GPU if possible
+    :param _init_setup_model: whether or not to build the network at the creation of the instance
+    """
+
+    policy_aliases: ClassVar[dict[str, type[DQNPolicy]]] = {
+        "MlpPolicy": MlpPolicy,
+        "CnnPolicy": CnnPolicy,
+        "MultiInputPolicy": MultiInputPolicy,
+        "MinAtarPolicy": MinAtarPolicy,
+    }
+    env_model: EnvironmentModel
+    validator: Validator | None
+    replay_buffer: ReplayBuffer
+
+    def __init__(
+        self,
+        policy: str | type[DQNPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 1e-4,
+        buffer_size: int = 100_000,
+        learning_starts: int = 100,
+        batch_size: int = 32,
+        tau: float = 1.0,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 4,
+        gradient_steps: int = 1,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 1,
+        target_update_interval: int = 10000,
+        exploration_fraction: float = 0.1,
+        exploration_initial_eps: float = 1.0,
+        exploration_final_eps: float = 0.01,
+        max_grad_norm: float = 10,
+        planning_horizon: int = 10,
+        n_rollouts: int = 100,
+        planning_freq: int = 1000,
+        use_validator: bool = True,
+        validator_threshold: float = 0.8,
+        sticky_action_prob: float = 0.25,
+        imagined_train_freq: int | None = 4,
+        model_arch: str = "auto",
+        model_learning_starts: int = 1000,
+        model_train_freq: int = 250,
+        model_gradient_steps: int = 25,
+        model_batch_size: int = 32,
+        model_curriculum: Sequence[int] = (1, 3, 5),
+        model_curriculum_switch: Sequence[int] = (1000, 2000),
+        model_learning_rate: float | Sequence[float] = (1e-4, 1e-5, 1e-5),
+        frame_loss_clip: float = 15.0,
+        validator_gradient_steps: int = 10,
+        validator_batch_size: int = 32,
+        validator_learning_rate: float = 1e-4,
+        recent_buffer_size: int = 10_000,
+        frame_stack: int | None = None,
+        exploration_strategy: str = "sa_greedy",
+        sa_beta: float = 0.5,
+        sa_total_episodes: int | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        check_sb3_internals()
+        self.planning_horizon = planning_horizon
+        self.n_rollouts = n_rollouts
+        self.planning_freq = planning_freq
+        self.use_validator = use_validator
+        self.validator_threshold = validator_threshold
+        self.sticky_action_prob = sticky_action_prob
+        self.imagined_train_freq = imagined_train_freq
+        self.model_arch = model_arch
+        self.model_learning_starts = model_learning_starts
+        self.model_train_freq = model_train_freq
+        self.model_gradient_steps = model_gradient_steps
+        self.model_batch_size = model_batch_size
+        self.model_curriculum = tuple(model_curriculum)
+        self.model_curriculum_switch = tuple(model_curriculum_switch)
+        self.model_learning_rate = model_learning_rate
+        self.frame_loss_clip = frame_loss_clip
+        self.validator_gradient_steps = validator_gradient_steps
+        self.validator_batch_size = validator_batch_size
+        self.validator_learning_rate = validator_learning_rate
+        self.recent_buffer_size = recent_buffer_size
+        self.exploration_strategy = exploration_strategy
+        self.sa_beta = sa_beta
+        self.sa_total_episodes = sa_total_episodes
+        self._validate_settings(exploration_initial_eps, exploration_final_eps, optimize_memory_usage, n_steps, replay_buffer_class)
+        if _init_setup_model:  # an explicit check before SB3's assertion on the action space
+            env = maybe_make_env(env, verbose)
+            if env is not None and not isinstance(env.action_space, spaces.Discrete):
+                raise TypeError(f"DynaDQN needs a Discrete action space, got {env.action_space}")
+        if self.planning_enabled and replay_buffer_class is None:
+            replay_buffer_class = DynaReplayBuffer
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
+            target_update_interval=target_update_interval,
+            exploration_fraction=exploration_fraction,
+            exploration_initial_eps=exploration_initial_eps,
+            exploration_final_eps=exploration_final_eps,
+            max_grad_norm=max_grad_norm,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+        )
+        self.frame_stack = frame_stack if frame_stack is not None else _detect_frame_stack(self.env)
+        # counters of the Dyna loop: plain attributes, so save/load and continuation keep them
+        self._n_model_updates = 0
+        self._n_imagined = 0
+        self._imagined_credit = 0
+        self._next_model_update = model_learning_starts
+        self._next_plan = model_learning_starts
+        self._dynamics_healthy = True
+        self._dyna_rng = np.random.default_rng(seed)
+        if self.planning_enabled and _init_setup_model:
+            # checked now, before any training: the frame layout and the model preset fit the observations
+            resolve_arch(self.model_arch, FrameSpec(self.observation_space, self.frame_stack, frame_loss_clip))
+        if _init_setup_model:
+            self._setup_model()
+
+    @property
+    def planning_enabled(self) -> bool:
+        """False for plain DQN (``planning_horizon=0``)."""
+        return self.planning_horizon > 0
+
+    # --- construction ---------------------------------------------------------------------------------
+    def _validate_settings(
+        self,
+        initial_eps: float,
+        final_eps: float,
+        optimize_memory_usage: bool,
+        n_steps: int,
+        replay_buffer_class: type[ReplayBuffer] | None,
+    ) -> None:
+        def require(ok: bool, message: str) -> None:
+            if not ok:
+                raise ValueError(message)
+
+        def is_int(value: Any) -> bool:
+            return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+
+        require(is_int(self.planning_horizon) and self.planning_horizon >= 0, f"planning_horizon={self.planning_horizon!r} must be an integer >= 0 (0 disables planning)")
+        for name in ("n_rollouts", "planning_freq", "model_train_freq", "model_gradient_steps", "model_batch_size",
+                     "validator_gradient_steps", "validator_batch_size", "recent_buffer_size"):  # fmt: skip
+            value = getattr(self, name)
+            require(is_int(value) and value >= 1, f"{name}={value!r} must be an integer >= 1")
+        require(is_int(self.model_learning_starts) and self.model_learning_starts >= 0, f"model_learning_starts={self.model_learning_starts!r} must be an integer >= 0")
+        require(0.0 < self.validator_threshold < 1.0, f"validator_threshold={self.validator_threshold!r} must be in (0, 1) (paper: 0.8)")
+        require(0.0 <= self.sticky_action_prob <= 1.0, f"sticky_action_prob={self.sticky_action_prob!r} must be in [0, 1] (paper: 0.25)")
+        require(
+            self.imagined_train_freq is None or (is_int(self.imagined_train_freq) and self.imagined_train_freq >= 1),
+            f"imagined_train_freq={self.imagined_train_freq!r} must be None or an integer >= 1",
+        )
+        require(self.model_arch in ("auto", *MODEL_ARCHS), f"model_arch={self.model_arch!r} is unknown: use 'auto' or one of {sorted(MODEL_ARCHS)}")
+        require(
+            len(self.model_curriculum) >= 1 and all(is_int(k) and k >= 1 for k in self.model_curriculum),
+            f"model_curriculum={self.model_curriculum!r} must be a non-empty sequence of integers >= 1, e.g. (1, 3, 5)",
+        )
+        require(
+            len(self.model_curriculum_switch) == len(self.model_curriculum) - 1
+            and all(is_int(s) and s >= 0 for s in self.model_curriculum_switch)
+            and list(self.model_curriculum_switch) == sorted(self.model_curriculum_switch),
+            f"model_curriculum_switch={self.model_curriculum_switch!r} must hold {len(self.model_curriculum) - 1} "
+            "increasing update counts, one per stage after the first of model_curriculum",
+        )
+        rates = self._model_learning_rates()
+        require(
+            len(rates) == len(self.model_curriculum) and all(rate > 0 for rate in rates),
+            f"model_learning_rate={self.model_learning_rate!r} must be a positive float or one per model_curriculum stage",
+        )
+        require(self.frame_loss_clip >= 0, f"frame_loss_clip={self.frame_loss_clip!r} must be >= 0 (paper: 15)")
+        require(self.validator_learning_rate > 0, f"validator_learning_rate={self.validator_learning_rate!r} must be > 0")
+        require(
+            self.exploration_strategy in EXPLORATION_STRATEGIES,
+            f"exploration_strategy={self.exploration_strategy!r} is unknown: use one of {EXPLORATION_STRATEGIES}",
+        )
+        require(self.sa_beta > 0, f"sa_beta={self.sa_beta!r} must be > 0 (paper: 0.5)")
+        require(
+            self.sa_total_episodes is None or (is_int(self.sa_total_episodes) and self.sa_total_episodes >= 1),
+            f"sa_total_episodes={self.sa_total_episodes!r} must be None or an integer >= 1",
+        )
+        require(0.0 <= initial_eps <= 1.0, f"exploration_initial_eps={initial_eps!r} must be in [0, 1]")
+        require(0.0 <= final_eps <= 1.0, f"exploration_final_eps={final_eps!r} must be in [0, 1]")
+        if not self.planning_enabled:
+            return
+        require(
+            self.recent_buffer_size >= max(self.model_curriculum) + 1,
+            f"recent_buffer_size={self.recent_buffer_size} is smaller than one training window "
+            f"({max(self.model_curriculum)} transitions of model_curriculum, plus one)",
+        )
+        require(not optimize_memory_usage, "optimize_memory_usage=True is not supported with planning (imagined rows would overwrite next observations): set it to False or planning_horizon=0")
+        require(n_steps == 1, f"n_steps={n_steps} is not supported with planning (imagined rows would corrupt n-step returns): use n_steps=1 or planning_horizon=0")
+        require(
+            replay_buffer_class is None or issubclass(replay_buffer_class, DynaReplayBuffer),
+            f"replay_buffer_class={getattr(replay_buffer_class, '__name__', replay_buffer_class)} must subclass DynaReplayBuffer when planning",
+        )
+
+    def _model_learning_rates(self) -> tuple[float, ...]:
+        if isinstance(self.model_learning_rate, (int, float)):
+            return (float(self.model_learning_rate),) * len(self.model_curriculum)
+        return tuple(float(rate) for rate in self.model_learning_rate)
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self.sa_schedule = SAGreedySchedule(self.exploration_initial_eps, self.exploration_final_eps, self.sa_beta)
+        if not self.planning_enabled:
+            return
+        if isinstance(self.observation_space, spaces.Dict):
+            raise TypeError("Planning needs Box or Discrete observations, got a Dict space: set planning_horizon=0")
+        self.frame_spec = spec = FrameSpec(self.observation_space, self.frame_stack, self.frame_loss_clip)
+        arch = resolve_arch(self.model_arch, spec)
+        n_actions = int(self.action_space.n)  # type: ignore[attr-defined]
+        self.env_model = EnvironmentModel(spec, n_actions, arch).to(self.device)
+        self.env_model_optimizer = th.optim.Adam(self.env_model.parameters(), lr=self._model_learning_rates()[0])
+        self.validator, self.validator_optimizer = None, None
+        if self.use_validator:
+            self.validator = Validator(spec, n_actions, arch).to(self.device)
+            self.validator_optimizer = th.optim.Adam(self.validator.parameters(), lr=self.validator_learning_rate)
+        self.recent_buffer = RecentRealBuffer(self.recent_buffer_size, spec, self.n_envs)
+        self.trainer = DynamicsTrainer(
+            self.env_model, self.validator, self.env_model_optimizer, self.validator_optimizer,
+            self.recent_buffer, self.device, self.max_grad_norm,
+        )  # fmt: skip
+        self.planner = Planner(
+            spec, self.env_model, self.validator, self.q_net, n_actions,
+            self.planning_horizon, self.validator_threshold, self.sticky_action_prob,
+        )  # fmt: skip
+        self._good_dynamics: dict[str, Any] | None = None
+
+    # --- the training loop ------------------------------------------------------------------------------
+    def learn(
+        self: SelfDynaDQN,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "DynaDQN",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfDynaDQN:
+        if self.planning_enabled:
+            # the model-learning callback is internal: created here because callbacks are not saved
+            user_callbacks = callback if isinstance(callback, list) else ([] if callback is None else [callback])
+            callback = [ModelLearningCallback()] + [c if isinstance(c, BaseCallback) else ConvertCallback(c) for c in user_callbacks]
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    def _setup_learn(self, total_timesteps: int, callback: MaybeCallback = None, reset_num_timesteps: bool = True,
+                     tb_log_name: str = "run", progress_bar: bool = False):  # fmt: skip
+        if reset_num_timesteps:
+            self._next_model_update = self.model_learning_starts
+            self._next_plan = self.model_learning_starts
+            self._imagined_credit = 0
+        result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        if self.planning_enabled and self.recent_buffer.n_envs != self.n_envs:  # set_env changed n_envs
+            self.recent_buffer = self.trainer.recent_buffer = RecentRealBuffer(self.recent_buffer_size, self.frame_spec, self.n_envs)
+        return result
+
+    def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:  # type: ignore[override]
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+        if self.planning_enabled:
+            # read back the row SB3 just wrote: same terminal-observation and normalisation handling
+            row = (replay_buffer.pos - 1) % replay_buffer.buffer_size
+            self.recent_buffer.add(
+                replay_buffer.observations[row],
+                replay_buffer.next_observations[row],
+                replay_buffer.actions[row],
+                replay_buffer.rewards[row],
+                dones,
+            )
+
+    def _on_step(self) -> None:
+        super()._on_step()  # target network update, linear epsilon
+        if self.exploration_strategy == "sa_greedy":
+            total_episodes = self.sa_total_episodes or estimate_total_episodes(self._episode_num, self.num_timesteps, self._total_timesteps)
+            self.exploration_rate = self.sa_schedule(self._episode_num, total_episodes)  # eq. (2)
+            self.logger.record("rollout/exploration_rate", self.exploration_rate)
+        if self.planning_enabled and self.num_timesteps >= self._next_plan and self._n_model_updates > 0 and self._dynamics_healthy:
+            self.plan()
+            self._next_plan = self.num_timesteps + self.planning_freq
+
+    def train_dynamics(self) -> None:
+        """One training round of the environment model (eq. 4) and then of the validator (eq. 6)."""
+        stage = sum(self._n_model_updates >= point for point in self.model_curriculum_switch)
+        horizon = curriculum_horizon(self._n_model_updates, self.model_curriculum, self.model_curriculum_switch)
+        model_stats = self.trainer.train_model(
+            self.model_gradient_steps, self.model_batch_size, horizon, self._model_learning_rates()[stage], self._dyna_rng
+        )
+        if model_stats is None:  # no window of this length stored yet
+            return
+        validator_stats = self.trainer.train_validator(
+            self.validator_gradient_steps, self.validator_batch_size, self.validator_threshold, self._dyna_rng
+        )
+        losses = [model_stats["loss"]] + ([validator_stats["loss"]] if validator_stats else [])
+        if not all(math.isfinite(loss) for loss in losses):
+            self._recover_dynamics()
+            return
+        self._n_model_updates += self.model_gradient_steps
+        self._dynamics_healthy = True
+        self._good_dynamics = self._dynamics_state()
+        self.logger.record("dyna/model_loss", model_stats["loss"])
+        self.logger.record("dyna/frame_loss", model_stats["frame_loss"])
+        self.logger.record("dyna/reward_loss", model_stats["reward_loss"])
+        self.logger.record("dyna/curriculum_k", horizon)
+        self.logger.record("dyna/model_updates", self._n_model_updates)
+        if validator_stats:
+            self.logger.record("dyna/validator_loss", validator_stats["loss"])
+            self.logger.record("dyna/validator_real_acc", validator_stats["real_acc"])
+            self.logger.record("dyna/validator_fake_acc", validator_stats["fake_acc"])
+
+    def _dynamics_state(self) -> dict[str, Any]:
+        names = ["env_model", "env_model_optimizer"] + (["validator", "validator_optimizer"] if self.use_validator else [])
+        return {name: copy.deepcopy(getattr(self, name).state_dict()) for name in names}
+
+    def _recover_dynamics(self) -> None:
+        """A NaN or inf loss: stop planning and roll G and D back to their last finite state (or re-create them)."""
+        self._dynamics_healthy = False
+        self.logger.record("dyna/dynamics_diverged", 1)
+        if self.verbose >= 1:
+            print("DynaDQN: the environment model or validator loss is not finite; planning paused, networks rolled back")
+        if self._good_dynamics is None:
+            self._reinitialise_dynamics()
+        else:
+            for name, state in self._good_dynamics.items():
+                getattr(self, name).load_state_dict(state)
+
+    def _reinitialise_dynamics(self) -> None:
+        arch = resolve_arch(self.model_arch, self.frame_spec)
+        n_actions = int(self.action_space.n)  # type: ignore[attr-defined]
+        self.env_model.load_state_dict(EnvironmentModel(self.frame_spec, n_actions, arch).to(self.device).state_dict())
+        self.env_model_optimizer.state.clear()
+        if self.validator is not None and self.validator_optimizer is not None:
+            self.validator.load_state_dict(Validator(self.frame_spec, n_actions, arch).to(self.device).state_dict())
+            self.validator_optimizer.state.clear()
+
+    def plan(self) -> ImaginedTransitions | None:
+        """
+        One planning round: m start states from the recent buffer, batched rollouts of up to K steps,
+        the accepted transitions written into the replay buffer.
+
+        :return: the accepted imagined transitions, or None when there are no start states yet
+        """
+        start = self.recent_buffer.sample(self.n_rollouts, 1, self._dyna_rng)
+        if start is None:
+            return None
+        self.policy.set_training_mode(False)
+        self.env_model.eval()
+        if self.validator is not None:
+            self.validator.eval()
+        imagined = self.planner.rollout(start.obs, start.reward_history, start.previous_actions, self.exploration_rate, self._dyna_rng)
+        finite = np.isfinite(imagined.rewards)
+        if imagined.next_obs.dtype.kind == "f":
+            finite &= np.isfinite(imagined.next_obs.reshape(len(finite), -1 if len(finite) else 0)).all(axis=1)
+        inserted = self.replay_buffer.add_imagined(  # type: ignore[attr-defined]
+            imagined.obs[finite], imagined.next_obs[finite], imagined.actions[finite], imagined.rewards[finite]
+        )
+        self._n_imagined += inserted
+        if self.num_timesteps > self.learning_starts:
+            self._imagined_credit += inserted
+        self.logger.record("dyna/accept_rate", imagined.accept_rate)
+        self.logger.record("dyna/mean_rollout_length", float(imagined.rollout_lengths.mean()))
+        self.logger.record("dyna/imagined_transitions", self._n_imagined)
+        self.logger.record("dyna/planning_compute_fraction", imagined.model_steps / (self.n_rollouts * self.planning_horizon))
+        return imagined
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        extra_steps = 0
+        if self.planning_enabled and self.imagined_train_freq:
+            # the paper trains "every 4 steps of real and model experience": imagined data buys updates too
+            extra_steps = self._imagined_credit // self.imagined_train_freq
+            self._imagined_credit -= extra_steps * self.imagined_train_freq
+        super().train(gradient_steps + extra_steps, batch_size)
+        if isinstance(self.replay_buffer, DynaReplayBuffer):
+            fraction = self.replay_buffer.pop_imagined_fraction()
+            if fraction is not None:
+                self.logger.record("dyna/imagined_fraction_sampled", fraction)
+            self.logger.record("dyna/extra_gradient_steps", extra_steps)
+
+    # --- save / load ------------------------------------------------------------------------------------
+    def _excluded_save_params(self) -> list[str]:
+        return [
+            *super()._excluded_save_params(),
+            "env_model", "validator", "env_model_optimizer", "validator_optimizer",
+            "recent_buffer", "trainer", "planner", "frame_spec", "sa_schedule", "_good_dynamics",
+        ]  # fmt: skip
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, tensors = super()._get_torch_save_params()
+        if self.planning_enabled:
+            state_dicts += ["env_model", "env_model_optimizer"]
+            if self.use_validator:
+                state_dicts += ["validator", "validator_optimizer"]
+        return state_dicts, tensors
+
+    def save(self, path: str | pathlib.Path | io.BufferedIOBase, exclude=None, include=None) -> None:  # type: ignore[override]
+        """
+        Save all the attributes of the object and the model parameters in a zip file, atomically:
+        the file is written under a temporary name and renamed, so a crash never leaves a half-written model.
+
+        :param path: path to the file where the model should be saved (".zip" is added when missing)
+        :param exclude: name of parameters that should be excluded in addition to the default ones
+        :param include: name of parameters that might be excluded but should be included anyway
+        """
+        if isinstance(path, io.BufferedIOBase):
+            super().save(path, exclude=exclude, include=include)
+            return
+        target = pathlib.Path(path)
+        if target.suffix == "":
+            target = target.with_suffix(".zip")
+        temporary = target.with_name(f"{target.name}.tmp-{os.getpid()}")
+        try:
+            with open(temporary, "wb") as file:
+                super().save(file, exclude=exclude, include=include)  # type: ignore[arg-type]
+                file.flush()
+                os.fsync(file.fileno())
+            os.replace(temporary, target)
+        finally:
+            if temporary.exists():
+                temporary.unlink()
+
+    def save_recent_buffer(self, path: str | pathlib.Path) -> None:
+        """Save the recent real-state buffer (model training data and planning start states) as a pickle file."""
+        from stable_baselines3.common.save_util import save_to_pkl
+
+        save_to_pkl(path, self.recent_buffer, self.verbose)
+
+    def load_recent_buffer(self, path: str | pathlib.Path) -> None:
+        """Load a recent real-state buffer saved by ``save_recent_buffer``."""
+        from stable_baselines3.common.save_util import load_from_pkl
+
+        buffer = load_from_pkl(path, self.verbose)
+        if not isinstance(buffer, RecentRealBuffer) or buffer.spec.obs_shape != self.frame_spec.obs_shape:
+            raise ValueError(f"{path} does not hold a recent buffer for observations of shape {self.frame_spec.obs_shape}")
+        self.recent_buffer = self.trainer.recent_buffer = buffer
+
+
+def _detect_frame_stack(env: VecEnv | None) -> int:
+    """``n_stack`` of a ``VecFrameStack`` inside ``env``, 1 when there is none."""
+    if env is None:
+        return 1
+    wrapper = unwrap_vec_wrapper(env, VecFrameStack)
+    return int(wrapper.stacked_obs.n_stack) if wrapper is not None else 1  # type: ignore[attr-defined]

@@ -1,0 +1,204 @@
+"""
+The action-conditional environment model of paper 2.1 (Oh et al. 2015, with the reward head of
+Leibfried et al. 2016), its architecture presets, and its K-step training loss (eq. 4).
+
+Data flow of one prediction::
+
+    stacked frames S_k ──conv encoder──► flatten ⊕ reward history ──fc──► h
+    one-hot a_k ──────────────────────────────────────────────────────► W_a a
+                                       (W_h h) ⊙ (W_a a)   (multiplicative action interaction)
+                                                 │ fc
+                                  ┌──────────────┴──────────────┐
+                        fc + deconv decoder               reward head
+                         next frame f_{k+1}                 r_{k+1}
+"""
+
+from dataclasses import dataclass
+
+import torch as th
+import torch.nn.functional as F
+from torch import nn
+
+from sb3_dyna.frames import FrameSpec
+
+# (out_channels, kernel, stride, padding) per conv layer, the hidden width and the action-factor width
+ConvSpec = tuple[tuple[int, int, int, int], ...]
+
+
+@dataclass(frozen=True)
+class ModelArch:
+    """An architecture preset of the environment model (and, with ``validator_convs``, of the validator)."""
+
+    convs: ConvSpec
+    hidden: int
+    factor: int
+    validator_convs: ConvSpec
+
+
+MODEL_ARCHS: dict[str, ModelArch] = {
+    # Oh et al. 2015 reference sizes at 84 x 84 grey input: the GPU setting (about 0.5 s per batch-32 update on 2 CPU cores)
+    "oh2015": ModelArch(
+        convs=((64, 8, 2, 3), (128, 6, 2, 2), (128, 6, 2, 2), (128, 4, 2, 1)),
+        hidden=2048,
+        factor=2048,
+        validator_convs=((32, 8, 4, 0), (64, 4, 2, 0), (64, 3, 1, 0)),
+    ),
+    # Nature-CNN-sized encoder with its mirror decoder: the CPU default for Atari-sized images
+    "nature": ModelArch(
+        convs=((32, 8, 4, 0), (64, 4, 2, 0), (64, 3, 1, 0)),
+        hidden=512,
+        factor=512,
+        validator_convs=((32, 8, 4, 0), (64, 4, 2, 0), (64, 3, 1, 0)),
+    ),
+    # Small images such as MinAtar's 10 x 10 x C: stride-1 3x3 convolutions keep every cell
+    "small": ModelArch(
+        convs=((32, 3, 1, 1), (32, 3, 1, 1)),
+        hidden=256,
+        factor=256,
+        validator_convs=((16, 3, 1, 1),),
+    ),
+    # Vector and Discrete observations
+    "mlp": ModelArch(convs=(), hidden=256, factor=256, validator_convs=()),
+}
+MIN_NATURE_SIZE = 36  # the Nature encoder needs at least 36 x 36 pixels
+
+
+def resolve_arch(name: str, spec: FrameSpec) -> str:
+    """
+    :param name: ``"auto"`` or a key of ``MODEL_ARCHS``
+    :param spec: the frame layout of the observations
+    :return: the preset to build, checked against the observation
+    """
+    if name not in ("auto", *MODEL_ARCHS):
+        raise ValueError(f"model_arch={name!r} is unknown: use 'auto' or one of {sorted(MODEL_ARCHS)}")
+    if name == "auto":
+        if not spec.is_image:
+            return "mlp"
+        return "nature" if min(spec.obs_shape[1:]) >= MIN_NATURE_SIZE else "small"
+    if name != "mlp" and not spec.is_image:
+        raise ValueError(f"model_arch={name!r} needs image observations (C, H, W), got shape {spec.obs_shape}: use 'mlp' or 'auto'")
+    if name in ("nature", "oh2015") and min(spec.obs_shape[1:]) < MIN_NATURE_SIZE:
+        raise ValueError(
+            f"model_arch={name!r} needs images of at least {MIN_NATURE_SIZE} x {MIN_NATURE_SIZE}, "
+            f"got {spec.obs_shape[1:]}: use 'small' or 'auto'"
+        )
+    return name
+
+
+def conv_encoder(in_channels: int, convs: ConvSpec, height: int, width: int) -> tuple[nn.Sequential, list[tuple[int, int]]]:
+    """A ReLU conv stack and the spatial size of each layer's input and of the final output."""
+    layers: list[nn.Module] = []
+    sizes = [(height, width)]
+    for out_channels, kernel, stride, padding in convs:
+        layers += [nn.Conv2d(in_channels, out_channels, kernel, stride, padding), nn.ReLU()]
+        height = (height + 2 * padding - kernel) // stride + 1
+        width = (width + 2 * padding - kernel) // stride + 1
+        if height < 1 or width < 1:
+            raise ValueError(f"the conv stack {convs} shrinks the image below 1 x 1")
+        sizes.append((height, width))
+        in_channels = out_channels
+    return nn.Sequential(*layers), sizes
+
+
+class EnvironmentModel(nn.Module):
+    """
+    Predicts the next frame and the (clipped) reward from a stack of frames, the reward history of the
+    transitions inside the stack and the action.
+
+    :param spec: the frame layout of the observations
+    :param n_actions: number of discrete actions
+    :param arch: a preset name of ``MODEL_ARCHS`` (already resolved, not ``"auto"``)
+    """
+
+    def __init__(self, spec: FrameSpec, n_actions: int, arch: str) -> None:
+        super().__init__()
+        self.spec = spec
+        self.n_actions = n_actions
+        self.arch_name = arch
+        preset = MODEL_ARCHS[arch]
+        self.reward_history = max(spec.n_stack - 1, 0)  # rewards of the transitions inside the stack
+        if spec.is_image:
+            channels, height, width = spec.obs_shape
+            self.encoder, self._sizes = conv_encoder(channels, preset.convs, height, width)
+            last_channels = preset.convs[-1][0]
+            self._conv_out = (last_channels, *self._sizes[-1])
+            flat = last_channels * self._sizes[-1][0] * self._sizes[-1][1]
+        else:
+            self.encoder = nn.Sequential(nn.Linear(spec.float_frame_size * spec.n_stack, preset.hidden), nn.ReLU())
+            flat = preset.hidden
+        self.encoder_fc = nn.Sequential(nn.Linear(flat + self.reward_history, preset.hidden), nn.ReLU())
+        # Multiplicative action interaction (Oh et al.): (W_h h) * (W_a a), then W_d back to the hidden width
+        self.state_factor = nn.Linear(preset.hidden, preset.factor)
+        self.action_factor = nn.Linear(n_actions, preset.factor, bias=False)
+        self.decoder_fc = nn.Sequential(nn.Linear(preset.factor, preset.hidden), nn.ReLU())
+        self.reward_head = nn.Linear(preset.hidden, 1)
+        if spec.is_image:
+            self.decoder_in = nn.Sequential(nn.Linear(preset.hidden, flat), nn.ReLU())
+            deconvs = []
+            in_channels = [spec.obs_shape[0]] + [c[0] for c in preset.convs[:-1]]
+            for index in reversed(range(len(preset.convs))):
+                out_channels, kernel, stride, padding = preset.convs[index]
+                target = spec.frame_size if index == 0 else in_channels[index]
+                deconvs.append(nn.ConvTranspose2d(out_channels, target, kernel, stride, padding))
+            self.deconvs = nn.ModuleList(deconvs)
+        else:
+            self.decoder_out = nn.Linear(preset.hidden, spec.float_frame_size)
+
+    def forward(self, obs: th.Tensor, reward_history: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """
+        :param obs: float observations (``FrameSpec.to_float``), shape ``(B, *obs_shape)`` or ``(B, n)``
+        :param reward_history: clipped rewards of the transitions inside the stack, shape ``(B, n_stack - 1)``
+        :param actions: integer actions, shape ``(B,)``
+        :return: the raw next-frame output (see ``FrameSpec.decode``) and the predicted reward, shape ``(B,)``
+        """
+        features = self.encoder(obs).flatten(1)
+        hidden = self.encoder_fc(th.cat([features, reward_history], dim=1) if self.reward_history else features)
+        one_hot = F.one_hot(actions.long(), self.n_actions).float()
+        hidden = self.decoder_fc(self.state_factor(hidden) * self.action_factor(one_hot))
+        reward = self.reward_head(hidden).squeeze(1)
+        if not self.spec.is_image:
+            return self.decoder_out(hidden), reward
+        x = self.decoder_in(hidden).view(-1, *self._conv_out)
+        for step, deconv in enumerate(self.deconvs):
+            # the mirrored layer restores exactly the size its encoder twin received, for any H x W
+            x = deconv(x, output_size=self._sizes[len(self.deconvs) - 1 - step])
+            if step < len(self.deconvs) - 1:
+                x = F.relu(x)
+        return x, reward
+
+
+def multi_step_loss(
+    model: EnvironmentModel,
+    obs: th.Tensor,
+    reward_history: th.Tensor,
+    actions: th.Tensor,
+    rewards: th.Tensor,
+    next_frames: th.Tensor,
+) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    """
+    The K-step objective of eq. (4), predictions fed back into the model:
+    ``L_K = 1/(2K) sum_k ( ||f_hat_k - f_k||^2 + (r_hat_k - r_k)^2 )``, frame term clipped as ``max(loss, C)``.
+
+    :param model: the environment model
+    :param obs: start observations in storage form, ``(B, *obs_shape)``
+    :param reward_history: clipped reward history of the start stacks, ``(B, n_stack - 1)``
+    :param actions: the K actions taken, ``(B, K)``
+    :param rewards: the K clipped rewards received, ``(B, K)``
+    :param next_frames: the K true next frames in storage form, ``(B, K, *frame_shape)``
+    :return: the loss, and its frame and reward parts (means per step) for logging
+    """
+    spec = model.spec
+    horizon = actions.shape[1]
+    x = spec.to_float(obs)
+    frame_loss = th.zeros((), device=obs.device)
+    reward_loss = th.zeros((), device=obs.device)
+    for k in range(horizon):
+        raw, reward = model(x, reward_history, actions[:, k])
+        frame_loss = frame_loss + spec.frame_loss(raw, next_frames[:, k]).mean()
+        reward_loss = reward_loss + F.mse_loss(reward, rewards[:, k])
+        # multi-step training: the predicted frame joins the last frames of the stack (paper 2.1)
+        x = spec.shift(x, spec.soft(raw))
+        if model.reward_history:
+            reward_history = th.cat([reward_history[:, 1:], reward.clamp(-1, 1).unsqueeze(1)], dim=1)
+    loss = (frame_loss + reward_loss) / (2 * horizon)  # eq. (4)
+    return loss, frame_loss.detach() / horizon, reward_loss.detach() / horizon

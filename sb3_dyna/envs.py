@@ -1,0 +1,62 @@
+"""Environment helpers: MinAtar with SB3-friendly observations, Atari as the paper preprocesses it."""
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.env_util import make_atari_env, make_vec_env
+from stable_baselines3.common.vec_env import VecEnv, VecFrameStack
+
+MINATAR_GAMES = ("Asterix", "Breakout", "Freeway", "Seaquest", "SpaceInvaders")
+
+
+def register_minatar() -> None:
+    """Register the ``MinAtar/*-v0`` and ``MinAtar/*-v1`` ids with gymnasium (idempotent)."""
+    if "MinAtar/Breakout-v1" not in gym.registry:
+        import minatar.gym
+
+        minatar.gym.register_envs()
+
+
+class MinAtarWrapper(gym.ObservationWrapper):
+    """
+    MinAtar's (10, 10, C) boolean observations as channel-first uint8 0/1 arrays, shape (C, 10, 10):
+    SB3 stores them compactly and the environment model treats each channel as a binary frame.
+
+    :param env: a MinAtar environment
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        height, width, channels = env.observation_space.shape
+        self.observation_space = spaces.Box(0, 1, shape=(channels, height, width), dtype=np.uint8)
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(np.transpose(observation, (2, 0, 1)), dtype=np.uint8)
+
+
+def make_minatar_env(env_id: str, n_envs: int = 1, seed: int | None = None, **kwargs: Any) -> VecEnv:
+    """
+    :param env_id: e.g. ``"MinAtar/Breakout-v1"``
+    :param n_envs: number of parallel environments
+    :param seed: seed of the first environment
+    :return: a vectorised, monitored MinAtar environment for ``DynaDQN("MinAtarPolicy", env)``
+    """
+    register_minatar()
+    return make_vec_env(env_id, n_envs=n_envs, seed=seed, wrapper_class=MinAtarWrapper, **kwargs)
+
+
+def make_atari_vec_env(env_id: str, n_envs: int = 1, seed: int | None = None, n_stack: int = 4, **kwargs: Any) -> VecEnv:
+    """
+    The paper's Atari preprocessing: SB3's ``AtariWrapper`` (84 x 84 grey, frame skip 4) and 4 stacked frames.
+
+    :param env_id: a ``*NoFrameskip-v4`` id, e.g. ``"PongNoFrameskip-v4"``
+    :param n_envs: number of parallel environments
+    :param seed: seed of the first environment
+    :param n_stack: frames per observation
+    """
+    import ale_py
+
+    gym.register_envs(ale_py)
+    return VecFrameStack(make_atari_env(env_id, n_envs=n_envs, seed=seed, **kwargs), n_stack=n_stack)

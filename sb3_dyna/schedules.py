@@ -1,0 +1,76 @@
+"""Exploration and curriculum schedules of Dyna-Validator."""
+
+import math
+from collections.abc import Sequence
+
+
+class SAGreedySchedule:
+    """
+    SA-greedy exploration: the simulated-annealing cooling schedule of the paper's eq. (2),
+
+    ``eps_n = eps_f + (eps_0 - eps_f) / (1 + exp(beta * (n - N / 5)))``
+
+    where ``n`` is the episode index and ``N`` the total number of episodes.
+    Actions are then chosen epsilon-greedily with ``eps_n`` (eq. 3).
+
+    :param initial_eps: ``eps_0``, the exploration rate of the first episodes
+    :param final_eps: ``eps_f``, the exploration rate it cools down to
+    :param beta: the scale factor ``beta``: how sharp the drop around episode ``N / 5`` is
+    """
+
+    def __init__(self, initial_eps: float = 1.0, final_eps: float = 0.01, beta: float = 0.5) -> None:
+        for name, value in (("initial_eps", initial_eps), ("final_eps", final_eps)):
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"SAGreedySchedule: {name}={value} must be in [0, 1]")
+        if not beta > 0:
+            raise ValueError(f"SAGreedySchedule: beta={beta} must be > 0")
+        self.initial_eps = initial_eps
+        self.final_eps = final_eps
+        self.beta = beta
+
+    def __call__(self, episode: float, total_episodes: float) -> float:
+        """
+        :param episode: ``n``, the index of the current episode (0 for the first)
+        :param total_episodes: ``N``, the number of episodes of the whole run (``math.inf`` when not known yet)
+        :return: the exploration rate ``eps_n``
+        """
+        exponent = self.beta * (episode - total_episodes / 5.0)
+        # 1 / (1 + e^x) written so that it neither overflows for large x nor loses precision for small x
+        if exponent > 0:
+            weight = math.exp(-exponent) / (1.0 + math.exp(-exponent))
+        else:
+            weight = 1.0 / (1.0 + math.exp(exponent))
+        return self.final_eps + (self.initial_eps - self.final_eps) * weight  # eq. (2)
+
+    def __repr__(self) -> str:
+        return f"SAGreedySchedule(initial_eps={self.initial_eps}, final_eps={self.final_eps}, beta={self.beta})"
+
+
+def estimate_total_episodes(episodes_done: int, steps_done: int, total_steps: int) -> float:
+    """
+    Estimate ``N`` of eq. (2) from the timestep budget when it is not given:
+    the episodes done so far plus the remaining steps divided by the mean steps per episode so far.
+    Before the first episode ends, ``N`` is unknown and taken as infinite (so ``eps_n = eps_0``).
+
+    :param episodes_done: episodes finished so far (``n``)
+    :param steps_done: environment steps taken so far
+    :param total_steps: the whole timestep budget of the run
+    :return: the estimated total number of episodes
+    """
+    if episodes_done <= 0 or steps_done <= 0:
+        return math.inf
+    steps_per_episode = steps_done / episodes_done
+    return episodes_done + max(total_steps - steps_done, 0) / steps_per_episode
+
+
+def curriculum_horizon(n_updates: int, horizons: Sequence[int], switch_points: Sequence[int]) -> int:
+    """
+    The prediction horizon of the model's training curriculum (paper 2.1: 1-step, then 3-step, then 5-step).
+
+    :param n_updates: model gradient updates done so far
+    :param horizons: the horizons of the stages, e.g. ``(1, 3, 5)``
+    :param switch_points: the update counts at which the next stage starts, one fewer than ``horizons``
+    :return: the horizon of the current stage
+    """
+    stage = sum(n_updates >= point for point in switch_points)
+    return horizons[stage]

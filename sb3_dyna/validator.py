@@ -1,0 +1,82 @@
+"""
+The validator D of paper 2.2: a conv + fc classifier with a sigmoid output that judges whether a frame
+``f_{k+1}`` is real or predicted, given the history frames ``f_{k-2..k}`` and the action (eq. 6).
+"""
+
+import torch as th
+import torch.nn.functional as F
+from torch import nn
+
+from sb3_dyna.env_model import MODEL_ARCHS, conv_encoder
+from sb3_dyna.frames import FrameSpec
+
+
+class Validator(nn.Module):
+    """
+    :param spec: the frame layout of the observations
+    :param n_actions: number of discrete actions
+    :param arch: the environment model's preset; the validator uses its ``validator_convs``
+    :param hidden: width of the fully connected layer
+    """
+
+    def __init__(self, spec: FrameSpec, n_actions: int, arch: str, hidden: int = 256) -> None:
+        super().__init__()
+        self.spec = spec
+        self.n_actions = n_actions
+        if spec.is_image:
+            _, height, width = spec.obs_shape
+            in_channels = (spec.n_context + 1) * spec.frame_size
+            convs = MODEL_ARCHS[arch].validator_convs
+            self.features, sizes = conv_encoder(in_channels, convs, height, width)
+            flat = convs[-1][0] * sizes[-1][0] * sizes[-1][1]
+        else:
+            self.features = nn.Identity()
+            flat = (spec.n_context + 1) * spec.float_frame_size
+        self.head = nn.Sequential(nn.Linear(flat + n_actions, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+
+    def forward(self, context: th.Tensor, frame: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """
+        :param context: the conditioning frames in storage form (``FrameSpec.context``)
+        :param frame: the candidate next frame in storage form
+        :param actions: integer actions, ``(B,)``
+        :return: the logit of "real"; ``sigmoid`` of it is D's probability
+        """
+        spec = self.spec
+        x = th.cat([spec.to_float(context), spec.to_float(frame)], dim=1)
+        features = self.features(x).flatten(1)
+        one_hot = F.one_hot(actions.long(), self.n_actions).float()
+        return self.head(th.cat([features, one_hot], dim=1)).squeeze(1)
+
+    def probability(self, context: th.Tensor, frame: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """D(f_{k+1} | f_{k-2..k}, a) in (0, 1)."""
+        return th.sigmoid(self(context, frame, actions))
+
+
+def validator_loss(
+    validator: Validator,
+    context: th.Tensor,
+    real_frames: th.Tensor,
+    fake_frames: th.Tensor,
+    actions: th.Tensor,
+) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    """
+    The conditioned GAN objective of eq. (6), as a loss to minimise:
+    ``-1/m sum [ log D(f_5 | f_2..4, a) + log(1 - D(G(f_1..4, a) | f_2..4, a)) ]``.
+
+    A prediction identical to the real frame is a real frame, not a fake one: it is left out of the
+    fake term (this happens often with MinAtar's binary frames, never in practice with Atari pixels).
+
+    :param validator: D
+    :param context: the conditioning frames ``f_2..f_4`` in storage form
+    :param real_frames: the real next frames ``f_5``
+    :param fake_frames: the model's predictions ``G(f_1..f_4, a)`` in storage form
+    :param actions: the actions ``a``
+    :return: the loss, and the real and fake logits (detached) for accuracy metrics
+    """
+    real_logits = validator(context, real_frames, actions)
+    fake_logits = validator(context, fake_frames, actions)
+    is_fake = (fake_frames != real_frames).flatten(1).any(dim=1).float()
+    real_term = F.binary_cross_entropy_with_logits(real_logits, th.ones_like(real_logits))
+    fake_terms = F.binary_cross_entropy_with_logits(fake_logits, th.zeros_like(fake_logits), reduction="none")
+    fake_term = (fake_terms * is_fake).sum() / is_fake.sum().clamp(min=1.0)
+    return real_term + fake_term, real_logits.detach(), fake_logits.detach()[is_fake.bool()]
