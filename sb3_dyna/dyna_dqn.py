@@ -93,7 +93,7 @@ class DynaDQN(DQN):
     :param frame_loss_clip: C of the clipped frame loss ``max(loss, C)``, per pixel on the 0..255 scale (paper: 15)
     :param validator_gradient_steps: validator updates per training round
     :param validator_batch_size: minibatch size of the validator updates (m of eq. 6)
-    :param validator_learning_rate: the validator's learning rate
+    :param validator_learning_rate: the validator's learning rate (not given in the paper; 1e-4 left D at chance level in our Pong runs)
     :param recent_buffer_size: real transitions kept for model training and start states (paper: 10,000)
     :param frame_stack: frames per observation; None reads ``n_stack`` from a ``VecFrameStack`` of ``env`` (else 1)
     :param exploration_strategy: ``"sa_greedy"`` (eq. 2) or ``"linear"`` (SB3's linear epsilon schedule)
@@ -157,7 +157,7 @@ class DynaDQN(DQN):
         frame_loss_clip: float = 15.0,
         validator_gradient_steps: int = 10,
         validator_batch_size: int = 32,
-        validator_learning_rate: float = 1e-4,
+        validator_learning_rate: float = 5e-4,
         recent_buffer_size: int = 10_000,
         frame_stack: int | None = None,
         exploration_strategy: str = "sa_greedy",

@@ -1,0 +1,75 @@
+import numpy as np
+import pytest
+from gymnasium import spaces
+
+from sb3_dyna.buffers import DynaReplayBuffer, RecentRealBuffer
+from sb3_dyna.frames import FrameSpec
+
+OBS = spaces.Box(0, 255, (2, 3, 3), np.uint8)
+
+
+def imagined_batch(n, start=0):
+    obs = (np.arange(start, start + n, dtype=np.uint8)[:, None, None, None] * np.ones((1, 2, 3, 3), np.uint8))
+    return obs, obs + 100, np.arange(n) % 3, np.linspace(-1, 1, n).astype(np.float32)
+
+
+@pytest.mark.parametrize("n_envs", [1, 2, 3])
+def test_add_imagined_wraps_around(n_envs):
+    buffer = DynaReplayBuffer(5 * n_envs, OBS, spaces.Discrete(3), device="cpu", n_envs=n_envs)  # 5 rows
+    real = np.full((n_envs, 2, 3, 3), 250, np.uint8)
+    for _ in range(3):  # rows 0..2 real
+        buffer.add(real, real, np.zeros((n_envs, 1)), np.ones(n_envs), np.zeros(n_envs), [{}] * n_envs)
+    obs, next_obs, actions, rewards = imagined_batch(5 * n_envs - 1)  # 4 whole rows; the rest dropped
+    assert buffer.add_imagined(obs, next_obs, actions, rewards) == 4 * n_envs
+    rows = [3, 4, 0, 1]  # circular
+    assert buffer.pos == 2 and buffer.full
+    for i, row in enumerate(rows):
+        cells = slice(i * n_envs, (i + 1) * n_envs)
+        np.testing.assert_array_equal(buffer.observations[row], obs[cells])
+        np.testing.assert_array_equal(buffer.next_observations[row], next_obs[cells])
+        np.testing.assert_array_equal(buffer.actions[row, :, 0], actions[cells])
+        np.testing.assert_allclose(buffer.rewards[row], rewards[cells])
+        assert buffer.imagined[row] and not buffer.dones[row].any()
+    assert not buffer.imagined[2] and (buffer.observations[2] == 250).all()  # the real row that survived
+    assert buffer.observations.dtype == np.uint8
+    # a real add after injection overwrites the mark of its row
+    buffer.add(real, real, np.zeros((n_envs, 1)), np.ones(n_envs), np.zeros(n_envs), [{}] * n_envs)
+    assert not buffer.imagined[2] and buffer.pos == 3
+
+
+def test_imagined_fraction_of_sampled_batches():
+    buffer = DynaReplayBuffer(100, OBS, spaces.Discrete(3), device="cpu")
+    real = np.zeros((1, 2, 3, 3), np.uint8)
+    for _ in range(25):
+        buffer.add(real, real, np.zeros((1, 1)), np.ones(1), np.zeros(1), [{}])
+    buffer.add_imagined(*imagined_batch(75))
+    np.random.seed(0)
+    for _ in range(50):
+        buffer.sample(64)
+    assert buffer.pop_imagined_fraction() == pytest.approx(0.75, abs=0.03)
+    assert buffer.pop_imagined_fraction() is None
+
+
+def test_optimize_memory_usage_is_refused():
+    with pytest.raises(ValueError, match="optimize_memory_usage"):
+        DynaReplayBuffer(10, OBS, spaces.Discrete(3), device="cpu", optimize_memory_usage=True)
+
+
+def test_recent_buffer_windows_stay_inside_episodes():
+    spec = FrameSpec(spaces.Box(0, 255, (1, 2, 2), np.uint8), 1)
+    buffer = RecentRealBuffer(40, spec, n_envs=2)
+    t = 0
+    for step in range(70):  # wraps around; episodes of length 7 in env 0 and 5 in env 1
+        obs = np.array([[[[t % 256]]], [[[t % 256]]]], np.uint8) * np.ones((2, 1, 2, 2), np.uint8)
+        dones = np.array([step % 7 == 6, step % 5 == 4])
+        buffer.add(obs, obs + 1, np.array([step, step]), np.array([1.0, -2.0]), dones)
+        t += 1
+    rows, envs = buffer.valid_starts(3)
+    episode_len = np.where(envs == 0, 7, 5)
+    steps = buffer.steps[rows, envs]
+    assert ((steps % episode_len) + 2 < episode_len).all()  # the 3 transitions end inside the episode
+    assert (steps >= 70 - buffer.capacity).all()  # nothing overwritten
+    windows = buffer.sample(500, 3, np.random.default_rng(0))
+    assert (np.diff(windows.actions, axis=1) == 1).all()  # consecutive steps
+    assert windows.rewards.min() == -1.0  # clipped
+    assert buffer.sample(4, buffer.capacity + 1, np.random.default_rng(0)) is None

@@ -1,0 +1,102 @@
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+
+from sb3_dyna.buffers import RecentRealBuffer
+from sb3_dyna.env_model import EnvironmentModel, multi_step_loss, resolve_arch
+from sb3_dyna.frames import FrameSpec
+from sb3_dyna.trainer import DynamicsTrainer
+from tests.helpers import MovingBlockEnv
+
+
+@pytest.mark.parametrize(
+    "space, n_stack, arch",
+    [
+        (spaces.Box(0, 255, (4, 84, 84), np.uint8), 4, "nature"),
+        (spaces.Box(0, 255, (4, 84, 84), np.uint8), 4, "oh2015"),
+        (spaces.Box(0, 255, (2, 40, 40), np.uint8), 1, "auto"),  # SB3's FakeImageEnv
+        (spaces.Box(0, 255, (6, 37, 51), np.uint8), 3, "nature"),  # odd sizes, 2 channels per frame
+        (spaces.Box(0, 1, (4, 10, 10), np.uint8), 1, "auto"),  # MinAtar
+        (spaces.Box(-np.inf, np.inf, (8,), np.float32), 2, "auto"),
+        (spaces.Discrete(7), 1, "auto"),
+    ],
+)
+def test_model_output_shapes(space, n_stack, arch):
+    spec = FrameSpec(space, n_stack)
+    model = EnvironmentModel(spec, n_actions=5, arch=resolve_arch(arch, spec))
+    obs = th.as_tensor(np.stack([space.sample() for _ in range(3)])).reshape(3, *spec.obs_shape)
+    raw, reward = model(spec.to_float(obs), th.zeros(3, max(n_stack - 1, 0)), th.tensor([0, 2, 4]))
+    frame = spec.decode(raw)
+    assert reward.shape == (3,)
+    assert frame.shape == (3, *spec.frame_shape)
+    assert spec.shift(obs, frame).shape == obs.shape
+
+
+def collect(env, buffer, steps, rng):
+    obs, _ = env.reset(seed=0)
+    for _ in range(steps):
+        action = int(rng.integers(3))
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        stored = lambda o: np.transpose(o, (2, 0, 1))[None]  # noqa: E731  channel-first, as SB3 stores it
+        buffer.add(stored(obs), stored(next_obs), np.array([action]), np.array([reward]), np.array([terminated or truncated]))
+        obs = env.reset()[0] if terminated or truncated else next_obs
+
+
+def k_step_errors(model, spec, windows, horizon):
+    """Mean squared pixel error (0..255) of model predictions and of copying the last frame, k steps ahead."""
+    obs = th.as_tensor(windows.obs)
+    x, last = spec.to_float(obs), obs[:, -spec.frame_size :].float()
+    history = th.as_tensor(windows.reward_history)
+    model_err, copy_err = [], []
+    with th.no_grad():
+        for k in range(horizon):
+            raw, _ = model(x, history, th.as_tensor(windows.actions[:, k]))
+            truth = th.as_tensor(windows.next_frames[:, k]).float()
+            model_err.append(((spec.decode(raw).float() - truth) ** 2).mean().item())
+            copy_err.append(((last - truth) ** 2).mean().item())
+            x = spec.shift(x, spec.soft(raw))
+    return model_err, copy_err
+
+
+def test_model_beats_copy_last_frame_on_moving_block():
+    th.manual_seed(0)
+    rng = np.random.default_rng(0)
+    env = MovingBlockEnv(size=24)
+    spec = FrameSpec(spaces.Box(0, 255, (1, 24, 24), np.uint8), 1)
+    train, held_out = RecentRealBuffer(3000, spec, 1), RecentRealBuffer(600, spec, 1)
+    collect(env, train, 3000, rng)
+    collect(env, held_out, 600, rng)
+    model = EnvironmentModel(spec, 3, "small")
+    optimizer = th.optim.Adam(model.parameters(), lr=1e-3)
+    trainer = DynamicsTrainer(model, None, optimizer, None, train, th.device("cpu"))
+    trainer.train_model(300, 32, 1, 1e-3, rng)
+    trainer.train_model(100, 32, 3, 3e-4, rng)
+    model_err, copy_err = k_step_errors(model, spec, held_out.sample(256, 3, rng), 3)
+    assert model_err[0] < 0.25 * copy_err[0], (model_err, copy_err)  # 1-step
+    assert model_err[2] < 0.5 * copy_err[2], (model_err, copy_err)  # 3-step, predictions fed back
+
+
+def test_multi_step_loss_is_eq4():
+    """L_K = 1/(2K) sum_k (||f_hat - f||^2 + (r_hat - r)^2), checked against a hand computation."""
+    th.manual_seed(0)
+    spec = FrameSpec(spaces.Box(-10, 10, (3,), np.float32), 1)
+    model = EnvironmentModel(spec, 2, "mlp")
+    obs, actions = th.randn(4, 3), th.randint(0, 2, (4, 2))
+    rewards, next_frames = th.rand(4, 2), th.randn(4, 2, 3)
+    loss, _, _ = multi_step_loss(model, obs, th.zeros(4, 0), actions, rewards, next_frames)
+    x, expected = obs, 0.0
+    for k in range(2):
+        raw, r = model(x, th.zeros(4, 0), actions[:, k])
+        expected += ((raw - next_frames[:, k]) ** 2).sum(1).mean() + ((r - rewards[:, k]) ** 2).mean()
+        x = raw
+    assert loss.item() == pytest.approx(expected.item() / 4, rel=1e-5)
+
+
+def test_pixel_loss_clipped_from_below():
+    spec = FrameSpec(spaces.Box(0, 255, (1, 4, 4), np.uint8), 1, frame_loss_clip=15.0)
+    target = th.full((1, 1, 4, 4), 100, dtype=th.uint8)
+    exact = spec.frame_loss(target.float() / 255, target)
+    assert exact.item() == pytest.approx(16 * 15 / 255**2)  # max(0, C) per pixel
+    off = spec.frame_loss((target.float() + 10) / 255, target)  # squared error 100 > C on 0..255
+    assert off.item() == pytest.approx(16 * 100 / 255**2, rel=1e-4)

@@ -1,0 +1,87 @@
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from torch import nn
+
+from sb3_dyna.frames import FrameSpec
+from sb3_dyna.planner import Planner
+
+# Observations are two stacked frames [id, step]: the rollout id survives the batch compaction inside
+# the planner, so a scripted validator can accept exactly L[id] steps of rollout `id`.
+SPEC = FrameSpec(spaces.Box(-1e6, 1e6, (4,), np.float32), n_stack=2)
+
+
+class CountingModel(nn.Module):
+    """Next frame = [id, step + 1] of the newest frame; reward = 0.1 * action."""
+
+    def __init__(self):
+        super().__init__()
+        self.dummy = nn.Parameter(th.zeros(1))
+
+    def forward(self, x, reward_history, actions):
+        newest = x[:, 2:]
+        return th.stack([newest[:, 0], newest[:, 1] + 1], dim=1), 0.1 * actions.float()
+
+
+class ScriptedValidator(nn.Module):
+    def __init__(self, accept_lengths):
+        super().__init__()
+        self.accept_lengths = th.as_tensor(accept_lengths)
+
+    def probability(self, context, frame, actions):
+        ids, steps = frame[:, 0].long(), frame[:, 1]
+        return th.where(steps <= self.accept_lengths[ids], 0.9, 0.8)  # 0.8 is not > T = 0.8: rejected
+
+
+class ConstantQ(nn.Module):
+    def forward(self, obs):
+        return th.tensor([[0.0, 1.0, 0.0]]).repeat(len(obs), 1)  # greedy action: 1
+
+
+def start_states(m):
+    ids = np.arange(m, dtype=np.float32)
+    obs = np.stack([ids, np.zeros(m), ids, np.zeros(m)], axis=1).astype(np.float32)
+    return obs, np.zeros((m, 1), np.float32), np.zeros(m, np.int64)
+
+
+def make_planner(validator, horizon=6, sticky=0.0):
+    return Planner(SPEC, CountingModel(), validator, ConstantQ(), 3, horizon, threshold=0.8, sticky_action_prob=sticky)
+
+
+def test_rollouts_stop_at_first_rejected_frame():
+    lengths = [0, 1, 3, 6, 2, 6, 5, 0]
+    planner = make_planner(ScriptedValidator(lengths))
+    imagined = planner.rollout(*start_states(len(lengths)), exploration_rate=0.0, rng=np.random.default_rng(0))
+    assert imagined.rollout_lengths.tolist() == lengths
+    assert len(imagined.actions) == sum(lengths)
+    # exactly the accepted prefix of each rollout: steps 1..L[id]
+    got = sorted(zip(imagined.next_obs[:, 2].astype(int), imagined.next_obs[:, 3].astype(int)))
+    assert got == sorted((i, s) for i, n in enumerate(lengths) for s in range(1, n + 1))
+    # rejected rollouts stop: only still-running rollouts cost a model step
+    assert imagined.model_steps == sum(min(n + 1, 6) for n in lengths)
+
+
+def test_next_stack_is_shifted_stack_plus_prediction():
+    imagined = make_planner(ScriptedValidator([6] * 4)).rollout(*start_states(4), 0.0, np.random.default_rng(0))
+    np.testing.assert_array_equal(imagined.next_obs[:, :2], imagined.obs[:, 2:])
+    np.testing.assert_array_equal(imagined.next_obs[:, 2:], imagined.obs[:, 2:] + np.array([0, 1]))
+    np.testing.assert_allclose(imagined.rewards, 0.1 * imagined.actions)
+
+
+def test_without_validator_every_rollout_runs_k_steps():
+    imagined = make_planner(None, horizon=7).rollout(*start_states(10), 0.0, np.random.default_rng(0))
+    assert len(imagined.actions) == 10 * 7 and imagined.model_steps == 70
+    assert (imagined.rollout_lengths == 7).all()
+
+
+def test_sticky_actions_repeat_at_configured_rate():
+    m = 4000
+    imagined = make_planner(None, horizon=1, sticky=0.25).rollout(*start_states(m), 0.0, np.random.default_rng(1))
+    repeated = (imagined.actions == 0).mean()  # previous action 0, greedy action 1
+    assert repeated == pytest.approx(0.25, abs=0.025)
+
+
+def test_exploration_rate_drives_random_actions():
+    imagined = make_planner(None, horizon=1).rollout(*start_states(3000), 1.0, np.random.default_rng(2))
+    assert np.bincount(imagined.actions, minlength=3) / 3000 == pytest.approx([1 / 3] * 3, abs=0.04)

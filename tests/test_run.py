@@ -1,0 +1,114 @@
+import csv
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import DQN
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.envs import FakeImageEnv, IdentityEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
+
+from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
+from tests.conftest import FAST_DYNA
+
+DYNA_METRICS = [
+    "dyna/model_loss", "dyna/reward_loss", "dyna/validator_loss", "dyna/validator_real_acc",
+    "dyna/validator_fake_acc", "dyna/accept_rate", "dyna/mean_rollout_length", "dyna/imagined_transitions",
+    "dyna/imagined_fraction_sampled", "dyna/curriculum_k", "rollout/exploration_rate",
+]  # fmt: skip
+
+
+def logged_columns(logger):
+    with open(f"{logger.get_dir()}/progress.csv") as file:
+        rows = list(csv.DictReader(file))
+    return {key for row in rows for key, value in row.items() if value != ""}, rows
+
+
+def test_cartpole_plans_and_logs(memory_logger):
+    model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, **FAST_DYNA)
+    model.set_logger(memory_logger)
+    model.learn(600, log_interval=1)
+    columns, rows = logged_columns(memory_logger)
+    assert set(DYNA_METRICS) <= columns
+    assert model._n_imagined > 0
+    assert model.replay_buffer.imagined.any()
+    fractions = [float(r["dyna/imagined_fraction_sampled"]) for r in rows if r.get("dyna/imagined_fraction_sampled")]
+    assert max(fractions) > 0
+    assert max(int(float(r["dyna/curriculum_k"])) for r in rows if r.get("dyna/curriculum_k")) == 5
+
+
+@pytest.mark.parametrize("env_factory", [lambda: IdentityEnv(10), lambda: FakeImageEnv(screen_height=40, screen_width=40, n_channels=2)])
+def test_runs_where_sb3_dqn_runs(env_factory):
+    model = DynaDQN("MlpPolicy" if isinstance(env_factory(), IdentityEnv) else "CnnPolicy", env_factory(), seed=1, **FAST_DYNA)
+    model.learn(300)
+    assert model._n_model_updates > 0 and model._n_imagined > 0
+
+
+def test_n_envs_and_frame_stack():
+    env = VecFrameStack(DummyVecEnv([lambda: FakeImageEnv(screen_height=40, screen_width=40, n_channels=1)] * 3), 2)
+    model = DynaDQN("CnnPolicy", env, seed=0, **FAST_DYNA)
+    assert model.frame_stack == 2 and model.frame_spec.frame_size == 1
+    model.learn(600)
+    assert model._n_imagined > 0 and model._n_imagined % 3 == 0  # whole rows of n_envs
+
+
+def test_plain_dqn_switch_is_sb3_dqn():
+    """planning_horizon=0 with the linear schedule trains exactly like SB3's DQN."""
+    common = dict(learning_starts=50, buffer_size=1000, target_update_interval=100, exploration_final_eps=0.05, seed=3)
+    dyna = DynaDQN("MlpPolicy", "CartPole-v1", planning_horizon=0, exploration_strategy="linear", **common).learn(400)
+    dqn = DQN("MlpPolicy", "CartPole-v1", **common).learn(400)
+    for a, b in zip(dyna.policy.state_dict().values(), dqn.policy.state_dict().values()):
+        th.testing.assert_close(a, b)
+    assert not hasattr(dyna, "env_model")
+
+
+def test_rollout_dyna_switch_injects_all():
+    model = DynaDQN("MlpPolicy", "CartPole-v1", use_validator=False, seed=0, **{**FAST_DYNA, "validator_threshold": 0.8})
+    model.learn(300)
+    imagined = model.plan()
+    assert len(imagined.actions) == model.n_rollouts * model.planning_horizon
+    assert model.validator is None
+
+
+def test_sa_greedy_drives_exploration():
+    model = DynaDQN("MlpPolicy", "CartPole-v1", planning_horizon=0, sa_total_episodes=50, seed=0, learning_starts=10**6)
+    model.learn(1500)
+    n = model._episode_num
+    assert model.exploration_rate == pytest.approx(model.sa_schedule(n, 50))
+    assert n > 20 and model.exploration_rate < 0.02  # past N/5 = 10 episodes it has cooled
+
+
+def test_callbacks_progress_bar_and_early_stop():
+    class StopAt(BaseCallback):
+        def _on_step(self):
+            return self.num_timesteps < 150
+
+    model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, **FAST_DYNA)
+    model.learn(1000, callback=[StopAt()], progress_bar=True)
+    assert model.num_timesteps == 150
+
+
+def test_minatar_end_to_end(memory_logger):
+    env = make_minatar_env("MinAtar/Breakout-v1", n_envs=1, seed=0)
+    model = DynaDQN("MinAtarPolicy", env, seed=0, **FAST_DYNA)
+    model.set_logger(memory_logger)
+    model.learn(400, log_interval=1)
+    assert model.frame_spec.kind == "binary" and model.env_model.arch_name == "small"
+    assert set(DYNA_METRICS) <= logged_columns(memory_logger)[0]
+    stored = model.replay_buffer.observations[model.replay_buffer.imagined]
+    assert stored.size and set(np.unique(stored)) <= {0, 1}
+
+
+@pytest.mark.slow
+def test_pong_end_to_end(memory_logger):
+    env = make_atari_vec_env("PongNoFrameskip-v4", n_envs=1, seed=0)
+    model = DynaDQN("CnnPolicy", env, seed=0, **FAST_DYNA)
+    model.set_logger(memory_logger)
+    model.learn(400, log_interval=1)
+    model.logger.dump(model.num_timesteps)  # no Pong episode ends in 400 steps, so SB3 has not dumped yet
+    assert model.frame_stack == 4 and model.env_model.arch_name == "nature"
+    assert set(DYNA_METRICS) <= logged_columns(memory_logger)[0]
+    rows = np.nonzero(model.replay_buffer.imagined)[0]
+    obs, next_obs = model.replay_buffer.observations[rows, 0], model.replay_buffer.next_observations[rows, 0]
+    assert obs.shape[1:] == (4, 84, 84) and obs.dtype == np.uint8
+    np.testing.assert_array_equal(next_obs[:, :3], obs[:, 1:])  # next stack = stack shifted + prediction
