@@ -1,6 +1,7 @@
 """DynaDQN: SB3's DQN with a learned environment model, validator-controlled planning and SA-greedy exploration."""
 
 import copy
+import inspect
 import io
 import math
 import os
@@ -33,6 +34,14 @@ from sb3_dyna.validator import Validator
 SelfDynaDQN = TypeVar("SelfDynaDQN", bound="DynaDQN")
 
 EXPLORATION_STRATEGIES = ("sa_greedy", "linear")
+# the constructor arguments DynaDQN adds to DQN's, validated by _validate_settings
+DYNA_SETTINGS = (
+    "planning_horizon", "n_rollouts", "planning_freq", "use_validator", "validator_threshold", "sticky_action_prob",
+    "imagined_train_freq", "model_arch", "model_learning_starts", "model_train_freq", "model_gradient_steps",
+    "model_batch_size", "model_curriculum", "model_curriculum_switch", "model_learning_rate", "frame_loss_clip",
+    "validator_gradient_steps", "validator_batch_size", "validator_learning_rate", "recent_buffer_size",
+    "exploration_strategy", "sa_beta", "sa_total_episodes",
+)  # fmt: skip
 
 
 class DynaDQN(DQN):
@@ -172,29 +181,11 @@ class DynaDQN(DQN):
         _init_setup_model: bool = True,
     ) -> None:
         check_sb3_internals()
-        self.planning_horizon = planning_horizon
-        self.n_rollouts = n_rollouts
-        self.planning_freq = planning_freq
-        self.use_validator = use_validator
-        self.validator_threshold = validator_threshold
-        self.sticky_action_prob = sticky_action_prob
-        self.imagined_train_freq = imagined_train_freq
-        self.model_arch = model_arch
-        self.model_learning_starts = model_learning_starts
-        self.model_train_freq = model_train_freq
-        self.model_gradient_steps = model_gradient_steps
-        self.model_batch_size = model_batch_size
+        arguments = locals()
+        for name in DYNA_SETTINGS:
+            setattr(self, name, arguments[name])
         self.model_curriculum = tuple(model_curriculum)
         self.model_curriculum_switch = tuple(model_curriculum_switch)
-        self.model_learning_rate = model_learning_rate
-        self.frame_loss_clip = frame_loss_clip
-        self.validator_gradient_steps = validator_gradient_steps
-        self.validator_batch_size = validator_batch_size
-        self.validator_learning_rate = validator_learning_rate
-        self.recent_buffer_size = recent_buffer_size
-        self.exploration_strategy = exploration_strategy
-        self.sa_beta = sa_beta
-        self.sa_total_episodes = sa_total_episodes
         self._validate_settings(exploration_initial_eps, exploration_final_eps, optimize_memory_usage, n_steps, replay_buffer_class)
         if _init_setup_model:  # an explicit check before SB3's assertion on the action space
             env = maybe_make_env(env, verbose)
@@ -320,6 +311,27 @@ class DynaDQN(DQN):
         require(
             replay_buffer_class is None or issubclass(replay_buffer_class, DynaReplayBuffer),
             f"replay_buffer_class={getattr(replay_buffer_class, '__name__', replay_buffer_class)} must subclass DynaReplayBuffer when planning",
+        )
+
+    @classmethod
+    def check_settings(cls, settings: dict[str, Any]) -> None:
+        """
+        Validate DynaDQN keyword arguments without an environment (used for YAML files before training).
+
+        :param settings: keyword arguments of the constructor; missing ones take their defaults
+        :raises ValueError: naming the first bad setting
+        """
+        defaults = {
+            name: parameter.default
+            for name, parameter in inspect.signature(cls.__init__).parameters.items()
+            if parameter.default is not inspect.Parameter.empty
+        }
+        values = {**defaults, **settings}
+        probe = cls.__new__(cls)
+        for name in DYNA_SETTINGS:
+            setattr(probe, name, tuple(values[name]) if name in ("model_curriculum", "model_curriculum_switch") else values[name])
+        probe._validate_settings(
+            values["exploration_initial_eps"], values["exploration_final_eps"], values["optimize_memory_usage"], values["n_steps"], None
         )
 
     def _model_learning_rates(self) -> tuple[float, ...]:

@@ -1,0 +1,39 @@
+# make install: the virtual environment .venv with CPU torch and the package (editable) with its extras
+# make demo:    train DynaDQN on ALE Pong for a few CPU minutes, evaluate, save, draw imagined vs real frames
+# make test:    the test suite (under 15 minutes on 2 cores)
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: install demo test test-fast bench-quick bench clean
+
+$(STAMP): setup.cfg pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	# the CPU wheel: an unpinned torch would pull a multi-GB CUDA build
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e ".[tests,bench]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: install
+	$(PY) examples/demo.py --timesteps $(or $(TIMESTEPS),10000) --out demo_output
+
+test: install
+	$(PY) -m pytest -q --timeout 900
+
+test-fast: install
+	$(PY) -m pytest -q -m "not slow"
+
+bench-quick: install
+	$(PY) benchmarks/throughput.py --quick
+	$(PY) benchmarks/sample_efficiency.py --quick
+
+bench: install
+	$(PY) benchmarks/throughput.py
+	$(PY) benchmarks/sample_efficiency.py
+
+clean:
+	rm -rf $(VENV) demo_output logs *.egg-info

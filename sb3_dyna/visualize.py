@@ -1,0 +1,101 @@
+"""Pictures of what the model imagines: imagined vs real frames from the same start state (paper Figs. 7-8)."""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_dyna.dyna_dqn import DynaDQN
+
+
+@dataclass
+class ImaginedVsReal:
+    """A K-step rollout of the model beside the real environment, driven by the same actions."""
+
+    real: np.ndarray  # (K, *frame_shape), the real next frames
+    imagined: np.ndarray  # (K, *frame_shape), the model's frames, fed back into the model
+    scores: np.ndarray  # (K,), validator probability of each imagined frame (nan without validator)
+    actions: np.ndarray  # (K,)
+    squared_error: np.ndarray  # (K,), mean squared error per frame on the stored scale
+
+
+def imagine_beside_real(model: DynaDQN, env: VecEnv, horizon: int, warmup_steps: int = 60) -> ImaginedVsReal:
+    """
+    Play ``warmup_steps`` greedy steps in ``env`` (one environment), then roll the model out ``horizon``
+    steps from the reached state while stepping the real environment with the same greedy actions.
+
+    :param model: a trained DynaDQN with planning
+    :param env: a VecEnv with one environment, wrapped like the training env
+    :param horizon: K
+    :param warmup_steps: real steps before the start state, so that the start is not a reset screen
+    """
+    spec, device = model.frame_spec, model.device
+    env = DynaDQN._wrap_env(env, verbose=0, monitor_wrapper=False)  # channel-first, as in training
+    obs = env.reset()
+    for _ in range(warmup_steps):
+        obs, _, _, _ = env.step(model.predict(obs, deterministic=True)[0])
+    state = th.as_tensor(obs, device=device).reshape(1, *spec.obs_shape)
+    history = th.zeros(1, model.env_model.reward_history, device=device)
+    real, imagined, scores, actions = [], [], [], []
+    model.env_model.eval()
+    with th.inference_mode():
+        for _ in range(horizon):
+            action = model.q_net(state).argmax(dim=1)
+            raw, reward = model.env_model(spec.to_float(state), history, action)
+            frame = spec.decode(raw)
+            score = model.validator.probability(spec.context(state), frame, action) if model.validator else th.tensor([np.nan])
+            obs, _, dones, infos = env.step(action.cpu().numpy())
+            true_next = infos[0]["terminal_observation"][None] if dones[0] else obs
+            real.append(spec.newest(np.asarray(true_next).reshape(1, *spec.obs_shape))[0])
+            imagined.append(frame[0].cpu().numpy())
+            scores.append(float(score[0]))
+            actions.append(int(action[0]))
+            state = spec.shift(state, frame)
+            if history.shape[1]:
+                history = th.cat([history[:, 1:], reward.clamp(-1, 1)[:, None]], dim=1)
+            if dones[0]:
+                break
+    real_arr, imagined_arr = np.stack(real), np.stack(imagined)
+    error = ((real_arr.astype(np.float64) - imagined_arr) ** 2).reshape(len(real_arr), -1).mean(axis=1)
+    return ImaginedVsReal(real_arr, imagined_arr, np.array(scores), np.array(actions), error)
+
+
+def _as_image(frame: np.ndarray) -> np.ndarray:
+    """A (C, H, W) frame as a grey image: the first channel of pixels, or the max over binary channels."""
+    if frame.ndim != 3:
+        return frame.reshape(1, -1)
+    return frame[0] if frame.max() > 1 else frame.max(axis=0) * 255
+
+
+def save_strip(result: ImaginedVsReal, path: str | Path, threshold: float = 0.8, title: str = "") -> Path:
+    """
+    Write a PNG: real frames on top, imagined frames below, the validator's score and the squared
+    error under each imagined frame (green: accepted, score > threshold; red: rejected).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    k = len(result.real)
+    fig, axes = plt.subplots(2, k, figsize=(1.6 * k, 3.9), squeeze=False)
+    for i in range(k):
+        for row, frames in enumerate((result.real, result.imagined)):
+            axes[row, i].imshow(_as_image(frames[i]), cmap="gray", vmin=0, vmax=255)
+            axes[row, i].set_xticks([])
+            axes[row, i].set_yticks([])
+        axes[0, i].set_title(f"t+{i + 1}  a={result.actions[i]}", fontsize=8)
+        score = result.scores[i]
+        colour = "green" if score > threshold else "red"
+        axes[1, i].set_xlabel(f"D={score:.2f}\nmse={result.squared_error[i]:.0f}", fontsize=8, color=colour)
+    axes[0, 0].set_ylabel("real")
+    axes[1, 0].set_ylabel("imagined")
+    fig.suptitle(title or "imagined vs real frames from the same start state", fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

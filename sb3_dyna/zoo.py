@@ -1,0 +1,114 @@
+"""
+RL Baselines3 Zoo integration: registers ``dyna_dqn`` in rl_zoo3's algorithm table and Optuna sampler
+tables, then hands over to rl_zoo3's own ``train`` and ``enjoy``. Every rl_zoo3 flag keeps working.
+
+    python -m sb3_dyna.zoo train --algo dyna_dqn --env PongNoFrameskip-v4 -conf zoo_configs/dyna_dqn.yml
+    sb3-dyna train --algo dyna_dqn --env MinAtar/Breakout-v1 -conf zoo_configs/dyna_dqn.yml -optimize --n-trials 20
+    sb3-dyna enjoy --algo dyna_dqn --env PongNoFrameskip-v4 -f logs/
+"""
+
+import inspect
+import sys
+from pathlib import Path
+from typing import Any
+
+import optuna
+import yaml
+
+from sb3_dyna.dyna_dqn import DynaDQN
+from sb3_dyna.envs import register_minatar
+
+ALGO = "dyna_dqn"
+# keys rl_zoo3 consumes itself instead of passing them to the algorithm
+ZOO_KEYS = {
+    "n_timesteps", "policy", "env_wrapper", "vec_env_wrapper", "frame_stack", "n_envs", "normalize",
+    "normalize_kwargs", "callback", "monitor_kwargs", "env_kwargs", "eval_env_kwargs", "policy_kwargs",
+}  # fmt: skip
+STRING_SETTINGS = {"model_arch", "exploration_strategy"}
+# K values: the paper's grid 10..200 plus small ones for CPU budgets
+PLANNING_HORIZONS = [1, 2, 3, 5, 10, 20, 50, 100, 150, 200]
+
+
+def sample_dyna_dqn_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Optuna sampler for rl_zoo3's ``-optimize``: the SA-greedy scale factor beta (log scale, around the
+    paper's Figure 5a range widened to 0.01..5) and the planning horizon K.
+
+    :return: DynaDQN keyword arguments, merged by rl_zoo3 over the YAML entry
+    """
+    params = {
+        "sa_beta": trial.suggest_float("sa_beta", 0.01, 5.0, log=True),
+        "planning_horizon": trial.suggest_categorical("planning_horizon", PLANNING_HORIZONS),
+    }
+    return convert_dyna_dqn_params(params)
+
+
+def convert_dyna_dqn_params(params: dict[str, Any]) -> dict[str, Any]:
+    """Turn a trial's parameters (as rl_zoo3 stores them) into DynaDQN keyword arguments."""
+    allowed = set(inspect.signature(DynaDQN.__init__).parameters)
+    unknown = set(params) - allowed
+    if unknown:
+        raise ValueError(f"dyna_dqn trial parameters {sorted(unknown)} are not DynaDQN arguments")
+    return dict(params)
+
+
+def register() -> None:
+    """Make ``dyna_dqn`` known to rl_zoo3 (algorithm, sampler, converter) and MinAtar known to gymnasium."""
+    import ale_py
+    import gymnasium as gym
+    from rl_zoo3 import ALGOS
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
+
+    gym.register_envs(ale_py)
+    register_minatar()
+    ALGOS[ALGO] = DynaDQN
+    HYPERPARAMS_SAMPLER[ALGO] = sample_dyna_dqn_params
+    HYPERPARAMS_CONVERTER[ALGO] = convert_dyna_dqn_params
+
+
+def check_config(path: str | Path) -> None:
+    """
+    Validate every entry of a YAML file for ``dyna_dqn`` before training starts: unknown keys and bad
+    values raise a ValueError naming the file, the entry and the key.
+    """
+    with open(path) as file:
+        entries = yaml.safe_load(file) or {}
+    allowed = set(inspect.signature(DynaDQN.__init__).parameters) - {"self", "policy", "env", "_init_setup_model"}
+    for entry, settings in entries.items():
+        if not isinstance(settings, dict):
+            raise ValueError(f"{path}: entry {entry!r} must be a mapping of hyperparameters")
+        for key in settings:
+            if key not in allowed and key not in ZOO_KEYS:
+                raise ValueError(f"{path}: entry {entry!r}: unknown key {key!r} (not a DynaDQN argument nor an rl_zoo3 key)")
+        # rl_zoo3 turns some strings into objects (schedules, classes): check the literal values only
+        literal = {k: v for k, v in settings.items() if k not in ZOO_KEYS and (not isinstance(v, str) or k in STRING_SETTINGS)}
+        try:
+            DynaDQN.check_settings(literal)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"{path}: entry {entry!r}: {error}") from error
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``sb3-dyna train|enjoy [rl_zoo3 flags]``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] not in ("train", "enjoy"):
+        print("usage: sb3-dyna {train,enjoy} [rl_zoo3 arguments, e.g. --algo dyna_dqn --env PongNoFrameskip-v4 -conf zoo_configs/dyna_dqn.yml]")
+        raise SystemExit(2)
+    command, rest = argv[0], argv[1:]
+    register()
+    for flag in ("-conf", "--conf-file"):
+        if flag in rest and rest.index(flag) + 1 < len(rest) and rest[rest.index(flag) + 1].endswith((".yml", ".yaml")):
+            check_config(rest[rest.index(flag) + 1])
+    sys.argv = [f"sb3-dyna {command}", *rest]
+    if command == "train":
+        from rl_zoo3.train import train
+
+        train()
+    else:
+        from rl_zoo3.enjoy import enjoy
+
+        enjoy()
+
+
+if __name__ == "__main__":
+    main()

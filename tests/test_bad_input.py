@@ -1,0 +1,68 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from stable_baselines3.common.envs import IdentityEnv, IdentityEnvBox
+
+from sb3_dyna import DynaDQN
+from sb3_dyna.buffers import DynaReplayBuffer
+from stable_baselines3.common.buffers import ReplayBuffer
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"planning_horizon": -1}, "planning_horizon"),
+        ({"planning_horizon": 2.5}, "planning_horizon"),
+        ({"validator_threshold": 1.5}, "validator_threshold"),
+        ({"validator_threshold": 0.0}, "validator_threshold"),
+        ({"n_rollouts": 0}, "n_rollouts"),
+        ({"planning_freq": 0}, "planning_freq"),
+        ({"sticky_action_prob": -0.1}, "sticky_action_prob"),
+        ({"imagined_train_freq": 0}, "imagined_train_freq"),
+        ({"recent_buffer_size": 4}, "recent_buffer_size"),
+        ({"model_arch": "resnet"}, "model_arch"),
+        ({"model_arch": "nature"}, "model_arch='nature' needs image observations"),
+        ({"model_curriculum": (1, 3), "model_curriculum_switch": (5, 10)}, "model_curriculum_switch"),
+        ({"model_learning_rate": (1e-4, 1e-5)}, "model_learning_rate"),
+        ({"exploration_strategy": "boltzmann"}, "exploration_strategy"),
+        ({"sa_beta": 0}, "sa_beta"),
+        ({"sa_total_episodes": 0}, "sa_total_episodes"),
+        ({"exploration_final_eps": 2.0}, "exploration_final_eps"),
+        ({"frame_stack": 3}, "frame_stack=3 does not divide"),
+        ({"optimize_memory_usage": True, "replay_buffer_kwargs": {"handle_timeout_termination": False}}, "optimize_memory_usage"),
+        ({"n_steps": 3}, "n_steps"),
+        ({"replay_buffer_class": ReplayBuffer}, "replay_buffer_class"),
+    ],
+)
+def test_bad_settings_raise_before_training(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        DynaDQN("MlpPolicy", "CartPole-v1", **kwargs)
+
+
+def test_continuous_actions_are_refused():
+    with pytest.raises(TypeError, match="Discrete action space"):
+        DynaDQN("MlpPolicy", "Pendulum-v1")
+
+
+def test_dict_observations_are_refused_for_planning():
+    class DictEnv(gym.Env):
+        observation_space = spaces.Dict({"a": spaces.Box(0, 1, (2,))})
+        action_space = spaces.Discrete(2)
+
+    with pytest.raises(TypeError, match="Dict"):
+        DynaDQN("MultiInputPolicy", DictEnv())
+    DynaDQN("MultiInputPolicy", DictEnv(), planning_horizon=0)  # plain DQN is fine
+
+
+def test_small_images_refuse_the_nature_model():
+    from stable_baselines3.common.envs import FakeImageEnv
+
+    with pytest.raises(ValueError, match="at least 36"):
+        DynaDQN("CnnPolicy", FakeImageEnv(screen_height=20, screen_width=20), model_arch="nature")
+
+
+def test_settings_that_need_no_planning_are_accepted():
+    model = DynaDQN("MlpPolicy", IdentityEnv(4), planning_horizon=0, optimize_memory_usage=True,
+                    replay_buffer_kwargs={"handle_timeout_termination": False})  # fmt: skip
+    assert not isinstance(model.replay_buffer, DynaReplayBuffer)

@@ -1,0 +1,106 @@
+import os
+import pickle
+
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.envs import IdentityEnv
+
+from sb3_dyna import DynaDQN
+from tests.conftest import FAST_DYNA
+
+
+def trained(seed=0, steps=300, **kwargs):
+    model = DynaDQN("MlpPolicy", "CartPole-v1", seed=seed, **{**FAST_DYNA, **kwargs})
+    return model.learn(steps)
+
+
+def assert_same_modules(a, b):
+    for name in ("policy", "env_model", "validator"):
+        for (key, x), y in zip(getattr(a, name).state_dict().items(), getattr(b, name).state_dict().values()):
+            th.testing.assert_close(x, y, msg=f"{name}.{key}")
+
+
+def test_save_load_round_trip(tmp_path):
+    model = trained()
+    model.save(tmp_path / "dyna")
+    loaded = DynaDQN.load(tmp_path / "dyna", env=model.get_env())
+    assert_same_modules(model, loaded)
+    for name in ("env_model_optimizer", "validator_optimizer"):
+        saved, restored = getattr(model, name).state_dict(), getattr(loaded, name).state_dict()
+        assert saved["param_groups"][0]["lr"] == restored["param_groups"][0]["lr"]
+        th.testing.assert_close(saved["state"][0]["exp_avg"], restored["state"][0]["exp_avg"])
+    for attr in ("_n_model_updates", "_n_imagined", "exploration_rate", "_episode_num", "planning_horizon", "sa_beta"):
+        assert getattr(loaded, attr) == getattr(model, attr), attr
+    obs = model.get_env().reset()
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
+    # the same imagined frames from the same start states
+    with th.no_grad():
+        start = th.as_tensor(np.random.default_rng(0).normal(size=(16, 4)).astype(np.float32))
+        actions = th.arange(16) % 2
+        for m in (model, loaded):
+            m.env_model.eval()
+        a = model.env_model(start, th.zeros(16, 0), actions)
+        b = loaded.env_model(start, th.zeros(16, 0), actions)
+    th.testing.assert_close(a, b)
+
+
+def test_load_without_env_and_continue(tmp_path):
+    model = trained()
+    model.save(tmp_path / "dyna.zip")
+    loaded = DynaDQN.load(tmp_path / "dyna.zip")
+    assert loaded.get_env() is None
+    loaded.set_env(model.get_env())
+    before = loaded.num_timesteps
+    loaded.learn(200, reset_num_timesteps=False)
+    assert loaded.num_timesteps == before + 200
+    assert loaded._n_model_updates > model._n_model_updates  # curriculum position carried on
+
+
+def test_continuation_matches_uninterrupted_run(tmp_path):
+    """learn(300) + save/load + learn(300, reset_num_timesteps=False) keeps counters and curriculum."""
+    model = trained(steps=300)
+    model.save(tmp_path / "a")
+    model.save_recent_buffer(tmp_path / "recent.pkl")
+    model.save_replay_buffer(tmp_path / "replay.pkl")
+    loaded = DynaDQN.load(tmp_path / "a", env=model.get_env())
+    loaded.load_recent_buffer(tmp_path / "recent.pkl")
+    loaded.load_replay_buffer(tmp_path / "replay.pkl")
+    np.testing.assert_array_equal(loaded.replay_buffer.imagined, model.replay_buffer.imagined)
+    np.testing.assert_array_equal(loaded.recent_buffer.obs, model.recent_buffer.obs)
+    assert loaded._next_plan == model._next_plan and loaded._next_model_update == model._next_model_update
+    loaded.learn(300, reset_num_timesteps=False)
+    assert loaded.num_timesteps == 600 and loaded._n_imagined > model._n_imagined
+
+
+def test_save_is_atomic(tmp_path, monkeypatch):
+    model = trained(steps=150)
+    path = tmp_path / "model.zip"
+    model.save(path)
+    good = path.read_bytes()
+
+    def crash(*args, **kwargs):
+        raise OSError("No space left on device")
+
+    monkeypatch.setattr("stable_baselines3.common.base_class.save_to_zip_file", crash)
+    with pytest.raises(OSError):
+        model.save(path)
+    assert path.read_bytes() == good  # the previous checkpoint is intact
+    assert os.listdir(tmp_path) == ["model.zip"]  # no temporary file left behind
+    DynaDQN.load(path)
+
+
+def test_load_with_other_spaces_fails_clearly(tmp_path):
+    model = trained(steps=150)
+    model.save(tmp_path / "m")
+    with pytest.raises(ValueError, match="Observation spaces do not match"):
+        DynaDQN.load(tmp_path / "m", env=IdentityEnv(5))
+
+
+def test_recent_buffer_shape_check(tmp_path):
+    model = trained(steps=150)
+    other = DynaDQN("MlpPolicy", IdentityEnv(5), **FAST_DYNA)
+    other.save_recent_buffer(tmp_path / "other.pkl")
+    with pytest.raises(ValueError, match="recent buffer"):
+        model.load_recent_buffer(tmp_path / "other.pkl")

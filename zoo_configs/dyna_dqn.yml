@@ -1,0 +1,89 @@
+# Dyna-Validator (DynaDQN) for rl_zoo3:  sb3-dyna train --algo dyna_dqn --env ENV -conf zoo_configs/dyna_dqn.yml
+# Paper settings (Zhang et al. 2023, section 3): buffer 500k, gamma 0.95, eps_0 1.0, eps_f 0.01, beta 0.5,
+# lr 1e-4, T 0.8, m 100, K in {10, 50, 100}. Where a CPU-friendly value is used instead, the paper's is beside it.
+# The same keys with planning_horizon: 0 are dqn.yml, with use_validator: false rollout_dyna_dqn.yml.
+
+atari: &atari
+  env_wrapper:
+    - stable_baselines3.common.atari_wrappers.AtariWrapper
+  frame_stack: 4
+  policy: CnnPolicy
+  n_timesteps: !!float 1e5       # the Atari-100k protocol: 100k agent steps = 400k frames
+  buffer_size: 100000            # paper: 500000 (about 28 GB of uint8 stacks without optimize_memory_usage)
+  learning_rate: !!float 1e-4
+  batch_size: 32
+  gamma: 0.95
+  # data-efficient settings (Data-Efficient Rainbow style): RL Zoo's learning_starts=100k never trains in 100k steps
+  learning_starts: 1600
+  target_update_interval: 2000
+  train_freq: 4                  # paper: "every 4 steps of real and model experience"
+  gradient_steps: 1
+  exploration_strategy: sa_greedy
+  exploration_initial_eps: 1.0
+  exploration_final_eps: 0.01
+  sa_beta: 0.5
+  planning_horizon: 10
+  n_rollouts: 100
+  planning_freq: 1000            # the paper does not state it; m*K per 1000 real steps keeps CPU cost near 2x DQN
+  use_validator: true
+  validator_threshold: 0.8
+  sticky_action_prob: 0.25
+  imagined_train_freq: 4
+  model_arch: nature             # paper: oh2015 (about 0.5 s per update on 2 CPU cores; use it on a GPU)
+  model_learning_starts: 1600
+  model_train_freq: 250
+  model_gradient_steps: 25
+  model_curriculum: [1, 3, 5]
+  model_curriculum_switch: [1000, 2000]
+  model_learning_rate: [!!float 1e-4, !!float 1e-5, !!float 1e-5]
+  frame_loss_clip: 15.0
+  recent_buffer_size: 10000
+
+PongNoFrameskip-v4:
+  <<: *atari
+SpaceInvadersNoFrameskip-v4:
+  <<: *atari
+MsPacmanNoFrameskip-v4:
+  <<: *atari
+QbertNoFrameskip-v4:
+  <<: *atari
+
+# MinAtar (10 x 10 x C binary frames): the small-image model preset and the MinAtar reference Q-network
+minatar: &minatar
+  env_wrapper:
+    - sb3_dyna.envs.MinAtarWrapper
+  policy: MinAtarPolicy
+  n_timesteps: !!float 1e5
+  buffer_size: 100000            # paper: 500000; MinAtar frames are tiny, but 100k covers the whole run
+  learning_rate: !!float 1e-4
+  batch_size: 32
+  gamma: 0.99                    # MinAtar reference value; paper (Atari): 0.95
+  learning_starts: 1000
+  target_update_interval: 1000
+  train_freq: 4
+  exploration_strategy: sa_greedy
+  exploration_initial_eps: 1.0
+  exploration_final_eps: 0.01
+  sa_beta: 0.5
+  planning_horizon: 10
+  n_rollouts: 100
+  planning_freq: 1000
+  use_validator: true
+  validator_threshold: 0.8
+  imagined_train_freq: 4
+  model_arch: small
+  model_learning_starts: 1000
+  model_train_freq: 250
+  model_gradient_steps: 25
+  recent_buffer_size: 10000
+
+MinAtar/Breakout-v1:
+  <<: *minatar
+MinAtar/Freeway-v1:
+  <<: *minatar
+MinAtar/Asterix-v1:
+  <<: *minatar
+MinAtar/SpaceInvaders-v1:
+  <<: *minatar
+MinAtar/Seaquest-v1:
+  <<: *minatar
