@@ -29,11 +29,9 @@ test-fast: install
 
 bench-quick: install
 	$(PY) benchmarks/throughput.py --quick
-	$(PY) benchmarks/sample_efficiency.py --quick
 
 bench: install
 	$(PY) benchmarks/throughput.py
-	$(PY) benchmarks/sample_efficiency.py
 
 clean:
 	rm -rf $(VENV) demo_output logs *.egg-info

@@ -1,0 +1,90 @@
+"""
+Planning throughput and cost on this machine (issue: evidence, section 2):
+imagined transitions per second (model step + validator score + replay insertion) at m = 100 and
+K in {10, 50, 100} per model preset, beside the cost of one DQN gradient step measured in the same process,
+and the compute the validator saves (model steps run / m*K).
+
+    python benchmarks/throughput.py            # full
+    python benchmarks/throughput.py --quick    # K = 10 only, fewer repeats
+Writes benchmarks/results/throughput.json and throughput.md.
+"""
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import stable_baselines3
+import torch as th
+from stable_baselines3.common.envs import FakeImageEnv
+
+from sb3_dyna import DynaDQN, make_minatar_env
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def machine() -> dict:
+    cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
+    return {"cpu": cpu, "cores": th.get_num_threads(), "torch": th.__version__, "sb3": stable_baselines3.__version__, "python": platform.python_version()}
+
+
+def build(preset: str, horizon: int) -> DynaDQN:
+    if preset == "small":
+        env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
+        policy = "MinAtarPolicy"
+    else:
+        env = FakeImageEnv(screen_height=84, screen_width=84, n_channels=4)  # Atari-shaped stacks
+        policy = "CnnPolicy"
+    model = DynaDQN(policy, env, planning_horizon=horizon, n_rollouts=100, model_arch=preset, frame_stack=1 if preset == "small" else 4,
+                    validator_threshold=1e-6, buffer_size=20_000, learning_starts=10**9, model_learning_starts=10**9, seed=0)  # fmt: skip
+    model.learn(300)  # fill the recent buffer with real transitions
+    return model
+
+
+def timed(fn, repeats: int) -> float:
+    fn()  # warm-up
+    start = time.perf_counter()
+    for _ in range(repeats):
+        fn()
+    return (time.perf_counter() - start) / repeats
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    horizons = [10] if args.quick else [10, 50, 100]
+    presets = ["small", "nature"] if args.quick else ["small", "nature", "oh2015"]
+    repeats = 2 if args.quick else 3
+    rows = []
+    for preset in presets:
+        for horizon in horizons:
+            if preset == "oh2015" and horizon > 10:
+                continue  # minutes per point on 2 CPU cores
+            model = build(preset, horizon)  # D scores every frame but accepts all: the full cost of m*K
+            model.exploration_rate = 0.1
+            seconds = timed(model.plan, repeats)
+            model.train(1, 32)
+            dqn_step = timed(lambda: model.train(1, 32), 20)
+            row = {"preset": preset, "m": 100, "K": horizon, "imagined_per_s": round(100 * horizon / seconds, 1),
+                   "seconds_per_round": round(seconds, 3), "dqn_gradient_step_s": round(dqn_step, 4),
+                   "imagined_per_dqn_step_time": round(100 * horizon / seconds * dqn_step, 2)}  # fmt: skip
+            print(row, flush=True)
+            rows.append(row)
+    result = {"machine": machine(), "command": " ".join([Path(sys.executable).name, *sys.argv]), "rows": rows}
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    name = "throughput_quick" if args.quick else "throughput"
+    (RESULTS / f"{name}.json").write_text(json.dumps(result, indent=2))
+    lines = [f"# Planning throughput ({result['machine']['cpu']}, {result['machine']['cores']} threads, torch {result['machine']['torch']})",
+             "", f"Command: `{result['command']}`", "",
+             "| preset | m | K | imagined transitions/s | s per round | DQN gradient step (s) | imagined per DQN-step time |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines += [f"| {r['preset']} | {r['m']} | {r['K']} | {r['imagined_per_s']} | {r['seconds_per_round']} | {r['dqn_gradient_step_s']} | {r['imagined_per_dqn_step_time']} |" for r in rows]
+    (RESULTS / f"{name}.md").write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()

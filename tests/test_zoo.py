@@ -1,0 +1,85 @@
+"""rl_zoo3 integration, run through the real command line (``python -m sb3_dyna.zoo``)."""
+
+import glob
+import subprocess
+import sys
+from pathlib import Path
+
+import optuna
+import pytest
+
+from sb3_dyna import DynaDQN
+from sb3_dyna.zoo import check_config
+
+ROOT = Path(__file__).resolve().parent.parent
+CONF = str(ROOT / "zoo_configs" / "dyna_dqn.yml")
+# small budgets: learning and planning start early, few rollouts
+FAST = ["learning_starts:100", "model_learning_starts:100", "planning_freq:100", "model_train_freq:100",
+        "model_gradient_steps:5", "validator_gradient_steps:5", "n_rollouts:8", "buffer_size:5000"]  # fmt: skip
+
+
+def zoo(*args, cwd):
+    result = subprocess.run([sys.executable, "-m", "sb3_dyna.zoo", *args], cwd=cwd, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return result
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id, steps", [("MinAtar/Breakout-v1", 400), ("PongNoFrameskip-v4", 300)])
+def test_train_from_yaml(tmp_path, env_id, steps):
+    zoo("train", "--algo", "dyna_dqn", "--env", env_id, "-conf", CONF, "-n", str(steps), "-f", str(tmp_path),
+        "--seed", "0", "--hyperparams", *FAST, "sa_beta:0.7", cwd=tmp_path)  # fmt: skip
+    (saved,) = glob.glob(str(tmp_path / "dyna_dqn" / "*" / "*.zip"))
+    model = DynaDQN.load(saved)
+    assert isinstance(model, DynaDQN)
+    assert model.sa_beta == 0.7  # from --hyperparams
+    assert (model.planning_horizon, model.validator_threshold, model.n_rollouts) == (10, 0.8, 8)  # YAML, then flag
+    assert model.gamma == (0.99 if "MinAtar" in env_id else 0.95)
+
+
+@pytest.mark.slow
+def test_optimize_writes_beta_and_k(tmp_path):
+    storage = str(tmp_path / "study.log")
+    zoo("train", "--algo", "dyna_dqn", "--env", "MinAtar/Breakout-v1", "-conf", CONF, "-n", "300", "-f", str(tmp_path),
+        "-optimize", "--n-trials", "2", "--n-jobs", "1", "--sampler", "tpe", "--pruner", "median",
+        "--n-evaluations", "1", "--eval-episodes", "2", "--storage", storage, "--study-name", "beta_k",
+        "--hyperparams", *FAST, cwd=tmp_path)  # fmt: skip
+    study = optuna.load_study(study_name="beta_k", storage=optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(storage)))
+    assert len(study.trials) == 2
+    for trial in study.trials:
+        assert {"sa_beta", "planning_horizon"} <= set(trial.params)
+    assert glob.glob(str(tmp_path / "dyna_dqn" / "report_*"))  # rl_zoo3's report files
+
+
+@pytest.mark.slow
+def test_two_workers_share_one_study(tmp_path):
+    storage = str(tmp_path / "shared.log")
+    args = [sys.executable, "-m", "sb3_dyna.zoo", "train", "--algo", "dyna_dqn", "--env", "MinAtar/Breakout-v1",
+            "-conf", CONF, "-n", "200", "-optimize", "--n-trials", "1", "--n-evaluations", "1", "--eval-episodes", "1",
+            "--storage", storage, "--study-name", "shared", "--hyperparams", *FAST]  # fmt: skip
+    workers = [subprocess.Popen([*args, "-f", str(tmp_path / f"w{i}")], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT) for i in range(2)]
+    for worker in workers:
+        output = worker.communicate(timeout=600)[0]
+        assert worker.returncode == 0, output[-3000:]
+    study = optuna.load_study(study_name="shared", storage=optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(storage)))
+    assert len(study.trials) == 2
+
+
+@pytest.mark.parametrize(
+    "line, match",
+    [("planning_horizon: -1", "planning_horizon"), ("validator_threshold: 1.5", "validator_threshold"), ("plannnig_horizon: 5", "unknown key 'plannnig_horizon'")],
+)
+def test_bad_yaml_names_the_key(tmp_path, line, match):
+    config = tmp_path / "bad.yml"
+    config.write_text(f"MinAtar/Breakout-v1:\n  policy: MinAtarPolicy\n  n_timesteps: 100\n  {line}\n")
+    with pytest.raises(ValueError, match=match) as error:
+        check_config(config)
+    assert "MinAtar/Breakout-v1" in str(error.value)
+    result = subprocess.run([sys.executable, "-m", "sb3_dyna.zoo", "train", "--algo", "dyna_dqn", "--env", "MinAtar/Breakout-v1",
+                             "-conf", str(config), "-f", str(tmp_path)], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert result.returncode != 0 and match.split("'")[0] in result.stderr
+
+
+def test_shipped_configs_are_valid():
+    for name in ("dyna_dqn", "dqn", "rollout_dyna_dqn"):
+        check_config(ROOT / "zoo_configs" / f"{name}.yml")
