@@ -7,6 +7,8 @@ evaluation return, save the model, and write a PNG of imagined vs real frames fr
 
 import argparse
 import json
+import platform
+import sys
 import time
 from pathlib import Path
 
@@ -52,7 +54,13 @@ def main() -> None:
     strip = imagine_beside_real(model, make_atari_vec_env(args.env, n_envs=1, seed=args.seed + 200), horizon=10)
     picture = save_strip(strip, out / "imagined_vs_real.png", model.validator_threshold,
                          title=f"{args.env}: after {args.timesteps} real steps")  # fmt: skip
+    import stable_baselines3
+    import torch
+
     summary = {
+        "machine": {"cpu": platform.processor() or platform.machine(), "torch_threads": torch.get_num_threads(),
+                    "torch": torch.__version__, "stable_baselines3": stable_baselines3.__version__},
+        "command": " ".join(["python", *sys.argv]),
         "env": args.env,
         "timesteps": args.timesteps,
         "train_minutes": round(minutes, 2),
