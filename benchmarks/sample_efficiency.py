@@ -1,0 +1,139 @@
+"""
+Sample efficiency grid (issue: evidence, section 1): the paper's methods under identical settings on MinAtar.
+
+Methods (one class, switches only):
+  dqn_eps          DQN, the paper's epsilon-greedy (constant eps = 0.3)
+  dqn_sa           DQN, SA-greedy (eq. 2)
+  dqn_sa_updates   DQN, SA-greedy, as many Q-updates as dyna_validator made on the same game and seed (real data only)
+  rollout_dyna     Rollout-Dyna-DQN (validator off)
+  dyna_validator   Dyna-Validator
+
+Settings come from the `minatar` entry of zoo_configs/dyna_dqn.yml. Every run writes its own JSON result
+(config, seed, evaluation curve, machine) as it goes; rerunning skips finished runs, so the grid can be
+completed over several sittings. Runs can be split over processes with --shard I/N.
+
+    python benchmarks/sample_efficiency.py                   # full grid: 5 games x 5 methods x 3 seeds x 100k steps
+    python benchmarks/sample_efficiency.py --quick           # minutes: Breakout, 1 seed, 5k steps
+    python benchmarks/aggregate.py                           # tables, curves, rliable aggregates
+"""
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import stable_baselines3
+import torch as th
+import yaml
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+
+from sb3_dyna import DynaDQN, make_minatar_env
+from sb3_dyna.zoo import ZOO_KEYS
+
+ROOT = Path(__file__).resolve().parent.parent
+GAMES = ["Breakout", "Freeway", "Asterix", "SpaceInvaders", "Seaquest"]
+METHODS = ["dyna_validator", "dqn_eps", "dqn_sa", "rollout_dyna", "dqn_sa_updates"]  # dyna_validator first: the control reads it
+SWITCHES = {
+    "dqn_eps": {"planning_horizon": 0, "exploration_strategy": "linear", "exploration_initial_eps": 0.3, "exploration_final_eps": 0.3},
+    "dqn_sa": {"planning_horizon": 0},
+    "dqn_sa_updates": {"planning_horizon": 0},
+    "rollout_dyna": {"use_validator": False},
+    "dyna_validator": {},
+}
+
+
+def machine() -> dict:
+    cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
+    return {"cpu": cpu, "cores": os.cpu_count(), "torch_threads": th.get_num_threads(), "torch": th.__version__,
+            "sb3": stable_baselines3.__version__, "python": platform.python_version()}  # fmt: skip
+
+
+def base_settings() -> dict:
+    entry = yaml.safe_load((ROOT / "zoo_configs" / "dyna_dqn.yml").read_text())["MinAtar/Breakout-v1"]
+    return {k: v for k, v in entry.items() if k not in ZOO_KEYS}
+
+
+def write_atomic(path: Path, data: dict) -> None:
+    temporary = path.with_name(path.name + ".tmp")
+    temporary.write_text(json.dumps(data, indent=1))
+    os.replace(temporary, path)
+
+
+class Evaluate(BaseCallback):
+    """Greedy evaluation every `every` real steps; the result file is rewritten after each."""
+
+    def __init__(self, env, every, episodes, record, path):
+        super().__init__()
+        self.env, self.every, self.episodes, self.record, self.path = env, every, episodes, record, path
+        self.next_at = every
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.next_at:
+            self.next_at += self.every
+            returns, _ = evaluate_policy(self.model, self.env, n_eval_episodes=self.episodes, deterministic=True, return_episode_rewards=True)
+            self.record["curve"].append({"step": self.num_timesteps, "mean": float(np.mean(returns)), "returns": [float(r) for r in returns],
+                                         "q_updates": int(self.model._n_updates), "imagined": int(getattr(self.model, "_n_imagined", 0)),
+                                         "wall_s": round(time.time() - self.record["started"], 1)})  # fmt: skip
+            write_atomic(self.path, self.record)
+            print(f"  {self.path.stem} step {self.num_timesteps}: return {np.mean(returns):.2f}", flush=True)
+        return True
+
+
+def run(game, method, seed, args, out: Path) -> None:
+    path = out / f"{game}__{method}__s{seed}.json"
+    if path.exists() and json.loads(path.read_text()).get("finished"):
+        return
+    settings = {**base_settings(), **SWITCHES[method]}
+    if method == "dqn_sa_updates":
+        reference = out / f"{game}__dyna_validator__s{seed}.json"
+        if not reference.exists() or not json.loads(reference.read_text()).get("finished"):
+            print(f"skip {path.stem}: needs {reference.name} first", flush=True)
+            return
+        target_updates = json.loads(reference.read_text())["q_updates"]
+        base_updates = max((args.steps - settings["learning_starts"]) // settings["train_freq"], 1)
+        settings["gradient_steps"] = max(1, round(target_updates / base_updates))
+    print(f"run {path.stem}", flush=True)
+    record = {"game": game, "method": method, "seed": seed, "steps": args.steps, "settings": settings, "machine": machine(),
+              "command": " ".join(["python", *sys.argv]), "started": time.time(), "curve": [], "finished": False}  # fmt: skip
+    env_id = f"MinAtar/{game}-v1"
+    model = DynaDQN("MinAtarPolicy", make_minatar_env(env_id, seed=seed), seed=seed, **settings)
+    evaluation = Evaluate(make_minatar_env(env_id, seed=10_000 + seed), args.eval_every, args.eval_episodes, record, path)
+    model.learn(args.steps, callback=evaluation)
+    record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates),
+                  imagined=int(getattr(model, "_n_imagined", 0)), model_updates=int(getattr(model, "_n_model_updates", 0)))  # fmt: skip
+    write_atomic(path, record)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--games", nargs="+", default=GAMES)
+    parser.add_argument("--methods", nargs="+", default=METHODS)
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--steps", type=int, default=100_000)
+    parser.add_argument("--eval-every", type=int, default=10_000)
+    parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("--shard", default="0/1", help="I/N: run every N-th job starting at I")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    if args.quick:
+        args.games, args.seeds, args.steps, args.eval_every, args.eval_episodes = ["Breakout"], [0], 5000, 2500, 3
+    th.set_num_threads(args.threads)
+    out = Path(args.out or ROOT / "benchmarks" / "results" / ("sample_efficiency_quick" if args.quick else "sample_efficiency"))
+    out.mkdir(parents=True, exist_ok=True)
+    index, count = (int(x) for x in args.shard.split("/"))
+    jobs = [(g, m, s) for s in args.seeds for g in args.games for m in args.methods]
+    for number, job in enumerate(jobs):
+        if number % count == index:
+            print(f"[{number + 1}/{len(jobs)}]", end=" ", flush=True)
+            run(*job, args, out)
+
+
+if __name__ == "__main__":
+    main()
