@@ -47,6 +47,14 @@ SWITCHES = {
 }
 
 
+def commit() -> str:
+    import subprocess
+
+    result = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
+    dirty = subprocess.run(["git", "status", "--porcelain", "sb3_dyna", "zoo_configs"], cwd=ROOT, capture_output=True, text=True).stdout
+    return result.stdout.strip() + ("+dirty" if dirty.strip() else "")
+
+
 def machine() -> dict:
     cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
     return {"cpu": cpu, "cores": os.cpu_count(), "torch_threads": th.get_num_threads(), "torch": th.__version__,
@@ -99,7 +107,7 @@ def run(game, method, seed, args, out: Path) -> None:
         settings["gradient_steps"] = max(1, round(target_updates / base_updates))
     print(f"run {path.stem}", flush=True)
     record = {"game": game, "method": method, "seed": seed, "steps": args.steps, "settings": settings, "machine": machine(),
-              "command": " ".join(["python", *sys.argv]), "started": time.time(), "curve": [], "finished": False}  # fmt: skip
+              "command": " ".join(["python", *sys.argv]), "commit": commit(), "started": time.time(), "curve": [], "finished": False}  # fmt: skip
     env_id = f"MinAtar/{game}-v1"
     model = DynaDQN("MinAtarPolicy", make_minatar_env(env_id, seed=seed), seed=seed, **settings)
     evaluation = Evaluate(make_minatar_env(env_id, seed=10_000 + seed), args.eval_every, args.eval_episodes, record, path)

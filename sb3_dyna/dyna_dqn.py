@@ -102,7 +102,7 @@ class DynaDQN(DQN):
     :param frame_loss_clip: C of the clipped frame loss ``max(loss, C)``, per pixel on the 0..255 scale (paper: 15)
     :param validator_gradient_steps: validator updates per training round
     :param validator_batch_size: minibatch size of the validator updates (m of eq. 6)
-    :param validator_learning_rate: the validator's learning rate (not given in the paper; 1e-4 left D at chance level in our Pong runs)
+    :param validator_learning_rate: the validator's learning rate (not given in the paper; DCGAN's 2e-4 with Adam betas (0.5, 0.999))
     :param recent_buffer_size: real transitions kept for model training and start states (paper: 10,000)
     :param frame_stack: frames per observation; None reads ``n_stack`` from a ``VecFrameStack`` of ``env`` (else 1)
     :param exploration_strategy: ``"sa_greedy"`` (eq. 2) or ``"linear"`` (SB3's linear epsilon schedule)
@@ -164,9 +164,9 @@ class DynaDQN(DQN):
         model_curriculum_switch: Sequence[int] = (1000, 2000),
         model_learning_rate: float | Sequence[float] = (1e-4, 1e-5, 1e-5),
         frame_loss_clip: float = 15.0,
-        validator_gradient_steps: int = 10,
+        validator_gradient_steps: int = 25,
         validator_batch_size: int = 32,
-        validator_learning_rate: float = 5e-4,
+        validator_learning_rate: float = 2e-4,
         recent_buffer_size: int = 10_000,
         frame_stack: int | None = None,
         exploration_strategy: str = "sa_greedy",
@@ -354,7 +354,7 @@ class DynaDQN(DQN):
         self.validator, self.validator_optimizer = None, None
         if self.use_validator:
             self.validator = Validator(spec, n_actions, arch).to(self.device)
-            self.validator_optimizer = th.optim.Adam(self.validator.parameters(), lr=self.validator_learning_rate)
+            self.validator_optimizer = th.optim.Adam(self.validator.parameters(), lr=self.validator_learning_rate, betas=(0.5, 0.999))  # DCGAN
         self.recent_buffer = RecentRealBuffer(self.recent_buffer_size, spec, self.n_envs)
         self.trainer = DynamicsTrainer(
             self.env_model, self.validator, self.env_model_optimizer, self.validator_optimizer,

@@ -85,12 +85,14 @@ def resolve_arch(name: str, spec: FrameSpec) -> str:
     return name
 
 
-def conv_encoder(in_channels: int, convs: ConvSpec, height: int, width: int) -> tuple[nn.Sequential, list[tuple[int, int]]]:
-    """A ReLU conv stack and the spatial size of each layer's input and of the final output."""
+def conv_encoder(
+    in_channels: int, convs: ConvSpec, height: int, width: int, activation: type[nn.Module] = nn.ReLU
+) -> tuple[nn.Sequential, list[tuple[int, int]]]:
+    """A conv stack and the spatial size of each layer's input and of the final output."""
     layers: list[nn.Module] = []
     sizes = [(height, width)]
     for out_channels, kernel, stride, padding in convs:
-        layers += [nn.Conv2d(in_channels, out_channels, kernel, stride, padding), nn.ReLU()]
+        layers += [nn.Conv2d(in_channels, out_channels, kernel, stride, padding), activation()]
         height = (height + 2 * padding - kernel) // stride + 1
         width = (width + 2 * padding - kernel) // stride + 1
         if height < 1 or width < 1:

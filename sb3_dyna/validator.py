@@ -11,6 +11,14 @@ from sb3_dyna.env_model import MODEL_ARCHS, conv_encoder
 from sb3_dyna.frames import FrameSpec
 
 
+class LeakyReLU(nn.LeakyReLU):
+    """LeakyReLU(0.2), the DCGAN discriminator's activation: with plain ReLU, D's units died in our Pong runs
+    and D collapsed to a constant 0.5 (loss 2 ln 2) that rejects every frame at T = 0.8."""
+
+    def __init__(self) -> None:
+        super().__init__(0.2)
+
+
 class Validator(nn.Module):
     """
     :param spec: the frame layout of the observations
@@ -27,12 +35,12 @@ class Validator(nn.Module):
             _, height, width = spec.obs_shape
             in_channels = (spec.n_context + 1) * spec.frame_size
             convs = MODEL_ARCHS[arch].validator_convs
-            self.features, sizes = conv_encoder(in_channels, convs, height, width)
+            self.features, sizes = conv_encoder(in_channels, convs, height, width, activation=LeakyReLU)
             flat = convs[-1][0] * sizes[-1][0] * sizes[-1][1]
         else:
             self.features = nn.Identity()
             flat = (spec.n_context + 1) * spec.float_frame_size
-        self.head = nn.Sequential(nn.Linear(flat + n_actions, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+        self.head = nn.Sequential(nn.Linear(flat + n_actions, hidden), LeakyReLU(), nn.Linear(hidden, 1))
 
     def forward(self, context: th.Tensor, frame: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """

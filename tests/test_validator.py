@@ -37,7 +37,7 @@ def test_validator_separates_real_from_wrong_next_frames():
     obs, real, actions = stacked_buffer(2000)
     validator = Validator(spec, 3, "small")
     optimizer = th.optim.Adam(validator.parameters(), lr=1e-3)
-    for _ in range(300):
+    for _ in range(600):
         idx = rng.integers(0, len(obs), 64)
         context = spec.context(th.as_tensor(obs[idx]))
         loss, _, _ = validator_loss(validator, context, th.as_tensor(real[idx]), th.as_tensor(corrupt(real[idx], rng)), th.as_tensor(actions[idx]))
