@@ -395,10 +395,7 @@ class DynaDQN(DQN):
             self._next_model_update = self.model_learning_starts
             self._next_plan = self.model_learning_starts
             self._imagined_credit = 0
-        result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
-        if self.planning_enabled and self.recent_buffer.n_envs != self.n_envs:  # set_env changed n_envs
-            self.recent_buffer = self.trainer.recent_buffer = RecentRealBuffer(self.recent_buffer_size, self.frame_spec, self.n_envs)
-        return result
+        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
 
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:  # type: ignore[override]
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)

@@ -1,0 +1,86 @@
+"""The promises of a long run: same seed same run, divergence contained, bounded memory, SB3 internals checked."""
+
+import csv
+
+import numpy as np
+import psutil
+import pytest
+import torch as th
+from stable_baselines3.common.logger import configure
+
+import sb3_dyna.compat
+from sb3_dyna import DynaDQN
+from tests.conftest import FAST_DYNA
+
+
+def seeded_run(tmp_path, name, steps=500):
+    model = DynaDQN("MlpPolicy", "CartPole-v1", seed=7, **FAST_DYNA)
+    model.set_logger(configure(str(tmp_path / name), ["csv"]))
+    model.learn(steps, log_interval=1)
+    with open(tmp_path / name / "progress.csv") as file:
+        rows = [{k: v for k, v in row.items() if not k.startswith("time/")} for row in csv.DictReader(file)]
+    return model, rows
+
+
+def test_same_seed_same_run(tmp_path):
+    a, log_a = seeded_run(tmp_path, "a")
+    b, log_b = seeded_run(tmp_path, "b")
+    assert a._n_imagined > 0
+    for name in ("policy", "env_model", "validator"):
+        for x, y in zip(getattr(a, name).state_dict().values(), getattr(b, name).state_dict().values()):
+            assert th.equal(x, y), name
+    imagined = a.replay_buffer.imagined
+    np.testing.assert_array_equal(imagined, b.replay_buffer.imagined)
+    np.testing.assert_array_equal(a.replay_buffer.observations[imagined], b.replay_buffer.observations[imagined])
+    np.testing.assert_array_equal(a.replay_buffer.rewards[imagined], b.replay_buffer.rewards[imagined])
+    assert log_a == log_b and len(log_a) > 3
+
+
+def test_divergence_is_contained(tmp_path):
+    model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, **FAST_DYNA)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(300)
+    good = {k: v.clone() for k, v in model.env_model.state_dict().items()}
+    with th.no_grad():
+        model.env_model.reward_head.bias.fill_(float("nan"))  # the model diverged
+    updates = model._n_model_updates
+    model.train_dynamics()
+    assert not model._dynamics_healthy
+    assert model._n_model_updates == updates  # the diverged round does not count
+    for key, value in model.env_model.state_dict().items():  # rolled back to the last finite state
+        assert th.equal(value, good[key]), key
+    model.logger.dump(model.num_timesteps)
+    with open(tmp_path / "progress.csv") as file:
+        assert any(row.get("dyna/dynamics_diverged") == "1" for row in csv.DictReader(file))
+    # while unhealthy, no planning; and NaN rewards from a broken model never reach the replay buffer
+    imagined_before = model._n_imagined
+    model._next_plan = 0
+    model._on_step()
+    assert model._n_imagined == imagined_before
+    with th.no_grad():
+        model.env_model.reward_head.bias.fill_(float("nan"))
+    model.plan()
+    assert np.isfinite(model.replay_buffer.rewards).all()
+    # the next finite round resumes planning
+    model.env_model.load_state_dict(good)
+    model.train_dynamics()
+    assert model._dynamics_healthy
+
+
+@pytest.mark.slow
+def test_memory_stays_bounded():
+    model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, **{**FAST_DYNA, "planning_freq": 20})
+    process = psutil.Process()
+    model.learn(1000)
+    start = process.memory_info().rss
+    model.learn(3000, reset_num_timesteps=False)
+    growth_mb = (process.memory_info().rss - start) / 2**20
+    assert model._n_imagined > 1000
+    assert growth_mb < 30, f"resident memory grew {growth_mb:.1f} MB over 3000 steps"
+
+
+def test_missing_sb3_internal_is_reported(monkeypatch):
+    monkeypatch.setattr(sb3_dyna.compat, "_checked", False)
+    monkeypatch.setattr(sb3_dyna.compat, "_REQUIRED", (*sb3_dyna.compat._REQUIRED, (DynaDQN.__mro__[1], "_a_removed_method")))
+    with pytest.raises(ImportError, match="_a_removed_method"):
+        DynaDQN("MlpPolicy", "CartPole-v1")
