@@ -37,7 +37,7 @@ EXPLORATION_STRATEGIES = ("sa_greedy", "linear")
 # the constructor arguments DynaDQN adds to DQN's, validated by _validate_settings
 DYNA_SETTINGS = (
     "planning_horizon", "n_rollouts", "planning_freq", "use_validator", "validator_threshold", "sticky_action_prob",
-    "imagined_train_freq", "model_arch", "model_learning_starts", "model_train_freq", "model_gradient_steps",
+    "imagined_train_freq", "model_arch", "model_predict_delta", "model_learning_starts", "model_train_freq", "model_gradient_steps",
     "model_batch_size", "model_curriculum", "model_curriculum_switch", "model_learning_rate", "frame_loss_clip",
     "validator_gradient_steps", "validator_batch_size", "validator_learning_rate", "recent_buffer_size",
     "exploration_strategy", "sa_beta", "sa_total_episodes",
@@ -92,6 +92,8 @@ class DynaDQN(DQN):
     :param model_arch: the environment model preset: ``"auto"`` (by observation space), ``"oh2015"``
         (the paper's model, a GPU setting), ``"nature"`` (light Atari-sized model), ``"small"`` (MinAtar-sized
         images) or ``"mlp"`` (vector and Discrete observations)
+    :param model_predict_delta: pixel and vector models output the change to the last frame (an untrained model
+        then copies the last frame); False predicts the frame itself, as Oh et al. 2015
     :param model_learning_starts: real steps collected before the model and validator start training
     :param model_train_freq: train the model and the validator every ``model_train_freq`` real steps
     :param model_gradient_steps: model updates per training round
@@ -156,6 +158,7 @@ class DynaDQN(DQN):
         sticky_action_prob: float = 0.25,
         imagined_train_freq: int | None = 4,
         model_arch: str = "auto",
+        model_predict_delta: bool = True,
         model_learning_starts: int = 1000,
         model_train_freq: int = 250,
         model_gradient_steps: int = 25,
@@ -349,7 +352,7 @@ class DynaDQN(DQN):
         self.frame_spec = spec = FrameSpec(self.observation_space, self.frame_stack, self.frame_loss_clip)
         arch = resolve_arch(self.model_arch, spec)
         n_actions = int(self.action_space.n)  # type: ignore[attr-defined]
-        self.env_model = EnvironmentModel(spec, n_actions, arch).to(self.device)
+        self.env_model = EnvironmentModel(spec, n_actions, arch, self.model_predict_delta).to(self.device)
         self.env_model_optimizer = th.optim.Adam(self.env_model.parameters(), lr=self._model_learning_rates()[0])
         self.validator, self.validator_optimizer = None, None
         if self.use_validator:
@@ -468,7 +471,7 @@ class DynaDQN(DQN):
     def _reinitialise_dynamics(self) -> None:
         arch = resolve_arch(self.model_arch, self.frame_spec)
         n_actions = int(self.action_space.n)  # type: ignore[attr-defined]
-        self.env_model.load_state_dict(EnvironmentModel(self.frame_spec, n_actions, arch).to(self.device).state_dict())
+        self.env_model.load_state_dict(EnvironmentModel(self.frame_spec, n_actions, arch, self.model_predict_delta).to(self.device).state_dict())
         self.env_model_optimizer.state.clear()
         if self.validator is not None and self.validator_optimizer is not None:
             self.validator.load_state_dict(Validator(self.frame_spec, n_actions, arch).to(self.device).state_dict())

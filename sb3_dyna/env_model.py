@@ -110,11 +110,15 @@ class EnvironmentModel(nn.Module):
     :param spec: the frame layout of the observations
     :param n_actions: number of discrete actions
     :param arch: a preset name of ``MODEL_ARCHS`` (already resolved, not ``"auto"``)
+    :param predict_delta: for pixel and vector frames, output the change to the newest input frame
+        (``f_{k+1} = f_k + delta``), so an untrained model starts as "copy the last frame";
+        False outputs the frame itself, as Oh et al. do
     """
 
-    def __init__(self, spec: FrameSpec, n_actions: int, arch: str) -> None:
+    def __init__(self, spec: FrameSpec, n_actions: int, arch: str, predict_delta: bool = True) -> None:
         super().__init__()
         self.spec = spec
+        self.predict_delta = predict_delta and spec.kind in ("pixels", "vector")
         self.n_actions = n_actions
         self.arch_name = arch
         preset = MODEL_ARCHS[arch]
@@ -158,14 +162,17 @@ class EnvironmentModel(nn.Module):
         one_hot = F.one_hot(actions.long(), self.n_actions).float()
         hidden = self.decoder_fc(self.state_factor(hidden) * self.action_factor(one_hot))
         reward = self.reward_head(hidden).squeeze(1)
-        if not self.spec.is_image:
-            return self.decoder_out(hidden), reward
-        x = self.decoder_in(hidden).view(-1, *self._conv_out)
-        for step, deconv in enumerate(self.deconvs):
-            # the mirrored layer restores exactly the size its encoder twin received, for any H x W
-            x = deconv(x, output_size=self._sizes[len(self.deconvs) - 1 - step])
-            if step < len(self.deconvs) - 1:
-                x = F.relu(x)
+        if self.spec.is_image:
+            x = self.decoder_in(hidden).view(-1, *self._conv_out)
+            for step, deconv in enumerate(self.deconvs):
+                # the mirrored layer restores exactly the size its encoder twin received, for any H x W
+                x = deconv(x, output_size=self._sizes[len(self.deconvs) - 1 - step])
+                if step < len(self.deconvs) - 1:
+                    x = F.relu(x)
+        else:
+            x = self.decoder_out(hidden)
+        if self.predict_delta:
+            x = x + self.spec.newest(obs)
         return x, reward
 
 
