@@ -48,7 +48,9 @@ def test_optimize_writes_beta_and_k(tmp_path):
     assert len(study.trials) == 2
     for trial in study.trials:
         assert {"sa_beta", "planning_horizon"} <= set(trial.params)
-    assert glob.glob(str(tmp_path / "dyna_dqn" / "report_*"))  # rl_zoo3's report files
+    (report,) = glob.glob(str(tmp_path / "dyna_dqn" / "report_*.csv"))  # rl_zoo3's report of the study
+    header = Path(report).read_text().splitlines()[0]
+    assert "params_sa_beta" in header and "params_planning_horizon" in header
 
 
 @pytest.mark.slow
@@ -83,3 +85,15 @@ def test_bad_yaml_names_the_key(tmp_path, line, match):
 def test_shipped_configs_are_valid():
     for name in ("dyna_dqn", "dqn", "rollout_dyna_dqn"):
         check_config(ROOT / "zoo_configs" / f"{name}.yml")
+
+
+@pytest.mark.slow
+def test_diverged_trials_do_not_kill_the_study(tmp_path):
+    """Trials whose Q-network and model losses blow up to NaN (learning rate 1e30) still end as trials of the study."""
+    storage = str(tmp_path / "diverged.log")
+    zoo("train", "--algo", "dyna_dqn", "--env", "MinAtar/Breakout-v1", "-conf", CONF, "-n", "300", "-f", str(tmp_path),
+        "-optimize", "--n-trials", "2", "--n-evaluations", "1", "--eval-episodes", "1", "--storage", storage,
+        "--study-name", "diverged", "--hyperparams", *FAST, "learning_rate:1e30", "model_learning_rate:1e30", cwd=tmp_path)  # fmt: skip
+    study = optuna.load_study(study_name="diverged", storage=optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(storage)))
+    assert len(study.trials) == 2
+    assert all(t.state in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED) for t in study.trials)

@@ -1,0 +1,122 @@
+"""
+Tables, learning curves and rliable aggregates from the sample-efficiency grid's result files.
+
+    python benchmarks/aggregate.py [--results benchmarks/results/sample_efficiency]
+
+Per game and method: mean final return over seeds with a 95% bootstrap interval. Across games (rliable,
+Agarwal et al. 2021): interquartile mean of normalised final returns with stratified bootstrap intervals,
+and the probability of improvement of Dyna-Validator over each baseline. Normalisation:
+(return - random) / (final return of dqn_sa - random), the random score measured here over 100 episodes.
+"""
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+from rliable import library as rly
+from rliable import metrics
+
+from sb3_dyna import make_minatar_env
+
+HERE = Path(__file__).resolve().parent
+
+
+def random_score(game: str, episodes: int = 100) -> float:
+    env = make_minatar_env(f"MinAtar/{game}-v1", seed=123)
+    env.action_space.seed(123)
+    returns, total = [], 0.0
+    env.reset()
+    while len(returns) < episodes:
+        _, reward, done, _ = env.step(np.array([env.action_space.sample()]))
+        total += float(reward[0])
+        if done[0]:
+            returns.append(total)
+            total = 0.0
+    return float(np.mean(returns))
+
+
+def interval(values: np.ndarray, reps: int = 2000) -> tuple[float, float, float]:
+    scores, cis = rly.get_interval_estimates({"x": values.reshape(-1, 1)}, lambda x: np.array([np.mean(x)]), reps=reps)
+    return float(scores["x"][0]), float(cis["x"][0, 0]), float(cis["x"][1, 0])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--results", default=str(HERE / "results" / "sample_efficiency"))
+    args = parser.parse_args()
+    folder = Path(args.results)
+    runs = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json")) if not p.name.startswith("summary")]
+    finished = [r for r in runs if r.get("finished")]
+    final = defaultdict(dict)  # game -> method -> seed -> final return
+    for r in finished:
+        final[r["game"]].setdefault(r["method"], {})[r["seed"]] = r["curve"][-1]["mean"]
+    games = sorted(final)
+    methods = sorted({m for g in games for m in final[g]})
+    lines = [f"# Sample efficiency on MinAtar ({len(finished)} finished runs of {len(runs)} started)", "",
+             "Final greedy evaluation return, mean over seeds [95% bootstrap interval] (n = seeds).", "",
+             "| game | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]  # fmt: skip
+    for game in games:
+        cells = []
+        for method in methods:
+            values = np.array(list(final[game].get(method, {}).values()))
+            if len(values) == 0:
+                cells.append("–")
+            elif len(values) == 1:
+                cells.append(f"{values[0]:.2f} (n=1)")
+            else:
+                mean, low, high = interval(values)
+                cells.append(f"{mean:.2f} [{low:.2f}, {high:.2f}] (n={len(values)})")
+        lines.append(f"| {game} | " + " | ".join(cells) + " |")
+    summary = {"games": games, "methods": methods, "final": final}
+
+    # rliable aggregates over the games where every method has the same seeds
+    seeds = sorted(set.intersection(*[set(final[g][m]) for g in games for m in methods])) if games and methods else []
+    if len(seeds) >= 1 and "dqn_sa" in methods and "dyna_validator" in methods:
+        randoms = {g: random_score(g) for g in games}
+        normalised = {m: np.array([[(final[g][m][s] - randoms[g]) / max(np.mean(list(final[g]["dqn_sa"].values())) - randoms[g], 1e-8)
+                                    for g in games] for s in seeds]) for m in methods}  # fmt: skip
+        iqm, iqm_ci = rly.get_interval_estimates(normalised, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=2000)
+        pairs = {f"dyna_validator vs {m}": (normalised["dyna_validator"], normalised[m]) for m in methods if m != "dyna_validator"}
+        poi, poi_ci = rly.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=2000) if len(seeds) > 1 else ({}, {})
+        lines += ["", f"Aggregate over {len(games)} game(s), seeds {seeds}; random scores {randoms}.", "",
+                  "| method | IQM of normalised return [95% stratified bootstrap] |", "|---|---|"]  # fmt: skip
+        lines += [f"| {m} | {iqm[m][0]:.3f} [{iqm_ci[m][0, 0]:.3f}, {iqm_ci[m][1, 0]:.3f}] |" for m in methods]
+        if poi:
+            lines += ["", "| comparison | probability of improvement [95% CI] |", "|---|---|"]
+            lines += [f"| {k} | {poi[k][0]:.2f} [{poi_ci[k][0, 0]:.2f}, {poi_ci[k][1, 0]:.2f}] |" for k in poi]
+        summary.update(random=randoms, seeds=seeds, iqm={m: float(iqm[m][0]) for m in methods})
+    # learning curves
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    for game in games:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for method in methods:
+            curves = [r["curve"] for r in finished if r["game"] == game and r["method"] == method]
+            if not curves:
+                continue
+            steps = [p["step"] for p in curves[0]]
+            values = np.array([[p["mean"] for p in c][: len(steps)] for c in curves])
+            ax.plot(steps, values.mean(0), label=f"{method} (n={len(curves)})")
+            ax.fill_between(steps, values.min(0), values.max(0), alpha=0.15)
+        ax.set_xlabel("real steps")
+        ax.set_ylabel("greedy evaluation return")
+        ax.set_title(f"MinAtar {game}")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(folder / f"curve_{game}.png", dpi=100)
+        plt.close(fig)
+        lines.append(f"\n![{game}](curve_{game}.png)")
+    machine = finished[0]["machine"] if finished else {}
+    lines += ["", f"Machine: {machine}", f"Command: `python benchmarks/sample_efficiency.py` then `python benchmarks/aggregate.py`"]
+    (folder / "summary.md").write_text("\n".join(lines) + "\n")
+    (folder / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
