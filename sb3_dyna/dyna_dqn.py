@@ -27,7 +27,7 @@ from sb3_dyna.env_model import MODEL_ARCHS, EnvironmentModel, resolve_arch
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.planner import ImaginedTransitions, Planner
 from sb3_dyna.policies import CnnPolicy, MinAtarPolicy, MlpPolicy, MultiInputPolicy
-from sb3_dyna.schedules import SAGreedySchedule, curriculum_horizon, estimate_total_episodes
+from sb3_dyna.schedules import SAGreedySchedule, curriculum_stage, estimate_total_episodes
 from sb3_dyna.trainer import DynamicsTrainer
 from sb3_dyna.validator import Validator
 
@@ -425,8 +425,8 @@ class DynaDQN(DQN):
 
     def train_dynamics(self) -> None:
         """One training round of the environment model (eq. 4) and then of the validator (eq. 6)."""
-        stage = sum(self._n_model_updates >= point for point in self.model_curriculum_switch)
-        horizon = curriculum_horizon(self._n_model_updates, self.model_curriculum, self.model_curriculum_switch)
+        stage = curriculum_stage(self._n_model_updates, self.model_curriculum_switch)
+        horizon = self.model_curriculum[stage]
         model_stats = self.trainer.train_model(
             self.model_gradient_steps, self.model_batch_size, horizon, self._model_learning_rates()[stage], self._dyna_rng
         )

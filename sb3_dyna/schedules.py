@@ -63,14 +63,12 @@ def estimate_total_episodes(episodes_done: int, steps_done: int, total_steps: in
     return episodes_done + max(total_steps - steps_done, 0) / steps_per_episode
 
 
-def curriculum_horizon(n_updates: int, horizons: Sequence[int], switch_points: Sequence[int]) -> int:
+def curriculum_stage(n_updates: int, switch_points: Sequence[int]) -> int:
     """
-    The prediction horizon of the model's training curriculum (paper 2.1: 1-step, then 3-step, then 5-step).
+    The stage of the model's training curriculum (paper 2.1: 1-step, then 3-step, then 5-step predictions).
 
     :param n_updates: model gradient updates done so far
-    :param horizons: the horizons of the stages, e.g. ``(1, 3, 5)``
-    :param switch_points: the update counts at which the next stage starts, one fewer than ``horizons``
-    :return: the horizon of the current stage
+    :param switch_points: the update counts at which each next stage starts
+    :return: the index of the current stage (0 for the first)
     """
-    stage = sum(n_updates >= point for point in switch_points)
-    return horizons[stage]
+    return sum(n_updates >= point for point in switch_points)

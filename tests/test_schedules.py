@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from sb3_dyna import SAGreedySchedule
-from sb3_dyna.schedules import curriculum_horizon, estimate_total_episodes
+from sb3_dyna.schedules import curriculum_stage, estimate_total_episodes
 
 
 def eq2(n, N, eps0=1.0, epsf=0.01, beta=0.5):
@@ -41,5 +41,5 @@ def test_total_episode_estimate():
     assert estimate_total_episodes(10, 1200, 1000) == pytest.approx(10)
 
 
-def test_curriculum_horizon():
-    assert [curriculum_horizon(n, (1, 3, 5), (10, 20)) for n in (0, 9, 10, 19, 20, 1000)] == [1, 1, 3, 3, 5, 5]
+def test_curriculum_stage():
+    assert [curriculum_stage(n, (10, 20)) for n in (0, 9, 10, 19, 20, 1000)] == [0, 0, 1, 1, 2, 2]

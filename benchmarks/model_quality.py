@@ -1,0 +1,163 @@
+"""
+Model and validator quality against the real emulator (issue: evidence, section 3).
+
+Trains DynaDQN for a budget, then on fresh real data:
+  1. k-step prediction error (k = 1, 3, 5, 10, 20) on held-out real windows, beside "copy the last frame";
+  2. validator ROC-AUC on real vs predicted next frames (held out);
+  3. ground truth for imagined rollouts: from real start states, the model is rolled out K steps while the
+     real environment is stepped with the same actions (lockstep, no sticky actions, so the emulator is the
+     exact ground truth); per-frame true error of frames the validator accepted vs rejected, and the accepted
+     prefix length vs the first step whose true error crosses a threshold.
+
+    python benchmarks/model_quality.py --env MinAtar/Breakout-v1 --timesteps 50000
+    python benchmarks/model_quality.py --env PongNoFrameskip-v4 --timesteps 20000
+Writes benchmarks/results/model_quality_<env>.json and .md.
+"""
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch as th
+
+from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
+from sb3_dyna.buffers import RecentRealBuffer
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def make_env(env_id: str, seed: int):
+    if env_id.startswith("MinAtar/"):
+        return make_minatar_env(env_id, seed=seed), "MinAtarPolicy"
+    return make_atari_vec_env(env_id, seed=seed), "CnnPolicy"
+
+
+def auc(real: np.ndarray, fake: np.ndarray) -> float:
+    order = np.argsort(np.concatenate([real, fake]), kind="mergesort")
+    ranks = np.empty(len(order))
+    ranks[order] = np.arange(1, len(order) + 1)
+    return float((ranks[: len(real)].sum() - len(real) * (len(real) + 1) / 2) / (len(real) * len(fake)))
+
+
+def k_step_errors(model: DynaDQN, windows, horizon: int):
+    spec, device = model.frame_spec, model.device
+    obs = th.as_tensor(windows.obs, device=device)
+    state, history = obs, th.as_tensor(windows.reward_history, device=device)
+    last = spec.newest(obs).float()
+    rows = []
+    with th.inference_mode():
+        for k in range(horizon):
+            actions = th.as_tensor(windows.actions[:, k], device=device)
+            raw, reward = model.env_model(spec.to_float(state), history, actions)
+            frame = spec.decode(raw)
+            truth = th.as_tensor(windows.next_frames[:, k], device=device).float()
+            rows.append({"k": k + 1, "model_mse": float(((frame.float() - truth) ** 2).mean()), "copy_last_mse": float(((last - truth) ** 2).mean())})
+            state = spec.shift(state, frame)
+            if history.shape[1]:
+                history = th.cat([history[:, 1:], reward.clamp(-1, 1)[:, None]], dim=1)
+    return rows
+
+
+def lockstep(model: DynaDQN, env_id: str, n_rollouts: int, horizon: int, seed: int, error_threshold: float):
+    """Model rollouts beside the real environment, driven by the same (greedy, epsilon 0.1) actions."""
+    spec, device, rng = model.frame_spec, model.device, np.random.default_rng(seed)
+    env = DynaDQN._wrap_env(make_env(env_id, seed)[0], verbose=0, monitor_wrapper=False)
+    obs = env.reset()
+    accepted_err, rejected_err, prefix_vs_truth = [], [], []
+    for _ in range(n_rollouts):
+        for _ in range(int(rng.integers(5, 40))):  # a random real start state
+            obs, _, _, _ = env.step(model.predict(obs, deterministic=False)[0])
+        state = th.as_tensor(obs, device=device).reshape(1, *spec.obs_shape)
+        history = th.zeros(1, model.env_model.reward_history, device=device)
+        errors, scores = [], []
+        with th.inference_mode():
+            for _ in range(horizon):
+                action = model.q_net(state).argmax(1) if rng.random() > 0.1 else th.as_tensor([rng.integers(model.action_space.n)], device=device)
+                raw, reward = model.env_model(spec.to_float(state), history, action)
+                frame = spec.decode(raw)
+                scores.append(float(model.validator.probability(spec.context(state), frame, action)[0]))
+                obs, _, dones, infos = env.step(action.cpu().numpy())
+                truth = infos[0]["terminal_observation"][None] if dones[0] else obs
+                truth = spec.newest(np.asarray(truth).reshape(1, *spec.obs_shape))[0]
+                errors.append(float(((frame[0].cpu().numpy().astype(np.float64) - truth) ** 2).mean()))
+                state = spec.shift(state, frame)
+                if history.shape[1]:
+                    history = th.cat([history[:, 1:], reward.clamp(-1, 1)[:, None]], dim=1)
+                if dones[0]:
+                    break
+        accepted = np.array(scores) > model.validator_threshold
+        prefix = int(np.argmin(accepted)) if not accepted.all() else len(accepted)  # the planner's accepted prefix
+        for i, err in enumerate(errors):
+            (accepted_err if i < prefix else rejected_err).append(err)
+        crossing = next((i for i, e in enumerate(errors) if e > error_threshold), len(errors))
+        prefix_vs_truth.append((prefix, crossing))
+    prefixes = np.array(prefix_vs_truth)
+    return {
+        "rollouts": n_rollouts, "horizon": horizon, "error_threshold": error_threshold,
+        "accepted_frames": len(accepted_err), "rejected_frames": len(rejected_err),
+        "true_mse_accepted": float(np.mean(accepted_err)) if accepted_err else None,
+        "true_mse_rejected": float(np.mean(rejected_err)) if rejected_err else None,
+        "mean_accepted_prefix": float(prefixes[:, 0].mean()), "mean_first_step_over_threshold": float(prefixes[:, 1].mean()),
+        "prefix_le_truth_fraction": float((prefixes[:, 0] <= prefixes[:, 1]).mean()),
+    }  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="MinAtar/Breakout-v1")
+    parser.add_argument("--timesteps", type=int, default=50_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--rollouts", type=int, default=50)
+    args = parser.parse_args()
+    start = time.time()
+    env, policy = make_env(args.env, args.seed)
+    model = DynaDQN(policy, env, seed=args.seed, buffer_size=50_000, learning_starts=1000, model_learning_starts=1000,
+                    model_curriculum_switch=(1000, 2000))  # fmt: skip
+    model.learn(args.timesteps)
+    # fresh held-out real data, from another seed
+    held_out = DynaDQN(policy, make_env(args.env, args.seed + 1)[0], seed=args.seed + 1, learning_starts=10**9, model_learning_starts=10**9, buffer_size=10_000)
+    held_out.learn(5000)
+    rng = np.random.default_rng(args.seed)
+    ks = [1, 3, 5, 10, 20]
+    windows = held_out.recent_buffer.sample(256, max(ks), rng)
+    errors = [row for row in k_step_errors(model, windows, max(ks)) if row["k"] in ks]
+    one = held_out.recent_buffer.sample(1000, 1, rng)
+    spec = model.frame_spec
+    with th.inference_mode():
+        obs = th.as_tensor(one.obs, device=model.device)
+        actions = th.as_tensor(one.actions[:, 0], device=model.device)
+        fake = spec.decode(model.env_model(spec.to_float(obs), th.as_tensor(one.reward_history, device=model.device), actions)[0])
+        real = th.as_tensor(one.next_frames[:, 0], device=model.device)
+        real_scores = model.validator.probability(spec.context(obs), real, actions).cpu().numpy()
+        fake_scores = model.validator.probability(spec.context(obs), fake, actions).cpu().numpy()
+    different = (fake != real).flatten(1).any(1).cpu().numpy()
+    threshold = 0.01 if spec.kind == "binary" else 100.0  # a wrong cell in 100 (binary); RMSE 10 grey levels (pixels)
+    result = {
+        "env": args.env, "timesteps": args.timesteps, "seed": args.seed, "model_updates": model._n_model_updates,
+        "imagined_during_training": model._n_imagined,
+        "k_step_error": errors,
+        "validator": {"roc_auc_real_vs_predicted": auc(real_scores, fake_scores[different]) if different.any() else None,
+                      "identical_predictions": float(1 - different.mean()),
+                      "real_accepted": float((real_scores > model.validator_threshold).mean()),
+                      "predicted_accepted": float((fake_scores > model.validator_threshold).mean())},
+        "lockstep_ground_truth": lockstep(model, args.env, args.rollouts, 20, args.seed + 2, threshold),
+        "machine": {"cpu": platform.processor() or platform.machine(), "torch": th.__version__, "threads": th.get_num_threads()},
+        "command": " ".join(["python", *sys.argv]), "wall_s": round(time.time() - start, 1),
+    }  # fmt: skip
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    name = args.env.replace("/", "-")
+    (RESULTS / f"model_quality_{name}.json").write_text(json.dumps(result, indent=2))
+    lines = [f"# Model quality on {args.env} after {args.timesteps} real steps ({model._n_model_updates} model updates)", "",
+             f"Command: `{result['command']}`", "", "| k | model MSE | copy-last MSE |", "|---|---|---|"]  # fmt: skip
+    lines += [f"| {r['k']} | {r['model_mse']:.4g} | {r['copy_last_mse']:.4g} |" for r in errors]
+    lines += ["", f"Validator: {result['validator']}", "", f"Lockstep ground truth: {result['lockstep_ground_truth']}"]
+    (RESULTS / f"model_quality_{name}.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
