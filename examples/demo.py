@@ -15,7 +15,7 @@ from pathlib import Path
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_dyna import DynaDQN, make_atari_vec_env
-from sb3_dyna.visualize import imagine_beside_real, save_strip
+from sb3_dyna.visualize import imagine_beside_real, save_gif, save_strip
 
 
 def main() -> None:
@@ -54,6 +54,7 @@ def main() -> None:
     strip = imagine_beside_real(model, make_atari_vec_env(args.env, n_envs=1, seed=args.seed + 200), horizon=10)
     picture = save_strip(strip, out / "imagined_vs_real.png", model.validator_threshold,
                          title=f"{args.env}: after {args.timesteps} real steps")  # fmt: skip
+    save_gif(strip, out / "imagined_vs_real.gif")
     import stable_baselines3
     import torch
 
@@ -72,6 +73,7 @@ def main() -> None:
         "validator_scores": [round(float(s), 3) for s in strip.scores],
         "model": str(out / "dyna_pong.zip"),
         "picture": str(picture),
+        "gif": str(out / "imagined_vs_real.gif"),
         "tensorboard": f"tensorboard --logdir {out / 'tb'}",
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))

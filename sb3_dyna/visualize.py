@@ -99,3 +99,17 @@ def save_strip(result: ImaginedVsReal, path: str | Path, threshold: float = 0.8,
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def save_gif(result: ImaginedVsReal, path: str | Path, scale: int = 3, duration_s: float = 0.3) -> Path:
+    """Write a GIF: real (left) beside imagined (right), one rollout step per frame (needs ``imageio``)."""
+    import imageio.v2 as imageio
+
+    images = []
+    for real, imagined in zip(result.real, result.imagined):
+        pair = np.concatenate([_as_image(real), np.full((_as_image(real).shape[0], 2), 255), _as_image(imagined)], axis=1)
+        images.append(np.kron(pair, np.ones((scale, scale))).astype(np.uint8))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    imageio.mimsave(path, images, duration=duration_s, loop=0)
+    return path
