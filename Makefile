@@ -29,9 +29,16 @@ test-fast: install
 
 bench-quick: install
 	$(PY) benchmarks/throughput.py --quick
+	$(PY) benchmarks/sample_efficiency.py --quick
+	$(PY) benchmarks/aggregate.py --results benchmarks/results/sample_efficiency_quick
+	$(PY) benchmarks/model_quality.py --env MinAtar/Breakout-v1 --timesteps 3000 --rollouts 5
 
 bench: install
 	$(PY) benchmarks/throughput.py
+	$(PY) benchmarks/sample_efficiency.py
+	$(PY) benchmarks/aggregate.py
+	$(PY) benchmarks/model_quality.py --env MinAtar/Breakout-v1 --timesteps 30000
+	$(PY) benchmarks/model_quality.py --env PongNoFrameskip-v4 --timesteps 20000
 
 clean:
 	rm -rf $(VENV) demo_output logs *.egg-info
