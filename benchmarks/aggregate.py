@@ -85,7 +85,9 @@ def main() -> None:
         lines += [f"| {m} | {iqm[m][0]:.3f} [{iqm_ci[m][0, 0]:.3f}, {iqm_ci[m][1, 0]:.3f}] |" for m in methods]
         if poi:
             lines += ["", "| comparison | probability of improvement [95% CI] |", "|---|---|"]
-            lines += [f"| {k} | {poi[k][0]:.2f} [{poi_ci[k][0, 0]:.2f}, {poi_ci[k][1, 0]:.2f}] |" for k in poi]
+            for key in poi:  # rliable returns a scalar estimate and a (2,) interval per pair
+                estimate, (low, high) = float(np.ravel(poi[key])[0]), np.ravel(poi_ci[key])[:2]
+                lines.append(f"| {key} | {estimate:.2f} [{low:.2f}, {high:.2f}] |")
         summary.update(random=randoms, seeds=seeds, iqm={m: float(iqm[m][0]) for m in methods})
     # learning curves
     import matplotlib
