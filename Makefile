@@ -36,6 +36,7 @@ bench-quick: install
 bench: install
 	$(PY) benchmarks/throughput.py
 	$(PY) benchmarks/memory.py
+	$(PY) benchmarks/profile_step.py
 	$(PY) benchmarks/sample_efficiency.py
 	$(PY) benchmarks/aggregate.py
 	$(PY) benchmarks/model_quality.py --env MinAtar/Breakout-v1 --timesteps 30000

@@ -1,0 +1,86 @@
+"""
+Wall-clock per real step, DynaDQN (default settings) against DQN, measured side by side in one process,
+and where DynaDQN's time goes: model training, validator training, planning, Q-learning (issue: evidence, section 2).
+
+    python benchmarks/profile_step.py [--env MinAtar/Breakout-v1] [--steps 5000]
+Writes benchmarks/results/profile_<env>.json and .md.
+"""
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import torch as th
+
+from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
+from sb3_dyna.trainer import DynamicsTrainer
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+class Timer:
+    """Accumulates the seconds spent in wrapped methods."""
+
+    def __init__(self):
+        self.seconds: dict[str, float] = {}
+
+    def wrap(self, owner, name: str, label: str) -> None:
+        original = getattr(owner, name)
+
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                self.seconds[label] = self.seconds.get(label, 0.0) + time.perf_counter() - start
+
+        setattr(owner, name, timed)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--env", default="MinAtar/Breakout-v1")
+    parser.add_argument("--steps", type=int, default=5000)
+    args = parser.parse_args()
+    minatar = args.env.startswith("MinAtar/")
+    make = (lambda: make_minatar_env(args.env, seed=0)) if minatar else (lambda: make_atari_vec_env(args.env, seed=0))
+    policy = "MinAtarPolicy" if minatar else "CnnPolicy"
+    common = dict(seed=0, buffer_size=50_000, learning_starts=1000)
+
+    start = time.perf_counter()
+    DynaDQN(policy, make(), planning_horizon=0, **common).learn(args.steps)
+    dqn_seconds = time.perf_counter() - start
+
+    timer = Timer()
+    model = DynaDQN(policy, make(), model_learning_starts=1000, **common)
+    timer.wrap(DynamicsTrainer, "train_model", "model training")
+    timer.wrap(DynamicsTrainer, "train_validator", "validator training")
+    timer.wrap(model, "plan", "planning")
+    timer.wrap(DynaDQN.__mro__[1], "train", "Q-learning")
+    start = time.perf_counter()
+    model.learn(args.steps)
+    dyna_seconds = time.perf_counter() - start
+    shares = {label: round(seconds / dyna_seconds, 3) for label, seconds in timer.seconds.items()}
+    shares["environment and the rest"] = round(1 - sum(shares.values()), 3)
+    result = {
+        "env": args.env, "steps": args.steps, "dqn_seconds": round(dqn_seconds, 1), "dyna_seconds": round(dyna_seconds, 1),
+        "dyna_over_dqn_per_real_step": round(dyna_seconds / dqn_seconds, 2), "dyna_time_shares": shares,
+        "imagined": model._n_imagined, "model_updates": model._n_model_updates,
+        "machine": {"cpu": platform.processor() or platform.machine(), "torch": th.__version__, "threads": th.get_num_threads()},
+        "command": " ".join(["python", *sys.argv]),
+    }  # fmt: skip
+    name = args.env.replace("/", "-")
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / f"profile_{name}.json").write_text(json.dumps(result, indent=2))
+    lines = [f"# Wall-clock per real step on {args.env}, {args.steps} steps", "", f"Command: `{result['command']}`", "",
+             f"DQN {result['dqn_seconds']} s, DynaDQN {result['dyna_seconds']} s: ratio {result['dyna_over_dqn_per_real_step']}", "",
+             "| part of DynaDQN's time | share |", "|---|---|"] + [f"| {k} | {v:.1%} |" for k, v in shares.items()]  # fmt: skip
+    (RESULTS / f"profile_{name}.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
