@@ -52,13 +52,9 @@ def k_step_errors(model: DynaDQN, windows, horizon: int):
     with th.inference_mode():
         for k in range(horizon):
             actions = th.as_tensor(windows.actions[:, k], device=device)
-            raw, reward = model.env_model(spec.to_float(state), history, actions)
-            frame = spec.decode(raw)
+            frame, _, state, history = model.env_model.imagine_step(state, history, actions)
             truth = th.as_tensor(windows.next_frames[:, k], device=device).float()
             rows.append({"k": k + 1, "model_mse": float(((frame.float() - truth) ** 2).mean()), "copy_last_mse": float(((last - truth) ** 2).mean())})
-            state = spec.shift(state, frame)
-            if history.shape[1]:
-                history = th.cat([history[:, 1:], reward.clamp(-1, 1)[:, None]], dim=1)
     return rows
 
 
@@ -77,16 +73,13 @@ def lockstep(model: DynaDQN, env_id: str, n_rollouts: int, horizon: int, seed: i
         with th.inference_mode():
             for _ in range(horizon):
                 action = model.q_net(state).argmax(1) if rng.random() > 0.1 else th.as_tensor([rng.integers(model.action_space.n)], device=device)
-                raw, reward = model.env_model(spec.to_float(state), history, action)
-                frame = spec.decode(raw)
+                frame, _, next_state, next_history = model.env_model.imagine_step(state, history, action)
                 scores.append(float(model.validator.probability(spec.context(state), frame, action)[0]))
                 obs, _, dones, infos = env.step(action.cpu().numpy())
                 truth = infos[0]["terminal_observation"][None] if dones[0] else obs
                 truth = spec.newest(np.asarray(truth).reshape(1, *spec.obs_shape))[0]
                 errors.append(float(((frame[0].cpu().numpy().astype(np.float64) - truth) ** 2).mean()))
-                state = spec.shift(state, frame)
-                if history.shape[1]:
-                    history = th.cat([history[:, 1:], reward.clamp(-1, 1)[:, None]], dim=1)
+                state, history = next_state, next_history
                 if dones[0]:
                     break
         accepted = np.array(scores) > model.validator_threshold

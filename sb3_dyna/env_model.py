@@ -14,6 +14,7 @@ Data flow of one prediction::
 """
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch as th
 import torch.nn.functional as F
@@ -102,6 +103,22 @@ def conv_encoder(
     return nn.Sequential(*layers), sizes
 
 
+def shift_reward_history(history: th.Tensor, reward: th.Tensor) -> th.Tensor:
+    """The reward history of the next stack: drop the oldest reward, append the (clipped) newest."""
+    if history.shape[1] == 0:
+        return history
+    return th.cat([history[:, 1:], reward.clamp(-1.0, 1.0).unsqueeze(1)], dim=1)
+
+
+class ImaginedStep(NamedTuple):
+    """One predicted transition in storage form, as planning stores it."""
+
+    frame: th.Tensor  # the predicted next frame
+    reward: th.Tensor  # the predicted reward, clipped to [-1, 1]
+    next_state: th.Tensor  # the next stack: the current one shifted, plus ``frame``
+    next_history: th.Tensor  # the reward history of ``next_state``
+
+
 class EnvironmentModel(nn.Module):
     """
     Predicts the next frame and the (clipped) reward from a stack of frames, the reward history of the
@@ -175,6 +192,19 @@ class EnvironmentModel(nn.Module):
             x = x + self.spec.newest(obs)
         return x, reward
 
+    def imagine_step(self, state: th.Tensor, reward_history: th.Tensor, actions: th.Tensor) -> ImaginedStep:
+        """
+        Predict one step from observations in storage form and decode it back to storage form.
+
+        :param state: observations in storage form, ``(B, *obs_shape)``
+        :param reward_history: their clipped reward histories, ``(B, n_stack - 1)``
+        :param actions: integer actions, ``(B,)``
+        """
+        raw, reward = self(self.spec.to_float(state), reward_history, actions)
+        frame = self.spec.decode(raw)
+        reward = reward.clamp(-1.0, 1.0)
+        return ImaginedStep(frame, reward, self.spec.shift(state, frame), shift_reward_history(reward_history, reward))
+
 
 def multi_step_loss(
     model: EnvironmentModel,
@@ -207,7 +237,6 @@ def multi_step_loss(
         reward_loss = reward_loss + F.mse_loss(reward, rewards[:, k])
         # multi-step training: the predicted frame joins the last frames of the stack (paper 2.1)
         x = spec.shift(x, spec.soft(raw))
-        if model.reward_history:
-            reward_history = th.cat([reward_history[:, 1:], reward.clamp(-1, 1).unsqueeze(1)], dim=1)
+        reward_history = shift_reward_history(reward_history, reward)
     loss = (frame_loss + reward_loss) / (2 * horizon)  # eq. (4)
     return loss, frame_loss.detach() / horizon, reward_loss.detach() / horizon

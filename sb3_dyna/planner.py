@@ -106,25 +106,19 @@ class Planner:
             sticky = th.as_tensor(rng.random(n_alive) < self.sticky_action_prob, device=device)
             actions = th.where(sticky, previous, th.where(explore, random_actions, greedy))
 
-            raw, reward = self.env_model(spec.to_float(state), history, actions)
-            frame = spec.decode(raw)
-            reward = reward.clamp(-1.0, 1.0)
-            next_state = spec.shift(state, frame)
+            step = self.env_model.imagine_step(state, history, actions)
             if self.validator is None:
                 score = th.ones(n_alive, device=device)
             else:
-                score = self.validator.probability(spec.context(state), frame, actions)
+                score = self.validator.probability(spec.context(state), step.frame, actions)
             accepted = score > self.threshold  # stop at the first frame judged fake
 
-            kept.append((state[accepted], next_state[accepted], actions[accepted], reward[accepted], score[accepted]))
+            kept.append((state[accepted], step.next_state[accepted], actions[accepted], step.reward[accepted], score[accepted]))
             alive = alive[accepted]
             lengths[alive] += 1
             if len(alive) == 0:
                 break
-            state, previous, reward = next_state[accepted], actions[accepted], reward[accepted]
-            history = history[accepted]
-            if history.shape[1]:
-                history = th.cat([history[:, 1:], reward.unsqueeze(1)], dim=1)
+            state, history, previous = step.next_state[accepted], step.next_history[accepted], actions[accepted]
 
         obs_, next_obs, actions_, rewards, scores = (th.cat(column).cpu().numpy() for column in zip(*kept))
         return ImaginedTransitions(

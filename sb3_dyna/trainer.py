@@ -41,8 +41,7 @@ class DynamicsTrainer:
         self.max_grad_norm = max_grad_norm
 
     def _tensors(self, windows):
-        to = lambda array: th.as_tensor(array, device=self.device)  # noqa: E731
-        return windows._replace(**{name: to(value) for name, value in windows._asdict().items()})
+        return windows._replace(**{name: th.as_tensor(value, device=self.device) for name, value in windows._asdict().items()})
 
     def train_model(
         self, gradient_steps: int, batch_size: int, horizon: int, learning_rate: float, rng: np.random.Generator

@@ -43,8 +43,7 @@ def imagine_beside_real(model: DynaDQN, env: VecEnv, horizon: int, warmup_steps:
     with th.inference_mode():
         for _ in range(horizon):
             action = model.q_net(state).argmax(dim=1)
-            raw, reward = model.env_model(spec.to_float(state), history, action)
-            frame = spec.decode(raw)
+            frame, _, next_state, next_history = model.env_model.imagine_step(state, history, action)
             score = model.validator.probability(spec.context(state), frame, action) if model.validator else th.tensor([np.nan])
             obs, _, dones, infos = env.step(action.cpu().numpy())
             true_next = infos[0]["terminal_observation"][None] if dones[0] else obs
@@ -52,9 +51,7 @@ def imagine_beside_real(model: DynaDQN, env: VecEnv, horizon: int, warmup_steps:
             imagined.append(frame[0].cpu().numpy())
             scores.append(float(score[0]))
             actions.append(int(action[0]))
-            state = spec.shift(state, frame)
-            if history.shape[1]:
-                history = th.cat([history[:, 1:], reward.clamp(-1, 1)[:, None]], dim=1)
+            state, history = next_state, next_history
             if dones[0]:
                 break
     real_arr, imagined_arr = np.stack(real), np.stack(imagined)

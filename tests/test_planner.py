@@ -4,6 +4,7 @@ import torch as th
 from gymnasium import spaces
 from torch import nn
 
+from sb3_dyna.env_model import EnvironmentModel
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.planner import Planner
 
@@ -15,8 +16,11 @@ SPEC = FrameSpec(spaces.Box(-1e6, 1e6, (4,), np.float32), n_stack=2)
 class CountingModel(nn.Module):
     """Next frame = [id, step + 1] of the newest frame; reward = 0.1 * action."""
 
+    imagine_step = EnvironmentModel.imagine_step  # the planner's interface to a model
+
     def __init__(self):
         super().__init__()
+        self.spec = SPEC
         self.dummy = nn.Parameter(th.zeros(1))
 
     def forward(self, x, reward_history, actions):
