@@ -1,5 +1,6 @@
 """
-Sample efficiency grid (issue: evidence, section 1): the paper's methods under identical settings on MinAtar.
+Sample efficiency grid (issue: evidence, section 1): the paper's methods under identical settings, on MinAtar
+(CPU scale) or on Atari with the paper's 100k-step protocol (`--suite atari`).
 
 Methods (one class, switches only):
   dqn_eps          DQN, the paper's epsilon-greedy (constant eps = 0.3)
@@ -8,13 +9,16 @@ Methods (one class, switches only):
   rollout_dyna     Rollout-Dyna-DQN (validator off)
   dyna_validator   Dyna-Validator
 
-Settings come from the `minatar` entry of zoo_configs/dyna_dqn.yml. Every run writes its own JSON result
+Settings come from the game's entry of zoo_configs/dyna_dqn.yml (`minatar` or `atari` anchors; the Atari one
+uses data-efficient settings: learning starts 1.6k, target update 2k, train_freq 4). Every run writes its own JSON result
 (config, seed, evaluation curve, machine) as it goes; rerunning skips finished runs, so the grid can be
 completed over several sittings. Runs can be split over processes with --shard I/N.
 
     python benchmarks/sample_efficiency.py                   # full grid: 5 games x 5 methods x 3 seeds x 100k steps
     python benchmarks/sample_efficiency.py --quick           # minutes: Breakout, 1 seed, 5k steps
     python benchmarks/aggregate.py                           # tables, curves, rliable aggregates
+    python benchmarks/sample_efficiency.py --suite atari --games Pong --methods dqn_sa dyna_validator --seeds 0
+                                                             # Atari-100k (400k frames), results in atari100k/
 """
 
 import argparse
@@ -32,11 +36,14 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 
-from sb3_dyna import DynaDQN, make_minatar_env
+from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
 from sb3_dyna.zoo import ZOO_KEYS
 
 ROOT = Path(__file__).resolve().parent.parent
-GAMES = ["Breakout", "Freeway", "Asterix", "SpaceInvaders", "Seaquest"]
+SUITES = {  # suite -> (games, environment id, policy, environment maker)
+    "minatar": (["Breakout", "Freeway", "Asterix", "SpaceInvaders", "Seaquest"], "MinAtar/{}-v1", "MinAtarPolicy", make_minatar_env),
+    "atari": (["Pong", "SpaceInvaders", "MsPacman", "Qbert"], "{}NoFrameskip-v4", "CnnPolicy", make_atari_vec_env),
+}
 METHODS = ["dyna_validator", "dqn_eps", "dqn_sa", "rollout_dyna", "dqn_sa_updates"]  # dyna_validator first: the control reads it
 SWITCHES = {
     "dqn_eps": {"planning_horizon": 0, "exploration_strategy": "linear", "exploration_initial_eps": 0.3, "exploration_final_eps": 0.3},
@@ -61,8 +68,8 @@ def machine() -> dict:
             "sb3": stable_baselines3.__version__, "python": platform.python_version()}  # fmt: skip
 
 
-def base_settings() -> dict:
-    entry = yaml.safe_load((ROOT / "zoo_configs" / "dyna_dqn.yml").read_text())["MinAtar/Breakout-v1"]
+def base_settings(env_id: str) -> dict:
+    entry = yaml.safe_load((ROOT / "zoo_configs" / "dyna_dqn.yml").read_text())[env_id]
     return {k: v for k, v in entry.items() if k not in ZOO_KEYS}
 
 
@@ -96,7 +103,9 @@ def run(game, method, seed, args, out: Path) -> None:
     path = out / f"{game}__{method}__s{seed}.json"
     if path.exists() and json.loads(path.read_text()).get("finished"):
         return
-    settings = {**base_settings(), **SWITCHES[method]}
+    _, env_pattern, policy, make_env = SUITES[args.suite]
+    env_id = env_pattern.format(game)
+    settings = {**base_settings(env_id), **SWITCHES[method]}
     if method == "dqn_sa_updates":
         reference = out / f"{game}__dyna_validator__s{seed}.json"
         if not reference.exists() or not json.loads(reference.read_text()).get("finished"):
@@ -106,11 +115,10 @@ def run(game, method, seed, args, out: Path) -> None:
         base_updates = max((args.steps - settings["learning_starts"]) // settings["train_freq"], 1)
         settings["gradient_steps"] = max(1, round(target_updates / base_updates))
     print(f"run {path.stem}", flush=True)
-    record = {"game": game, "method": method, "seed": seed, "steps": args.steps, "settings": settings, "machine": machine(),
+    record = {"suite": args.suite, "env_id": env_id, "game": game, "method": method, "seed": seed, "steps": args.steps, "settings": settings, "machine": machine(),
               "command": " ".join(["python", *sys.argv]), "commit": commit(), "started": time.time(), "curve": [], "finished": False}  # fmt: skip
-    env_id = f"MinAtar/{game}-v1"
-    model = DynaDQN("MinAtarPolicy", make_minatar_env(env_id, seed=seed), seed=seed, **settings)
-    evaluation = Evaluate(make_minatar_env(env_id, seed=10_000 + seed), args.eval_every, args.eval_episodes, record, path)
+    model = DynaDQN(policy, make_env(env_id, seed=seed), seed=seed, **settings)
+    evaluation = Evaluate(make_env(env_id, seed=10_000 + seed), args.eval_every, args.eval_episodes, record, path)
     model.learn(args.steps, callback=evaluation)
     record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates),
                   imagined=int(getattr(model, "_n_imagined", 0)), model_updates=int(getattr(model, "_n_model_updates", 0)))  # fmt: skip
@@ -119,7 +127,8 @@ def run(game, method, seed, args, out: Path) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--games", nargs="+", default=GAMES)
+    parser.add_argument("--suite", choices=sorted(SUITES), default="minatar")
+    parser.add_argument("--games", nargs="+", default=None, help="default: every game of the suite")
     parser.add_argument("--methods", nargs="+", default=METHODS)
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--steps", type=int, default=100_000)
@@ -130,10 +139,16 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
+    games = SUITES[args.suite][0]
     if args.quick:
-        args.games, args.seeds, args.steps, args.eval_every, args.eval_episodes = ["Breakout"], [0], 5000, 2500, 3
+        args.games, args.seeds, args.steps, args.eval_every, args.eval_episodes = games[:1], [0], 5000, 2500, 3
+    args.games = args.games or games
+    unknown = sorted(set(args.games) - set(games))
+    if unknown:
+        parser.error(f"--games {' '.join(unknown)}: not in the {args.suite} suite; choose from {', '.join(games)}")
     th.set_num_threads(args.threads)
-    out = Path(args.out or ROOT / "benchmarks" / "results" / ("sample_efficiency_quick" if args.quick else "sample_efficiency"))
+    folder = {"minatar": "sample_efficiency", "atari": "atari100k"}[args.suite] + ("_quick" if args.quick else "")
+    out = Path(args.out or ROOT / "benchmarks" / "results" / folder)
     out.mkdir(parents=True, exist_ok=True)
     index, count = (int(x) for x in args.shard.split("/"))
     jobs = [(g, m, s) for s in args.seeds for g in args.games for m in args.methods]

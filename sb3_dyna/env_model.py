@@ -34,6 +34,7 @@ class ModelArch:
     hidden: int
     factor: int
     validator_convs: ConvSpec
+    skips: bool = False  # add each encoder layer's output to its mirrored decoder layer's input (U-Net style)
 
 
 MODEL_ARCHS: dict[str, ModelArch] = {
@@ -44,12 +45,15 @@ MODEL_ARCHS: dict[str, ModelArch] = {
         factor=2048,
         validator_convs=((32, 8, 4, 0), (64, 4, 2, 0), (64, 3, 1, 0)),
     ),
-    # Nature-CNN-sized encoder with its mirror decoder: the CPU default for Atari-sized images
+    # Nature-CNN-sized encoder with its mirror decoder: the CPU default for Atari-sized images. The skips
+    # carry where things are past the fc bottleneck: on real Freeway frames, 400 updates beat copy-last
+    # by 13% with them and not at all without (tests/test_env_model.py)
     "nature": ModelArch(
         convs=((32, 8, 4, 0), (64, 4, 2, 0), (64, 3, 1, 0)),
         hidden=512,
         factor=512,
         validator_convs=((32, 8, 4, 0), (64, 4, 2, 0), (64, 3, 1, 0)),
+        skips=True,
     ),
     # Small images such as MinAtar's 10 x 10 x C: stride-1 3x3 convolutions keep every cell
     "small": ModelArch(
@@ -139,6 +143,7 @@ class EnvironmentModel(nn.Module):
         self.n_actions = n_actions
         self.arch_name = arch
         preset = MODEL_ARCHS[arch]
+        self.skips = preset.skips
         self.reward_history = max(spec.n_stack - 1, 0)  # rewards of the transitions inside the stack
         if spec.is_image:
             channels, height, width = spec.obs_shape
@@ -174,7 +179,13 @@ class EnvironmentModel(nn.Module):
         :param actions: integer actions, shape ``(B,)``
         :return: the raw next-frame output (see ``FrameSpec.decode``) and the predicted reward, shape ``(B,)``
         """
-        features = self.encoder(obs).flatten(1)
+        skips = []
+        features = obs
+        for layer in self.encoder:
+            features = layer(features)
+            if isinstance(layer, nn.ReLU):
+                skips.append(features)
+        features = features.flatten(1)
         hidden = self.encoder_fc(th.cat([features, reward_history], dim=1) if self.reward_history else features)
         one_hot = F.one_hot(actions.long(), self.n_actions).float()
         hidden = self.decoder_fc(self.state_factor(hidden) * self.action_factor(one_hot))
@@ -182,8 +193,11 @@ class EnvironmentModel(nn.Module):
         if self.spec.is_image:
             x = self.decoder_in(hidden).view(-1, *self._conv_out)
             for step, deconv in enumerate(self.deconvs):
+                twin = len(self.deconvs) - 1 - step
+                if self.skips:
+                    x = x + skips[twin]
                 # the mirrored layer restores exactly the size its encoder twin received, for any H x W
-                x = deconv(x, output_size=self._sizes[len(self.deconvs) - 1 - step])
+                x = deconv(x, output_size=self._sizes[twin])
                 if step < len(self.deconvs) - 1:
                     x = F.relu(x)
         else:

@@ -100,3 +100,45 @@ def test_pixel_loss_clipped_from_below():
     assert exact.item() == pytest.approx(16 * 15 / 255**2)  # max(0, C) per pixel
     off = spec.frame_loss((target.float() + 10) / 255, target)  # squared error 100 > C on 0..255
     assert off.item() == pytest.approx(16 * 100 / 255**2, rel=1e-4)
+
+
+def collect_ale(env, buffer, steps, rng):
+    """Random-action real frames from a VecEnv; the true last frame of an episode, as DynaDQN stores it."""
+    obs = env.reset()
+    for _ in range(steps):
+        actions = rng.integers(env.action_space.n, size=env.num_envs)
+        next_obs, rewards, dones, infos = env.step(actions)
+        real_next = next_obs.copy()
+        for i in np.flatnonzero(dones):
+            real_next[i] = infos[i]["terminal_observation"]
+        buffer.add(obs, real_next, actions, np.clip(rewards, -1, 1), dones)
+        obs = next_obs
+
+
+@pytest.mark.slow
+def test_light_model_beats_copy_last_frame_on_real_ale_frames():
+    """
+    The CPU-default Atari model on real emulator frames of Freeway (cars crossing at constant speeds: motion
+    the frame stack determines), 3,000 random-action steps, 200 1-step then 200 3-step updates at lr 1e-3
+    (a test-sized budget; the paper's 1e-4 needs far more updates). Must beat copying the last frame at
+    1 and 3 steps on held-out frames (measured: about 0.87x and 0.81x of copy-last).
+    """
+    from stable_baselines3.common.vec_env import VecTransposeImage
+
+    from sb3_dyna import make_atari_vec_env
+
+    th.manual_seed(0)
+    rng = np.random.default_rng(0)
+    env = VecTransposeImage(make_atari_vec_env("FreewayNoFrameskip-v4", seed=0))
+    spec = FrameSpec(env.observation_space, n_stack=4)
+    train, held_out = RecentRealBuffer(3000, spec, 1), RecentRealBuffer(600, spec, 1)
+    collect_ale(env, train, 3000, rng)
+    collect_ale(env, held_out, 600, rng)
+    model = EnvironmentModel(spec, env.action_space.n, resolve_arch("auto", spec))
+    assert model.arch_name == "nature"
+    trainer = DynamicsTrainer(model, None, th.optim.Adam(model.parameters()), None, train, th.device("cpu"))
+    trainer.train_model(200, 32, 1, 1e-3, rng)
+    trainer.train_model(200, 32, 3, 1e-3, rng)
+    model_err, copy_err = k_step_errors(model, spec, held_out.sample(256, 3, rng), 3)
+    assert model_err[0] < 0.95 * copy_err[0], (model_err, copy_err)  # 1-step
+    assert model_err[2] < 0.95 * copy_err[2], (model_err, copy_err)  # 3-step, predictions fed back
