@@ -46,8 +46,8 @@ MODEL_ARCHS: dict[str, ModelArch] = {
         validator_convs=((32, 8, 4, 0), (64, 4, 2, 0), (64, 3, 1, 0)),
     ),
     # Nature-CNN-sized encoder with its mirror decoder: the CPU default for Atari-sized images. The skips
-    # carry where things are past the fc bottleneck: on real Freeway frames, 400 updates beat copy-last
-    # by 13% with them and not at all without (tests/test_env_model.py)
+    # carry where things are past the fc bottleneck: on real Freeway frames, after 400 updates the 1-step
+    # error was 0.89x copy-last's with them (tests/test_env_model.py) and 1.01x without (300 updates)
     "nature": ModelArch(
         convs=((32, 8, 4, 0), (64, 4, 2, 0), (64, 3, 1, 0)),
         hidden=512,

@@ -121,7 +121,8 @@ def test_light_model_beats_copy_last_frame_on_real_ale_frames():
     The CPU-default Atari model on real emulator frames of Freeway (cars crossing at constant speeds: motion
     the frame stack determines), 3,000 random-action steps, 200 1-step then 200 3-step updates at lr 1e-3
     (a test-sized budget; the paper's 1e-4 needs far more updates). Must beat copying the last frame at
-    1 and 3 steps on held-out frames (measured: about 0.87x and 0.81x of copy-last).
+    1 and 3 steps on held-out frames (measured: 0.89x and 0.79x of copy-last's error; 160 s beside one other
+    training process on the 2 cores).
     """
     from stable_baselines3.common.vec_env import VecTransposeImage
 
