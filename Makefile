@@ -39,6 +39,8 @@ bench: install
 	$(PY) benchmarks/profile_step.py
 	$(PY) benchmarks/sample_efficiency.py
 	$(PY) benchmarks/aggregate.py
+	$(PY) benchmarks/sample_efficiency.py --suite atari --games Pong --methods dqn_sa dyna_validator --seeds 0 --eval-every 25000 --eval-episodes 5
+	$(PY) benchmarks/atari_table.py
 	$(PY) benchmarks/model_quality.py --env MinAtar/Breakout-v1 --timesteps 30000
 	$(PY) benchmarks/model_quality.py --env PongNoFrameskip-v4 --timesteps 20000
 
