@@ -108,8 +108,7 @@ def main() -> None:
     args = parser.parse_args()
     start = time.time()
     env, policy = make_env(args.env, args.seed)
-    model = DynaDQN(policy, env, seed=args.seed, buffer_size=50_000, learning_starts=1000, model_learning_starts=1000,
-                    model_curriculum_switch=(1000, 2000))  # fmt: skip
+    model = DynaDQN(policy, env, seed=args.seed, buffer_size=50_000, learning_starts=1000, model_learning_starts=1000)
     model.learn(args.timesteps)
     # fresh held-out real data, from another seed
     held_out = DynaDQN(policy, make_env(args.env, args.seed + 1)[0], seed=args.seed + 1, learning_starts=10**9, model_learning_starts=10**9, buffer_size=10_000)

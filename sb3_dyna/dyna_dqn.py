@@ -99,7 +99,9 @@ class DynaDQN(DQN):
     :param model_gradient_steps: model updates per training round
     :param model_batch_size: minibatch size of the model updates
     :param model_curriculum: prediction horizons of the curriculum stages (paper: 1, then 3, then 5 steps)
-    :param model_curriculum_switch: model updates after which each next stage starts (one fewer than stages)
+    :param model_curriculum_switch: model updates after which each next stage starts (one fewer than stages).
+        The paper gives none; 3000 leaves the 1-step stage at 1e-4 long enough to learn moving objects (on MinAtar
+        Breakout the first exactly predicted next frames came after 1,000 updates at 1e-4, 77% after 2,000)
     :param model_learning_rate: the model's learning rate, one per stage or one for all (paper: 1e-4, then 1e-5)
     :param frame_loss_clip: C of the clipped frame loss ``max(loss, C)``, per pixel on the 0..255 scale (paper: 15)
     :param validator_gradient_steps: validator updates per training round
@@ -164,7 +166,7 @@ class DynaDQN(DQN):
         model_gradient_steps: int = 25,
         model_batch_size: int = 32,
         model_curriculum: Sequence[int] = (1, 3, 5),
-        model_curriculum_switch: Sequence[int] = (1000, 2000),
+        model_curriculum_switch: Sequence[int] = (3000, 6000),
         model_learning_rate: float | Sequence[float] = (1e-4, 1e-5, 1e-5),
         frame_loss_clip: float = 15.0,
         validator_gradient_steps: int = 25,

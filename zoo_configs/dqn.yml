@@ -34,8 +34,8 @@ atari:
   - 3
   - 5
   model_curriculum_switch: &id003
-  - 1000
-  - 2000
+  - 3000
+  - 6000
   model_learning_rate: &id004
   - 0.0001
   - 1.0e-05

@@ -34,7 +34,7 @@ atari: &atari
   model_train_freq: 250
   model_gradient_steps: 25
   model_curriculum: [1, 3, 5]
-  model_curriculum_switch: [1000, 2000]
+  model_curriculum_switch: [3000, 6000]  # paper: none given
   model_learning_rate: [!!float 1e-4, !!float 1e-5, !!float 1e-5]
   frame_loss_clip: 15.0
   recent_buffer_size: 10000
