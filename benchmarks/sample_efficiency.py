@@ -22,6 +22,7 @@ completed over several sittings. Runs can be split over processes with --shard I
 """
 
 import argparse
+from fractions import Fraction
 import json
 import os
 import platform
@@ -111,9 +112,10 @@ def run(game, method, seed, args, out: Path) -> None:
         if not reference.exists() or not json.loads(reference.read_text()).get("finished"):
             print(f"skip {path.stem}: needs {reference.name} first", flush=True)
             return
+        # the same number of updates, spread evenly: gradient_steps / train_freq = updates per real step
         target_updates = json.loads(reference.read_text())["q_updates"]
-        base_updates = max((args.steps - settings["learning_starts"]) // settings["train_freq"], 1)
-        settings["gradient_steps"] = max(1, round(target_updates / base_updates))
+        per_step = Fraction(target_updates / max(args.steps - settings["learning_starts"], 1)).limit_denominator(16)
+        settings["gradient_steps"], settings["train_freq"] = max(per_step.numerator, 1), per_step.denominator
     print(f"run {path.stem}", flush=True)
     record = {"suite": args.suite, "env_id": env_id, "game": game, "method": method, "seed": seed, "steps": args.steps, "settings": settings, "machine": machine(),
               "command": " ".join(["python", *sys.argv]), "commit": commit(), "started": time.time(), "curve": [], "finished": False}  # fmt: skip
