@@ -69,6 +69,14 @@ def main() -> None:
                 mean, low, high = interval(values)
                 cells.append(f"{mean:.2f} [{low:.2f}, {high:.2f}] (n={len(values)})")
         lines.append(f"| {game} | " + " | ".join(cells) + " |")
+    lines += ["", "Imagined transitions injected / Q-updates / wall-clock seconds per run, mean over seeds:", "",
+              "| game | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]  # fmt: skip
+    for game in games:
+        cells = []
+        for method in methods:
+            group = [r for r in finished if r["game"] == game and r["method"] == method]
+            cells.append(" / ".join(f"{np.mean([r[key] for r in group]):.0f}" for key in ("imagined", "q_updates", "wall_s")) if group else "–")
+        lines.append(f"| {game} | " + " | ".join(cells) + " |")
     summary = {"games": games, "methods": methods, "final": final}
 
     # rliable aggregates over the games where every method has the same seeds
