@@ -79,16 +79,19 @@ def main() -> None:
         lines.append(f"| {game} | " + " | ".join(cells) + " |")
     summary = {"games": games, "methods": methods, "final": final}
 
-    # rliable aggregates over the games where every method has the same seeds
-    seeds = sorted(set.intersection(*[set(final[g][m]) for g in games for m in methods])) if games and methods else []
-    if len(seeds) >= 1 and "dqn_sa" in methods and "dyna_validator" in methods:
+    # rliable aggregates: each method with the seeds it has on every game (run counts may differ per method)
+    method_seeds = {m: sorted(set.intersection(*[set(final[g].get(m, {})) for g in games])) for m in methods} if games else {}
+    methods_with_runs = [m for m in methods if method_seeds.get(m)]
+    if "dqn_sa" in methods_with_runs and "dyna_validator" in methods_with_runs:
         randoms = {g: random_score(g) for g in games}
         normalised = {m: np.array([[(final[g][m][s] - randoms[g]) / max(np.mean(list(final[g]["dqn_sa"].values())) - randoms[g], 1e-8)
-                                    for g in games] for s in seeds]) for m in methods}  # fmt: skip
+                                    for g in games] for s in method_seeds[m]]) for m in methods_with_runs}  # fmt: skip
+        methods = methods_with_runs
+        seeds = method_seeds
         iqm, iqm_ci = rly.get_interval_estimates(normalised, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=2000)
         pairs = {f"dyna_validator vs {m}": (normalised["dyna_validator"], normalised[m]) for m in methods if m != "dyna_validator"}
-        poi, poi_ci = rly.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=2000) if len(seeds) > 1 else ({}, {})
-        lines += ["", f"Aggregate over {len(games)} game(s), seeds {seeds}; random scores {randoms}.", "",
+        poi, poi_ci = rly.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=2000)
+        lines += ["", f"Aggregate over {len(games)} game(s), seeds per method {seeds}; random scores {randoms}.", "",
                   "| method | IQM of normalised return [95% stratified bootstrap] |", "|---|---|"]  # fmt: skip
         lines += [f"| {m} | {iqm[m][0]:.3f} [{iqm_ci[m][0, 0]:.3f}, {iqm_ci[m][1, 0]:.3f}] |" for m in methods]
         if poi:
