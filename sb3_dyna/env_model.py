@@ -185,7 +185,7 @@ class EnvironmentModel(nn.Module):
         features = obs
         for layer in self.encoder:
             features = layer(features)
-            if isinstance(layer, nn.ReLU):
+            if self.skips and isinstance(layer, nn.ReLU):  # each conv layer's activated output
                 skips.append(features)
         features = features.flatten(1)
         hidden = self.encoder_fc(th.cat([features, reward_history], dim=1) if self.reward_history else features)
