@@ -41,8 +41,8 @@ bench: install
 	$(PY) benchmarks/aggregate.py
 	$(PY) benchmarks/sample_efficiency.py --suite atari --games Pong --methods dqn_sa dyna_validator --seeds 0 --eval-every 25000 --eval-episodes 5
 	$(PY) benchmarks/atari_table.py
-	$(PY) benchmarks/model_quality.py --env MinAtar/Breakout-v1 --timesteps 30000
-	$(PY) benchmarks/model_quality.py --env PongNoFrameskip-v4 --timesteps 20000
+	$(PY) benchmarks/model_quality.py --env MinAtar/Breakout-v1 --timesteps 30000 --rollouts 50
+	$(PY) benchmarks/model_quality.py --env PongNoFrameskip-v4 --timesteps 10000 --rollouts 20
 
 clean:
 	rm -rf $(VENV) demo_output logs *.egg-info

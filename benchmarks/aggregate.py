@@ -79,27 +79,28 @@ def main() -> None:
         lines.append(f"| {game} | " + " | ".join(cells) + " |")
     summary = {"games": games, "methods": methods, "final": final}
 
-    # rliable aggregates: each method with the seeds it has on every game (run counts may differ per method)
-    method_seeds = {m: sorted(set.intersection(*[set(final[g].get(m, {})) for g in games])) for m in methods} if games else {}
+    # rliable aggregates over the games where both dqn_sa (the normaliser) and dyna_validator finished; each method
+    # with the seeds it has on every one of them (run counts may differ per method)
+    agg_games = [g for g in games if final[g].get("dqn_sa") and final[g].get("dyna_validator")]
+    method_seeds = {m: sorted(set.intersection(*[set(final[g].get(m, {})) for g in agg_games])) for m in methods} if agg_games else {}
     methods_with_runs = [m for m in methods if method_seeds.get(m)]
-    if "dqn_sa" in methods_with_runs and "dyna_validator" in methods_with_runs:
-        randoms = {g: random_score(g) for g in games}
+    if agg_games:
+        randoms = {g: random_score(g) for g in agg_games}
         normalised = {m: np.array([[(final[g][m][s] - randoms[g]) / max(np.mean(list(final[g]["dqn_sa"].values())) - randoms[g], 1e-8)
-                                    for g in games] for s in method_seeds[m]]) for m in methods_with_runs}  # fmt: skip
-        methods = methods_with_runs
-        seeds = method_seeds
+                                    for g in agg_games] for s in method_seeds[m]]) for m in methods_with_runs}  # fmt: skip
+        seeds = {m: method_seeds[m] for m in methods_with_runs}
         iqm, iqm_ci = rly.get_interval_estimates(normalised, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=2000)
-        pairs = {f"dyna_validator vs {m}": (normalised["dyna_validator"], normalised[m]) for m in methods if m != "dyna_validator"}
+        pairs = {f"dyna_validator vs {m}": (normalised["dyna_validator"], normalised[m]) for m in methods_with_runs if m != "dyna_validator"}
         poi, poi_ci = rly.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=2000)
-        lines += ["", f"Aggregate over {len(games)} game(s), seeds per method {seeds}; random scores {randoms}.", "",
+        lines += ["", f"Aggregate over {len(agg_games)} game(s) {agg_games}, seeds per method {seeds}; random scores {randoms}.", "",
                   "| method | IQM of normalised return [95% stratified bootstrap] |", "|---|---|"]  # fmt: skip
-        lines += [f"| {m} | {iqm[m][0]:.3f} [{iqm_ci[m][0, 0]:.3f}, {iqm_ci[m][1, 0]:.3f}] |" for m in methods]
+        lines += [f"| {m} | {iqm[m][0]:.3f} [{iqm_ci[m][0, 0]:.3f}, {iqm_ci[m][1, 0]:.3f}] |" for m in methods_with_runs]
         if poi:
             lines += ["", "| comparison | probability of improvement [95% CI] |", "|---|---|"]
             for key in poi:  # rliable returns a scalar estimate and a (2,) interval per pair
                 estimate, (low, high) = float(np.ravel(poi[key])[0]), np.ravel(poi_ci[key])[:2]
                 lines.append(f"| {key} | {estimate:.2f} [{low:.2f}, {high:.2f}] |")
-        summary.update(random=randoms, seeds=seeds, iqm={m: float(iqm[m][0]) for m in methods})
+        summary.update(random=randoms, seeds=seeds, iqm={m: float(iqm[m][0]) for m in methods_with_runs})
     # learning curves
     import matplotlib
 

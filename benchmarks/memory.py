@@ -1,7 +1,11 @@
 """
-Memory per stored transition and the buffers' total size at the default and the paper's buffer sizes
-(issue: evidence, section 2). Sizes are the NumPy arrays' allocated bytes (``nbytes``); the resident memory
-of a run approaches them as the buffers fill.
+Memory per stored transition, the buffers' total size at the default and the paper's buffer sizes, and the
+measured peak resident memory of a run with full buffers (issue: evidence, section 2).
+
+Sizes are the NumPy arrays' allocated bytes (``nbytes``). NumPy's zero-filled arrays take physical memory only
+as they are written, so each peak-RSS case runs in a fresh process that trains briefly, then writes every row of
+both buffers (what a run that has filled them holds) and trains again; its peak resident set size
+(``ru_maxrss``) is the figure. A case whose buffers alone exceed 80% of this machine's memory is not run.
 
     python benchmarks/memory.py
 Writes benchmarks/results/memory.json and memory.md.
@@ -9,6 +13,8 @@ Writes benchmarks/results/memory.json and memory.md.
 
 import json
 import platform
+import resource
+import subprocess
 import sys
 from pathlib import Path
 
@@ -25,13 +31,37 @@ def buffer_bytes(buffer) -> int:
     return sum(value.nbytes for value in vars(buffer).values() if isinstance(value, np.ndarray))
 
 
+CASES = {
+    "Atari 4x84x84 uint8": lambda size: DynaDQN("CnnPolicy", FakeImageEnv(screen_height=84, screen_width=84, n_channels=4), frame_stack=4, buffer_size=size),
+    "MinAtar Breakout 4x10x10": lambda size: DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), buffer_size=size),
+}
+STEPS = 600  # enough for Q-learning, model and validator training and one planning round with the settings below
+SHORT = {"learning_starts": 100, "model_learning_starts": 100, "model_train_freq": 100, "planning_freq": 250, "batch_size": 32}
+
+
+def touch_buffers(model) -> None:
+    """Write every row of the replay and recent buffers, as a run that has filled them has."""
+    for buffer in (model.replay_buffer, model.recent_buffer):
+        for value in vars(buffer).values():
+            if isinstance(value, np.ndarray):
+                value.fill(1)
+
+
+def measure_peak_rss(name: str, size: int) -> dict:
+    """Runs in its own process (``--measure``): a short run, buffers filled, a short run again; peak RSS."""
+    model = CASES[name](size)
+    for key, value in SHORT.items():
+        setattr(model, key, value)
+    model.learn(STEPS // 2)
+    touch_buffers(model)
+    model.learn(STEPS // 2, reset_num_timesteps=False)
+    return {"peak_rss_gb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / 1e9, 3)}
+
+
 def main() -> None:
     rows = []
-    cases = {
-        "Atari 4x84x84 uint8": lambda size: DynaDQN("CnnPolicy", FakeImageEnv(screen_height=84, screen_width=84, n_channels=4), frame_stack=4, buffer_size=size),
-        "MinAtar Breakout 4x10x10": lambda size: DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), buffer_size=size),
-    }
-    for name, build in cases.items():
+    ram = psutil.virtual_memory().total
+    for name, build in CASES.items():
         model = build(1000)  # per-transition cost from a small buffer
         replay_per = buffer_bytes(model.replay_buffer) / model.replay_buffer.buffer_size
         recent_per = buffer_bytes(model.recent_buffer) / model.recent_buffer.capacity
@@ -39,18 +69,29 @@ def main() -> None:
             rows.append({"observation": name, "buffer": label, "replay_buffer_size": size, "replay_bytes_per_transition": round(replay_per),
                          "replay_total_gb": round(replay_per * size / 1e9, 3), "recent_buffer_size": 10_000,
                          "recent_bytes_per_transition": round(recent_per), "recent_total_gb": round(recent_per * 10_000 / 1e9, 3)})  # fmt: skip
-        print(rows[-2:], flush=True)
-    result = {"machine": {"cpu": platform.processor() or platform.machine(), "ram_gb": round(psutil.virtual_memory().total / 1e9, 1)},
+        for row in rows[-2:]:
+            if (row["replay_total_gb"] + row["recent_total_gb"]) * 1e9 > 0.8 * ram:
+                row["peak_rss_gb"] = f"not run: buffers exceed 80% of {ram / 1e9:.1f} GB"
+            else:
+                out = subprocess.run([sys.executable, __file__, "--measure", name, str(row["replay_buffer_size"])],
+                                     capture_output=True, text=True, check=True).stdout  # fmt: skip
+                row.update(json.loads(out.strip().splitlines()[-1]))
+            print(row, flush=True)
+    result = {"machine": {"cpu": next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.machine()), "ram_gb": round(ram / 1e9, 1)},
               "command": " ".join(["python", *sys.argv]), "rows": rows}  # fmt: skip
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "memory.json").write_text(json.dumps(result, indent=2))
     lines = ["# Buffer memory", "", f"Command: `{result['command']}`", "",
-             "| observation | buffer | replay size | replay bytes/transition | replay total (GB) | recent bytes/transition | recent total (GB) |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
-    lines += [f"| {r['observation']} | {r['buffer']} | {r['replay_buffer_size']} | {r['replay_bytes_per_transition']} | {r['replay_total_gb']} | {r['recent_bytes_per_transition']} | {r['recent_total_gb']} |" for r in rows]
+             f"Peak RSS: a fresh process runs {STEPS} steps ({SHORT}) with every buffer row written half-way.", "",
+             "| observation | buffer | replay size | replay bytes/transition | replay total (GB) | recent bytes/transition | recent total (GB) | peak RSS, full buffers (GB) |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines += [f"| {r['observation']} | {r['buffer']} | {r['replay_buffer_size']} | {r['replay_bytes_per_transition']} | {r['replay_total_gb']} | {r['recent_bytes_per_transition']} | {r['recent_total_gb']} | {r['peak_rss_gb']} |" for r in rows]
     (RESULTS / "memory.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
 if __name__ == "__main__":
-    main()
+    if len(sys.argv) == 4 and sys.argv[1] == "--measure":
+        print(json.dumps(measure_peak_rss(sys.argv[2], int(sys.argv[3]))))
+    else:
+        main()
