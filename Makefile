@@ -31,7 +31,7 @@ bench-quick: install
 	$(PY) benchmarks/throughput.py --quick
 	$(PY) benchmarks/sample_efficiency.py --quick
 	$(PY) benchmarks/aggregate.py --results benchmarks/results/sample_efficiency_quick
-	$(PY) benchmarks/model_quality.py --env MinAtar/Breakout-v1 --timesteps 3000 --rollouts 5
+	$(PY) benchmarks/model_quality.py --env MinAtar/Breakout-v1 --timesteps 3000 --rollouts 5 --out benchmarks/results/quick
 
 bench: install
 	$(PY) benchmarks/throughput.py

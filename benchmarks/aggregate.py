@@ -126,7 +126,7 @@ def main() -> None:
         plt.close(fig)
         lines.append(f"\n![{game}](curve_{game}.png)")
     machine = finished[0]["machine"] if finished else {}
-    lines += ["", f"Machine: {machine}", f"Command: `python benchmarks/sample_efficiency.py` then `python benchmarks/aggregate.py`"]
+    lines += ["", f"Machine: {machine}", "Command: `python benchmarks/sample_efficiency.py` then `python benchmarks/aggregate.py`"]
     (folder / "summary.md").write_text("\n".join(lines) + "\n")
     (folder / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
     print("\n".join(lines))

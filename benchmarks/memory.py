@@ -12,7 +12,6 @@ Writes benchmarks/results/memory.json and memory.md.
 """
 
 import json
-import platform
 import resource
 import subprocess
 import sys
@@ -22,6 +21,7 @@ import numpy as np
 import psutil
 from stable_baselines3.common.envs import FakeImageEnv
 
+from machine import describe_machine
 from sb3_dyna import DynaDQN, make_minatar_env
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -77,7 +77,7 @@ def main() -> None:
                                      capture_output=True, text=True, check=True).stdout  # fmt: skip
                 row.update(json.loads(out.strip().splitlines()[-1]))
             print(row, flush=True)
-    result = {"machine": {"cpu": next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.machine()), "ram_gb": round(ram / 1e9, 1)},
+    result = {"machine": describe_machine(),
               "command": " ".join(["python", *sys.argv]), "rows": rows}  # fmt: skip
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "memory.json").write_text(json.dumps(result, indent=2))

@@ -9,25 +9,38 @@ Trains DynaDQN for a budget, then on fresh real data:
      exact ground truth); per-frame true error of frames the validator accepted vs rejected, and the accepted
      prefix length vs the first step whose true error crosses a threshold.
 
-    python benchmarks/model_quality.py --env MinAtar/Breakout-v1 --timesteps 50000
-    python benchmarks/model_quality.py --env PongNoFrameskip-v4 --timesteps 20000
-Writes benchmarks/results/model_quality_<env>.json and .md.
+    python benchmarks/model_quality.py --env MinAtar/Breakout-v1 --timesteps 30000 --rollouts 50   # published
+    python benchmarks/model_quality.py --env PongNoFrameskip-v4 --timesteps 10000 --rollouts 20   # published
+Writes benchmarks/results/model_quality_<env>.json and .md (or into --out).
 """
 
 import argparse
 import json
-import platform
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
 
+from machine import describe_machine
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
-from sb3_dyna.buffers import RecentRealBuffer
 
 RESULTS = Path(__file__).resolve().parent / "results"
+
+
+class ProgressPrinter(BaseCallback):
+    """Prints the step count and the model's update count every ``every`` real steps."""
+
+    def __init__(self, every: int) -> None:
+        super().__init__()
+        self.every = every
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.every == 0:
+            print(f"  step {self.num_timesteps}: {self.model._n_model_updates} model updates, {self.model._n_imagined} imagined injected", flush=True)
+        return True
 
 
 def make_env(env_id: str, seed: int):
@@ -105,11 +118,14 @@ def main() -> None:
     parser.add_argument("--timesteps", type=int, default=50_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--rollouts", type=int, default=50)
+    parser.add_argument("--out", default=str(RESULTS), help="folder for the result files")
     args = parser.parse_args()
     start = time.time()
     env, policy = make_env(args.env, args.seed)
     model = DynaDQN(policy, env, seed=args.seed, buffer_size=50_000, learning_starts=1000, model_learning_starts=1000)
-    model.learn(args.timesteps)
+    print(f"training DynaDQN on {args.env} for {args.timesteps} real steps", flush=True)
+    model.learn(args.timesteps, callback=ProgressPrinter(every=max(args.timesteps // 10, 1)))
+    print("collecting held-out real data (another seed, 5000 steps)", flush=True)
     # fresh held-out real data, from another seed
     held_out = DynaDQN(policy, make_env(args.env, args.seed + 1)[0], seed=args.seed + 1, learning_starts=10**9, model_learning_starts=10**9, buffer_size=10_000)
     held_out.learn(5000)
@@ -117,6 +133,7 @@ def main() -> None:
     ks = [1, 3, 5, 10, 20]
     windows = held_out.recent_buffer.sample(256, max(ks), rng)
     errors = [row for row in k_step_errors(model, windows, max(ks)) if row["k"] in ks]
+    print("k-step errors:", errors, flush=True)
     one = held_out.recent_buffer.sample(1000, 1, rng)
     spec = model.frame_spec
     with th.inference_mode():
@@ -128,6 +145,8 @@ def main() -> None:
         fake_scores = model.validator.probability(spec.context(obs), fake, actions).cpu().numpy()
     different = (fake != real).flatten(1).any(1).cpu().numpy()
     threshold = 0.01 if spec.kind == "binary" else 100.0  # a wrong cell in 100 (binary); RMSE 10 grey levels (pixels)
+    print(f"lockstep ground truth: {args.rollouts} rollouts of 20 steps", flush=True)
+    ground_truth = lockstep(model, args.env, args.rollouts, 20, args.seed + 2, threshold)
     result = {
         "env": args.env, "timesteps": args.timesteps, "seed": args.seed, "model_updates": model._n_model_updates,
         "imagined_during_training": model._n_imagined,
@@ -136,18 +155,19 @@ def main() -> None:
                       "identical_predictions": float(1 - different.mean()),
                       "real_accepted": float((real_scores > model.validator_threshold).mean()),
                       "predicted_accepted": float((fake_scores > model.validator_threshold).mean())},
-        "lockstep_ground_truth": lockstep(model, args.env, args.rollouts, 20, args.seed + 2, threshold),
-        "machine": {"cpu": platform.processor() or platform.machine(), "torch": th.__version__, "threads": th.get_num_threads()},
+        "lockstep_ground_truth": ground_truth,
+        "machine": describe_machine(),
         "command": " ".join(["python", *sys.argv]), "wall_s": round(time.time() - start, 1),
     }  # fmt: skip
-    RESULTS.mkdir(parents=True, exist_ok=True)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     name = args.env.replace("/", "-")
-    (RESULTS / f"model_quality_{name}.json").write_text(json.dumps(result, indent=2))
+    (out / f"model_quality_{name}.json").write_text(json.dumps(result, indent=2))
     lines = [f"# Model quality on {args.env} after {args.timesteps} real steps ({model._n_model_updates} model updates)", "",
              f"Command: `{result['command']}`", "", "| k | model MSE | copy-last MSE |", "|---|---|---|"]  # fmt: skip
     lines += [f"| {r['k']} | {r['model_mse']:.4g} | {r['copy_last_mse']:.4g} |" for r in errors]
     lines += ["", f"Validator: {result['validator']}", "", f"Lockstep ground truth: {result['lockstep_ground_truth']}"]
-    (RESULTS / f"model_quality_{name}.md").write_text("\n".join(lines) + "\n")
+    (out / f"model_quality_{name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

@@ -8,13 +8,12 @@ Writes benchmarks/results/profile_<env>.json and .md.
 
 import argparse
 import json
-import platform
 import sys
 import time
 from pathlib import Path
 
-import torch as th
 
+from machine import describe_machine
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
 from sb3_dyna.trainer import DynamicsTrainer
 
@@ -69,7 +68,7 @@ def main() -> None:
         "env": args.env, "steps": args.steps, "dqn_seconds": round(dqn_seconds, 1), "dyna_seconds": round(dyna_seconds, 1),
         "dyna_over_dqn_per_real_step": round(dyna_seconds / dqn_seconds, 2), "dyna_time_shares": shares,
         "imagined": model._n_imagined, "model_updates": model._n_model_updates,
-        "machine": {"cpu": platform.processor() or platform.machine(), "torch": th.__version__, "threads": th.get_num_threads()},
+        "machine": describe_machine(),
         "command": " ".join(["python", *sys.argv]),
     }  # fmt: skip
     name = args.env.replace("/", "-")

@@ -25,18 +25,17 @@ import argparse
 from fractions import Fraction
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
-import stable_baselines3
 import torch as th
 import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 
+from machine import commit, describe_machine
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
 from sb3_dyna.zoo import ZOO_KEYS
 
@@ -53,20 +52,6 @@ SWITCHES = {
     "rollout_dyna": {"use_validator": False},
     "dyna_validator": {},
 }
-
-
-def commit() -> str:
-    import subprocess
-
-    result = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
-    dirty = subprocess.run(["git", "status", "--porcelain", "sb3_dyna", "zoo_configs"], cwd=ROOT, capture_output=True, text=True).stdout
-    return result.stdout.strip() + ("+dirty" if dirty.strip() else "")
-
-
-def machine() -> dict:
-    cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
-    return {"cpu": cpu, "cores": os.cpu_count(), "torch_threads": th.get_num_threads(), "torch": th.__version__,
-            "sb3": stable_baselines3.__version__, "python": platform.python_version()}  # fmt: skip
 
 
 def base_settings(env_id: str) -> dict:
@@ -117,7 +102,7 @@ def run(game, method, seed, args, out: Path) -> None:
         per_step = Fraction(target_updates / max(args.steps - settings["learning_starts"], 1)).limit_denominator(16)
         settings["gradient_steps"], settings["train_freq"] = max(per_step.numerator, 1), per_step.denominator
     print(f"run {path.stem}", flush=True)
-    record = {"suite": args.suite, "env_id": env_id, "game": game, "method": method, "seed": seed, "steps": args.steps, "settings": settings, "machine": machine(),
+    record = {"suite": args.suite, "env_id": env_id, "game": game, "method": method, "seed": seed, "steps": args.steps, "settings": settings, "machine": describe_machine(),
               "command": " ".join(["python", *sys.argv]), "commit": commit(), "started": time.time(), "curve": [], "finished": False}  # fmt: skip
     model = DynaDQN(policy, make_env(env_id, seed=seed), seed=seed, **settings)
     evaluation = Evaluate(make_env(env_id, seed=10_000 + seed), args.eval_every, args.eval_episodes, record, path)

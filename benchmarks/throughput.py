@@ -11,24 +11,16 @@ Writes benchmarks/results/throughput.json and throughput.md.
 
 import argparse
 import json
-import platform
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-import stable_baselines3
-import torch as th
 from stable_baselines3.common.envs import FakeImageEnv
 
+from machine import describe_machine
 from sb3_dyna import DynaDQN, make_minatar_env
 
 RESULTS = Path(__file__).resolve().parent / "results"
-
-
-def machine() -> dict:
-    cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
-    return {"cpu": cpu, "cores": th.get_num_threads(), "torch": th.__version__, "sb3": stable_baselines3.__version__, "python": platform.python_version()}
 
 
 def build(preset: str, horizon: int) -> DynaDQN:
@@ -74,7 +66,7 @@ def main() -> None:
                    "imagined_per_dqn_step_time": round(100 * horizon / seconds * dqn_step, 2)}  # fmt: skip
             print(row, flush=True)
             rows.append(row)
-    result = {"machine": machine(), "command": " ".join([Path(sys.executable).name, *sys.argv]), "rows": rows}
+    result = {"machine": describe_machine(), "command": " ".join([Path(sys.executable).name, *sys.argv]), "rows": rows}
     RESULTS.mkdir(parents=True, exist_ok=True)
     name = "throughput_quick" if args.quick else "throughput"
     (RESULTS / f"{name}.json").write_text(json.dumps(result, indent=2))

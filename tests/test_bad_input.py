@@ -1,8 +1,7 @@
 import gymnasium as gym
-import numpy as np
 import pytest
 from gymnasium import spaces
-from stable_baselines3.common.envs import IdentityEnv, IdentityEnvBox
+from stable_baselines3.common.envs import IdentityEnv
 
 from sb3_dyna import DynaDQN
 from sb3_dyna.buffers import DynaReplayBuffer

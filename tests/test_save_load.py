@@ -1,10 +1,8 @@
 import os
-import pickle
 
 import numpy as np
 import pytest
 import torch as th
-from gymnasium import spaces
 from stable_baselines3.common.envs import IdentityEnv
 
 from sb3_dyna import DynaDQN

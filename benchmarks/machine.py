@@ -1,0 +1,28 @@
+"""What every benchmark result file records about where it ran: the machine, the library versions, the commit."""
+
+import os
+import platform
+import subprocess
+from pathlib import Path
+
+import psutil
+import stable_baselines3
+import torch as th
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def describe_machine() -> dict:
+    """CPU model, cores, memory, torch threads and the versions that decide the numbers."""
+    cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")), platform.machine())
+    gpu = th.cuda.get_device_name(0) if th.cuda.is_available() else None
+    return {"cpu": cpu, "cores": os.cpu_count(), "ram_gb": round(psutil.virtual_memory().total / 1e9, 1), "gpu": gpu,
+            "torch_threads": th.get_num_threads(), "torch": th.__version__, "sb3": stable_baselines3.__version__,
+            "python": platform.python_version()}  # fmt: skip
+
+
+def commit() -> str:
+    """Short commit of the checkout, marked ``+dirty`` when the package or the configs have uncommitted changes."""
+    result = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
+    dirty = subprocess.run(["git", "status", "--porcelain", "sb3_dyna", "zoo_configs"], cwd=ROOT, capture_output=True, text=True).stdout
+    return result.stdout.strip() + ("+dirty" if dirty.strip() else "")
