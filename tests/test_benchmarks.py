@@ -1,0 +1,37 @@
+"""The benchmark aggregation: what the published tables say must follow from the per-run result files."""
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+aggregate = pytest.importorskip("aggregate")
+
+
+def write_run(folder: Path, game: str, method: str, seed: int, final: float) -> None:
+    record = {"game": game, "method": method, "seed": seed, "finished": True, "imagined": 0, "q_updates": 10, "wall_s": 1.0,
+              "curve": [{"step": 50, "mean": final / 2}, {"step": 100, "mean": final}], "machine": {"cpu": "test"}}  # fmt: skip
+    (folder / f"{game}__{method}__s{seed}.json").write_text(json.dumps(record))
+
+
+def test_aggregate_normalises_by_dqn_and_ranks_a_better_method(tmp_path, monkeypatch):
+    monkeypatch.setattr(aggregate, "random_score", lambda game: 1.0)
+    for seed in range(3):
+        for game, dqn in (("Breakout", 5.0), ("Freeway", 21.0)):
+            write_run(tmp_path, game, "dqn_sa", seed, dqn + seed)  # mean over seeds: dqn + 1
+            write_run(tmp_path, game, "dyna_validator", seed, 2 * dqn + seed)  # better on every run
+    write_run(tmp_path, "Asterix", "dyna_validator", 0, 3.0)  # no dqn_sa there: no normaliser, left out of the aggregate
+    monkeypatch.setattr(sys, "argv", ["aggregate.py", "--results", str(tmp_path)])
+    aggregate.main()
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["final"]["Breakout"]["dqn_sa"] == {"0": 5.0, "1": 6.0, "2": 7.0}
+    assert summary["iqm"]["dqn_sa"] == pytest.approx(1.0)  # (return - random) / (dqn_sa mean - random), IQM of 6 scores
+    # Dyna-Validator: (2*dqn + seed - 1) / dqn per run; the IQM drops the lowest and highest of the 6 scores
+    scores = sorted((2 * d + s - 1) / d for d in (5.0, 21.0) for s in range(3))
+    assert summary["iqm"]["dyna_validator"] == pytest.approx(sum(scores[1:-1]) / 4)
+    table = (tmp_path / "summary.md").read_text()
+    assert "Aggregate over 2 game(s) ['Breakout', 'Freeway']" in table
+    assert "| dyna_validator vs dqn_sa | 1.00" in table  # every Dyna-Validator run beats every DQN run
+    assert (tmp_path / "curve_Asterix.png").exists()
