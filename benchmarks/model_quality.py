@@ -72,14 +72,18 @@ def k_step_errors(model: DynaDQN, windows, horizon: int):
 
 
 def lockstep(model: DynaDQN, env_id: str, n_rollouts: int, horizon: int, seed: int, error_threshold: float):
-    """Model rollouts beside the real environment, driven by the same (greedy, epsilon 0.1) actions."""
+    """Model rollouts beside the real environment, driven by the same (greedy, epsilon 0.1) actions.
+
+    Start states: a few greedy real steps into the current episode (short, so that the real episode usually
+    outlasts the rollout: a random MinAtar Breakout episode lasts about 9 steps). A rollout ends at the horizon
+    or where the real episode ends, since no ground truth exists beyond it; the mean length is reported."""
     spec, device, rng = model.frame_spec, model.device, np.random.default_rng(seed)
     env = DynaDQN._wrap_env(make_env(env_id, seed)[0], verbose=0, monitor_wrapper=False)
     obs = env.reset()
     accepted_err, rejected_err, prefix_vs_truth = [], [], []
     for _ in range(n_rollouts):
-        for _ in range(int(rng.integers(5, 40))):  # a random real start state
-            obs, _, _, _ = env.step(model.predict(obs, deterministic=False)[0])
+        for _ in range(int(rng.integers(0, 5))):  # a random real start state
+            obs, _, _, _ = env.step(model.predict(obs, deterministic=True)[0])
         state = th.as_tensor(obs, device=device).reshape(1, *spec.obs_shape)
         history = th.zeros(1, model.env_model.reward_history, device=device)
         errors, scores = [], []
@@ -107,6 +111,7 @@ def lockstep(model: DynaDQN, env_id: str, n_rollouts: int, horizon: int, seed: i
         "accepted_frames": len(accepted_err), "rejected_frames": len(rejected_err),
         "true_mse_accepted": float(np.mean(accepted_err)) if accepted_err else None,
         "true_mse_rejected": float(np.mean(rejected_err)) if rejected_err else None,
+        "mean_rollout_length": (len(accepted_err) + len(rejected_err)) / n_rollouts,
         "mean_accepted_prefix": float(prefixes[:, 0].mean()), "mean_first_step_over_threshold": float(prefixes[:, 1].mean()),
         "prefix_le_truth_fraction": float((prefixes[:, 0] <= prefixes[:, 1]).mean()),
     }  # fmt: skip
