@@ -4,7 +4,8 @@ Model and validator quality against the real emulator (issue: evidence, section 
 Trains DynaDQN for a budget, then on fresh real data:
   1. k-step prediction error (k = 1, 3, 5, 10, 20) on held-out real windows, beside "copy the last frame";
   2. validator ROC-AUC on real vs predicted next frames (held out);
-  3. ground truth for imagined rollouts: from real start states, the model is rolled out K steps while the
+  3. planning compute: model steps the early-stopping planner runs vs the full m*K, K = 10, 50, 100;
+  4. ground truth for imagined rollouts: from real start states, the model is rolled out K steps while the
      real environment is stepped with the same actions (lockstep, no sticky actions, so the emulator is the
      exact ground truth); per-frame true error of frames the validator accepted vs rejected, and the accepted
      prefix length vs the first step whose true error crosses a threshold.
@@ -117,6 +118,25 @@ def lockstep(model: DynaDQN, env_id: str, n_rollouts: int, horizon: int, seed: i
     }  # fmt: skip
 
 
+def planning_compute(model: DynaDQN, horizons=(10, 50, 100), rounds: int = 10, seed: int = 0) -> list[dict]:
+    """The validator's compute saving: model steps actually run by the early-stopping planner vs the full m*K,
+    from the trained model's own recent real states (nothing is injected)."""
+    rng, rows = np.random.default_rng(seed), []
+    full_horizon = model.planner.horizon
+    for horizon in horizons:
+        model.planner.horizon = horizon
+        steps = accepted = 0
+        for _ in range(rounds):
+            start = model.recent_buffer.sample(model.n_rollouts, 1, rng)
+            imagined = model.planner.rollout(start.obs, start.reward_history, start.previous_actions, model.exploration_rate, rng)
+            steps, accepted = steps + imagined.model_steps, accepted + len(imagined.actions)
+        full = rounds * model.n_rollouts * horizon
+        rows.append({"K": horizon, "m": model.n_rollouts, "rounds": rounds, "model_steps": steps, "full_m_times_K": full,
+                     "compute_fraction": steps / full, "accepted": accepted, "mean_accepted_length": accepted / (rounds * model.n_rollouts)})  # fmt: skip
+    model.planner.horizon = full_horizon
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="MinAtar/Breakout-v1")
@@ -150,6 +170,8 @@ def main() -> None:
         fake_scores = model.validator.probability(spec.context(obs), fake, actions).cpu().numpy()
     different = (fake != real).flatten(1).any(1).cpu().numpy()
     threshold = 0.01 if spec.kind == "binary" else 100.0  # a wrong cell in 100 (binary); RMSE 10 grey levels (pixels)
+    print("planning compute with early stopping", flush=True)
+    compute = planning_compute(model, seed=args.seed + 3)
     print(f"lockstep ground truth: {args.rollouts} rollouts of 20 steps", flush=True)
     ground_truth = lockstep(model, args.env, args.rollouts, 20, args.seed + 2, threshold)
     result = {
@@ -160,6 +182,7 @@ def main() -> None:
                       "identical_predictions": float(1 - different.mean()),
                       "real_accepted": float((real_scores > model.validator_threshold).mean()),
                       "predicted_accepted": float((fake_scores > model.validator_threshold).mean())},
+        "planning_compute": compute,
         "lockstep_ground_truth": ground_truth,
         "machine": describe_machine(),
         "command": " ".join(["python", *sys.argv]), "wall_s": round(time.time() - start, 1),
@@ -171,7 +194,10 @@ def main() -> None:
     lines = [f"# Model quality on {args.env} after {args.timesteps} real steps ({model._n_model_updates} model updates)", "",
              f"Command: `{result['command']}`", "", "| k | model MSE | copy-last MSE |", "|---|---|---|"]  # fmt: skip
     lines += [f"| {r['k']} | {r['model_mse']:.4g} | {r['copy_last_mse']:.4g} |" for r in errors]
-    lines += ["", f"Validator: {result['validator']}", "", f"Lockstep ground truth: {result['lockstep_ground_truth']}"]
+    lines += ["", f"Validator: {result['validator']}", "", f"Lockstep ground truth: {result['lockstep_ground_truth']}", "",
+              "Planning compute with early stopping (model steps run vs the full m*K, from recent real states):", "",
+              "| K | model steps run | full m*K | fraction | mean accepted length |", "|---|---|---|---|---|"]  # fmt: skip
+    lines += [f"| {r['K']} | {r['model_steps']} | {r['full_m_times_K']} | {r['compute_fraction']:.3f} | {r['mean_accepted_length']:.2f} |" for r in compute]
     (out / f"model_quality_{name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
