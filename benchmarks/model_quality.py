@@ -12,7 +12,7 @@ Trains DynaDQN for a budget, then on fresh real data:
 
     python benchmarks/model_quality.py --env MinAtar/Breakout-v1 --timesteps 30000 --rollouts 50   # published
     python benchmarks/model_quality.py --env PongNoFrameskip-v4 --timesteps 10000 --rollouts 20   # published
-Writes benchmarks/results/model_quality_<env>.json and .md (or into --out).
+Writes benchmarks/results/model_quality_<env>.json, .md and a rollout picture (_rollout.png, .gif), or into --out.
 """
 
 import argparse
@@ -27,6 +27,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from machine import describe_machine
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
+from sb3_dyna.visualize import imagine_beside_real, save_gif, save_strip
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -198,6 +199,12 @@ def main() -> None:
               "Planning compute with early stopping (model steps run vs the full m*K, from recent real states):", "",
               "| K | model steps run | full m*K | fraction | mean accepted length |", "|---|---|---|---|---|"]  # fmt: skip
     lines += [f"| {r['K']} | {r['model_steps']} | {r['full_m_times_K']} | {r['compute_fraction']:.3f} | {r['mean_accepted_length']:.2f} |" for r in compute]
+    # the picture: one greedy K = 10 rollout beside the real emulator, validator score under each frame
+    strip = imagine_beside_real(model, make_env(args.env, args.seed + 4)[0], horizon=10, warmup_steps=3 if spec.kind == "binary" else 60)
+    title = f"{args.env}: {model._n_model_updates} model updates"
+    save_strip(strip, out / f"model_quality_{name}_rollout.png", model.validator_threshold, title=title)
+    save_gif(strip, out / f"model_quality_{name}_rollout.gif", scale=max(3, 200 // spec.frame_shape[-1]))
+    lines += ["", f"![imagined vs real](model_quality_{name}_rollout.png) ([GIF](model_quality_{name}_rollout.gif): real left, imagined right)"]
     (out / f"model_quality_{name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

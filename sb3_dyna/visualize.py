@@ -86,7 +86,7 @@ def save_strip(result: ImaginedVsReal, path: str | Path, threshold: float = 0.8,
         axes[0, i].set_title(f"t+{i + 1}  a={result.actions[i]}", fontsize=8)
         score = result.scores[i]
         colour = "green" if score > threshold else "red"
-        axes[1, i].set_xlabel(f"D={score:.2f}\nmse={result.squared_error[i]:.0f}", fontsize=8, color=colour)
+        axes[1, i].set_xlabel(f"D={score:.2f}\nmse={result.squared_error[i]:.3g}", fontsize=8, color=colour)
     axes[0, 0].set_ylabel("real")
     axes[1, 0].set_ylabel("imagined")
     fig.suptitle(title or "imagined vs real frames from the same start state", fontsize=10)
