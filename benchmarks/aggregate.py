@@ -94,12 +94,15 @@ def main() -> None:
         poi, poi_ci = rly.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=2000)
         lines += ["", f"Aggregate over {len(agg_games)} game(s) {agg_games}, seeds per method {seeds}; random scores {randoms}.", "",
                   "| method | IQM of normalised return [95% stratified bootstrap] |", "|---|---|"]  # fmt: skip
-        lines += [f"| {m} | {iqm[m][0]:.3f} [{iqm_ci[m][0, 0]:.3f}, {iqm_ci[m][1, 0]:.3f}] |" for m in methods_with_runs]
+        # with one seed per game the stratified bootstrap has nothing to resample: no interval is shown
+        ci = {m: f"[{iqm_ci[m][0, 0]:.3f}, {iqm_ci[m][1, 0]:.3f}]" if len(seeds[m]) > 1 else "(1 seed: no interval)" for m in methods_with_runs}
+        lines += [f"| {m} | {iqm[m][0]:.3f} {ci[m]} |" for m in methods_with_runs]
         if poi:
             lines += ["", "| comparison | probability of improvement [95% CI] |", "|---|---|"]
             for key in poi:  # rliable returns a scalar estimate and a (2,) interval per pair
                 estimate, (low, high) = float(np.ravel(poi[key])[0]), np.ravel(poi_ci[key])[:2]
-                lines.append(f"| {key} | {estimate:.2f} [{low:.2f}, {high:.2f}] |")
+                single = min(len(seeds["dyna_validator"]), len(seeds[key.split(" vs ")[1]])) < 2
+                lines.append(f"| {key} | {estimate:.2f} " + ("(1 seed: no interval)" if single else f"[{low:.2f}, {high:.2f}]") + " |")
         summary.update(random=randoms, seeds=seeds, iqm={m: float(iqm[m][0]) for m in methods_with_runs})
     # learning curves
     import matplotlib
