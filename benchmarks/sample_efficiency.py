@@ -44,6 +44,7 @@ SUITES = {  # suite -> (games, environment id, policy, environment maker)
     "minatar": (["Breakout", "Freeway", "Asterix", "SpaceInvaders", "Seaquest"], "MinAtar/{}-v1", "MinAtarPolicy", make_minatar_env),
     "atari": (["Pong", "SpaceInvaders", "MsPacman", "Qbert"], "{}NoFrameskip-v4", "CnnPolicy", make_atari_vec_env),
 }
+EVAL_MAX_EPISODE_STEPS = 10_000
 METHODS = ["dyna_validator", "dqn_eps", "dqn_sa", "rollout_dyna", "dqn_sa_updates"]  # dyna_validator first: the control reads it
 SWITCHES = {
     "dqn_eps": {"planning_horizon": 0, "exploration_strategy": "linear", "exploration_initial_eps": 0.3, "exploration_final_eps": 0.3},
@@ -105,7 +106,11 @@ def run(game, method, seed, args, out: Path) -> None:
     record = {"suite": args.suite, "env_id": env_id, "game": game, "method": method, "seed": seed, "steps": args.steps, "settings": settings, "machine": describe_machine(),
               "command": " ".join(["python", *sys.argv]), "commit": commit(), "started": time.time(), "curve": [], "finished": False}  # fmt: skip
     model = DynaDQN(policy, make_env(env_id, seed=seed), seed=seed, **settings)
-    evaluation = Evaluate(make_env(env_id, seed=10_000 + seed), args.eval_every, args.eval_episodes, record, path)
+    # MinAtar has no time limit: a greedy agent that never dies (Seaquest's, resting at the surface) would make
+    # an evaluation episode endless, so evaluation episodes are cut at EVAL_MAX_EPISODE_STEPS (Freeway's last 2,500)
+    eval_kwargs = {"env_kwargs": {"max_episode_steps": EVAL_MAX_EPISODE_STEPS}} if args.suite == "minatar" else {}
+    record["eval_max_episode_steps"] = EVAL_MAX_EPISODE_STEPS if args.suite == "minatar" else None
+    evaluation = Evaluate(make_env(env_id, seed=10_000 + seed, **eval_kwargs), args.eval_every, args.eval_episodes, record, path)
     model.learn(args.steps, callback=evaluation)
     record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates),
                   imagined=int(getattr(model, "_n_imagined", 0)), model_updates=int(getattr(model, "_n_model_updates", 0)))  # fmt: skip
