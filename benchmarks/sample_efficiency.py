@@ -37,6 +37,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 
 from machine import commit, describe_machine
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
+from sb3_dyna.envs import MINATAR_MAX_EPISODE_STEPS
 from sb3_dyna.zoo import ZOO_KEYS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -44,7 +45,6 @@ SUITES = {  # suite -> (games, environment id, policy, environment maker)
     "minatar": (["Breakout", "Freeway", "Asterix", "SpaceInvaders", "Seaquest"], "MinAtar/{}-v1", "MinAtarPolicy", make_minatar_env),
     "atari": (["Pong", "SpaceInvaders", "MsPacman", "Qbert"], "{}NoFrameskip-v4", "CnnPolicy", make_atari_vec_env),
 }
-EVAL_MAX_EPISODE_STEPS = 10_000
 METHODS = ["dyna_validator", "dqn_eps", "dqn_sa", "rollout_dyna", "dqn_sa_updates"]  # dyna_validator first: the control reads it
 SWITCHES = {
     "dqn_eps": {"planning_horizon": 0, "exploration_strategy": "linear", "exploration_initial_eps": 0.3, "exploration_final_eps": 0.3},
@@ -105,12 +105,13 @@ def run(game, method, seed, args, out: Path) -> None:
     print(f"run {path.stem}", flush=True)
     record = {"suite": args.suite, "env_id": env_id, "game": game, "method": method, "seed": seed, "steps": args.steps, "settings": settings, "machine": describe_machine(),
               "command": " ".join(["python", *sys.argv]), "commit": commit(), "started": time.time(), "curve": [], "finished": False}  # fmt: skip
-    model = DynaDQN(policy, make_env(env_id, seed=seed), seed=seed, **settings)
-    # MinAtar has no time limit: a greedy agent that never dies (Seaquest's, resting at the surface) would make
-    # an evaluation episode endless, so evaluation episodes are cut at EVAL_MAX_EPISODE_STEPS (Freeway's last 2,500)
-    eval_kwargs = {"env_kwargs": {"max_episode_steps": EVAL_MAX_EPISODE_STEPS}} if args.suite == "minatar" else {}
-    record["eval_max_episode_steps"] = EVAL_MAX_EPISODE_STEPS if args.suite == "minatar" else None
-    evaluation = Evaluate(make_env(env_id, seed=10_000 + seed, **eval_kwargs), args.eval_every, args.eval_episodes, record, path)
+    # The grid's protocol since its first run: training episodes as MinAtar defines them (no time limit), and
+    # evaluation episodes cut at make_minatar_env's default limit, without which a greedy Seaquest agent resting
+    # at the surface never ends an episode. Capping training too would need the whole grid rerun.
+    train_kwargs = {"max_episode_steps": None} if args.suite == "minatar" else {}
+    record["eval_max_episode_steps"] = MINATAR_MAX_EPISODE_STEPS if args.suite == "minatar" else None
+    model = DynaDQN(policy, make_env(env_id, seed=seed, **train_kwargs), seed=seed, **settings)
+    evaluation = Evaluate(make_env(env_id, seed=10_000 + seed), args.eval_every, args.eval_episodes, record, path)
     model.learn(args.steps, callback=evaluation)
     record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates),
                   imagined=int(getattr(model, "_n_imagined", 0)), model_updates=int(getattr(model, "_n_model_updates", 0)))  # fmt: skip

@@ -36,15 +36,35 @@ class MinAtarWrapper(gym.ObservationWrapper):
         return np.ascontiguousarray(np.transpose(observation, (2, 0, 1)), dtype=np.uint8)
 
 
-def make_minatar_env(env_id: str, n_envs: int = 1, seed: int | None = None, **kwargs: Any) -> VecEnv:
+MINATAR_MAX_EPISODE_STEPS = 10_000
+
+
+def make_minatar_env(
+    env_id: str,
+    n_envs: int = 1,
+    seed: int | None = None,
+    max_episode_steps: int | None = MINATAR_MAX_EPISODE_STEPS,
+    **kwargs: Any,
+) -> VecEnv:
     """
     :param env_id: e.g. ``"MinAtar/Breakout-v1"``
     :param n_envs: number of parallel environments
     :param seed: seed of the first environment
+    :param max_episode_steps: episodes are truncated after this many steps (``None``: never). MinAtar itself has
+        no time limit, and an agent that never dies (Seaquest's, resting at the surface) makes an episode, and so
+        ``evaluate_policy``, endless. The limit sits inside SB3's ``Monitor``, so truncated episodes are counted.
+    :param kwargs: passed on to SB3's ``make_vec_env`` (``env_kwargs`` go to ``gymnasium.make``)
     :return: a vectorised, monitored MinAtar environment for ``DynaDQN("MinAtarPolicy", env)``
     """
+    if max_episode_steps is not None and (not isinstance(max_episode_steps, int) or max_episode_steps < 1):
+        raise ValueError(f"max_episode_steps={max_episode_steps!r}: must be a positive integer or None (no time limit)")
     register_minatar()
-    return make_vec_env(env_id, n_envs=n_envs, seed=seed, wrapper_class=MinAtarWrapper, **kwargs)
+    env_kwargs = dict(kwargs.pop("env_kwargs", None) or {})
+    if "max_episode_steps" in env_kwargs:
+        raise ValueError("env_kwargs['max_episode_steps']: pass max_episode_steps= to make_minatar_env itself")
+    if max_episode_steps is not None:
+        env_kwargs["max_episode_steps"] = max_episode_steps
+    return make_vec_env(env_id, n_envs=n_envs, seed=seed, wrapper_class=MinAtarWrapper, env_kwargs=env_kwargs, **kwargs)
 
 
 def make_atari_vec_env(env_id: str, n_envs: int = 1, seed: int | None = None, n_stack: int = 4, **kwargs: Any) -> VecEnv:
