@@ -27,7 +27,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from machine import describe_machine
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
-from sb3_dyna.visualize import imagine_beside_real, save_gif, save_strip
+from sb3_dyna.visualize import imagine_beside_real, rollout_beside_real, save_gif, save_strip
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -76,40 +76,26 @@ def k_step_errors(model: DynaDQN, windows, horizon: int):
 def lockstep(model: DynaDQN, env_id: str, n_rollouts: int, horizon: int, seed: int, error_threshold: float):
     """Model rollouts beside the real environment, driven by the same (greedy, epsilon 0.1) actions.
 
-    Start states: a few greedy real steps into the current episode (short, so that the real episode usually
-    outlasts the rollout: a random MinAtar Breakout episode lasts about 9 steps). A rollout ends at the horizon
-    or where the real episode ends, since no ground truth exists beyond it; the mean length is reported."""
-    spec, device, rng = model.frame_spec, model.device, np.random.default_rng(seed)
+    Each rollout starts in a fresh episode, a random 0-4 greedy real steps in (short, so that the real episode
+    usually outlasts the rollout: a random MinAtar Breakout episode lasts about 9 steps). A rollout ends at the
+    horizon or where the real episode ends, since no ground truth exists beyond it; the mean length is reported."""
+    rng = np.random.default_rng(seed)
     env = DynaDQN._wrap_env(make_env(env_id, seed)[0], verbose=0, monitor_wrapper=False)
-    obs = env.reset()
     accepted_err, rejected_err, prefix_vs_truth = [], [], []
     for _ in range(n_rollouts):
-        for _ in range(int(rng.integers(0, 5))):  # a random real start state
+        obs = env.reset()
+        for _ in range(int(rng.integers(0, 5))):
             obs, _, _, _ = env.step(model.predict(obs, deterministic=True)[0])
-        state = th.as_tensor(obs, device=device).reshape(1, *spec.obs_shape)
-        history = th.zeros(1, model.env_model.reward_history, device=device)
-        errors, scores = [], []
-        with th.inference_mode():
-            for _ in range(horizon):
-                action = model.q_net(state).argmax(1) if rng.random() > 0.1 else th.as_tensor([rng.integers(model.action_space.n)], device=device)
-                frame, _, next_state, next_history = model.env_model.imagine_step(state, history, action)
-                scores.append(float(model.validator.probability(spec.context(state), frame, action)[0]))
-                obs, _, dones, infos = env.step(action.cpu().numpy())
-                truth = infos[0]["terminal_observation"][None] if dones[0] else obs
-                truth = spec.newest(np.asarray(truth).reshape(1, *spec.obs_shape))[0]
-                errors.append(float(((frame[0].cpu().numpy().astype(np.float64) - truth) ** 2).mean()))
-                state, history = next_state, next_history
-                if dones[0]:
-                    break
-        accepted = np.array(scores) > model.validator_threshold
+        rollout = rollout_beside_real(model, env, obs, horizon, epsilon=0.1, rng=rng)
+        accepted = rollout.scores > model.validator_threshold
         prefix = int(np.argmin(accepted)) if not accepted.all() else len(accepted)  # the planner's accepted prefix
-        for i, err in enumerate(errors):
-            (accepted_err if i < prefix else rejected_err).append(err)
-        crossing = next((i for i, e in enumerate(errors) if e > error_threshold), len(errors))
+        for i, err in enumerate(rollout.squared_error):
+            (accepted_err if i < prefix else rejected_err).append(float(err))
+        crossing = next((i for i, e in enumerate(rollout.squared_error) if e > error_threshold), len(accepted))
         prefix_vs_truth.append((prefix, crossing))
     prefixes = np.array(prefix_vs_truth)
     return {
-        "rollouts": n_rollouts, "horizon": horizon, "error_threshold": error_threshold,
+        "rollouts": n_rollouts, "horizon": horizon, "error_threshold": error_threshold, "start": "fresh episode per rollout",
         "accepted_frames": len(accepted_err), "rejected_frames": len(rejected_err),
         "true_mse_accepted": float(np.mean(accepted_err)) if accepted_err else None,
         "true_mse_rejected": float(np.mean(rejected_err)) if rejected_err else None,

@@ -31,18 +31,41 @@ def imagine_beside_real(model: DynaDQN, env: VecEnv, horizon: int, warmup_steps:
     :param horizon: K
     :param warmup_steps: real steps before the start state, so that the start is not a reset screen
     """
-    spec, device = model.frame_spec, model.device
     env = DynaDQN._wrap_env(env, verbose=0, monitor_wrapper=False)  # channel-first, as in training
     obs = env.reset()
     for _ in range(warmup_steps):
         obs, _, _, _ = env.step(model.predict(obs, deterministic=True)[0])
+    return rollout_beside_real(model, env, obs, horizon)
+
+
+def rollout_beside_real(
+    model: DynaDQN, env: VecEnv, obs: np.ndarray, horizon: int, epsilon: float = 0.0, rng: np.random.Generator | None = None
+) -> ImaginedVsReal:
+    """
+    Roll the model out from ``obs``, the current observation of ``env``, while stepping ``env`` with the same
+    actions (epsilon-greedy on the Q-network): the emulator is the exact ground truth of every imagined frame.
+    The rollout ends at ``horizon`` or where the real episode ends, since no ground truth exists beyond it.
+
+    :param model: a trained DynaDQN with planning
+    :param env: a VecEnv with one environment, already wrapped as in training (``DynaDQN._wrap_env``)
+    :param obs: the observation ``env`` is at
+    :param horizon: K
+    :param epsilon: probability of a uniformly random action
+    :param rng: source of the random actions (needed when ``epsilon > 0``)
+    """
+    if epsilon > 0 and rng is None:
+        raise ValueError(f"epsilon={epsilon}: random actions need rng=np.random.default_rng(seed)")
+    spec, device = model.frame_spec, model.device
     state = th.as_tensor(obs, device=device).reshape(1, *spec.obs_shape)
     history = th.zeros(1, model.env_model.reward_history, device=device)
     real, imagined, scores, actions = [], [], [], []
     model.env_model.eval()
     with th.inference_mode():
         for _ in range(horizon):
-            action = model.q_net(state).argmax(dim=1)
+            if epsilon > 0 and rng.random() < epsilon:
+                action = th.as_tensor([rng.integers(model.action_space.n)], device=device)
+            else:
+                action = model.q_net(state).argmax(dim=1)
             frame, _, next_state, next_history = model.env_model.imagine_step(state, history, action)
             score = model.validator.probability(spec.context(state), frame, action) if model.validator else th.tensor([np.nan])
             obs, _, dones, infos = env.step(action.cpu().numpy())

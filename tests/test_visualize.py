@@ -1,13 +1,18 @@
 import numpy as np
+import pytest
 from PIL import Image
 
 from sb3_dyna import DynaDQN, make_minatar_env
-from sb3_dyna.visualize import imagine_beside_real, save_gif, save_strip
+from sb3_dyna.visualize import imagine_beside_real, rollout_beside_real, save_gif, save_strip
 from tests.conftest import FAST_DYNA
 
 
-def test_strip_and_gif_compare_with_the_real_environment(tmp_path):
-    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), seed=0, **FAST_DYNA).learn(300)
+@pytest.fixture(scope="module")
+def model():
+    return DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), seed=0, **FAST_DYNA).learn(300)
+
+
+def test_strip_and_gif_compare_with_the_real_environment(model, tmp_path):
     result = imagine_beside_real(model, make_minatar_env("MinAtar/Breakout-v1", seed=1), horizon=5, warmup_steps=3)
     assert 1 <= len(result.real) <= 5 and result.real.shape == result.imagined.shape
     assert ((0 <= result.scores) & (result.scores <= 1)).all()
@@ -16,3 +21,29 @@ def test_strip_and_gif_compare_with_the_real_environment(tmp_path):
     png = save_strip(result, tmp_path / "strip.png")
     gif = save_gif(result, tmp_path / "strip.gif")
     assert Image.open(png).size[0] > 100 and Image.open(gif).n_frames == len(result.real)
+
+
+def warmed_up(model, seed, steps=3):
+    env = DynaDQN._wrap_env(make_minatar_env("MinAtar/Breakout-v1", seed=seed), verbose=0, monitor_wrapper=False)
+    obs = env.reset()
+    for _ in range(steps):
+        obs, _, _, _ = env.step(model.predict(obs, deterministic=True)[0])
+    return env, obs
+
+
+def test_real_frames_are_the_emulator_replaying_the_actions(model):
+    env, obs = warmed_up(model, seed=4)
+    result = rollout_beside_real(model, env, obs, horizon=6, epsilon=0.5, rng=np.random.default_rng(1))
+    replay, _ = warmed_up(model, seed=4)  # same seed, same greedy warm-up: the same emulator state
+    for action, real in zip(result.actions, result.real):
+        obs, _, dones, infos = replay.step(np.array([action]))
+        truth = infos[0]["terminal_observation"] if dones[0] else obs[0]
+        np.testing.assert_array_equal(real, truth)
+
+
+def test_epsilon_one_takes_the_rng_actions(model):
+    env, obs = warmed_up(model, seed=2)
+    result = rollout_beside_real(model, env, obs, horizon=8, epsilon=1.0, rng=np.random.default_rng(7))
+    draws = np.random.default_rng(7)
+    expected = [(draws.random(), int(draws.integers(model.action_space.n)))[1] for _ in result.actions]
+    assert list(result.actions) == expected
