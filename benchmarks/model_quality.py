@@ -25,7 +25,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
-from machine import describe_machine
+from machine import commit, describe_machine
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
 from sb3_dyna.visualize import imagine_beside_real, rollout_beside_real, save_gif, save_strip
 
@@ -169,9 +169,14 @@ def main() -> None:
                       "identical_predictions": float(1 - different.mean()),
                       "real_accepted": float((real_scores > model.validator_threshold).mean()),
                       "predicted_accepted": float((fake_scores > model.validator_threshold).mean())},
+        "validator_by_threshold": [  # what each T would accept: real frames, exact predictions, wrong predictions
+            {"T": t, "real": float((real_scores > t).mean()),
+             "exact_predicted": float((fake_scores[~different] > t).mean()) if (~different).any() else None,
+             "wrong_predicted": float((fake_scores[different] > t).mean()) if different.any() else None}
+            for t in (0.5, 0.6, 0.7, 0.8, 0.9)],
         "planning_compute": compute,
         "lockstep_ground_truth": ground_truth,
-        "machine": describe_machine(),
+        "machine": describe_machine(), "commit": commit(),
         "command": " ".join(["python", *sys.argv]), "wall_s": round(time.time() - start, 1),
     }  # fmt: skip
     out = Path(args.out)
@@ -181,7 +186,11 @@ def main() -> None:
     lines = [f"# Model quality on {args.env} after {args.timesteps} real steps ({model._n_model_updates} model updates)", "",
              f"Command: `{result['command']}`", "", "| k | model MSE | copy-last MSE |", "|---|---|---|"]  # fmt: skip
     lines += [f"| {r['k']} | {r['model_mse']:.4g} | {r['copy_last_mse']:.4g} |" for r in errors]
-    lines += ["", f"Validator: {result['validator']}", "", f"Lockstep ground truth: {result['lockstep_ground_truth']}", "",
+    lines += ["", f"Validator: {result['validator']}", "", "Share of held-out frames each threshold T accepts (score > T):", "",
+              "| T | real frames | exact predictions | wrong predictions |", "|---|---|---|---|"]  # fmt: skip
+    share = lambda x: "–" if x is None else f"{x:.3f}"  # noqa: E731
+    lines += [f"| {r['T']} | {share(r['real'])} | {share(r['exact_predicted'])} | {share(r['wrong_predicted'])} |" for r in result["validator_by_threshold"]]
+    lines += ["", f"Lockstep ground truth: {result['lockstep_ground_truth']}", "",
               "Planning compute with early stopping (model steps run vs the full m*K, from recent real states):", "",
               "| K | model steps run | full m*K | fraction | mean accepted length |", "|---|---|---|---|---|"]  # fmt: skip
     lines += [f"| {r['K']} | {r['model_steps']} | {r['full_m_times_K']} | {r['compute_fraction']:.3f} | {r['mean_accepted_length']:.2f} |" for r in compute]
