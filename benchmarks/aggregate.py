@@ -7,6 +7,9 @@ Per game and method: mean final return over seeds with a 95% bootstrap interval.
 Agarwal et al. 2021): interquartile mean of normalised final returns with stratified bootstrap intervals,
 and the probability of improvement of Dyna-Validator over each baseline. Normalisation:
 (return - random) / (final return of dqn_sa - random), the random score measured here over 100 episodes.
+A game enters the aggregate only where dqn_sa learned: its mean final return beats random play by at least
+LEARNED_MARGIN points. Elsewhere the denominator is near zero and a normalised score means nothing
+(MinAtar Seaquest at 100k steps: dqn_sa 0.1, random 0.1).
 """
 
 import argparse
@@ -21,6 +24,7 @@ from rliable import metrics
 from sb3_dyna import make_minatar_env
 
 HERE = Path(__file__).resolve().parent
+LEARNED_MARGIN = 1.0  # points above random play that the normaliser must reach on a game
 
 
 def random_score(game: str, episodes: int = 100) -> float:
@@ -79,15 +83,22 @@ def main() -> None:
         lines.append(f"| {game} | " + " | ".join(cells) + " |")
     summary = {"games": games, "methods": methods, "final": final}
 
-    # rliable aggregates over the games where both dqn_sa (the normaliser) and dyna_validator finished; each method
-    # with the seeds it has on every one of them (run counts may differ per method)
-    agg_games = [g for g in games if final[g].get("dqn_sa") and final[g].get("dyna_validator")]
+    # rliable aggregates over the games where both dqn_sa (the normaliser) and dyna_validator finished and dqn_sa
+    # learned; each method with the seeds it has on every one of them (run counts may differ per method)
+    candidates = [g for g in games if final[g].get("dqn_sa") and final[g].get("dyna_validator")]
+    randoms = {g: random_score(g) for g in candidates}
+    dqn_final = {g: float(np.mean(list(final[g]["dqn_sa"].values()))) for g in candidates}
+    agg_games = [g for g in candidates if dqn_final[g] - randoms[g] >= LEARNED_MARGIN]
+    unlearned = [g for g in candidates if g not in agg_games]
     method_seeds = {m: sorted(set.intersection(*[set(final[g].get(m, {})) for g in agg_games])) for m in methods} if agg_games else {}
     methods_with_runs = [m for m in methods if method_seeds.get(m)]
+    if unlearned:
+        lines += ["", f"Left out of the aggregate, since dqn_sa did not beat random play by {LEARNED_MARGIN} point there: "
+                  + ", ".join(f"{g} (dqn_sa {dqn_final[g]:.2f}, random {randoms[g]:.2f})" for g in unlearned) + "."]  # fmt: skip
     if agg_games:
-        randoms = {g: random_score(g) for g in agg_games}
-        normalised = {m: np.array([[(final[g][m][s] - randoms[g]) / max(np.mean(list(final[g]["dqn_sa"].values())) - randoms[g], 1e-8)
-                                    for g in agg_games] for s in method_seeds[m]]) for m in methods_with_runs}  # fmt: skip
+        randoms = {g: randoms[g] for g in agg_games}
+        normalised = {m: np.array([[(final[g][m][s] - randoms[g]) / (dqn_final[g] - randoms[g]) for g in agg_games]
+                                   for s in method_seeds[m]]) for m in methods_with_runs}  # fmt: skip
         seeds = {m: method_seeds[m] for m in methods_with_runs}
         iqm, iqm_ci = rly.get_interval_estimates(normalised, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=2000)
         pairs = {f"dyna_validator vs {m}": (normalised["dyna_validator"], normalised[m]) for m in methods_with_runs if m != "dyna_validator"}
@@ -103,7 +114,7 @@ def main() -> None:
                 estimate, (low, high) = float(np.ravel(poi[key])[0]), np.ravel(poi_ci[key])[:2]
                 single = min(len(seeds["dyna_validator"]), len(seeds[key.split(" vs ")[1]])) < 2
                 lines.append(f"| {key} | {estimate:.2f} " + ("(1 seed: no interval)" if single else f"[{low:.2f}, {high:.2f}]") + " |")
-        summary.update(random=randoms, seeds=seeds, iqm={m: float(iqm[m][0]) for m in methods_with_runs})
+        summary.update(random=randoms, seeds=seeds, left_out=unlearned, iqm={m: float(iqm[m][0]) for m in methods_with_runs})
     # learning curves
     import matplotlib
 

@@ -25,6 +25,8 @@ def test_aggregate_normalises_by_dqn_and_ranks_a_better_method(tmp_path, monkeyp
     for game in ("Breakout", "Freeway"):
         write_run(tmp_path, game, "dqn_eps", 0, 1.0)  # one seed: the bootstrap has nothing to resample
     write_run(tmp_path, "Asterix", "dyna_validator", 0, 3.0)  # no dqn_sa there: no normaliser, left out of the aggregate
+    write_run(tmp_path, "Seaquest", "dqn_sa", 0, 1.5)  # DQN did not learn (0.5 above random): normalising by it
+    write_run(tmp_path, "Seaquest", "dyna_validator", 0, 9.0)  # would turn 8 points into 16 DQNs, so it is left out
     monkeypatch.setattr(sys, "argv", ["aggregate.py", "--results", str(tmp_path)])
     aggregate.main()
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -35,6 +37,7 @@ def test_aggregate_normalises_by_dqn_and_ranks_a_better_method(tmp_path, monkeyp
     assert summary["iqm"]["dyna_validator"] == pytest.approx(sum(scores[1:-1]) / 4)
     table = (tmp_path / "summary.md").read_text()
     assert "Aggregate over 2 game(s) ['Breakout', 'Freeway']" in table
+    assert summary["left_out"] == ["Seaquest"] and "Seaquest (dqn_sa 1.50, random 1.00)" in table
     assert "| dyna_validator vs dqn_sa | 1.00" in table  # every Dyna-Validator run beats every DQN run
     assert "| dqn_eps | 0.000 (1 seed: no interval) |" in table
     assert "| dyna_validator vs dqn_eps | 1.00 (1 seed: no interval) |" in table
