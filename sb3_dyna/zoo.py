@@ -9,6 +9,7 @@ tables, then hands over to rl_zoo3's own ``train`` and ``enjoy``. Every rl_zoo3 
 
 import inspect
 import sys
+from itertools import takewhile
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +17,7 @@ import optuna
 import yaml
 
 from sb3_dyna.dyna_dqn import DynaDQN
-from sb3_dyna.envs import register_minatar
+from sb3_dyna.envs import MINATAR_MAX_EPISODE_STEPS, register_minatar
 
 ALGO = "dyna_dqn"
 # keys rl_zoo3 consumes itself instead of passing them to the algorithm
@@ -88,6 +89,31 @@ def check_config(path: str | Path) -> None:
             raise ValueError(f"{path}: entry {entry!r}: {error}") from error
 
 
+def with_minatar_time_limit(argv: list[str]) -> list[str]:
+    """
+    MinAtar has no time limit: a Seaquest agent resting at the surface never ends an episode, and rl_zoo3's
+    evaluation would never return. For a MinAtar ``--env``, add ``make_minatar_env``'s limit to ``--env-kwargs``
+    (rl_zoo3 passes it on to the evaluation env too) and to ``--eval-env-kwargs`` where given, unless the user
+    set ``max_episode_steps`` there (``max_episode_steps:None`` turns the limit off).
+
+    :param argv: rl_zoo3 ``train`` arguments
+    :return: the arguments, with the limit added where needed
+    """
+    env = next((argv[i + 1] for i, arg in enumerate(argv[:-1]) if arg == "--env"), None)
+    env = env or next((arg.split("=", 1)[1] for arg in argv if arg.startswith("--env=")), "")
+    if not env.startswith("MinAtar/"):
+        return argv
+    argv, limit = list(argv), f"max_episode_steps:{MINATAR_MAX_EPISODE_STEPS}"
+    for flag in ("--env-kwargs", "--eval-env-kwargs"):
+        if flag in argv:
+            values = takewhile(lambda arg: not arg.startswith("-"), argv[argv.index(flag) + 1 :])
+            if not any(value.startswith("max_episode_steps:") for value in values):
+                argv.insert(argv.index(flag) + 1, limit)
+        elif flag == "--env-kwargs":
+            argv += [flag, limit]
+    return argv
+
+
 def main(argv: list[str] | None = None) -> None:
     """``sb3-dyna train|enjoy [rl_zoo3 flags]``."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -99,6 +125,11 @@ def main(argv: list[str] | None = None) -> None:
     for flag in ("-conf", "--conf-file"):
         if flag in rest and rest.index(flag) + 1 < len(rest) and rest[rest.index(flag) + 1].endswith((".yml", ".yaml")):
             check_config(rest[rest.index(flag) + 1])
+    if command == "train":
+        limited = with_minatar_time_limit(rest)
+        if limited != rest:
+            print(f"sb3-dyna: MinAtar episodes are truncated at {MINATAR_MAX_EPISODE_STEPS} steps (set --env-kwargs max_episode_steps:N or :None)")
+        rest = limited
     sys.argv = [f"sb3-dyna {command}", *rest]
     if command == "train":
         from rl_zoo3.train import train

@@ -9,7 +9,7 @@ import optuna
 import pytest
 
 from sb3_dyna import DynaDQN
-from sb3_dyna.zoo import check_config
+from sb3_dyna.zoo import check_config, with_minatar_time_limit
 
 ROOT = Path(__file__).resolve().parent.parent
 CONF = str(ROOT / "zoo_configs" / "dyna_dqn.yml")
@@ -35,6 +35,26 @@ def test_train_from_yaml(tmp_path, env_id, steps):
     assert model.sa_beta == 0.7  # from --hyperparams
     assert (model.planning_horizon, model.validator_threshold, model.n_rollouts) == (10, 0.8, 8)  # YAML, then flag
     assert model.gamma == (0.99 if "MinAtar" in env_id else 0.95)
+    (args,) = glob.glob(str(tmp_path / "dyna_dqn" / "**" / "args.yml"), recursive=True)
+    assert ("max_episode_steps: 10000" in Path(args).read_text()) == ("MinAtar" in env_id)  # rl_zoo3 recorded the limit
+
+
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (["--env", "MinAtar/Seaquest-v1"], ["--env", "MinAtar/Seaquest-v1", "--env-kwargs", "max_episode_steps:10000"]),
+        (["--env=MinAtar/Seaquest-v1"], ["--env=MinAtar/Seaquest-v1", "--env-kwargs", "max_episode_steps:10000"]),
+        (["--env", "MinAtar/Seaquest-v1", "--env-kwargs", "a:1", "-n", "5"],
+         ["--env", "MinAtar/Seaquest-v1", "--env-kwargs", "max_episode_steps:10000", "a:1", "-n", "5"]),
+        (["--env", "MinAtar/Seaquest-v1", "--env-kwargs", "max_episode_steps:None"],
+         ["--env", "MinAtar/Seaquest-v1", "--env-kwargs", "max_episode_steps:None"]),  # the user's choice stands
+        (["--env", "MinAtar/Seaquest-v1", "--eval-env-kwargs", "b:2"],
+         ["--env", "MinAtar/Seaquest-v1", "--eval-env-kwargs", "max_episode_steps:10000", "b:2", "--env-kwargs", "max_episode_steps:10000"]),
+        (["--env", "PongNoFrameskip-v4"], ["--env", "PongNoFrameskip-v4"]),  # ALE has its own limit
+    ],
+)  # fmt: skip
+def test_minatar_gets_a_time_limit_through_the_zoo(argv, expected):
+    assert with_minatar_time_limit(argv) == expected
 
 
 @pytest.mark.slow
