@@ -129,13 +129,12 @@ def main(argv: list[str] | None = None) -> None:
         limited = with_minatar_time_limit(rest)
         if limited != rest:
             print(f"sb3-dyna: MinAtar episodes are truncated at {MINATAR_MAX_EPISODE_STEPS} steps (set --env-kwargs max_episode_steps:N or :None)")
-        rest = limited
-    sys.argv = [f"sb3-dyna {command}", *rest]
-    if command == "train":
+        sys.argv = [f"sb3-dyna {command}", *limited]
         from rl_zoo3.train import train
 
         train()
     else:
+        sys.argv = [f"sb3-dyna {command}", *rest]
         from rl_zoo3.enjoy import enjoy
 
         enjoy()
