@@ -115,6 +115,10 @@ def run(game, method, seed, args, out: Path) -> None:
     model.learn(args.steps, callback=evaluation)
     record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates),
                   imagined=int(getattr(model, "_n_imagined", 0)), model_updates=int(getattr(model, "_n_model_updates", 0)))  # fmt: skip
+    # kept (git-ignored) so that pictures and model-quality checks of a grid agent need no retraining
+    model_path = out / "models" / f"{path.stem}.zip"
+    model.save(model_path)
+    record["model_file"] = str(model_path.relative_to(out))
     write_atomic(path, record)
 
 

@@ -553,6 +553,7 @@ class DynaDQN(DQN):
         target = pathlib.Path(path)
         if target.suffix == "":
             target = target.with_suffix(".zip")
+        target.parent.mkdir(parents=True, exist_ok=True)  # as SB3's save does
         temporary = target.with_name(f"{target.name}.tmp-{os.getpid()}")
         try:
             with open(temporary, "wb") as file:

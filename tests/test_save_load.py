@@ -89,6 +89,13 @@ def test_save_is_atomic(tmp_path, monkeypatch):
     DynaDQN.load(path)
 
 
+def test_save_creates_missing_folders(tmp_path):
+    model = trained(steps=150)
+    model.save(tmp_path / "runs" / "seed0" / "model")
+    assert os.listdir(tmp_path / "runs" / "seed0") == ["model.zip"]
+    DynaDQN.load(tmp_path / "runs" / "seed0" / "model")
+
+
 def test_load_with_other_spaces_fails_clearly(tmp_path):
     model = trained(steps=150)
     model.save(tmp_path / "m")
