@@ -42,3 +42,31 @@ def test_aggregate_normalises_by_dqn_and_ranks_a_better_method(tmp_path, monkeyp
     assert "| dqn_eps | 0.000 (1 seed: no interval) |" in table
     assert "| dyna_validator vs dqn_eps | 1.00 (1 seed: no interval) |" in table
     assert (tmp_path / "curve_Asterix.png").exists()
+
+
+def test_grid_records_each_run_keeps_its_model_and_skips_finished_runs(tmp_path, monkeypatch):
+    sample_efficiency = pytest.importorskip("sample_efficiency")
+    from sb3_dyna import DynaDQN
+
+    def grid(*methods):
+        argv = ["sample_efficiency.py", "--games", "Breakout", "--seeds", "0", "--steps", "400", "--eval-every", "200",
+                "--eval-episodes", "1", "--out", str(tmp_path), "--methods", *methods]  # fmt: skip
+        monkeypatch.setattr(sys, "argv", argv)
+        threads = sample_efficiency.th.get_num_threads()
+        try:
+            sample_efficiency.main()
+        finally:
+            sample_efficiency.th.set_num_threads(threads)  # the grid pins 1 thread; leave the test process as it was
+
+    grid("dqn_sa_updates")  # the control reads Dyna-Validator's update count: without that run it must not start
+    assert not (tmp_path / "Breakout__dqn_sa_updates__s0.json").exists()
+    grid("dqn_sa")
+    path = tmp_path / "Breakout__dqn_sa__s0.json"
+    record = json.loads(path.read_text())
+    assert record["finished"] and record["seed"] == 0 and record["settings"]["planning_horizon"] == 0
+    assert [point["step"] for point in record["curve"]] == [200, 400] and "cpu" in record["machine"]
+    model = DynaDQN.load(tmp_path / record["model_file"])
+    assert model.num_timesteps == 400 and model.planning_horizon == 0
+    before = path.read_bytes()
+    grid("dqn_sa")  # resumable: a finished run is not run again
+    assert path.read_bytes() == before
