@@ -49,7 +49,11 @@ def interval(values: np.ndarray, reps: int = 2000) -> tuple[float, float, float]
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--results", default=str(HERE / "results" / "sample_efficiency"))
+    parser.add_argument("--bootstrap-seed", type=int, default=0)
     args = parser.parse_args()
+    # rliable's StratifiedBootstrap draws its resamples from NumPy's global RNG (it ignores random_state):
+    # seeding it makes the published intervals reproducible byte for byte
+    np.random.seed(args.bootstrap_seed)
     folder = Path(args.results)
     runs = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json")) if not p.name.startswith("summary")]
     finished = [r for r in runs if r.get("finished")]
@@ -140,7 +144,7 @@ def main() -> None:
         plt.close(fig)
         lines.append(f"\n![{game}](curve_{game}.png)")
     machine = finished[0]["machine"] if finished else {}
-    lines += ["", f"Machine: {machine}", "Command: `python benchmarks/sample_efficiency.py` then `python benchmarks/aggregate.py`"]
+    lines += ["", f"Machine: {machine}", f"Command: `python benchmarks/sample_efficiency.py` then `python benchmarks/aggregate.py --bootstrap-seed {args.bootstrap_seed}`"]
     (folder / "summary.md").write_text("\n".join(lines) + "\n")
     (folder / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
     print("\n".join(lines))
