@@ -8,6 +8,8 @@ Methods (one class, switches only):
   dqn_sa_updates   DQN, SA-greedy, as many Q-updates as dyna_validator made on the same game and seed (real data only)
   rollout_dyna     Rollout-Dyna-DQN (validator off)
   dyna_validator   Dyna-Validator
+  dyna_validator_t05  Dyna-Validator at validator threshold T = 0.5 (ablation, not in the default grid: ask for it
+                   with --methods; the model-quality threshold table shows T = 0.8 rejecting most exact predictions)
 
 Settings come from the game's entry of zoo_configs/dyna_dqn.yml (`minatar` or `atari` anchors; the Atari one
 uses data-efficient settings: learning starts 1.6k, target update 2k, train_freq 4). Every run writes its own JSON result
@@ -52,6 +54,7 @@ SWITCHES = {
     "dqn_sa_updates": {"planning_horizon": 0},
     "rollout_dyna": {"use_validator": False},
     "dyna_validator": {},
+    "dyna_validator_t05": {"validator_threshold": 0.5},
 }
 
 
@@ -126,7 +129,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--suite", choices=sorted(SUITES), default="minatar")
     parser.add_argument("--games", nargs="+", default=None, help="default: every game of the suite")
-    parser.add_argument("--methods", nargs="+", default=METHODS)
+    parser.add_argument("--methods", nargs="+", default=METHODS, choices=sorted(SWITCHES))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--steps", type=int, default=100_000)
     parser.add_argument("--eval-every", type=int, default=10_000)

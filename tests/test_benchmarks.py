@@ -85,3 +85,13 @@ def test_grid_records_each_run_keeps_its_model_and_skips_finished_runs(tmp_path,
     before = path.read_bytes()
     grid("dqn_sa")  # resumable: a finished run is not run again
     assert path.read_bytes() == before
+
+
+def test_grid_names_the_accepted_methods_for_an_unknown_one(monkeypatch, capsys):
+    sample_efficiency = pytest.importorskip("sample_efficiency")
+    monkeypatch.setattr(sys, "argv", ["sample_efficiency.py", "--methods", "dqn"])
+    with pytest.raises(SystemExit):
+        sample_efficiency.main()
+    error = capsys.readouterr().err
+    assert "--methods" in error and "'dqn'" in error and "dyna_validator_t05" in error
+    assert sample_efficiency.SWITCHES["dyna_validator_t05"] == {"validator_threshold": 0.5}  # the ablation changes T only
