@@ -38,6 +38,7 @@ bench: install
 	$(PY) benchmarks/memory.py
 	$(PY) benchmarks/profile_step.py
 	$(PY) benchmarks/sample_efficiency.py
+	$(PY) benchmarks/sample_efficiency.py --games Breakout Freeway SpaceInvaders --methods dyna_validator_t05
 	$(PY) benchmarks/aggregate.py
 	$(PY) benchmarks/sample_efficiency.py --suite atari --games Pong --methods dqn_sa dyna_validator --seeds 0 --eval-every 25000 --eval-episodes 5
 	$(PY) benchmarks/atari_table.py
