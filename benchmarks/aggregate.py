@@ -5,8 +5,8 @@ Tables, learning curves and rliable aggregates from the sample-efficiency grid's
 
 Per game and method: mean final return over seeds with a 95% bootstrap interval. Across games (rliable,
 Agarwal et al. 2021): interquartile mean of normalised final returns with stratified bootstrap intervals,
-and the probability of improvement of Dyna-Validator over each baseline. Normalisation:
-(return - random) / (final return of dqn_sa - random), the random score measured here over 100 episodes.
+and the probability of improvement of Dyna-Validator (and of each ablation, `dyna_validator_*`) over each
+baseline. Normalisation: (return - random) / (final return of dqn_sa - random), the random score measured here over 100 episodes.
 A game enters the aggregate only where dqn_sa learned: its mean final return beats random play by at least
 LEARNED_MARGIN points. Elsewhere the denominator is near zero and a normalised score means nothing
 (MinAtar Seaquest at 100k steps: dqn_sa 0.1, random 0.1).
@@ -105,7 +105,11 @@ def main() -> None:
                                    for s in method_seeds[m]]) for m in methods_with_runs}  # fmt: skip
         seeds = {m: method_seeds[m] for m in methods_with_runs}
         iqm, iqm_ci = rly.get_interval_estimates(normalised, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=2000)
-        pairs = {f"dyna_validator vs {m}": (normalised["dyna_validator"], normalised[m]) for m in methods_with_runs if m != "dyna_validator"}
+        # each Dyna-Validator variant (the default and ablations such as dyna_validator_t05) against every method
+        # it has not yet been compared with
+        variants = [m for m in methods_with_runs if m.startswith("dyna_validator")]
+        pairs = {f"{variant} vs {other}": (normalised[variant], normalised[other]) for i, variant in enumerate(variants)
+                 for other in methods_with_runs if other not in variants[: i + 1]}  # fmt: skip
         poi, poi_ci = rly.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=2000)
         lines += ["", f"Aggregate over {len(agg_games)} game(s) {agg_games}, seeds per method {seeds}; random scores {randoms}.", "",
                   "| method | IQM of normalised return [95% stratified bootstrap] |", "|---|---|"]  # fmt: skip
@@ -116,7 +120,7 @@ def main() -> None:
             lines += ["", "| comparison | probability of improvement [95% CI] |", "|---|---|"]
             for key in poi:  # rliable returns a scalar estimate and a (2,) interval per pair
                 estimate, (low, high) = float(np.ravel(poi[key])[0]), np.ravel(poi_ci[key])[:2]
-                single = min(len(seeds["dyna_validator"]), len(seeds[key.split(" vs ")[1]])) < 2
+                single = min(len(seeds[m]) for m in key.split(" vs ")) < 2
                 lines.append(f"| {key} | {estimate:.2f} " + ("(1 seed: no interval)" if single else f"[{low:.2f}, {high:.2f}]") + " |")
         summary.update(random=randoms, seeds=seeds, left_out=unlearned, iqm={m: float(iqm[m][0]) for m in methods_with_runs})
     # learning curves

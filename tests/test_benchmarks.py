@@ -22,6 +22,7 @@ def test_aggregate_normalises_by_dqn_and_ranks_a_better_method(tmp_path, monkeyp
         for game, dqn in (("Breakout", 5.0), ("Freeway", 21.0)):
             write_run(tmp_path, game, "dqn_sa", seed, dqn + seed)  # mean over seeds: dqn + 1
             write_run(tmp_path, game, "dyna_validator", seed, 2 * dqn + seed)  # better on every run
+            write_run(tmp_path, game, "dyna_validator_t05", seed, 0.5)  # an ablation, worse than random on every run
     for game in ("Breakout", "Freeway"):
         write_run(tmp_path, game, "dqn_eps", 0, 1.0)  # one seed: the bootstrap has nothing to resample
     write_run(tmp_path, "Asterix", "dyna_validator", 0, 3.0)  # no dqn_sa there: no normaliser, left out of the aggregate
@@ -41,6 +42,9 @@ def test_aggregate_normalises_by_dqn_and_ranks_a_better_method(tmp_path, monkeyp
     assert "| dyna_validator vs dqn_sa | 1.00" in table  # every Dyna-Validator run beats every DQN run
     assert "| dqn_eps | 0.000 (1 seed: no interval) |" in table
     assert "| dyna_validator vs dqn_eps | 1.00 (1 seed: no interval) |" in table
+    # an ablation is compared with every baseline and with Dyna-Validator, each pair once
+    assert "| dyna_validator vs dyna_validator_t05 | 1.00" in table and "| dyna_validator_t05 vs dqn_sa | 0.00" in table
+    assert "dyna_validator_t05 vs dyna_validator " not in table
     assert (tmp_path / "curve_Asterix.png").exists()
 
 
