@@ -41,8 +41,20 @@ def random_score(game: str, episodes: int = 100) -> float:
     return float(np.mean(returns))
 
 
-def interval(values: np.ndarray, reps: int = 2000) -> tuple[float, float, float]:
-    scores, cis = rly.get_interval_estimates({"x": values.reshape(-1, 1)}, lambda x: np.array([np.mean(x)]), reps=reps)
+def bootstrap(scores: dict, statistic, seed: int, reps: int = 2000) -> tuple[dict, dict]:
+    """rliable's point and interval estimates, one key at a time from the same seed: rliable's StratifiedBootstrap
+    draws its resamples from NumPy's global RNG (it ignores random_state), so seeding it per key makes each
+    interval reproducible byte for byte and independent of which other methods are in the folder."""
+    points, intervals = {}, {}
+    for key, value in scores.items():
+        np.random.seed(seed)
+        point, ci = rly.get_interval_estimates({key: value}, statistic, reps=reps)
+        points[key], intervals[key] = point[key], ci[key]
+    return points, intervals
+
+
+def interval(values: np.ndarray, seed: int) -> tuple[float, float, float]:
+    scores, cis = bootstrap({"x": values.reshape(-1, 1)}, lambda x: np.array([np.mean(x)]), seed)
     return float(scores["x"][0]), float(cis["x"][0, 0]), float(cis["x"][1, 0])
 
 
@@ -51,9 +63,6 @@ def main() -> None:
     parser.add_argument("--results", default=str(HERE / "results" / "sample_efficiency"))
     parser.add_argument("--bootstrap-seed", type=int, default=0)
     args = parser.parse_args()
-    # rliable's StratifiedBootstrap draws its resamples from NumPy's global RNG (it ignores random_state):
-    # seeding it makes the published intervals reproducible byte for byte
-    np.random.seed(args.bootstrap_seed)
     folder = Path(args.results)
     runs = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json")) if not p.name.startswith("summary")]
     finished = [r for r in runs if r.get("finished")]
@@ -74,7 +83,7 @@ def main() -> None:
             elif len(values) == 1:
                 cells.append(f"{values[0]:.2f} (n=1)")
             else:
-                mean, low, high = interval(values)
+                mean, low, high = interval(values, args.bootstrap_seed)
                 cells.append(f"{mean:.2f} [{low:.2f}, {high:.2f}] (n={len(values)})")
         lines.append(f"| {game} | " + " | ".join(cells) + " |")
     lines += ["", "Imagined transitions injected / Q-updates / wall-clock seconds per run, mean over seeds:", "",
@@ -104,13 +113,13 @@ def main() -> None:
         normalised = {m: np.array([[(final[g][m][s] - randoms[g]) / (dqn_final[g] - randoms[g]) for g in agg_games]
                                    for s in method_seeds[m]]) for m in methods_with_runs}  # fmt: skip
         seeds = {m: method_seeds[m] for m in methods_with_runs}
-        iqm, iqm_ci = rly.get_interval_estimates(normalised, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=2000)
+        iqm, iqm_ci = bootstrap(normalised, lambda x: np.array([metrics.aggregate_iqm(x)]), args.bootstrap_seed)
         # each Dyna-Validator variant (the default and ablations such as dyna_validator_t05) against every method
         # it has not yet been compared with
         variants = [m for m in methods_with_runs if m.startswith("dyna_validator")]
         pairs = {f"{variant} vs {other}": (normalised[variant], normalised[other]) for i, variant in enumerate(variants)
                  for other in methods_with_runs if other not in variants[: i + 1]}  # fmt: skip
-        poi, poi_ci = rly.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=2000)
+        poi, poi_ci = bootstrap(pairs, metrics.probability_of_improvement, args.bootstrap_seed)
         lines += ["", f"Aggregate over {len(agg_games)} game(s) {agg_games}, seeds per method {seeds}; random scores {randoms}.", "",
                   "| method | IQM of normalised return [95% stratified bootstrap] |", "|---|---|"]  # fmt: skip
         # with one seed per game the stratified bootstrap has nothing to resample: no interval is shown

@@ -50,17 +50,25 @@ def test_aggregate_normalises_by_dqn_and_ranks_a_better_method(tmp_path, monkeyp
 
 def test_aggregate_intervals_are_reproducible(tmp_path, monkeypatch):
     monkeypatch.setattr(aggregate, "random_score", lambda game: 0.0)
-    for seed in range(5):  # spread-out scores: different resamples give different interval ends
-        for game, scale in (("Breakout", 1.0), ("Freeway", 3.0)):
-            for method, offset in (("dqn_sa", 10.0), ("dyna_validator", 11.0)):
+
+    def write_method(method, offset):
+        for seed in range(5):  # spread-out scores: different resamples give different interval ends
+            for game, scale in (("Breakout", 1.0), ("Freeway", 3.0)):
                 write_run(tmp_path, game, method, seed, scale * (offset + seed**2))
-    tables = []
-    for bootstrap_seed in (0, 0, 1):
+
+    def aggregate_lines(bootstrap_seed):
         monkeypatch.setattr(sys, "argv", ["aggregate.py", "--results", str(tmp_path), "--bootstrap-seed", str(bootstrap_seed)])
         aggregate.main()
-        tables.append([line for line in (tmp_path / "summary.md").read_text().splitlines() if "[" in line and "|" in line])
-    assert tables[0] == tables[1]  # same seed: the same intervals, to the last digit
-    assert tables[0] != tables[2]  # the seed is what fixes them (a check that the comparison can fail)
+        table = (tmp_path / "summary.md").read_text().splitlines()
+        return [line for line in table if line.startswith(("| dqn_sa |", "| dyna_validator |", "| dyna_validator vs dqn_sa |"))]
+
+    write_method("dqn_sa", 10.0)
+    write_method("dyna_validator", 11.0)
+    first, again, other_seed = aggregate_lines(0), aggregate_lines(0), aggregate_lines(1)
+    assert len(first) == 3 and first == again  # same seed: the same intervals, to the last digit
+    assert first != other_seed  # the seed is what fixes them (a check that the comparison can fail)
+    write_method("dqn_eps", 3.0)  # another method in the folder does not move the others' intervals
+    assert aggregate_lines(0) == first
 
 
 def test_grid_records_each_run_keeps_its_model_and_skips_finished_runs(tmp_path, monkeypatch):
