@@ -6,7 +6,8 @@ Tables, learning curves and rliable aggregates from the sample-efficiency grid's
 Per game and method: mean final return over seeds with a 95% bootstrap interval. Across games (rliable,
 Agarwal et al. 2021): interquartile mean of normalised final returns with stratified bootstrap intervals,
 and the probability of improvement of Dyna-Validator (and of each ablation, `dyna_validator_*`) over each
-baseline. Normalisation: (return - random) / (final return of dqn_sa - random), the random score measured here over 100 episodes.
+baseline. Normalisation: (return - random) / (final return of dqn_sa - random), the random score measured
+here over 100 episodes.
 A game enters the aggregate only where dqn_sa learned: its mean final return beats random play by at least
 LEARNED_MARGIN points. Elsewhere the denominator is near zero and a normalised score means nothing
 (MinAtar Seaquest at 100k steps: dqn_sa 0.1, random 0.1).
