@@ -10,6 +10,7 @@ Methods (one class, switches only):
   dyna_validator   Dyna-Validator
   dyna_validator_t05  Dyna-Validator at validator threshold T = 0.5 (ablation, not in the default grid: ask for it
                    with --methods; the model-quality threshold table shows T = 0.8 rejecting most exact predictions)
+  dyna_validator_k50, dyna_validator_k100  Dyna-Validator at the paper's longer horizons K = 50 and K = 100
 
 Settings come from the game's entry of zoo_configs/dyna_dqn.yml (`minatar` or `atari` anchors; the Atari one
 uses data-efficient settings: learning starts 1.6k, target update 2k, train_freq 4). Every run writes its own JSON result
@@ -21,6 +22,8 @@ completed over several sittings. Runs can be split over processes with --shard I
     python benchmarks/aggregate.py                           # tables, curves, rliable aggregates
     python benchmarks/sample_efficiency.py --suite atari --games Pong --methods dqn_sa dyna_validator --seeds 0
                                                              # Atari-100k (400k frames), results in atari100k/
+    python benchmarks/sample_efficiency.py --suite atari --methods dqn_sa rollout_dyna dyna_validator \
+        dyna_validator_k50 dyna_validator_k100 --seeds 0 1 2 3 4   # the paper's protocol: 4 games, K = 10/50/100
 """
 
 import argparse
@@ -55,6 +58,8 @@ SWITCHES = {
     "rollout_dyna": {"use_validator": False},
     "dyna_validator": {},
     "dyna_validator_t05": {"validator_threshold": 0.5},
+    "dyna_validator_k50": {"planning_horizon": 50},
+    "dyna_validator_k100": {"planning_horizon": 100},
 }
 
 
@@ -129,7 +134,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--suite", choices=sorted(SUITES), default="minatar")
     parser.add_argument("--games", nargs="+", default=None, help="default: every game of the suite")
-    parser.add_argument("--methods", nargs="+", default=METHODS, choices=sorted(SWITCHES))
+    parser.add_argument("--methods", nargs="+", default=METHODS, choices=sorted(SWITCHES), metavar="METHOD", help="see above")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--steps", type=int, default=100_000)
     parser.add_argument("--eval-every", type=int, default=10_000)

@@ -106,4 +106,6 @@ def test_grid_names_the_accepted_methods_for_an_unknown_one(monkeypatch, capsys)
         sample_efficiency.main()
     error = capsys.readouterr().err
     assert "--methods" in error and "'dqn'" in error and "dyna_validator_t05" in error
-    assert sample_efficiency.SWITCHES["dyna_validator_t05"] == {"validator_threshold": 0.5}  # the ablation changes T only
+    # each ablation changes one setting of Dyna-Validator's
+    assert sample_efficiency.SWITCHES["dyna_validator_t05"] == {"validator_threshold": 0.5}
+    assert [sample_efficiency.SWITCHES[f"dyna_validator_k{k}"] for k in (50, 100)] == [{"planning_horizon": 50}, {"planning_horizon": 100}]
