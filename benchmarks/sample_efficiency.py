@@ -8,9 +8,12 @@ Methods (one class, switches only):
   dqn_sa_updates   DQN, SA-greedy, as many Q-updates as dyna_validator made on the same game and seed (real data only)
   rollout_dyna     Rollout-Dyna-DQN (validator off)
   dyna_validator   Dyna-Validator
-  dyna_validator_t05  Dyna-Validator at validator threshold T = 0.5 (ablation, not in the default grid: ask for it
-                   with --methods; the model-quality threshold table shows T = 0.8 rejecting most exact predictions)
-  dyna_validator_k50, dyna_validator_k100  Dyna-Validator at the paper's longer horizons K = 50 and K = 100
+
+Ablations, one setting of Dyna-Validator changed (not in the default grid: ask for them with --methods):
+  dyna_validator_t05   validator threshold T = 0.5 (the model-quality threshold table shows T = 0.8 rejecting
+                       most exact predictions)
+  dyna_validator_k50   the paper's longer horizons: K = 50
+  dyna_validator_k100  K = 100
 
 Settings come from the game's entry of zoo_configs/dyna_dqn.yml (`minatar` or `atari` anchors; the Atari one
 uses data-efficient settings: learning starts 1.6k, target update 2k, train_freq 4). Every run writes its own JSON result
