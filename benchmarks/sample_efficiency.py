@@ -15,13 +15,23 @@ Ablations, one setting of Dyna-Validator changed (not in the default grid: ask f
   dyna_validator_k50   the paper's longer horizons: K = 50
   dyna_validator_k100  K = 100
 
-Settings come from the game's entry of zoo_configs/dyna_dqn.yml (`minatar` or `atari` anchors; the Atari one
+The strong protocol (`--protocol strong`, issue "the measuring stick"): every method at the strong DQN's settings
+(zoo_configs/dyna_dqn_strong.yml: MinAtar's reference DQN, or data-efficient DQN on Atari), results in strong_minatar/
+(strong_atari100k/):
+  dqn_strong             the strong DQN (no planning)
+  dqn_strong_updates     the strong DQN with as many Q-updates as dyna_validator_strong made (real data only)
+  dyna_emulator          the perfect-model ceiling: the same planner, rollouts taken by the real emulator
+  dyna_truth             the learned model, each frame accepted while it equals the emulator's (ground truth)
+  dyna_validator_strong  Dyna-Validator (learned model, learned validator), validator precision/recall logged
+
+Settings of the paper protocol come from the game's entry of zoo_configs/dyna_dqn.yml (`minatar` or `atari` anchors; the Atari one
 uses data-efficient settings: learning starts 1.6k, target update 2k, train_freq 4). Every run writes its own JSON result
 (config, seed, evaluation curve, machine) as it goes; rerunning skips finished runs, so the grid can be
 completed over several sittings. Runs can be split over processes with --shard I/N.
 
     python benchmarks/sample_efficiency.py                   # full grid: 5 games x 5 methods x 3 seeds x 100k steps
     python benchmarks/sample_efficiency.py --quick           # minutes: Breakout, 1 seed, 5k steps
+    python benchmarks/sample_efficiency.py --protocol strong # the measuring stick: 5 games x 5 methods x 3 seeds
     python benchmarks/aggregate.py                           # tables, curves, rliable aggregates
     python benchmarks/sample_efficiency.py --suite atari --games Pong --methods dqn_sa dyna_validator --seeds 0
                                                              # Atari-100k (400k frames), results in atari100k/
@@ -53,7 +63,23 @@ SUITES = {  # suite -> (games, environment id, policy, environment maker)
     "minatar": (["Breakout", "Freeway", "Asterix", "SpaceInvaders", "Seaquest"], "MinAtar/{}-v1", "MinAtarPolicy", make_minatar_env),
     "atari": (["Pong", "SpaceInvaders", "MsPacman", "Qbert"], "{}NoFrameskip-v4", "CnnPolicy", make_atari_vec_env),
 }
-METHODS = ["dyna_validator", "dqn_eps", "dqn_sa", "rollout_dyna", "dqn_sa_updates"]  # dyna_validator first: the control reads it
+# protocol -> (zoo config, default methods, result folder per suite); the first method of a list is the one the
+# update-matched control of that list reads, so it runs first
+PROTOCOLS = {
+    "paper": ("dyna_dqn.yml", ["dyna_validator", "dqn_eps", "dqn_sa", "rollout_dyna", "dqn_sa_updates"],
+              {"minatar": "sample_efficiency", "atari": "atari100k"}),
+    "strong": ("dyna_dqn_strong.yml", ["dyna_validator_strong", "dqn_strong", "dyna_emulator", "dyna_truth", "dqn_strong_updates"],
+               {"minatar": "strong_minatar", "atari": "strong_atari100k"}),
+}  # fmt: skip
+# update-matched control -> the planning method whose Q-update count it matches
+UPDATE_MATCHED = {"dqn_sa_updates": "dyna_validator", "dqn_strong_updates": "dyna_validator_strong"}
+STRONG_SWITCHES = {
+    "dqn_strong": {"planning_horizon": 0},
+    "dqn_strong_updates": {"planning_horizon": 0},
+    "dyna_emulator": {"planning_model": "emulator"},
+    "dyna_truth": {"ground_truth_acceptance": True, "ground_truth_metrics": True},
+    "dyna_validator_strong": {"ground_truth_metrics": True},
+}
 SWITCHES = {
     "dqn_eps": {"planning_horizon": 0, "exploration_strategy": "linear", "exploration_initial_eps": 0.3, "exploration_final_eps": 0.3},
     "dqn_sa": {"planning_horizon": 0},
@@ -63,11 +89,16 @@ SWITCHES = {
     "dyna_validator_t05": {"validator_threshold": 0.5},
     "dyna_validator_k50": {"planning_horizon": 50},
     "dyna_validator_k100": {"planning_horizon": 100},
+    **STRONG_SWITCHES,
 }
 
 
-def base_settings(env_id: str) -> dict:
-    entry = yaml.safe_load((ROOT / "zoo_configs" / "dyna_dqn.yml").read_text())[env_id]
+def protocol_of(method: str) -> str:
+    return "strong" if method in STRONG_SWITCHES else "paper"
+
+
+def base_settings(env_id: str, protocol: str) -> dict:
+    entry = yaml.safe_load((ROOT / "zoo_configs" / PROTOCOLS[protocol][0]).read_text())[env_id]
     return {k: v for k, v in entry.items() if k not in ZOO_KEYS}
 
 
@@ -97,15 +128,18 @@ class Evaluate(BaseCallback):
         return True
 
 
-def run(game, method, seed, args, out: Path) -> None:
+def run(game, method, seed, args) -> None:
+    protocol = protocol_of(method)
+    out = Path(args.out or ROOT / "benchmarks" / "results" / (PROTOCOLS[protocol][2][args.suite] + ("_quick" if args.quick else "")))
+    out.mkdir(parents=True, exist_ok=True)
     path = out / f"{game}__{method}__s{seed}.json"
     if path.exists() and json.loads(path.read_text()).get("finished"):
         return
     _, env_pattern, policy, make_env = SUITES[args.suite]
     env_id = env_pattern.format(game)
-    settings = {**base_settings(env_id), **SWITCHES[method]}
-    if method == "dqn_sa_updates":
-        reference = out / f"{game}__dyna_validator__s{seed}.json"
+    settings = {**base_settings(env_id, protocol), **SWITCHES[method]}
+    if method in UPDATE_MATCHED:
+        reference = out / f"{game}__{UPDATE_MATCHED[method]}__s{seed}.json"
         if not reference.exists() or not json.loads(reference.read_text()).get("finished"):
             print(f"skip {path.stem}: needs {reference.name} first", flush=True)
             return
@@ -114,7 +148,7 @@ def run(game, method, seed, args, out: Path) -> None:
         per_step = Fraction(target_updates / max(args.steps - settings["learning_starts"], 1)).limit_denominator(16)
         settings["gradient_steps"], settings["train_freq"] = max(per_step.numerator, 1), per_step.denominator
     print(f"run {path.stem}", flush=True)
-    record = {"suite": args.suite, "env_id": env_id, "game": game, "method": method, "seed": seed, "steps": args.steps, "settings": settings, "machine": describe_machine(),
+    record = {"suite": args.suite, "protocol": protocol, "env_id": env_id, "game": game, "method": method, "seed": seed, "steps": args.steps, "settings": settings, "machine": describe_machine(),
               "command": " ".join(["python", *sys.argv]), "commit": commit(), "started": time.time(), "curve": [], "finished": False}  # fmt: skip
     # The grid's protocol since its first run: training episodes as MinAtar defines them (no time limit), and
     # evaluation episodes cut at make_minatar_env's default limit, without which a greedy Seaquest agent resting
@@ -137,7 +171,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--suite", choices=sorted(SUITES), default="minatar")
     parser.add_argument("--games", nargs="+", default=None, help="default: every game of the suite")
-    parser.add_argument("--methods", nargs="+", default=METHODS, choices=sorted(SWITCHES), metavar="METHOD", help="see above")
+    parser.add_argument("--protocol", choices=sorted(PROTOCOLS), default="paper", help="the default methods (see above)")
+    parser.add_argument("--methods", nargs="+", default=None, choices=sorted(SWITCHES), metavar="METHOD", help="see above")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--steps", type=int, default=100_000)
     parser.add_argument("--eval-every", type=int, default=10_000)
@@ -151,19 +186,17 @@ def main() -> None:
     if args.quick:
         args.games, args.seeds, args.steps, args.eval_every, args.eval_episodes = games[:1], [0], 5000, 2500, 3
     args.games = args.games or games
+    args.methods = args.methods or PROTOCOLS[args.protocol][1]
     unknown = sorted(set(args.games) - set(games))
     if unknown:
         parser.error(f"--games {' '.join(unknown)}: not in the {args.suite} suite; choose from {', '.join(games)}")
     th.set_num_threads(args.threads)
-    folder = {"minatar": "sample_efficiency", "atari": "atari100k"}[args.suite] + ("_quick" if args.quick else "")
-    out = Path(args.out or ROOT / "benchmarks" / "results" / folder)
-    out.mkdir(parents=True, exist_ok=True)
     index, count = (int(x) for x in args.shard.split("/"))
     jobs = [(g, m, s) for s in args.seeds for g in args.games for m in args.methods]
     for number, job in enumerate(jobs):
         if number % count == index:
             print(f"[{number + 1}/{len(jobs)}]", end=" ", flush=True)
-            run(*job, args, out)
+            run(*job, args)
 
 
 if __name__ == "__main__":

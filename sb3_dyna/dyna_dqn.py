@@ -34,10 +34,11 @@ from sb3_dyna.validator import Validator
 SelfDynaDQN = TypeVar("SelfDynaDQN", bound="DynaDQN")
 
 EXPLORATION_STRATEGIES = ("sa_greedy", "linear")
+IMAGINED_UPDATE_SCHEDULES = ("spread", "burst")
 # the constructor arguments DynaDQN adds to DQN's, validated by _validate_settings
 DYNA_SETTINGS = (
     "planning_horizon", "n_rollouts", "planning_freq", "use_validator", "validator_threshold", "sticky_action_prob",
-    "imagined_train_freq", "model_arch", "model_predict_delta", "model_learning_starts", "model_train_freq", "model_gradient_steps",
+    "imagined_train_freq", "imagined_update_schedule", "model_arch", "model_predict_delta", "model_learning_starts", "model_train_freq", "model_gradient_steps",
     "model_batch_size", "model_curriculum", "model_curriculum_switch", "model_learning_rate", "frame_loss_clip",
     "validator_gradient_steps", "validator_batch_size", "validator_learning_rate", "recent_buffer_size",
     "exploration_strategy", "sa_beta", "sa_total_episodes",
@@ -89,6 +90,9 @@ class DynaDQN(DQN):
     :param sticky_action_prob: probability of repeating the previous action inside a rollout (paper: 0.25)
     :param imagined_train_freq: one extra Q-learning gradient step per ``imagined_train_freq`` imagined transitions
         injected ("every 4 steps of real and model experience", paper); None: Q-updates follow real steps only
+    :param imagined_update_schedule: when those extra updates run: ``"spread"`` evenly over the real steps until the
+        next planning round (each ``train()`` call takes its share, so one target network sees no burst), or
+        ``"burst"``, all at the first ``train()`` call after the round (how the published paper-settings grid ran)
     :param model_arch: the environment model preset: ``"auto"`` (by observation space), ``"oh2015"``
         (the paper's model, a GPU setting), ``"nature"`` (light Atari-sized model), ``"small"`` (MinAtar-sized
         images) or ``"mlp"`` (vector and Discrete observations)
@@ -159,6 +163,7 @@ class DynaDQN(DQN):
         validator_threshold: float = 0.8,
         sticky_action_prob: float = 0.25,
         imagined_train_freq: int | None = 4,
+        imagined_update_schedule: str = "spread",
         model_arch: str = "auto",
         model_predict_delta: bool = True,
         model_learning_starts: int = 1000,
@@ -230,7 +235,11 @@ class DynaDQN(DQN):
         # counters of the Dyna loop: plain attributes, so save/load and continuation keep them
         self._n_model_updates = 0
         self._n_imagined = 0
-        self._imagined_credit = 0
+        self._imagined_credit = 0  # imagined transitions injected and not yet turned into extra Q-updates
+        self._pending_extra_updates = 0  # extra Q-updates owed and not yet run
+        self._extra_updates_per_step = 0.0  # the spread schedule's rate, set by each planning round
+        self._extra_update_budget = 0.0  # its accumulated fractional share
+        self._last_train_timestep = 0
         self._next_model_update = model_learning_starts
         self._next_plan = model_learning_starts
         self._dynamics_healthy = True
@@ -273,6 +282,10 @@ class DynaDQN(DQN):
         require(
             self.imagined_train_freq is None or (is_int(self.imagined_train_freq) and self.imagined_train_freq >= 1),
             f"imagined_train_freq={self.imagined_train_freq!r} must be None or an integer >= 1",
+        )
+        require(
+            self.imagined_update_schedule in IMAGINED_UPDATE_SCHEDULES,
+            f"imagined_update_schedule={self.imagined_update_schedule!r} is unknown: use one of {IMAGINED_UPDATE_SCHEDULES}",
         )
         require(self.model_arch in ("auto", *MODEL_ARCHS), f"model_arch={self.model_arch!r} is unknown: use 'auto' or one of {sorted(MODEL_ARCHS)}")
         require(
@@ -399,7 +412,9 @@ class DynaDQN(DQN):
         if reset_num_timesteps:
             self._next_model_update = self.model_learning_starts
             self._next_plan = self.model_learning_starts
-            self._imagined_credit = 0
+            self._imagined_credit = self._pending_extra_updates = 0
+            self._extra_updates_per_step = self._extra_update_budget = 0.0
+            self._last_train_timestep = 0
         return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
 
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:  # type: ignore[override]
@@ -501,20 +516,41 @@ class DynaDQN(DQN):
             imagined.obs[finite], imagined.next_obs[finite], imagined.actions[finite], imagined.rewards[finite]
         )
         self._n_imagined += inserted
-        if self.num_timesteps > self.learning_starts:
-            self._imagined_credit += inserted
+        self._owe_extra_updates(inserted)
         self.logger.record("dyna/accept_rate", imagined.accept_rate)
         self.logger.record("dyna/mean_rollout_length", float(imagined.rollout_lengths.mean()))
         self.logger.record("dyna/imagined_transitions", self._n_imagined)
         self.logger.record("dyna/planning_compute_fraction", imagined.model_steps / (self.n_rollouts * self.planning_horizon))
         return imagined
 
+    def _owe_extra_updates(self, inserted: int) -> None:
+        """Credit ``inserted`` imagined transitions: one extra Q-update per ``imagined_train_freq`` of them."""
+        if not self.imagined_train_freq or self.num_timesteps <= self.learning_starts:
+            return
+        self._imagined_credit += inserted
+        owed = self._imagined_credit // self.imagined_train_freq
+        self._imagined_credit -= owed * self.imagined_train_freq
+        self._pending_extra_updates += owed
+        # spread: what is owed now is paid off evenly over the real steps until the next planning round
+        self._extra_updates_per_step = self._pending_extra_updates / self.planning_freq
+
+    def _take_extra_updates(self) -> int:
+        """The extra Q-updates this ``train()`` call runs, by ``imagined_update_schedule``."""
+        elapsed = self.num_timesteps - self._last_train_timestep
+        self._last_train_timestep = self.num_timesteps
+        if self.imagined_update_schedule == "burst":
+            extra = self._pending_extra_updates
+        else:
+            self._extra_update_budget += self._extra_updates_per_step * elapsed
+            extra = min(int(self._extra_update_budget), self._pending_extra_updates)
+            self._extra_update_budget -= extra
+        self._pending_extra_updates -= extra
+        if self._pending_extra_updates == 0:
+            self._extra_update_budget = 0.0  # no share carried into the next round: it would arrive as a burst
+        return extra
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        extra_steps = 0
-        if self.planning_enabled and self.imagined_train_freq:
-            # the paper trains "every 4 steps of real and model experience": imagined data buys updates too
-            extra_steps = self._imagined_credit // self.imagined_train_freq
-            self._imagined_credit -= extra_steps * self.imagined_train_freq
+        extra_steps = self._take_extra_updates() if self.planning_enabled else 0
         super().train(gradient_steps + extra_steps, batch_size)
         if isinstance(self.replay_buffer, DynaReplayBuffer):
             fraction = self.replay_buffer.pop_imagined_fraction()

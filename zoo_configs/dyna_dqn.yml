@@ -29,6 +29,7 @@ atari: &atari
   validator_threshold: 0.8
   sticky_action_prob: 0.25
   imagined_train_freq: 4
+  imagined_update_schedule: burst  # how the published paper-settings grid ran; the class default is spread
   model_arch: nature             # paper: oh2015 (about 0.5 s per update on 2 CPU cores; use it on a GPU)
   model_learning_starts: 1600
   model_train_freq: 250
@@ -71,6 +72,7 @@ minatar: &minatar
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 4
+  imagined_update_schedule: burst
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250

@@ -25,6 +25,7 @@ atari:
   validator_threshold: 0.8
   sticky_action_prob: 0.25
   imagined_train_freq: 4
+  imagined_update_schedule: burst
   model_arch: nature
   model_learning_starts: 1600
   model_train_freq: 250
@@ -66,6 +67,7 @@ PongNoFrameskip-v4:
   validator_threshold: 0.8
   sticky_action_prob: 0.25
   imagined_train_freq: 4
+  imagined_update_schedule: burst
   model_arch: nature
   model_learning_starts: 1600
   model_train_freq: 250
@@ -99,6 +101,7 @@ SpaceInvadersNoFrameskip-v4:
   validator_threshold: 0.8
   sticky_action_prob: 0.25
   imagined_train_freq: 4
+  imagined_update_schedule: burst
   model_arch: nature
   model_learning_starts: 1600
   model_train_freq: 250
@@ -132,6 +135,7 @@ MsPacmanNoFrameskip-v4:
   validator_threshold: 0.8
   sticky_action_prob: 0.25
   imagined_train_freq: 4
+  imagined_update_schedule: burst
   model_arch: nature
   model_learning_starts: 1600
   model_train_freq: 250
@@ -165,6 +169,7 @@ QbertNoFrameskip-v4:
   validator_threshold: 0.8
   sticky_action_prob: 0.25
   imagined_train_freq: 4
+  imagined_update_schedule: burst
   model_arch: nature
   model_learning_starts: 1600
   model_train_freq: 250
@@ -196,6 +201,7 @@ minatar:
   use_validator: false
   validator_threshold: 0.8
   imagined_train_freq: 4
+  imagined_update_schedule: burst
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250
@@ -222,6 +228,7 @@ MinAtar/Breakout-v1:
   use_validator: false
   validator_threshold: 0.8
   imagined_train_freq: 4
+  imagined_update_schedule: burst
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250
@@ -248,6 +255,7 @@ MinAtar/Freeway-v1:
   use_validator: false
   validator_threshold: 0.8
   imagined_train_freq: 4
+  imagined_update_schedule: burst
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250
@@ -274,6 +282,7 @@ MinAtar/Asterix-v1:
   use_validator: false
   validator_threshold: 0.8
   imagined_train_freq: 4
+  imagined_update_schedule: burst
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250
@@ -300,6 +309,7 @@ MinAtar/SpaceInvaders-v1:
   use_validator: false
   validator_threshold: 0.8
   imagined_train_freq: 4
+  imagined_update_schedule: burst
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250
@@ -326,6 +336,7 @@ MinAtar/Seaquest-v1:
   use_validator: false
   validator_threshold: 0.8
   imagined_train_freq: 4
+  imagined_update_schedule: burst
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250
