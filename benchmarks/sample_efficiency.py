@@ -23,6 +23,10 @@ The strong protocol (`--protocol strong`, issue "the measuring stick"): every me
   dyna_emulator          the perfect-model ceiling: the same planner, rollouts taken by the real emulator
   dyna_truth             the learned model, each frame accepted while it equals the emulator's (ground truth)
   dyna_validator_strong  Dyna-Validator (learned model, learned validator), validator precision/recall logged
+Budget ablations of the ceiling (not in the default list):
+  dyna_emulator_x4       four times the imagined transitions (planning every 250 real steps), the same extra
+                         Q-updates (one per 4 imagined transitions): more imagined data, not more compute
+  dyna_emulator_u4       four times the imagined transitions and four times the extra Q-updates
 
 Settings of the paper protocol come from the game's entry of zoo_configs/dyna_dqn.yml (`minatar` or `atari` anchors; the Atari one
 uses data-efficient settings: learning starts 1.6k, target update 2k, train_freq 4). Every run writes its own JSON result
@@ -79,6 +83,8 @@ STRONG_SWITCHES = {
     "dyna_emulator": {"planning_model": "emulator"},
     "dyna_truth": {"ground_truth_acceptance": True, "ground_truth_metrics": True},
     "dyna_validator_strong": {"ground_truth_metrics": True},
+    "dyna_emulator_x4": {"planning_model": "emulator", "planning_freq": 250, "imagined_train_freq": 4},
+    "dyna_emulator_u4": {"planning_model": "emulator", "planning_freq": 250},
 }
 SWITCHES = {
     "dqn_eps": {"planning_horizon": 0, "exploration_strategy": "linear", "exploration_initial_eps": 0.3, "exploration_final_eps": 0.3},
@@ -102,6 +108,11 @@ def base_settings(env_id: str, protocol: str) -> dict:
     return {k: v for k, v in entry.items() if k not in ZOO_KEYS}
 
 
+def finite_or_none(totals: dict) -> dict:
+    """NaN (a ratio with nothing to count) as JSON null."""
+    return {key: None if isinstance(value, float) and value != value else value for key, value in totals.items()}
+
+
 def write_atomic(path: Path, data: dict) -> None:
     temporary = path.with_name(path.name + ".tmp")
     temporary.write_text(json.dumps(data, indent=1))
@@ -120,9 +131,12 @@ class Evaluate(BaseCallback):
         if self.num_timesteps >= self.next_at:
             self.next_at += self.every
             returns, _ = evaluate_policy(self.model, self.env, n_eval_episodes=self.episodes, deterministic=True, return_episode_rewards=True)
-            self.record["curve"].append({"step": self.num_timesteps, "mean": float(np.mean(returns)), "returns": [float(r) for r in returns],
-                                         "q_updates": int(self.model._n_updates), "imagined": int(getattr(self.model, "_n_imagined", 0)),
-                                         "wall_s": round(time.time() - self.record["started"], 1)})  # fmt: skip
+            point = {"step": self.num_timesteps, "mean": float(np.mean(returns)), "returns": [float(r) for r in returns],
+                     "q_updates": int(self.model._n_updates), "imagined": int(getattr(self.model, "_n_imagined", 0)),
+                     "wall_s": round(time.time() - self.record["started"], 1)}  # fmt: skip
+            if self.model.planning_enabled and self.model.ground_truth_metrics:
+                point["validator_truth"] = finite_or_none(self.model.validator_truth_totals)  # precision/recall so far, vs the emulator
+            self.record["curve"].append(point)
             write_atomic(self.path, self.record)
             print(f"  {self.path.stem} step {self.num_timesteps}: return {np.mean(returns):.2f}", flush=True)
         return True
@@ -160,6 +174,10 @@ def run(game, method, seed, args) -> None:
     model.learn(args.steps, callback=evaluation)
     record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates),
                   imagined=int(getattr(model, "_n_imagined", 0)), model_updates=int(getattr(model, "_n_model_updates", 0)))  # fmt: skip
+    if model.planning_enabled and model.ground_truth_metrics:
+        record["validator_truth"] = finite_or_none(model.validator_truth_totals)
+    if model.planning_enabled and model.needs_emulator:
+        record["snapshot_bytes_per_recent_transition"] = model.recent_buffer.snapshot_bytes() / max(len(model.recent_buffer), 1)
     # kept (git-ignored) so that pictures and model-quality checks of a grid agent need no retraining
     model_path = out / "models" / f"{path.stem}.zip"
     model.save(model_path)

@@ -3,8 +3,9 @@ The two buffers of paper 2.2:
 
 - ``DynaReplayBuffer``: SB3's replay buffer holding real experience plus accepted imagined transitions
   (marked, so the imagined share of sampled batches can be logged); it feeds the Q-learning.
-- ``RecentRealBuffer``: the most recent real transitions (frames, actions, rewards, episode boundaries);
-  it trains the environment model and the validator and provides planning start states.
+- ``RecentRealBuffer``: the most recent real transitions (frames, actions, rewards, episode boundaries, and with
+  an emulator the emulator state of each start observation); it trains the environment model and the validator
+  and provides planning start states.
 """
 
 from typing import Any, NamedTuple
@@ -58,7 +59,9 @@ class DynaReplayBuffer(ReplayBuffer):
         self.imagined[self.pos] = False
         super().add(obs, next_obs, action, reward, done, infos)
 
-    def add_imagined(self, obs: np.ndarray, next_obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> int:
+    def add_imagined(
+        self, obs: np.ndarray, next_obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, dones: np.ndarray | None = None
+    ) -> int:
         """
         Insert a batch of imagined transitions with one slice write, wrapping around the circular buffer.
         Whole rows of ``n_envs`` transitions are written; the last ``len(obs) % n_envs`` transitions are dropped.
@@ -66,7 +69,8 @@ class DynaReplayBuffer(ReplayBuffer):
         :param obs: observations, ``(N, *obs_shape)`` in the buffer's dtype
         :param next_obs: next observations, ``(N, *obs_shape)``
         :param actions: actions, ``(N,)``
-        :param rewards: predicted clipped rewards, ``(N,)``
+        :param rewards: predicted clipped rewards (the emulator's own rewards when it plans), ``(N,)``
+        :param dones: terminations, ``(N,)``; None: none (the learned model predicts no termination)
         :return: the number of transitions inserted
         """
         n_rows = len(obs) // self.n_envs
@@ -76,6 +80,7 @@ class DynaReplayBuffer(ReplayBuffer):
         if n_rows > self.buffer_size:  # more than fits: keep the newest
             obs, next_obs = obs[count - self.buffer_size * self.n_envs : count], next_obs[count - self.buffer_size * self.n_envs : count]
             actions, rewards = actions[count - self.buffer_size * self.n_envs : count], rewards[count - self.buffer_size * self.n_envs : count]
+            dones = None if dones is None else dones[count - self.buffer_size * self.n_envs : count]
             n_rows, count = self.buffer_size, self.buffer_size * self.n_envs
         rows = (self.pos + np.arange(n_rows)) % self.buffer_size
         shape = (n_rows, self.n_envs)
@@ -83,7 +88,7 @@ class DynaReplayBuffer(ReplayBuffer):
         self.next_observations[rows] = next_obs[:count].reshape(*shape, *self.obs_shape)
         self.actions[rows] = actions[:count].reshape(*shape, self.action_dim)
         self.rewards[rows] = rewards[:count].reshape(shape)
-        self.dones[rows] = 0.0
+        self.dones[rows] = 0.0 if dones is None else np.asarray(dones[:count], dtype=np.float32).reshape(shape)
         if self.handle_timeout_termination:
             self.timeouts[rows] = 0.0
         self.imagined[rows] = True
@@ -127,9 +132,10 @@ class RecentRealBuffer:
     :param buffer_size: total number of transitions kept (split over ``n_envs``)
     :param spec: the frame layout
     :param n_envs: number of parallel environments
+    :param keep_snapshots: also keep, per row, the emulator snapshot of the start observation (``add(snapshots=)``)
     """
 
-    def __init__(self, buffer_size: int, spec: FrameSpec, n_envs: int) -> None:
+    def __init__(self, buffer_size: int, spec: FrameSpec, n_envs: int, keep_snapshots: bool = False) -> None:
         self.capacity = max(buffer_size // n_envs, 1)
         self.n_envs = n_envs
         self.spec = spec
@@ -143,6 +149,7 @@ class RecentRealBuffer:
         self.previous_actions = np.zeros((self.capacity, n_envs), dtype=np.int64)
         self.episode_ids = np.zeros((self.capacity, n_envs), dtype=np.int64)
         self.steps = np.full((self.capacity, n_envs), -1, dtype=np.int64)  # -1: never written
+        self.snapshots = np.empty((self.capacity, n_envs), dtype=object) if keep_snapshots else None
         # running per-env state of the episode being recorded
         self._episode = np.arange(n_envs, dtype=np.int64)
         self._history = np.zeros((n_envs, history), dtype=np.float32)
@@ -153,7 +160,15 @@ class RecentRealBuffer:
     def __len__(self) -> int:
         return int((self.steps[:, 0] >= 0).sum()) * self.n_envs
 
-    def add(self, obs: np.ndarray, next_obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, dones: np.ndarray) -> None:
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        dones: np.ndarray,
+        snapshots: list[bytes] | None = None,
+    ) -> None:
         """
         Record one vectorised step (``n_envs`` transitions).
 
@@ -162,6 +177,7 @@ class RecentRealBuffer:
         :param actions: actions, ``(n_envs,)``
         :param rewards: rewards, ``(n_envs,)``
         :param dones: episode ends (termination or truncation), ``(n_envs,)``
+        :param snapshots: the emulator states that produced ``obs``, one per env (only with ``keep_snapshots``)
         """
         clipped = np.clip(np.asarray(rewards, dtype=np.float32).reshape(-1), -1.0, 1.0)
         actions = np.asarray(actions).reshape(-1)
@@ -175,6 +191,8 @@ class RecentRealBuffer:
         self.previous_actions[p] = self._previous
         self.episode_ids[p] = self._episode
         self.steps[p] = self._step
+        if self.snapshots is not None:
+            self.snapshots[p] = snapshots
         # advance the per-env episode state: the reward joins the history, an episode end resets it
         if self._history.shape[1]:
             self._history = np.concatenate([self._history[:, 1:], clipped[:, None]], axis=1)
@@ -197,17 +215,41 @@ class RecentRealBuffer:
         )
         return np.nonzero(valid)
 
+    def snapshot_bytes(self) -> int:
+        """Bytes held by the stored emulator snapshots (0 without them)."""
+        if self.snapshots is None:
+            return 0
+        return sum(len(snapshot) for snapshot in self.snapshots.reshape(-1) if snapshot is not None)
+
     def sample(self, batch_size: int, length: int, rng: np.random.Generator) -> Windows | None:
         """
         Sample ``batch_size`` windows of ``length`` consecutive transitions (with replacement).
 
         :return: the windows, or None when no window of that length is stored yet
         """
+        picked = self._pick(batch_size, length, rng)
+        return None if picked is None else self._windows(*picked, length)
+
+    def sample_starts(self, batch_size: int, rng: np.random.Generator) -> tuple[Windows, list[bytes] | None] | None:
+        """
+        Planning start states: one-transition windows and, with ``keep_snapshots``, their emulator snapshots.
+
+        :return: the windows and the snapshots (None without them), or None when the buffer is empty
+        """
+        picked = self._pick(batch_size, 1, rng)
+        if picked is None:
+            return None
+        snapshots = None if self.snapshots is None else list(self.snapshots[picked])
+        return self._windows(*picked, 1), snapshots
+
+    def _pick(self, batch_size: int, length: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
         rows, envs = self.valid_starts(length)
         if len(rows) == 0:
             return None
         pick = rng.integers(0, len(rows), size=batch_size)
-        rows, envs = rows[pick], envs[pick]
+        return rows[pick], envs[pick]
+
+    def _windows(self, rows: np.ndarray, envs: np.ndarray, length: int) -> Windows:
         span = (rows[:, None] + np.arange(length)) % self.capacity
         return Windows(
             obs=self.obs[rows, envs],

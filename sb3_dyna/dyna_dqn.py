@@ -16,6 +16,7 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, ConvertCallback
+from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.vec_env import VecEnv, VecFrameStack, unwrap_vec_wrapper
 from stable_baselines3.dqn.policies import DQNPolicy
@@ -23,9 +24,10 @@ from stable_baselines3.dqn.policies import DQNPolicy
 from sb3_dyna.buffers import DynaReplayBuffer, RecentRealBuffer
 from sb3_dyna.callbacks import ModelLearningCallback
 from sb3_dyna.compat import check_sb3_internals
+from sb3_dyna.emulator import Emulator, make_emulator
 from sb3_dyna.env_model import MODEL_ARCHS, EnvironmentModel, resolve_arch
 from sb3_dyna.frames import FrameSpec
-from sb3_dyna.planner import ImaginedTransitions, Planner
+from sb3_dyna.planner import GroundTruthCounts, ImaginedTransitions, Planner
 from sb3_dyna.policies import CnnPolicy, MinAtarPolicy, MlpPolicy, MultiInputPolicy
 from sb3_dyna.schedules import SAGreedySchedule, curriculum_stage, estimate_total_episodes
 from sb3_dyna.trainer import DynamicsTrainer
@@ -35,9 +37,11 @@ SelfDynaDQN = TypeVar("SelfDynaDQN", bound="DynaDQN")
 
 EXPLORATION_STRATEGIES = ("sa_greedy", "linear")
 IMAGINED_UPDATE_SCHEDULES = ("spread", "burst")
+PLANNING_MODELS = ("learned", "emulator")
 # the constructor arguments DynaDQN adds to DQN's, validated by _validate_settings
 DYNA_SETTINGS = (
-    "planning_horizon", "n_rollouts", "planning_freq", "use_validator", "validator_threshold", "sticky_action_prob",
+    "planning_horizon", "n_rollouts", "planning_freq", "planning_model", "emulator_class", "ground_truth_acceptance",
+    "ground_truth_metrics", "use_validator", "validator_threshold", "sticky_action_prob",
     "imagined_train_freq", "imagined_update_schedule", "model_arch", "model_predict_delta", "model_learning_starts", "model_train_freq", "model_gradient_steps",
     "model_batch_size", "model_curriculum", "model_curriculum_switch", "model_learning_rate", "frame_loss_clip",
     "validator_gradient_steps", "validator_batch_size", "validator_learning_rate", "recent_buffer_size",
@@ -59,6 +63,11 @@ class DynaDQN(DQN):
     - Dyna-Validator: the defaults;
     - Rollout-Dyna-DQN (Holland et al. 2018): ``use_validator=False`` (every rollout runs K steps);
     - DQN: ``planning_horizon=0`` (no model, no planning; SA-greedy or ``exploration_strategy="linear"``).
+
+    Two more switches measure what planning can buy (on MinAtar, or any simulator given as ``emulator_class``):
+    ``planning_model="emulator"`` plans with the real environment restored to each start state (the perfect-model
+    ceiling), and ``ground_truth_acceptance=True`` keeps the learned model but accepts its frames while they are
+    the emulator's (a perfect validator).
 
     The DQN parameters are SB3's (see ``stable_baselines3.DQN``); the defaults below that differ from
     SB3's follow the paper (``exploration_final_eps=0.01``) or bound memory on CPU (``buffer_size``).
@@ -85,6 +94,16 @@ class DynaDQN(DQN):
     :param planning_horizon: K, the maximal length of an imagined rollout; 0 disables planning (plain DQN)
     :param n_rollouts: m, the number of start states of one planning round (paper: 100)
     :param planning_freq: plan every ``planning_freq`` real steps once the model has been trained
+    :param planning_model: what takes the imagined steps: ``"learned"`` (the environment model, the method) or
+        ``"emulator"`` (the real environment restored to each start state: the perfect-model ceiling; no model
+        or validator is trained). The emulator keeps a snapshot per recent transition (MinAtar: about 6.7 KB)
+    :param emulator_class: the ``sb3_dyna.emulator.Emulator`` subclass that restores and steps ``env``;
+        None picks the one that fits (MinAtar environments in a ``DummyVecEnv``)
+    :param ground_truth_acceptance: with the learned model, accept each predicted frame while it (and every earlier
+        one of its rollout) equals the emulator's, instead of asking the validator: a perfect validator
+    :param ground_truth_metrics: step the emulator beside the learned model and log the validator's precision and
+        recall against it (``dyna/validator_precision``, ``dyna/validator_recall``) and the errors of the
+        injected transitions (``dyna/imagined_exact_fraction``, ``dyna/imagined_reward_error``)
     :param use_validator: stop rollouts at the first frame the validator rejects (False: Rollout-Dyna-DQN)
     :param validator_threshold: T: a predicted frame is accepted when D's probability is greater than T (paper: 0.8)
     :param sticky_action_prob: probability of repeating the previous action inside a rollout (paper: 0.25)
@@ -159,6 +178,10 @@ class DynaDQN(DQN):
         planning_horizon: int = 10,
         n_rollouts: int = 100,
         planning_freq: int = 1000,
+        planning_model: str = "learned",
+        emulator_class: type[Emulator] | None = None,
+        ground_truth_acceptance: bool = False,
+        ground_truth_metrics: bool = False,
         use_validator: bool = True,
         validator_threshold: float = 0.8,
         sticky_action_prob: float = 0.25,
@@ -244,9 +267,13 @@ class DynaDQN(DQN):
         self._next_plan = model_learning_starts
         self._dynamics_healthy = True
         self._dyna_rng = np.random.default_rng(seed)
+        self._truth_totals = {"judged": 0, "correct": 0, "accepted": 0, "accepted_correct": 0}
         if self.planning_enabled and _init_setup_model:
-            # checked now, before any training: the frame layout and the model preset fit the observations
+            # checked now, before any training: the frame layout and the model preset fit the observations,
+            # and an emulator exists where one is asked for
             resolve_arch(self.model_arch, FrameSpec(self.observation_space, self.frame_stack, frame_loss_clip))
+            if self.needs_emulator:
+                make_emulator(self.env, self.emulator_class)
         if _init_setup_model:
             self._setup_model()
 
@@ -254,6 +281,18 @@ class DynaDQN(DQN):
     def planning_enabled(self) -> bool:
         """False for plain DQN (``planning_horizon=0``)."""
         return self.planning_horizon > 0
+
+    @property
+    def uses_learned_model(self) -> bool:
+        """Planning with the environment model G (and so training it), not with the emulator."""
+        return self.planning_enabled and self.planning_model == "learned"
+
+    @property
+    def needs_emulator(self) -> bool:
+        """Planning takes emulator steps: as the model itself, or as ground truth beside the learned model."""
+        return self.planning_enabled and (
+            self.planning_model == "emulator" or self.ground_truth_acceptance or self.ground_truth_metrics
+        )
 
     # --- construction ---------------------------------------------------------------------------------
     def _validate_settings(
@@ -286,6 +325,15 @@ class DynaDQN(DQN):
         require(
             self.imagined_update_schedule in IMAGINED_UPDATE_SCHEDULES,
             f"imagined_update_schedule={self.imagined_update_schedule!r} is unknown: use one of {IMAGINED_UPDATE_SCHEDULES}",
+        )
+        require(self.planning_model in PLANNING_MODELS, f"planning_model={self.planning_model!r} is unknown: use one of {PLANNING_MODELS}")
+        require(
+            not (self.planning_model == "emulator" and self.ground_truth_acceptance),
+            "ground_truth_acceptance=True judges the learned model's frames: it needs planning_model='learned'",
+        )
+        require(
+            self.emulator_class is None or (isinstance(self.emulator_class, type) and issubclass(self.emulator_class, Emulator)),
+            f"emulator_class={self.emulator_class!r} must be a subclass of sb3_dyna.emulator.Emulator (or None)",
         )
         require(self.model_arch in ("auto", *MODEL_ARCHS), f"model_arch={self.model_arch!r} is unknown: use 'auto' or one of {sorted(MODEL_ARCHS)}")
         require(
@@ -365,23 +413,27 @@ class DynaDQN(DQN):
         if isinstance(self.observation_space, spaces.Dict):
             raise TypeError("Planning needs Box or Discrete observations, got a Dict space: set planning_horizon=0")
         self.frame_spec = spec = FrameSpec(self.observation_space, self.frame_stack, self.frame_loss_clip)
-        arch = resolve_arch(self.model_arch, spec)
         n_actions = int(self.action_space.n)  # type: ignore[attr-defined]
-        self.env_model = EnvironmentModel(spec, n_actions, arch, self.model_predict_delta).to(self.device)
-        self.env_model_optimizer = th.optim.Adam(self.env_model.parameters(), lr=self._model_learning_rates()[0])
+        self.env_model, self.env_model_optimizer = None, None
         self.validator, self.validator_optimizer = None, None
-        if self.use_validator:
-            self.validator = Validator(spec, n_actions, arch).to(self.device)
-            self.validator_optimizer = th.optim.Adam(self.validator.parameters(), lr=self.validator_learning_rate, betas=(0.5, 0.999))  # DCGAN
-        self.recent_buffer = RecentRealBuffer(self.recent_buffer_size, spec, self.n_envs)
-        self.trainer = DynamicsTrainer(
-            self.env_model, self.validator, self.env_model_optimizer, self.validator_optimizer,
-            self.recent_buffer, self.device, self.max_grad_norm,
-        )  # fmt: skip
+        self.recent_buffer = RecentRealBuffer(self.recent_buffer_size, spec, self.n_envs, keep_snapshots=self.needs_emulator)
+        if self.uses_learned_model:
+            arch = resolve_arch(self.model_arch, spec)
+            self.env_model = EnvironmentModel(spec, n_actions, arch, self.model_predict_delta).to(self.device)
+            self.env_model_optimizer = th.optim.Adam(self.env_model.parameters(), lr=self._model_learning_rates()[0])
+            if self.use_validator:
+                self.validator = Validator(spec, n_actions, arch).to(self.device)
+                self.validator_optimizer = th.optim.Adam(self.validator.parameters(), lr=self.validator_learning_rate, betas=(0.5, 0.999))  # DCGAN
+            self.trainer = DynamicsTrainer(
+                self.env_model, self.validator, self.env_model_optimizer, self.validator_optimizer,
+                self.recent_buffer, self.device, self.max_grad_norm,
+            )  # fmt: skip
+        # the emulator reads the live environment, so it is attached when learning starts (after load or set_env too)
         self.planner = Planner(
-            spec, self.env_model, self.validator, self.q_net, n_actions,
-            self.planning_horizon, self.validator_threshold, self.sticky_action_prob,
+            spec, self.env_model, self.validator, self.q_net, n_actions, self.planning_horizon,
+            self.validator_threshold, self.sticky_action_prob, ground_truth_acceptance=self.ground_truth_acceptance,
         )  # fmt: skip
+        self._start_snapshots: list[bytes] | None = None
         self._good_dynamics: dict[str, Any] | None = None
 
     # --- the training loop ------------------------------------------------------------------------------
@@ -394,7 +446,7 @@ class DynaDQN(DQN):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfDynaDQN:
-        if self.planning_enabled:
+        if self.uses_learned_model:
             # the model-learning callback is internal: created here because callbacks are not saved
             user_callbacks = callback if isinstance(callback, list) else ([] if callback is None else [callback])
             callback = [ModelLearningCallback()] + [c if isinstance(c, BaseCallback) else ConvertCallback(c) for c in user_callbacks]
@@ -415,7 +467,12 @@ class DynaDQN(DQN):
             self._imagined_credit = self._pending_extra_updates = 0
             self._extra_updates_per_step = self._extra_update_budget = 0.0
             self._last_train_timestep = 0
-        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        if self.needs_emulator:
+            self.planner.emulator = emulator = make_emulator(self.env, self.emulator_class)  # type: ignore[arg-type]
+            # the states that produced self._last_obs: the start states of the next real transitions
+            self._start_snapshots = [emulator.snapshot(i) for i in range(self.n_envs)]
+        return result
 
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:  # type: ignore[override]
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
@@ -428,7 +485,11 @@ class DynaDQN(DQN):
                 replay_buffer.actions[row],
                 replay_buffer.rewards[row],
                 dones,
+                self._start_snapshots,
             )
+            if self._start_snapshots is not None:  # after the step (and any reset): the states of new_obs
+                emulator = self.planner.emulator
+                self._start_snapshots = [emulator.snapshot(i) for i in range(self.n_envs)]  # type: ignore[union-attr]
 
     def _on_step(self) -> None:
         super()._on_step()  # target network update, linear epsilon
@@ -436,7 +497,8 @@ class DynaDQN(DQN):
             total_episodes = self.sa_total_episodes or estimate_total_episodes(self._episode_num, self.num_timesteps, self._total_timesteps)
             self.exploration_rate = self.sa_schedule(self._episode_num, total_episodes)  # eq. (2)
             self.logger.record("rollout/exploration_rate", self.exploration_rate)
-        if self.planning_enabled and self.num_timesteps >= self._next_plan and self._n_model_updates > 0 and self._dynamics_healthy:
+        model_ready = self._n_model_updates > 0 and self._dynamics_healthy if self.uses_learned_model else True
+        if self.planning_enabled and self.num_timesteps >= self._next_plan and model_ready:
             self.plan()
             self._next_plan = self.num_timesteps + self.planning_freq
 
@@ -501,19 +563,22 @@ class DynaDQN(DQN):
 
         :return: the accepted imagined transitions, or None when there are no start states yet
         """
-        start = self.recent_buffer.sample(self.n_rollouts, 1, self._dyna_rng)
-        if start is None:
+        starts = self.recent_buffer.sample_starts(self.n_rollouts, self._dyna_rng)
+        if starts is None:
             return None
+        start, snapshots = starts
         self.policy.set_training_mode(False)
-        self.env_model.eval()
-        if self.validator is not None:
-            self.validator.eval()
-        imagined = self.planner.rollout(start.obs, start.reward_history, start.previous_actions, self.exploration_rate, self._dyna_rng)
+        for network in (self.env_model, self.validator):
+            if network is not None:
+                network.eval()
+        imagined = self.planner.rollout(
+            start.obs, start.reward_history, start.previous_actions, self.exploration_rate, self._dyna_rng, snapshots
+        )
         finite = np.isfinite(imagined.rewards)
         if imagined.next_obs.dtype.kind == "f":
             finite &= np.isfinite(imagined.next_obs.reshape(len(finite), -1 if len(finite) else 0)).all(axis=1)
         inserted = self.replay_buffer.add_imagined(  # type: ignore[attr-defined]
-            imagined.obs[finite], imagined.next_obs[finite], imagined.actions[finite], imagined.rewards[finite]
+            imagined.obs[finite], imagined.next_obs[finite], imagined.actions[finite], imagined.rewards[finite], imagined.dones[finite]
         )
         self._n_imagined += inserted
         self._owe_extra_updates(inserted)
@@ -521,7 +586,32 @@ class DynaDQN(DQN):
         self.logger.record("dyna/mean_rollout_length", float(imagined.rollout_lengths.mean()))
         self.logger.record("dyna/imagined_transitions", self._n_imagined)
         self.logger.record("dyna/planning_compute_fraction", imagined.model_steps / (self.n_rollouts * self.planning_horizon))
+        if imagined.truth is not None:
+            self._log_ground_truth(imagined.truth)
         return imagined
+
+    def _log_ground_truth(self, truth: GroundTruthCounts) -> None:
+        """The round's frames against the emulator's; precision and recall also accumulate over training."""
+        for name in ("judged", "correct", "accepted", "accepted_correct"):
+            self._truth_totals[name] += getattr(truth, name)
+        if truth.judged:
+            self.logger.record("dyna/validator_precision", truth.precision)
+            self.logger.record("dyna/validator_recall", truth.recall)
+        if truth.injected:
+            self.logger.record("dyna/imagined_exact_fraction", truth.injected_correct / truth.injected)
+            self.logger.record("dyna/imagined_reward_error", truth.injected_reward_error / truth.injected)
+            self.logger.record("dyna/imagined_missed_terminals", truth.injected_past_terminal / truth.injected)
+
+    @property
+    def validator_truth_totals(self) -> dict[str, float]:
+        """
+        Over all planning rounds so far (``ground_truth_metrics``): frames the validator judged, the correct ones
+        among them, those it accepted, and its precision and recall against the emulator.
+        """
+        totals = dict(self._truth_totals)
+        totals["precision"] = totals["accepted_correct"] / totals["accepted"] if totals["accepted"] else float("nan")
+        totals["recall"] = totals["accepted_correct"] / totals["correct"] if totals["correct"] else float("nan")
+        return totals
 
     def _owe_extra_updates(self, inserted: int) -> None:
         """Credit ``inserted`` imagined transitions: one extra Q-update per ``imagined_train_freq`` of them."""
@@ -563,12 +653,12 @@ class DynaDQN(DQN):
         return [
             *super()._excluded_save_params(),
             "env_model", "validator", "env_model_optimizer", "validator_optimizer",
-            "recent_buffer", "trainer", "planner", "frame_spec", "sa_schedule", "_good_dynamics",
+            "recent_buffer", "trainer", "planner", "frame_spec", "sa_schedule", "_good_dynamics", "_start_snapshots",
         ]  # fmt: skip
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, tensors = super()._get_torch_save_params()
-        if self.planning_enabled:
+        if self.uses_learned_model:
             state_dicts += ["env_model", "env_model_optimizer"]
             if self.use_validator:
                 state_dicts += ["validator", "validator_optimizer"]
@@ -618,8 +708,25 @@ class DynaDQN(DQN):
 
 
 def _detect_frame_stack(env: VecEnv | None) -> int:
-    """``n_stack`` of a ``VecFrameStack`` inside ``env``, 1 when there is none."""
+    """
+    ``n_stack`` of a ``VecFrameStack`` inside ``env``, 1 when there is none.
+
+    :raises ValueError: when the frames are stacked on the last axis of a non-image observation (MinAtar's
+        channel-first frames): that axis is a spatial one, and nothing could tell frames from object channels
+    """
     if env is None:
         return 1
     wrapper = unwrap_vec_wrapper(env, VecFrameStack)
-    return int(wrapper.stacked_obs.n_stack) if wrapper is not None else 1  # type: ignore[attr-defined]
+    if wrapper is None:
+        return 1
+    stacked = wrapper.stacked_obs  # type: ignore[attr-defined]
+    unstacked = stacked.observation_space
+    # images stacked channel-last are made channel-first by SB3's VecTransposeImage, so the newest frame ends up
+    # first on axis 0 as FrameSpec expects; any other multi-axis observation keeps the stack on its last axis
+    if len(unstacked.shape) > 1 and not stacked.channels_first and not is_image_space(unstacked, check_channels=False):
+        raise ValueError(
+            f"VecFrameStack stacked observations of shape {unstacked.shape} on their last axis, giving "
+            f"{stacked.stacked_observation_space.shape}: DynaDQN stacks frames on the first (channel) axis. "
+            f"Use VecFrameStack(env, n_stack={stacked.n_stack}, channels_order='first')"
+        )
+    return int(stacked.n_stack)

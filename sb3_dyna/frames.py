@@ -149,6 +149,17 @@ class FrameSpec:
         rest = obs[:, self.frame_size :] if self.is_image else obs[..., self.frame_size :]
         return th.cat([rest, frame], dim=dim)
 
+    def frames_match(self, predicted: th.Tensor, true: th.Tensor) -> th.Tensor:
+        """
+        Per sample: is a predicted frame (storage form) the true one? Exactly, for binary, discrete and vector
+        frames; for pixels, every pixel within the frame loss's tolerance (squared error <= C on the 0..255 scale,
+        the errors the clipped loss of eq. 4 ignores).
+        """
+        if self.kind == "pixels":
+            squared = (predicted.float() - true.float()) ** 2
+            return (squared <= self.frame_loss_clip * 255.0**2).flatten(1).all(1)
+        return (predicted == true.to(predicted.dtype)).flatten(1).all(1)
+
     # --- loss ---------------------------------------------------------------------------------------------
     def frame_loss(self, raw: th.Tensor, target: th.Tensor) -> th.Tensor:
         """

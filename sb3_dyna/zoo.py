@@ -25,7 +25,7 @@ ZOO_KEYS = {
     "n_timesteps", "policy", "env_wrapper", "vec_env_wrapper", "frame_stack", "n_envs", "normalize",
     "normalize_kwargs", "callback", "monitor_kwargs", "env_kwargs", "eval_env_kwargs", "policy_kwargs",
 }  # fmt: skip
-STRING_SETTINGS = {"model_arch", "exploration_strategy"}
+STRING_SETTINGS = {"model_arch", "exploration_strategy", "imagined_update_schedule", "planning_model"}
 # K values: the paper's grid 10..200 plus small ones for CPU budgets
 PLANNING_HORIZONS = [1, 2, 3, 5, 10, 20, 50, 100, 150, 200]
 

@@ -1,0 +1,114 @@
+"""
+Planning with the real environment: the emulator restored to a recorded state takes the imagined steps.
+
+Two uses, both against the same planner as the learned model:
+
+- the perfect-model ceiling (``DynaDQN(planning_model="emulator")``): how much Dyna planning can buy at a
+  budget when the model makes no error at all;
+- ground truth for the validator (``ground_truth_acceptance`` / ``ground_truth_metrics``): the emulator steps in
+  lockstep with the learned model, and each predicted frame is judged against the emulator's.
+
+A snapshot is taken of every real state that enters the recent buffer (the state of each environment when its
+current observation was produced), as the bytes of a pickle, so its memory is exactly what it costs.
+A user with another resettable simulator subclasses ``Emulator`` and passes it as ``emulator_class``.
+"""
+
+import pickle
+from abc import ABC, abstractmethod
+from typing import Any, NamedTuple
+
+import numpy as np
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+
+
+class EmulatorStep(NamedTuple):
+    """One step of a batch of emulator states."""
+
+    frames: np.ndarray  # (n, *frame_shape), storage dtype: the newest frame of each next observation
+    rewards: np.ndarray  # (n,), float32, the environment's own (unclipped) rewards, as real replay rows hold them
+    terminated: np.ndarray  # (n,), bool: the episode ended by the game's rules (not a time limit)
+
+
+class Emulator(ABC):
+    """
+    A resettable simulator of each sub-environment of a VecEnv.
+
+    :param env: the training environment (its sub-environments are read, never stepped)
+    """
+
+    def __init__(self, env: VecEnv) -> None:
+        self.env = env
+
+    @abstractmethod
+    def snapshot(self, env_index: int) -> bytes:
+        """The state of sub-environment ``env_index`` now, i.e. the state that produced its current observation."""
+
+    @abstractmethod
+    def restore(self, snapshot: bytes) -> Any:
+        """A private, steppable copy of the state in ``snapshot`` (stepping it never changes the snapshot)."""
+
+    @abstractmethod
+    def step(self, states: list[Any], actions: np.ndarray) -> EmulatorStep:
+        """Advance each restored state by its action, in place."""
+
+
+def _dummy_vec_env(env: VecEnv, setting: str) -> DummyVecEnv:
+    base = env.unwrapped
+    if not isinstance(base, DummyVecEnv):
+        raise TypeError(
+            f"{setting} needs the environments in this process to copy their state: wrap them in a DummyVecEnv "
+            f"(make_minatar_env does), got {type(base).__name__}"
+        )
+    return base
+
+
+class MinAtarEmulator(Emulator):
+    """
+    MinAtar's ``Environment`` pickles whole, its NumPy RandomState included, so a restored copy stepped with the
+    same actions gives the same frames, rewards and terminals as the original would (MinAtar's own sticky
+    actions and spawns included). Frames are channel-first uint8, as ``MinAtarWrapper`` gives them.
+    A snapshot of Breakout takes about 6.7 KB.
+
+    :param env: a VecEnv of MinAtar environments (``make_minatar_env``)
+    """
+
+    def __init__(self, env: VecEnv) -> None:
+        super().__init__(env)
+        self.games = [sub_env.unwrapped for sub_env in _dummy_vec_env(env, "planning with the emulator").envs]
+        if not all(hasattr(game, "game") and hasattr(game, "action_set") for game in self.games):
+            raise TypeError("MinAtarEmulator needs MinAtar environments (minatar.gym.BaseEnv inside each sub-environment)")
+        self.action_set = np.asarray(self.games[0].action_set)
+
+    def snapshot(self, env_index: int) -> bytes:
+        return pickle.dumps(self.games[env_index].game, protocol=pickle.HIGHEST_PROTOCOL)
+
+    def restore(self, snapshot: bytes) -> Any:
+        return pickle.loads(snapshot)
+
+    def step(self, states: list[Any], actions: np.ndarray) -> EmulatorStep:
+        rewards = np.zeros(len(states), dtype=np.float32)
+        terminated = np.zeros(len(states), dtype=bool)
+        frames = []
+        for i, (game, action) in enumerate(zip(states, self.action_set[actions])):
+            rewards[i], terminated[i] = game.act(int(action))
+            frames.append(game.state())
+        frames = np.stack(frames) if frames else np.zeros((0, 1, 1, 1), dtype=bool)
+        return EmulatorStep(np.ascontiguousarray(frames.transpose(0, 3, 1, 2), dtype=np.uint8), rewards, terminated)
+
+
+def make_emulator(env: VecEnv, emulator_class: type[Emulator] | None = None) -> Emulator:
+    """
+    The emulator of ``env``: ``emulator_class(env)`` when given, else the one that fits the environment.
+
+    :raises TypeError: naming what to do when no emulator fits
+    """
+    if emulator_class is not None:
+        return emulator_class(env)
+    base = _dummy_vec_env(env, "planning_model='emulator' (or ground_truth_acceptance / ground_truth_metrics)")
+    if all(hasattr(sub_env.unwrapped, "game") and hasattr(sub_env.unwrapped, "action_set") for sub_env in base.envs):
+        return MinAtarEmulator(env)
+    raise TypeError(
+        f"no emulator is known for {type(base.envs[0].unwrapped).__name__}: planning_model='emulator', "
+        "ground_truth_acceptance and ground_truth_metrics work on MinAtar; for another resettable simulator "
+        "pass emulator_class=<a subclass of sb3_dyna.emulator.Emulator>"
+    )

@@ -1,0 +1,173 @@
+"""The emulator (perfect model, ground truth) against MinAtar itself."""
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.vec_env import VecFrameStack
+
+from sb3_dyna import DynaDQN, make_minatar_env
+from sb3_dyna.emulator import MinAtarEmulator, make_emulator
+from sb3_dyna.env_model import EnvironmentModel
+from sb3_dyna.frames import FrameSpec
+from sb3_dyna.planner import Planner
+
+# stated bound of the emulator's memory per recent transition (MinAtar Breakout measures about 6.7 KB)
+SNAPSHOT_BYTES_BOUND = 8 * 1024
+
+
+class LinearQ(th.nn.Module):
+    """A random linear Q-network on the flattened observation: actions that depend on the state."""
+
+    def __init__(self, spec, n_actions):
+        super().__init__()
+        self.linear = th.nn.Linear(int(np.prod(spec.obs_shape)), n_actions)
+
+    def forward(self, obs):
+        return self.linear(obs.float().flatten(1))
+
+
+class CopyLastFrame(th.nn.Module):
+    """The copy-last-frame model: binary logits that reproduce the newest frame, reward 0."""
+
+    imagine_step = EnvironmentModel.imagine_step  # the planner's interface to a model
+
+    def __init__(self, spec):
+        super().__init__()
+        self.spec = spec
+        self.dummy = th.nn.Parameter(th.zeros(1))
+
+    def forward(self, x, reward_history, actions):
+        return 10.0 * (2.0 * x - 1.0), th.zeros(len(x))
+
+
+def play(env, steps, rng):
+    """Random real steps of a 1-env VecEnv; returns (obs, snapshots before each step, actions, next obs, rewards, dones)."""
+    emulator = make_emulator(env)
+    obs = env.reset()
+    record = []
+    for _ in range(steps):
+        snapshot = emulator.snapshot(0)
+        action = rng.integers(env.action_space.n, size=1)
+        next_obs, reward, done, infos = env.step(action)
+        terminal = infos[0].get("terminal_observation", next_obs[0]) if done[0] else next_obs[0]
+        record.append((obs[0], snapshot, int(action[0]), terminal, float(reward[0]), bool(done[0])))
+        obs = next_obs
+    return emulator, record
+
+
+@pytest.mark.parametrize("game", ["Breakout", "Asterix", "Seaquest"])
+def test_restored_snapshot_replays_the_real_environment(game):
+    """A restored snapshot stepped with the real actions gives the real next frames, rewards and terminals."""
+    env = make_minatar_env(f"MinAtar/{game}-v1", seed=3)
+    emulator, record = play(env, 300, np.random.default_rng(0))
+    assert any(done for *_, done in record) or game == "Seaquest"  # episode ends are part of what is replayed
+    for start in (0, 57, 150):
+        state = emulator.restore(record[start][1])
+        for obs, _, action, next_obs, reward, done in record[start : start + 20]:
+            step = emulator.step([state], np.array([action]))
+            assert np.array_equal(step.frames[0], next_obs)
+            assert step.rewards[0] == reward and step.terminated[0] == done
+            if done:
+                break
+
+
+def test_emulator_rollouts_replay_in_a_fresh_copy():
+    """Planning with the emulator: every injected transition is what a fresh copy of its start state gives."""
+    env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
+    emulator, record = play(env, 200, np.random.default_rng(1))
+    spec = FrameSpec(env.observation_space)
+    q_net = LinearQ(spec, env.action_space.n)
+    planner = Planner(spec, None, None, q_net, env.action_space.n, 10, 0.8, 0.25, emulator=emulator)
+    starts = [record[i] for i in range(0, 200, 7)]
+    imagined = planner.rollout(
+        np.stack([s[0] for s in starts]), np.zeros((len(starts), 0), np.float32), np.zeros(len(starts), np.int64),
+        0.5, np.random.default_rng(2), [s[1] for s in starts],
+    )  # fmt: skip
+    assert imagined.dones.any() and len(imagined.actions) > 5 * len(starts)  # rollouts end at real terminations
+    for rollout in range(len(starts)):
+        rows = np.flatnonzero(imagined.rollouts == rollout)
+        assert np.array_equal(imagined.obs[rows[0]], starts[rollout][0])
+        fresh = MinAtarEmulator(env).restore(starts[rollout][1])
+        for row in rows:
+            step = emulator.step([fresh], imagined.actions[row : row + 1])
+            assert np.array_equal(imagined.next_obs[row], step.frames[0])
+            assert imagined.rewards[row] == step.rewards[0] and imagined.dones[row] == step.terminated[0]
+        assert imagined.dones[rows[-1]] or len(rows) == 10  # a rollout stops only at a termination or at K
+
+
+def test_ground_truth_acceptance_equals_lockstep_labels():
+    """
+    A model that copies the last frame (right on Freeway's quiet steps), accepted by ground truth:
+    each rollout's accepted prefix is exactly the prefix of frames that equal a lockstep emulator's, and
+    the validator's precision/recall counts agree with labels computed here.
+    """
+    env = make_minatar_env("MinAtar/Freeway-v1", seed=0)
+    emulator, record = play(env, 300, np.random.default_rng(3))
+    spec = FrameSpec(env.observation_space)
+    model = CopyLastFrame(spec)
+    q_net = LinearQ(spec, env.action_space.n)
+    planner = Planner(spec, model, None, q_net, env.action_space.n, 6, 0.8, 0.0, emulator=emulator, ground_truth_acceptance=True)
+    starts = [record[i] for i in range(0, 300, 3)]
+    obs = np.stack([s[0] for s in starts])
+    imagined = planner.rollout(obs, np.zeros((len(starts), 0), np.float32), np.zeros(len(starts), np.int64), 0.0,
+                               np.random.default_rng(4), [s[1] for s in starts])  # fmt: skip
+    lengths = imagined.rollout_lengths
+    assert 0 < lengths.sum() and (lengths == 0).any() and (lengths > 0).any()  # a mix: the test can tell
+    label_lengths = []
+    with th.inference_mode():
+        for rollout, start in enumerate(starts):
+            state, fresh = th.as_tensor(start[0][None]), emulator.restore(start[1])
+            label_length = 0
+            for _ in range(6):  # the greedy action (epsilon 0, no sticky), the model's frame, the emulator's frame
+                action = q_net(state).argmax(1)
+                frame = model.imagine_step(state, th.zeros(1, 0), action).frame
+                true = emulator.step([fresh], action.numpy())
+                if not np.array_equal(frame[0].numpy(), true.frames[0]):
+                    break
+                label_length += 1
+                if true.terminated[0]:
+                    break
+                state = frame
+            assert lengths[rollout] == label_length
+            label_lengths.append(label_length)
+    assert imagined.truth.injected_correct == imagined.truth.injected == lengths.sum()
+
+    # the same rollouts judged by a validator that accepts every frame: all m * K frames judged and accepted,
+    # the correct ones are the labelled prefixes, so precision = sum(labels) / (m K) and recall = 1
+    accept_all = type("AcceptAll", (), {"probability": lambda self, context, frame, actions: th.full((len(frame),), 0.9)})()
+    judged = Planner(spec, model, accept_all, q_net, env.action_space.n, 6, 0.8, 0.0, emulator=emulator)
+    truth = judged.rollout(obs, np.zeros((len(starts), 0), np.float32), np.zeros(len(starts), np.int64), 0.0,
+                           np.random.default_rng(4), [s[1] for s in starts]).truth  # fmt: skip
+    assert truth.judged == truth.accepted == 6 * len(starts)
+    assert truth.correct == truth.accepted_correct == sum(label_lengths)
+    assert truth.precision == pytest.approx(sum(label_lengths) / (6 * len(starts))) and truth.recall == 1.0
+
+
+def test_snapshot_memory_per_recent_transition_is_bounded(memory_logger):
+    """A full recent buffer of emulator snapshots: measured bytes per transition under the stated bound."""
+    env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
+    model = DynaDQN("MinAtarPolicy", env, planning_model="emulator", recent_buffer_size=600, learning_starts=700,
+                    buffer_size=1000, seed=0)  # fmt: skip
+    model.set_logger(memory_logger)
+    model.learn(800)  # fills the recent buffer and wraps around
+    assert len(model.recent_buffer) == 600
+    per_transition = model.recent_buffer.snapshot_bytes() / len(model.recent_buffer)
+    assert 1000 < per_transition < SNAPSHOT_BYTES_BOUND
+
+
+def test_emulator_planning_needs_an_emulator():
+    """Bad input names the setting: an environment with no known emulator, and ground truth without a model."""
+    with pytest.raises(TypeError, match="emulator_class"):
+        DynaDQN("MlpPolicy", "CartPole-v1", planning_model="emulator")
+    with pytest.raises(ValueError, match="ground_truth_acceptance"):
+        DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), planning_model="emulator", ground_truth_acceptance=True)
+    with pytest.raises(ValueError, match="planning_model"):
+        DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), planning_model="oracle")
+
+
+def test_minatar_frame_stack_on_the_last_axis_is_refused():
+    """VecFrameStack stacks MinAtar's channel-first frames on the last axis: refused, with what to do instead."""
+    env = VecFrameStack(make_minatar_env("MinAtar/Breakout-v1"), n_stack=4)
+    assert env.observation_space.shape == (4, 10, 40)
+    with pytest.raises(ValueError, match="channels_order='first'"):
+        DynaDQN("MinAtarPolicy", env)
