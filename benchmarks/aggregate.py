@@ -2,12 +2,15 @@
 Tables, learning curves and rliable aggregates from the sample-efficiency grid's result files.
 
     python benchmarks/aggregate.py [--results benchmarks/results/sample_efficiency]
+    python benchmarks/aggregate.py --protocol strong     # the measuring stick: benchmarks/results/strong_minatar
 
 Per game and method: mean final return over seeds with a 95% bootstrap interval. Across games (rliable,
 Agarwal et al. 2021): interquartile mean of normalised final returns with stratified bootstrap intervals,
 and the probability of improvement of Dyna-Validator (and of each ablation, `dyna_validator_*`) over each
 baseline. Normalisation: (return - random) / (final return of dqn_sa - random), the random score measured
-here over 100 episodes.
+here over 100 episodes. With `--protocol strong` the normaliser is dqn_strong, every planning method (`dyna_*`)
+is compared with every other method, and the table gives the fraction of the ceiling's gain over dqn_strong
+(dyna_emulator's IQM minus 1) that each rung keeps.
 A game enters the aggregate only where dqn_sa learned: its mean final return beats random play by at least
 LEARNED_MARGIN points. Elsewhere the denominator is near zero and a normalised score means nothing
 (MinAtar Seaquest at 100k steps: dqn_sa 0.1, random 0.1).
@@ -26,6 +29,12 @@ from sb3_dyna import make_minatar_env
 
 HERE = Path(__file__).resolve().parent
 LEARNED_MARGIN = 1.0  # points above random play that the normaliser must reach on a game
+# protocol -> (default results folder, normaliser, method that must have run on a game, prefix of the compared methods)
+PROTOCOLS = {
+    "paper": ("sample_efficiency", "dqn_sa", "dyna_validator", "dyna_validator"),
+    "strong": ("strong_minatar", "dqn_strong", "dqn_strong", "dyna_"),
+}
+CEILING = "dyna_emulator"
 
 
 def random_score(game: str, episodes: int = 100) -> float:
@@ -61,10 +70,12 @@ def interval(values: np.ndarray, seed: int) -> tuple[float, float, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--results", default=str(HERE / "results" / "sample_efficiency"))
+    parser.add_argument("--protocol", choices=sorted(PROTOCOLS), default="paper")
+    parser.add_argument("--results", default=None, help="default: the protocol's folder under benchmarks/results")
     parser.add_argument("--bootstrap-seed", type=int, default=0)
     args = parser.parse_args()
-    folder = Path(args.results)
+    default_folder, normaliser, required, compared = PROTOCOLS[args.protocol]
+    folder = Path(args.results or HERE / "results" / default_folder)
     runs = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json")) if not p.name.startswith("summary")]
     finished = [r for r in runs if r.get("finished")]
     final = defaultdict(dict)  # game -> method -> seed -> final return
@@ -72,7 +83,8 @@ def main() -> None:
         final[r["game"]].setdefault(r["method"], {})[r["seed"]] = r["curve"][-1]["mean"]
     games = sorted(final)
     methods = sorted({m for g in games for m in final[g]})
-    lines = [f"# Sample efficiency on MinAtar ({len(finished)} finished runs of {len(runs)} started)", "",
+    title = "the strong DQN protocol" if args.protocol == "strong" else "the paper's settings"
+    lines = [f"# Sample efficiency on MinAtar, {title} ({len(finished)} finished runs of {len(runs)} started)", "",
              "Final greedy evaluation return, mean over seeds [95% bootstrap interval] (n = seeds).", "",
              "| game | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]  # fmt: skip
     for game in games:
@@ -97,27 +109,28 @@ def main() -> None:
         lines.append(f"| {game} | " + " | ".join(cells) + " |")
     summary = {"games": games, "methods": methods, "final": final}
 
-    # rliable aggregates over the games where both dqn_sa (the normaliser) and dyna_validator finished and dqn_sa
-    # learned; each method with the seeds it has on every one of them (run counts may differ per method)
-    candidates = [g for g in games if final[g].get("dqn_sa") and final[g].get("dyna_validator")]
+    # rliable aggregates over the games where both the normaliser (dqn_sa) and the required method (dyna_validator)
+    # finished and the normaliser learned; each method with the seeds it has on every one of them (run counts may
+    # differ per method)
+    candidates = [g for g in games if final[g].get(normaliser) and final[g].get(required)]
     randoms = {g: random_score(g) for g in candidates}
-    dqn_final = {g: float(np.mean(list(final[g]["dqn_sa"].values()))) for g in candidates}
+    dqn_final = {g: float(np.mean(list(final[g][normaliser].values()))) for g in candidates}
     agg_games = [g for g in candidates if dqn_final[g] - randoms[g] >= LEARNED_MARGIN]
     unlearned = [g for g in candidates if g not in agg_games]
     method_seeds = {m: sorted(set.intersection(*[set(final[g].get(m, {})) for g in agg_games])) for m in methods} if agg_games else {}
     methods_with_runs = [m for m in methods if method_seeds.get(m)]
     if unlearned:
-        lines += ["", f"Left out of the aggregate, since dqn_sa did not beat random play by {LEARNED_MARGIN} point there: "
-                  + ", ".join(f"{g} (dqn_sa {dqn_final[g]:.2f}, random {randoms[g]:.2f})" for g in unlearned) + "."]  # fmt: skip
+        lines += ["", f"Left out of the aggregate, since {normaliser} did not beat random play by {LEARNED_MARGIN} point there: "
+                  + ", ".join(f"{g} ({normaliser} {dqn_final[g]:.2f}, random {randoms[g]:.2f})" for g in unlearned) + "."]  # fmt: skip
     if agg_games:
         randoms = {g: randoms[g] for g in agg_games}
         normalised = {m: np.array([[(final[g][m][s] - randoms[g]) / (dqn_final[g] - randoms[g]) for g in agg_games]
                                    for s in method_seeds[m]]) for m in methods_with_runs}  # fmt: skip
         seeds = {m: method_seeds[m] for m in methods_with_runs}
         iqm, iqm_ci = bootstrap(normalised, lambda x: np.array([metrics.aggregate_iqm(x)]), args.bootstrap_seed)
-        # each Dyna-Validator variant (the default and ablations such as dyna_validator_t05) against every method
-        # it has not yet been compared with
-        variants = [m for m in methods_with_runs if m.startswith("dyna_validator")]
+        # each compared method (paper: Dyna-Validator and its ablations such as dyna_validator_t05; strong: every
+        # planning method) against every method it has not yet been compared with
+        variants = [m for m in methods_with_runs if m.startswith(compared)]
         pairs = {f"{variant} vs {other}": (normalised[variant], normalised[other]) for i, variant in enumerate(variants)
                  for other in methods_with_runs if other not in variants[: i + 1]}  # fmt: skip
         poi, poi_ci = bootstrap(pairs, metrics.probability_of_improvement, args.bootstrap_seed)
@@ -126,6 +139,18 @@ def main() -> None:
         # with one seed per game the stratified bootstrap has nothing to resample: no interval is shown
         ci = {m: f"[{iqm_ci[m][0, 0]:.3f}, {iqm_ci[m][1, 0]:.3f}]" if len(seeds[m]) > 1 else "(1 seed: no interval)" for m in methods_with_runs}
         lines += [f"| {m} | {iqm[m][0]:.3f} {ci[m]} |" for m in methods_with_runs]
+        if args.protocol == "strong" and CEILING in iqm:
+            # the ceiling's gain over the strong DQN (normalised: IQM - 1) and the share of it each rung keeps
+            gain = float(iqm[CEILING][0]) - 1.0
+            lines += ["", f"Gain of the ceiling ({CEILING}) over {normaliser}: IQM {gain:+.3f}."]
+            summary["ceiling_gain"] = gain
+            if gain > 0:
+                lines += ["", "| method | fraction of the ceiling's gain kept |", "|---|---|"]
+                kept = {m: (float(iqm[m][0]) - 1.0) / gain for m in methods_with_runs if m not in (normaliser, CEILING)}
+                lines += [f"| {m} | {fraction:.2f} |" for m, fraction in kept.items()]
+                summary["gain_kept"] = kept
+            else:
+                lines += ["The ceiling did not beat the strong DQN: there is no gain for the rungs to keep."]
         if poi:
             lines += ["", "| comparison | probability of improvement [95% CI] |", "|---|---|"]
             for key in poi:  # rliable returns a scalar estimate and a (2,) interval per pair
@@ -151,14 +176,15 @@ def main() -> None:
             ax.fill_between(steps, values.min(0), values.max(0), alpha=0.15)
         ax.set_xlabel("real steps")
         ax.set_ylabel("greedy evaluation return")
-        ax.set_title(f"MinAtar {game}")
+        ax.set_title(f"MinAtar {game}, {title}")
         ax.legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(folder / f"curve_{game}.png", dpi=100)
         plt.close(fig)
         lines.append(f"\n![{game}](curve_{game}.png)")
     machine = finished[0]["machine"] if finished else {}
-    lines += ["", f"Machine: {machine}", f"Command: `python benchmarks/sample_efficiency.py` then `python benchmarks/aggregate.py --bootstrap-seed {args.bootstrap_seed}`"]
+    lines += ["", f"Machine: {machine}", f"Command: `python benchmarks/sample_efficiency.py --protocol {args.protocol}` then "
+              f"`python benchmarks/aggregate.py --protocol {args.protocol} --bootstrap-seed {args.bootstrap_seed}`"]
     (folder / "summary.md").write_text("\n".join(lines) + "\n")
     (folder / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
     print("\n".join(lines))

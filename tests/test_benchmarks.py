@@ -109,3 +109,22 @@ def test_grid_names_the_accepted_methods_for_an_unknown_one(monkeypatch, capsys)
     # each ablation changes one setting of Dyna-Validator's
     assert sample_efficiency.SWITCHES["dyna_validator_t05"] == {"validator_threshold": 0.5}
     assert [sample_efficiency.SWITCHES[f"dyna_validator_k{k}"] for k in (50, 100)] == [{"planning_horizon": 50}, {"planning_horizon": 100}]
+
+
+def test_strong_protocol_normalises_by_the_strong_dqn_and_reports_the_ceiling_gain_kept(tmp_path, monkeypatch):
+    """dqn_strong is the normaliser; each rung's kept fraction is (IQM - 1) / (ceiling IQM - 1)."""
+    monkeypatch.setattr(aggregate, "random_score", lambda game: 0.0)
+    for seed in range(4):
+        for game, dqn in (("Breakout", 4.0), ("Freeway", 20.0)):
+            write_run(tmp_path, game, "dqn_strong", seed, dqn)  # normalised 1
+            write_run(tmp_path, game, "dyna_emulator", seed, 2.0 * dqn)  # the ceiling: normalised 2, gain 1
+            write_run(tmp_path, game, "dyna_truth", seed, 1.5 * dqn)  # keeps half the gain
+            write_run(tmp_path, game, "dyna_validator_strong", seed, 0.75 * dqn)  # loses a quarter: -0.25 of the gain
+    monkeypatch.setattr(sys, "argv", ["aggregate.py", "--protocol", "strong", "--results", str(tmp_path)])
+    aggregate.main()
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["iqm"]["dqn_strong"] == pytest.approx(1.0) and summary["ceiling_gain"] == pytest.approx(1.0)
+    assert summary["gain_kept"] == pytest.approx({"dyna_truth": 0.5, "dyna_validator_strong": -0.25})
+    table = (tmp_path / "summary.md").read_text()
+    assert "the strong DQN protocol" in table and "| dyna_truth | 0.50 |" in table
+    assert "| dyna_emulator vs dqn_strong | 1.00" in table and "| dyna_truth vs dyna_validator_strong | 1.00" in table

@@ -171,3 +171,21 @@ def test_minatar_frame_stack_on_the_last_axis_is_refused():
     assert env.observation_space.shape == (4, 10, 40)
     with pytest.raises(ValueError, match="channels_order='first'"):
         DynaDQN("MinAtarPolicy", env)
+
+
+def test_emulator_planning_saves_loads_and_continues(tmp_path, memory_logger):
+    """The ceiling has no model to save; after load the emulator is attached again and planning goes on."""
+    env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
+    settings = dict(planning_model="emulator", learning_starts=200, model_learning_starts=200, planning_freq=100, n_rollouts=8, buffer_size=2000,
+                    recent_buffer_size=500, train_freq=1, imagined_train_freq=1, seed=0)  # fmt: skip
+    model = DynaDQN("MinAtarPolicy", env, **settings)
+    model.set_logger(memory_logger)
+    model.learn(400)
+    assert model.env_model is None and model._n_imagined > 0
+    model.save(tmp_path / "ceiling")
+    loaded = DynaDQN.load(tmp_path / "ceiling", env=make_minatar_env("MinAtar/Breakout-v1", seed=1))
+    assert loaded.planning_model == "emulator" and loaded._n_imagined == model._n_imagined
+    loaded.set_logger(memory_logger)
+    loaded.learn(300, reset_num_timesteps=False)
+    assert loaded._n_imagined > model._n_imagined  # planned again, from snapshots of the new environment
+    assert loaded._n_updates > model._n_updates

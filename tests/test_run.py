@@ -112,3 +112,41 @@ def test_pong_end_to_end(memory_logger):
     obs, next_obs = model.replay_buffer.observations[rows, 0], model.replay_buffer.next_observations[rows, 0]
     assert obs.shape[1:] == (4, 84, 84) and obs.dtype == np.uint8
     np.testing.assert_array_equal(next_obs[:, :3], obs[:, 1:])  # next stack = stack shifted + prediction
+
+
+class UpdatesPerStep(BaseCallback):
+    """Q-updates made between consecutive real steps."""
+
+    def __init__(self):
+        super().__init__()
+        self.counts, self.last, self.imagined_before_learning = [], 0, None
+
+    def _on_step(self) -> bool:
+        self.counts.append(self.model._n_updates - self.last)
+        self.last = self.model._n_updates
+        if self.num_timesteps == self.model.learning_starts + 1:
+            self.imagined_before_learning = self.model._n_imagined  # planned before Q-learning: owes no updates
+        return True
+
+
+@pytest.mark.parametrize("schedule", ["spread", "burst"])
+def test_extra_updates_follow_the_schedule(schedule, memory_logger):
+    """
+    One extra Q-update per imagined transition (imagined_train_freq=1), about 50 transitions per round of 100 real
+    steps: spread, no real step gets more than 1 + 2 extra updates; burst, one step takes the whole round's.
+    Either way the extra updates made plus those still owed are the transitions injected once Q-learning ran.
+    """
+    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), planning_model="emulator",
+                    learning_starts=100, model_learning_starts=100, planning_freq=100, n_rollouts=8, train_freq=1,
+                    imagined_train_freq=1, imagined_update_schedule=schedule, buffer_size=3000, seed=0)  # fmt: skip
+    model.set_logger(memory_logger)
+    counter = UpdatesPerStep()
+    model.learn(1000, callback=counter)
+    per_step = np.array(counter.counts[150:])  # after Q-learning and planning have started
+    if schedule == "spread":
+        assert per_step.max() <= 3 and (per_step >= 2).mean() > 0.3
+    else:
+        assert per_step.max() >= 40
+    extra_made = model._n_updates - (1000 - 100)  # one real update per step after learning_starts
+    assert extra_made > 200
+    assert extra_made + model._pending_extra_updates == model._n_imagined - counter.imagined_before_learning

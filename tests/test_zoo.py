@@ -103,7 +103,7 @@ def test_bad_yaml_names_the_key(tmp_path, line, match):
 
 
 def test_shipped_configs_are_valid():
-    for name in ("dyna_dqn", "dqn", "rollout_dyna_dqn"):
+    for name in ("dyna_dqn", "dqn", "rollout_dyna_dqn", "dyna_dqn_strong", "dqn_strong"):
         check_config(ROOT / "zoo_configs" / f"{name}.yml")
 
 
