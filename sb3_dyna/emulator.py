@@ -10,13 +10,15 @@ Two uses, both against the same planner as the learned model:
 
 A snapshot is taken of every real state that enters the recent buffer (the state of each environment when its
 current observation was produced), as the bytes of a pickle, so its memory is exactly what it costs.
-A user with another resettable simulator subclasses ``Emulator`` and passes it as ``emulator_class``.
+MinAtar and ALE Atari (behind SB3's ``AtariWrapper``) are supported; a user with another resettable simulator
+subclasses ``Emulator`` and passes it as ``emulator_class``.
 """
 
 import pickle
 from abc import ABC, abstractmethod
 from typing import Any, NamedTuple
 
+import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
@@ -96,6 +98,79 @@ class MinAtarEmulator(Emulator):
         return EmulatorStep(np.ascontiguousarray(frames.transpose(0, 3, 1, 2), dtype=np.uint8), rewards, terminated)
 
 
+def _find_wrapper(env: gym.Env, name: str) -> gym.Env | None:
+    while True:
+        if type(env).__name__ == name:
+            return env
+        if not hasattr(env, "env"):
+            return None
+        env = env.env
+
+
+class AtariEmulator(Emulator):
+    """
+    ALE games behind SB3's ``AtariWrapper``: ``cloneState``/``restoreState`` (with the emulator's RNG) restore the
+    console, and the wrapper's own steps are redone here: the action repeated ``frame_skip`` times, rewards summed
+    and clipped to their sign, the last two screens max-pooled, grey, resized to 84 x 84 (``WarpFrame``), a lost
+    life a termination (``EpisodicLifeEnv``, whose life count is part of the snapshot). Planning steps the first
+    sub-environment's console and puts its live state back afterwards, so training goes on exactly as it would
+    have. Where a game ends inside the frame skip, ``MaxAndSkipEnv`` pools a stale screen buffer: that terminal
+    frame may differ from the real one. A snapshot takes about 14 KB.
+
+    :param env: a VecEnv of ``AtariWrapper`` environments (``make_atari_vec_env``)
+    """
+
+    def __init__(self, env: VecEnv) -> None:
+        super().__init__(env)
+        import cv2
+
+        self._cv2 = cv2
+        sub_envs = _dummy_vec_env(env, "planning with the emulator").envs
+        self.ales = [sub_env.unwrapped.ale for sub_env in sub_envs]  # type: ignore[attr-defined]
+        self.lives = [_find_wrapper(sub_env, "EpisodicLifeEnv") for sub_env in sub_envs]
+        skip = _find_wrapper(sub_envs[0], "MaxAndSkipEnv")
+        warp = _find_wrapper(sub_envs[0], "WarpFrame")
+        if skip is None or warp is None or sub_envs[0].unwrapped._frameskip != 1:  # type: ignore[attr-defined]
+            raise TypeError("AtariEmulator needs SB3's AtariWrapper over a *NoFrameskip-v4 environment (make_atari_vec_env)")
+        self.frame_skip, self.size = skip._skip, (warp.width, warp.height)  # type: ignore[attr-defined]
+        self.clip_reward = _find_wrapper(sub_envs[0], "ClipRewardEnv") is not None
+        self.action_set = sub_envs[0].unwrapped._action_set  # type: ignore[attr-defined]
+
+    def snapshot(self, env_index: int) -> bytes:
+        lives = self.lives[env_index].lives if self.lives[env_index] is not None else 0  # type: ignore[union-attr]
+        return pickle.dumps((self.ales[env_index].cloneState(include_rng=True), lives), protocol=pickle.HIGHEST_PROTOCOL)
+
+    def restore(self, snapshot: bytes) -> Any:
+        return list(pickle.loads(snapshot))  # [console state, lives], advanced in place by step()
+
+    def step(self, states: list[Any], actions: np.ndarray) -> EmulatorStep:
+        ale, cv2 = self.ales[0], self._cv2
+        live = ale.cloneState(include_rng=True)
+        frames = np.zeros((len(states), 1, self.size[1], self.size[0]), dtype=np.uint8)
+        rewards = np.zeros(len(states), dtype=np.float32)
+        terminated = np.zeros(len(states), dtype=bool)
+        try:
+            for i, (state, action) in enumerate(zip(states, actions)):
+                ale.restoreState(state[0])
+                screens, total = [], 0.0
+                for k in range(self.frame_skip):
+                    total += ale.act(self.action_set[int(action)], 1.0)
+                    if k >= self.frame_skip - 2:
+                        screens.append(ale.getScreenRGB())
+                    if ale.game_over(with_truncation=False) or ale.game_truncated():
+                        break
+                pooled = np.max(np.stack(screens), axis=0) if screens else ale.getScreenRGB()
+                grey = cv2.cvtColor(pooled, cv2.COLOR_RGB2GRAY)
+                frames[i, 0] = cv2.resize(grey, self.size, interpolation=cv2.INTER_AREA)
+                lives = ale.lives()
+                terminated[i] = ale.game_over(with_truncation=False) or (self.lives[0] is not None and 0 < lives < state[1])
+                rewards[i] = np.sign(total) if self.clip_reward else total
+                state[0], state[1] = ale.cloneState(include_rng=True), lives
+        finally:
+            ale.restoreState(live)  # the training environment's console, exactly as it was
+        return EmulatorStep(frames, rewards, terminated)
+
+
 def make_emulator(env: VecEnv, emulator_class: type[Emulator] | None = None) -> Emulator:
     """
     The emulator of ``env``: ``emulator_class(env)`` when given, else the one that fits the environment.
@@ -107,8 +182,10 @@ def make_emulator(env: VecEnv, emulator_class: type[Emulator] | None = None) -> 
     base = _dummy_vec_env(env, "planning_model='emulator' (or ground_truth_acceptance / ground_truth_metrics)")
     if all(hasattr(sub_env.unwrapped, "game") and hasattr(sub_env.unwrapped, "action_set") for sub_env in base.envs):
         return MinAtarEmulator(env)
+    if all(hasattr(sub_env.unwrapped, "ale") for sub_env in base.envs):
+        return AtariEmulator(env)
     raise TypeError(
         f"no emulator is known for {type(base.envs[0].unwrapped).__name__}: planning_model='emulator', "
-        "ground_truth_acceptance and ground_truth_metrics work on MinAtar; for another resettable simulator "
+        "ground_truth_acceptance and ground_truth_metrics work on MinAtar and ALE Atari; for another resettable simulator "
         "pass emulator_class=<a subclass of sb3_dyna.emulator.Emulator>"
     )

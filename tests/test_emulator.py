@@ -5,7 +5,7 @@ import pytest
 import torch as th
 from stable_baselines3.common.vec_env import VecFrameStack
 
-from sb3_dyna import DynaDQN, make_minatar_env
+from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
 from sb3_dyna.emulator import MinAtarEmulator, make_emulator
 from sb3_dyna.env_model import EnvironmentModel
 from sb3_dyna.frames import FrameSpec
@@ -189,3 +189,37 @@ def test_emulator_planning_saves_loads_and_continues(tmp_path, memory_logger):
     loaded.learn(300, reset_num_timesteps=False)
     assert loaded._n_imagined > model._n_imagined  # planned again, from snapshots of the new environment
     assert loaded._n_updates > model._n_updates
+
+
+@pytest.mark.parametrize("game", ["Pong", "Breakout"])
+def test_ale_snapshot_replays_the_real_atari_environment(game):
+    """
+    ALE behind AtariWrapper: a restored snapshot stepped with the real actions gives the real rewards and
+    terminations (lost lives included) and the real 84 x 84 frames, except the frame of a terminal step
+    (MaxAndSkipEnv pools a stale buffer there). Planning leaves the live console as it was: the real run
+    with emulator steps in between equals the one without.
+    """
+    env, twin = (make_atari_vec_env(f"{game}NoFrameskip-v4", seed=0) for _ in range(2))
+    emulator = make_emulator(env)
+    env.reset(), twin.reset()
+    rng, record, terminal_steps = np.random.default_rng(0), [], 0
+    for _ in range(300):
+        snapshot = emulator.snapshot(0)
+        action = rng.integers(env.action_space.n, size=1)
+        emulator.step([emulator.restore(snapshot)] * 2, np.array([0, 1]))  # planning in between real steps
+        next_obs, reward, done, infos = env.step(action)
+        twin_obs, twin_reward, twin_done, _ = twin.step(action)
+        assert np.array_equal(next_obs, twin_obs) and reward[0] == twin_reward[0] and done[0] == twin_done[0]
+        newest = (infos[0]["terminal_observation"] if done[0] else next_obs[0])[..., -1]
+        record.append((snapshot, int(action[0]), newest, float(reward[0]), bool(done[0])))
+    for start in range(0, 290, 10):
+        state = emulator.restore(record[start][0])
+        for _, action, frame, reward, done in record[start : start + 10]:
+            step = emulator.step([state], np.array([action]))
+            assert step.rewards[0] == reward and step.terminated[0] == done
+            assert done or np.array_equal(step.frames[0, 0], frame)
+            terminal_steps += done
+            if done:
+                break
+    assert game == "Pong" or terminal_steps > 0  # Breakout loses lives within 300 random steps
+    assert len(record[0][0]) < 16 * 1024
