@@ -40,6 +40,9 @@ bench: install
 	$(PY) benchmarks/sample_efficiency.py
 	$(PY) benchmarks/sample_efficiency.py --games Breakout Freeway SpaceInvaders --methods dyna_validator_t05
 	$(PY) benchmarks/aggregate.py
+	$(PY) benchmarks/sample_efficiency.py --protocol strong
+	$(PY) benchmarks/sample_efficiency.py --protocol strong --games Breakout --seeds 0 --methods dyna_emulator_x4
+	$(PY) benchmarks/aggregate.py --protocol strong
 	$(PY) benchmarks/sample_efficiency.py --suite atari --games Pong --methods dqn_sa dyna_validator --seeds 0 --eval-every 25000 --eval-episodes 5
 	$(PY) benchmarks/atari_table.py
 	$(PY) benchmarks/model_quality.py --env MinAtar/Breakout-v1 --timesteps 30000 --rollouts 50

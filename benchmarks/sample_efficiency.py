@@ -21,7 +21,8 @@ The strong protocol (`--protocol strong`, issue "the measuring stick"): every me
   dqn_strong             the strong DQN (no planning)
   dqn_strong_updates     the strong DQN with as many Q-updates as dyna_validator_strong made (real data only)
   dyna_emulator          the perfect-model ceiling: the same planner, rollouts taken by the real emulator
-  dyna_truth             the learned model, each frame accepted while it equals the emulator's (ground truth)
+  dyna_truth             the learned model, each frame accepted while it equals the emulator's (ground truth;
+                         no validator is trained)
   dyna_validator_strong  Dyna-Validator (learned model, learned validator), validator precision/recall logged
 Budget ablations of the ceiling (not in the default list):
   dyna_emulator_x4       four times the imagined transitions (planning every 250 real steps), the same extra
@@ -81,7 +82,7 @@ STRONG_SWITCHES = {
     "dqn_strong": {"planning_horizon": 0},
     "dqn_strong_updates": {"planning_horizon": 0},
     "dyna_emulator": {"planning_model": "emulator"},
-    "dyna_truth": {"ground_truth_acceptance": True, "ground_truth_metrics": True},
+    "dyna_truth": {"ground_truth_acceptance": True, "use_validator": False},  # no validator to train: it decides nothing
     "dyna_validator_strong": {"ground_truth_metrics": True},
     "dyna_emulator_x4": {"planning_model": "emulator", "planning_freq": 250, "imagined_train_freq": 4},
     "dyna_emulator_u4": {"planning_model": "emulator", "planning_freq": 250},
