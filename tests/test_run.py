@@ -150,3 +150,24 @@ def test_extra_updates_follow_the_schedule(schedule, memory_logger):
     extra_made = model._n_updates - (1000 - 100)  # one real update per step after learning_starts
     assert extra_made > 200
     assert extra_made + model._pending_extra_updates == model._n_imagined - counter.imagined_before_learning
+
+
+def test_strong_protocol_dqn_is_sb3_dqn():
+    """The strong protocol's DQN (zoo_configs/dqn_strong.yml, MinAtar) trains bit-identically to SB3's DQN with its DQN settings."""
+    import inspect
+    from pathlib import Path
+
+    import yaml
+
+    from sb3_dyna.policies import MinAtarPolicy
+    from sb3_dyna.zoo import ZOO_KEYS
+
+    entry = yaml.safe_load((Path(__file__).resolve().parent.parent / "zoo_configs" / "dqn_strong.yml").read_text())["MinAtar/Breakout-v1"]
+    settings = {k: v for k, v in entry.items() if k not in ZOO_KEYS} | {"learning_starts": 200, "seed": 5}
+    dqn_keys = set(inspect.signature(DQN.__init__).parameters)
+    assert settings["planning_horizon"] == 0 and settings["train_freq"] == 1 and settings["exploration_strategy"] == "linear"
+    dyna = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=5), **settings).learn(600)
+    dqn = DQN(MinAtarPolicy, make_minatar_env("MinAtar/Breakout-v1", seed=5), **{k: v for k, v in settings.items() if k in dqn_keys}).learn(600)
+    assert dyna._n_updates == dqn._n_updates == 400
+    for a, b in zip(dyna.policy.state_dict().values(), dqn.policy.state_dict().values()):
+        th.testing.assert_close(a, b, rtol=0, atol=0)
