@@ -64,7 +64,7 @@ class DynaDQN(DQN):
     - Rollout-Dyna-DQN (Holland et al. 2018): ``use_validator=False`` (every rollout runs K steps);
     - DQN: ``planning_horizon=0`` (no model, no planning; SA-greedy or ``exploration_strategy="linear"``).
 
-    Two more switches measure what planning can buy (on MinAtar, or any simulator given as ``emulator_class``):
+    Two more switches measure what planning can buy (on MinAtar, ALE Atari, or any simulator given as ``emulator_class``):
     ``planning_model="emulator"`` plans with the real environment restored to each start state (the perfect-model
     ceiling), and ``ground_truth_acceptance=True`` keeps the learned model but accepts its frames while they are
     the emulator's (a perfect validator).
@@ -98,7 +98,7 @@ class DynaDQN(DQN):
         ``"emulator"`` (the real environment restored to each start state: the perfect-model ceiling; no model
         or validator is trained). The emulator keeps a snapshot per recent transition (MinAtar: about 6.7 KB)
     :param emulator_class: the ``sb3_dyna.emulator.Emulator`` subclass that restores and steps ``env``;
-        None picks the one that fits (MinAtar environments in a ``DummyVecEnv``)
+        None picks the one that fits (MinAtar, or ALE Atari behind ``AtariWrapper``, in a ``DummyVecEnv``)
     :param ground_truth_acceptance: with the learned model, accept each predicted frame while it (and every earlier
         one of its rollout) equals the emulator's, instead of asking the validator: a perfect validator
     :param ground_truth_metrics: step the emulator beside the learned model and log the validator's precision and
@@ -150,7 +150,7 @@ class DynaDQN(DQN):
         "MultiInputPolicy": MultiInputPolicy,
         "MinAtarPolicy": MinAtarPolicy,
     }
-    env_model: EnvironmentModel
+    env_model: EnvironmentModel | None  # None when the emulator plans
     validator: Validator | None
     replay_buffer: ReplayBuffer
 
@@ -416,6 +416,7 @@ class DynaDQN(DQN):
         n_actions = int(self.action_space.n)  # type: ignore[attr-defined]
         self.env_model, self.env_model_optimizer = None, None
         self.validator, self.validator_optimizer = None, None
+        self.trainer: DynamicsTrainer | None = None
         self.recent_buffer = RecentRealBuffer(self.recent_buffer_size, spec, self.n_envs, keep_snapshots=self.needs_emulator)
         if self.uses_learned_model:
             arch = resolve_arch(self.model_arch, spec)
@@ -704,7 +705,9 @@ class DynaDQN(DQN):
         buffer = load_from_pkl(path, self.verbose)
         if not isinstance(buffer, RecentRealBuffer) or buffer.spec.obs_shape != self.frame_spec.obs_shape:
             raise ValueError(f"{path} does not hold a recent buffer for observations of shape {self.frame_spec.obs_shape}")
-        self.recent_buffer = self.trainer.recent_buffer = buffer
+        self.recent_buffer = buffer
+        if self.trainer is not None:
+            self.trainer.recent_buffer = buffer
 
 
 def _detect_frame_stack(env: VecEnv | None) -> int:
