@@ -24,7 +24,8 @@ The strong protocol (`--protocol strong`, issue "the measuring stick"): every me
   dyna_truth             the learned model, each frame accepted while it equals the emulator's (ground truth;
                          no validator is trained)
   dyna_validator_strong  Dyna-Validator (learned model, learned validator), validator precision/recall logged
-Budget ablations of the ceiling (not in the default list):
+Controls and budget ablations of the ceiling (not in the default list):
+  dqn_strong_emulator_updates  the strong DQN with as many Q-updates as dyna_emulator made (real data only)
   dyna_emulator_x4       four times the imagined transitions (planning every 250 real steps), the same extra
                          Q-updates (one per 4 imagined transitions): more imagined data, not more compute
   dyna_emulator_u4       four times the imagined transitions and four times the extra Q-updates
@@ -77,10 +78,12 @@ PROTOCOLS = {
                {"minatar": "strong_minatar", "atari": "strong_atari100k"}),
 }  # fmt: skip
 # update-matched control -> the planning method whose Q-update count it matches
-UPDATE_MATCHED = {"dqn_sa_updates": "dyna_validator", "dqn_strong_updates": "dyna_validator_strong"}
+UPDATE_MATCHED = {"dqn_sa_updates": "dyna_validator", "dqn_strong_updates": "dyna_validator_strong",
+                  "dqn_strong_emulator_updates": "dyna_emulator"}
 STRONG_SWITCHES = {
     "dqn_strong": {"planning_horizon": 0},
     "dqn_strong_updates": {"planning_horizon": 0},
+    "dqn_strong_emulator_updates": {"planning_horizon": 0},
     "dyna_emulator": {"planning_model": "emulator"},
     "dyna_truth": {"ground_truth_acceptance": True, "use_validator": False},  # no validator to train: it decides nothing
     "dyna_validator_strong": {"ground_truth_metrics": True},
