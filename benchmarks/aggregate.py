@@ -107,7 +107,38 @@ def main() -> None:
             group = [r for r in finished if r["game"] == game and r["method"] == method]
             cells.append(" / ".join(f"{np.mean([r[key] for r in group]):.0f}" for key in ("imagined", "q_updates", "wall_s")) if group else "–")
         lines.append(f"| {game} | " + " | ".join(cells) + " |")
-    summary = {"games": games, "methods": methods, "final": final}
+    # sample efficiency over the whole run: the mean of every evaluation (area under the learning curve)
+    area = defaultdict(dict)  # game -> method -> seed -> mean evaluation return over the curve
+    for r in finished:
+        area[r["game"]].setdefault(r["method"], {})[r["seed"]] = float(np.mean([p["mean"] for p in r["curve"]]))
+    lines += ["", "Mean evaluation return over the whole curve (area under it, all evaluations weighted alike), mean over seeds:", "",
+              "| game | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]  # fmt: skip
+    for game in games:
+        cells = [f"{np.mean(list(area[game][m].values())):.2f} (n={len(area[game][m])})" if area[game].get(m) else "–" for m in methods]
+        lines.append(f"| {game} | " + " | ".join(cells) + " |")
+    summary = {"games": games, "methods": methods, "final": final, "area": area}
+    if args.protocol == "strong":
+        # per game, on the seeds where both ran: the ceiling's gain over the strong DQN and the share each rung keeps
+        rows = []
+        for game in games:
+            for measure, values in (("final", final[game]), ("area", area[game])):
+                if not (values.get(normaliser) and values.get(CEILING)):
+                    continue
+                seeds = sorted(set(values[normaliser]) & set(values[CEILING]))
+                base = float(np.mean([values[normaliser][s] for s in seeds]))
+                gain = float(np.mean([values[CEILING][s] for s in seeds])) - base
+                kept = []
+                for m in methods:
+                    common = sorted(set(values.get(m, {})) & set(seeds))
+                    if m in (normaliser, CEILING) or not common:
+                        continue
+                    rung_gain = float(np.mean([values[m][s] - values[normaliser][s] for s in common]))
+                    kept.append(f"{m} {rung_gain:+.2f}" + (f" ({rung_gain / gain:.2f} of it)" if gain > 0 else "") + f" [seeds {common}]")
+                rows.append(f"| {game} | {measure} | {seeds} | {base:.2f} | {gain:+.2f} | " + ("; ".join(kept) or "–") + " |")
+        if rows:
+            lines += ["", f"Per game, on the seeds both ran: {normaliser}'s return, the ceiling's ({CEILING}) gain over it, and each "
+                      "other method's gain over it on its own common seeds (final return, and the mean over the curve):", "",
+                      f"| game | measure | seeds | {normaliser} | ceiling gain | gain of the others |", "|---|---|---|---|---|---|", *rows]  # fmt: skip
 
     # rliable aggregates over the games where both the normaliser (dqn_sa) and the required method (dyna_validator)
     # finished and the normaliser learned; each method with the seeds it has on every one of them (run counts may

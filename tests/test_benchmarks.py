@@ -127,4 +127,7 @@ def test_strong_protocol_normalises_by_the_strong_dqn_and_reports_the_ceiling_ga
     assert summary["gain_kept"] == pytest.approx({"dyna_truth": 0.5, "dyna_validator_strong": -0.25})
     table = (tmp_path / "summary.md").read_text()
     assert "the strong DQN protocol" in table and "| dyna_truth | 0.50 |" in table
+    # per game on common seeds: Breakout's strong DQN 4, ceiling 8, the rung 6: half the gain; curves [r/2, r] average 0.75 r
+    assert "| Breakout | final | [0, 1, 2, 3] | 4.00 | +4.00 | dyna_truth +2.00 (0.50 of it) [seeds [0, 1, 2, 3]]" in table
+    assert "| Breakout | area | [0, 1, 2, 3] | 3.00 | +3.00 | dyna_truth +1.50 (0.50 of it)" in table
     assert "| dyna_emulator vs dqn_strong | 1.00" in table and "| dyna_truth vs dyna_validator_strong | 1.00" in table
