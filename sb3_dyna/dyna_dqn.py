@@ -96,7 +96,8 @@ class DynaDQN(DQN):
     :param planning_freq: plan every ``planning_freq`` real steps once the model has been trained
     :param planning_model: what takes the imagined steps: ``"learned"`` (the environment model, the method) or
         ``"emulator"`` (the real environment restored to each start state: the perfect-model ceiling; no model
-        or validator is trained). The emulator keeps a snapshot per recent transition (MinAtar: about 6.7 KB)
+        or validator is trained; planning starts at ``model_learning_starts`` either way, so every rung plans on the
+        same schedule). The emulator keeps a snapshot per recent transition (MinAtar: about 6.7 KB, Atari 14.5 KB)
     :param emulator_class: the ``sb3_dyna.emulator.Emulator`` subclass that restores and steps ``env``;
         None picks the one that fits (MinAtar, or ALE Atari behind ``AtariWrapper``, in a ``DummyVecEnv``)
     :param ground_truth_acceptance: with the learned model, accept each predicted frame while it (and every earlier
