@@ -137,7 +137,8 @@ class Planner:
             if snapshots is None:
                 raise ValueError("planning with an emulator needs the snapshots of the start states")
             games = [self.emulator.restore(snapshot) for snapshot in snapshots]
-        truth = GroundTruthCounts() if learned and games is not None else None
+        judging = learned and games is not None  # the emulator steps beside the learned model
+        tallies: list[th.Tensor] = []  # per step, the GroundTruthCounts fields, summed once at the end (no host sync)
         state = th.as_tensor(obs, device=device)
         history = th.as_tensor(reward_history, device=device)
         previous = th.as_tensor(previous_actions, device=device).long()
@@ -176,20 +177,17 @@ class Planner:
                 score = self.validator.probability(spec.context(state), frame, actions)
             accepted = score > self.threshold  # stop at the first frame judged fake
 
-            if truth is not None:
+            if judging:
                 correct = on_track[alive] & spec.frames_match(frame, true_frame)
-                if self.validator is not None:
-                    truth.judged += n_alive
-                    truth.correct += int(correct.sum())
-                    truth.accepted += int(accepted.sum())
-                    truth.accepted_correct += int((accepted & correct).sum())
+                judged = th.full_like(correct, self.validator is not None)  # the validator's verdicts, where it gave one
+                verdict = accepted & judged
                 if self.ground_truth_acceptance:
                     accepted = correct
                 on_track[alive] = correct & ~true_done  # past a real termination there is no ground truth
-                truth.injected += int(accepted.sum())
-                truth.injected_correct += int((accepted & correct).sum())
-                truth.injected_reward_error += float((reward - true_reward.clamp(-1.0, 1.0)).abs()[accepted].sum())
-                truth.injected_past_terminal += int((accepted & true_done).sum())
+                reward_error = (reward - true_reward.clamp(-1.0, 1.0)).abs()
+                fields = [judged, judged & correct, verdict, verdict & correct, accepted, accepted & correct]
+                tallies.append(th.stack([*(f.sum().double() for f in fields), reward_error[accepted].sum().double(),
+                                         (accepted & true_done).sum().double()]))  # fmt: skip
 
             kept.append((state[accepted], next_state[accepted], actions[accepted], reward[accepted], done[accepted], alive[accepted], score[accepted]))
             lengths[alive[accepted]] += 1
@@ -200,6 +198,10 @@ class Planner:
             state, history, previous = next_state[going], next_history[going], actions[going]
 
         obs_, next_obs, actions_, rewards, dones, rollouts, scores = (th.cat(column).cpu().numpy() for column in zip(*kept))
+        truth = None
+        if judging:
+            *counts, reward_error, past_terminal = th.stack(tallies).sum(0).tolist()
+            truth = GroundTruthCounts(*(int(c) for c in counts), reward_error, int(past_terminal))
         return ImaginedTransitions(
             obs=obs_,
             next_obs=next_obs,
