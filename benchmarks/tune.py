@@ -1,0 +1,178 @@
+"""
+The tuning budget (issue "the measuring stick", item 1): an Optuna study of one method on one game, the same
+budget for the strong DQN baseline and for Dyna-Validator, so that neither side of a comparison is the tuned one.
+
+    python benchmarks/tune.py --method dqn_strong               # the baseline: learning rate, target update, epsilon decay
+    python benchmarks/tune.py --method dyna_validator_strong    # the same budget for Dyna-Validator: K, T, planning frequency
+    python benchmarks/tune.py --method dqn_strong --confirm 1 2 # the best trial and the defaults again on seeds 1 and 2
+
+The budget: `--trials` trials (default 8) of `--steps` real steps (default 50k) on `--game` (default Breakout),
+every trial on the same seed (common random numbers: trials differ by their settings only). Trial 0 is the
+protocol's own settings (zoo_configs/dyna_dqn_strong.yml), so the study says whether tuning beats them at all.
+The objective is the mean of the evaluation curve (greedy, every 10k steps, 10 episodes): the grid's
+curve-mean, a sample-efficiency score rather than the last point alone.
+
+The best of a few noisy trials beats trial 0 by chance alone (one seed per trial), so a result is adopted only if
+the best settings also beat the defaults on fresh seeds (`--confirm`, each run at the same budget). Every trial
+writes a grid-format result file under trials/ as it goes; the study lives in an Optuna journal file, so an
+interrupted study resumes (an unfinished trial is marked failed and replaced). The summary, `<game>__<method>.json`
+and `.md`, lists every trial.
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import optuna
+import torch as th
+
+from machine import commit, describe_machine
+from sample_efficiency import ROOT, SUITES, SWITCHES, Evaluate, base_settings, protocol_of, write_atomic
+from sb3_dyna import DynaDQN
+
+RESULTS = ROOT / "benchmarks" / "results" / "tuning"
+
+
+def dqn_space(trial: optuna.Trial) -> dict:
+    """The strong DQN's own knobs; every range holds the protocol's value (lr 2.5e-4, target 1k, decay over the budget)."""
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 5e-5, 1e-3, log=True),
+        "target_update_interval": trial.suggest_categorical("target_update_interval", [250, 500, 1000, 2000, 4000]),
+        "exploration_fraction": trial.suggest_categorical("exploration_fraction", [0.1, 0.25, 0.5, 1.0]),
+    }
+
+
+def dyna_validator_space(trial: optuna.Trial) -> dict:
+    """Dyna-Validator's planning knobs: the horizon K, the validator threshold T, how often it plans."""
+    return {
+        "planning_horizon": trial.suggest_categorical("planning_horizon", [1, 2, 5, 10, 20]),
+        "validator_threshold": trial.suggest_float("validator_threshold", 0.3, 0.9),
+        "planning_freq": trial.suggest_categorical("planning_freq", [250, 500, 1000, 2000]),
+    }
+
+
+# method -> (search space, the names of its settings; trial 0 takes their values from the protocol's config)
+SPACES = {
+    "dqn_strong": (dqn_space, ["learning_rate", "target_update_interval", "exploration_fraction"]),
+    "dyna_validator_strong": (dyna_validator_space, ["planning_horizon", "validator_threshold", "planning_freq"]),
+}
+
+
+def settings_of(game: str, method: str, suite: str) -> dict:
+    env_id = SUITES[suite][1].format(game)
+    return {**base_settings(env_id, protocol_of(method)), **SWITCHES[method]}
+
+
+def train_and_score(game: str, method: str, suite: str, seed: int, steps: int, eval_every: int, params: dict, path: Path, extra: dict) -> float:
+    """One run at the budget, its record written under `path` as it goes; returns the mean of its evaluation curve."""
+    if path.exists() and (done := json.loads(path.read_text())).get("finished"):
+        return float(np.mean([point["mean"] for point in done["curve"]]))
+    _, env_pattern, policy, make_env = SUITES[suite]
+    env_id = env_pattern.format(game)
+    settings = {**settings_of(game, method, suite), **params}
+    record = {"suite": suite, "protocol": protocol_of(method), "env_id": env_id, "game": game, "method": method, "seed": seed,
+              "steps": steps, "settings": settings, "params": params, **extra, "machine": describe_machine(),
+              "command": " ".join(["python", *sys.argv]), "commit": commit(), "started": time.time(), "curve": [], "finished": False}  # fmt: skip
+    train_kwargs = {"max_episode_steps": None} if suite == "minatar" else {}  # the grid's protocol (sample_efficiency.py)
+    model = DynaDQN(policy, make_env(env_id, seed=seed, **train_kwargs), seed=seed, **settings)
+    model.learn(steps, callback=Evaluate(make_env(env_id, seed=10_000 + seed), eval_every, 10, record, path))
+    record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates), imagined=int(getattr(model, "_n_imagined", 0)))
+    write_atomic(path, record)
+    return float(np.mean([point["mean"] for point in record["curve"]]))
+
+
+def load_study(game: str, method: str, out: Path, seed: int) -> optuna.Study:
+    storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(out / f"{game}__{method}.journal")))
+    study = optuna.create_study(study_name=f"{game}__{method}", storage=storage, direction="maximize",
+                                sampler=optuna.samplers.TPESampler(seed=seed), load_if_exists=True)  # fmt: skip
+    for trial in study.get_trials(states=(optuna.trial.TrialState.RUNNING,)):  # left by an interrupted sitting
+        study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
+    return study
+
+
+def summarise(study: optuna.Study, game: str, method: str, args, out: Path) -> dict:
+    trials = [{"number": t.number, "params": t.params, "value": t.value} for t in study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))]
+    default = next((t for t in trials if t["number"] == 0), None)
+    best = max(trials, key=lambda t: t["value"]) if trials else None
+    summary = {"game": game, "method": method, "seed": args.seed, "steps": args.steps, "budget_trials": args.trials,
+               "objective": f"mean of the greedy evaluation curve (every {args.eval_every:,} steps, 10 episodes)", "trials": trials,
+               "default": default, "best": best, "machine": describe_machine(), "commit": commit(),
+               "command": " ".join(["python", *sys.argv]), "finished": len(trials) >= args.trials}  # fmt: skip
+    confirmations = sorted(out.glob(f"confirm/{game}__{method}__*.json"))
+    if confirmations:
+        runs = [json.loads(p.read_text()) for p in confirmations]
+        scores = {}
+        for run in (r for r in runs if r.get("finished")):
+            scores.setdefault(run["which"], {})[run["seed"]] = float(np.mean([point["mean"] for point in run["curve"]]))
+        summary["confirm"] = scores
+        common = sorted(set(scores.get("best", {})) & set(scores.get("default", {})))
+        if common and best and default:
+            gain = float(np.mean([scores["best"][s] - scores["default"][s] for s in common]))
+            summary["adopt"] = bool(best["number"] != 0 and gain > 0)
+            summary["confirm_gain"] = gain
+    write_atomic(out / f"{game}__{method}.json", summary)
+    lines = [f"# Tuning study: {method} on {game}", "", f"{len(trials)} of {args.trials} trials, {args.steps:,} real steps each, seed {args.seed}; "
+             f"objective: {summary['objective']}. Trial 0 is the protocol's settings.", "", "| trial | " + " | ".join(SPACES[method][1]) + " | objective |",
+             "|---|" + "---|" * (len(SPACES[method][1]) + 1)]  # fmt: skip
+    for t in sorted(trials, key=lambda t: -t["value"]):
+        values = " | ".join(f"{t['params'][k]:.3g}" if isinstance(t["params"][k], float) else str(t["params"][k]) for k in SPACES[method][1])
+        lines.append(f"| {t['number']}{' (defaults)' if t['number'] == 0 else ''} | {values} | {t['value']:.2f} |")
+    if "confirm" in summary:
+        lines += ["", "Confirmation on fresh seeds (curve mean): " + "; ".join(f"{which} " + ", ".join(f"s{s} {v:.2f}" for s, v in sorted(d.items()))
+                                                                           for which, d in sorted(summary["confirm"].items()))]  # fmt: skip
+        if "adopt" in summary:
+            lines.append(f"Best minus defaults on the confirmation seeds: {summary['confirm_gain']:+.2f}; adopted: {'yes' if summary['adopt'] else 'no'}.")
+    (out / f"{game}__{method}.md").write_text("\n".join(lines) + "\n")
+    return summary
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--method", choices=sorted(SPACES), required=True)
+    parser.add_argument("--game", default="Breakout")
+    parser.add_argument("--suite", choices=sorted(SUITES), default="minatar")
+    parser.add_argument("--trials", type=int, default=8)
+    parser.add_argument("--steps", type=int, default=50_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--eval-every", type=int, default=10_000)
+    parser.add_argument("--confirm", nargs="*", type=int, default=None, metavar="SEED", help="rerun the best trial and the defaults on these seeds")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", default=str(RESULTS))
+    args = parser.parse_args()
+    if args.game not in SUITES[args.suite][0]:
+        parser.error(f"--game {args.game}: not in the {args.suite} suite; choose from {', '.join(SUITES[args.suite][0])}")
+    th.set_num_threads(args.threads)
+    out = Path(args.out)
+    (out / "trials").mkdir(parents=True, exist_ok=True)
+    space, names = SPACES[args.method]
+    study = load_study(args.game, args.method, out, args.seed)
+    if not study.trials:
+        defaults = settings_of(args.game, args.method, args.suite)
+        study.enqueue_trial({name: defaults[name] for name in names})
+
+    def objective(trial: optuna.Trial) -> float:
+        params = space(trial)
+        path = out / "trials" / f"{args.game}__{args.method}__t{trial.number}.json"
+        return train_and_score(args.game, args.method, args.suite, args.seed, args.steps, args.eval_every, params, path, {"trial": trial.number})
+
+    remaining = args.trials - len(study.get_trials(states=(optuna.trial.TrialState.COMPLETE,)))
+    if remaining > 0:
+        study.optimize(objective, n_trials=remaining, callbacks=[lambda s, _: summarise(s, args.game, args.method, args, out)])
+    summary = summarise(study, args.game, args.method, args, out)
+    if args.confirm:
+        (out / "confirm").mkdir(exist_ok=True)
+        for seed in args.confirm:
+            for which, params in (("default", summary["default"]["params"]), ("best", summary["best"]["params"])):
+                if which == "best" and summary["best"]["number"] == 0:
+                    continue  # the defaults won the study: nothing to confirm
+                path = out / "confirm" / f"{args.game}__{args.method}__{which}__s{seed}.json"
+                train_and_score(args.game, args.method, args.suite, seed, args.steps, args.eval_every, params, path, {"which": which})
+        summary = summarise(study, args.game, args.method, args, out)
+    print(json.dumps({k: summary.get(k) for k in ("default", "best", "confirm", "adopt")}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
