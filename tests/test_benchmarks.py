@@ -131,3 +131,55 @@ def test_strong_protocol_normalises_by_the_strong_dqn_and_reports_the_ceiling_ga
     assert "| Breakout | final | [0, 1, 2, 3] | 4.00 | +4.00 | dyna_truth +2.00 (0.50 of it) [seeds [0, 1, 2, 3]]" in table
     assert "| Breakout | area | [0, 1, 2, 3] | 3.00 | +3.00 | dyna_truth +1.50 (0.50 of it)" in table
     assert "| dyna_emulator vs dqn_strong | 1.00" in table and "| dyna_truth vs dyna_validator_strong | 1.00" in table
+
+
+def test_tuning_study_starts_from_the_protocol_resumes_and_adopts_only_what_fresh_seeds_confirm(tmp_path, monkeypatch):
+    tune = pytest.importorskip("tune")
+    import optuna
+
+    def study(trials, *extra):
+        argv = ["tune.py", "--method", "dqn_strong", "--trials", str(trials), "--steps", "300", "--eval-every", "150", "--out", str(tmp_path), *extra]
+        monkeypatch.setattr(sys, "argv", argv)
+        threads = tune.th.get_num_threads()
+        try:
+            tune.main()
+        finally:
+            tune.th.set_num_threads(threads)
+        return json.loads((tmp_path / "Breakout__dqn_strong.json").read_text())
+
+    summary = study(1)
+    # trial 0 is the strong protocol itself: the grid's dqn_strong settings, nothing sampled
+    grid_settings = tune.settings_of("Breakout", "dqn_strong", "minatar")
+    trial0 = json.loads((tmp_path / "trials" / "Breakout__dqn_strong__t0.json").read_text())
+    assert trial0["settings"] == grid_settings and summary["default"]["params"] == {k: grid_settings[k] for k in tune.SPACES["dqn_strong"][1]}
+    assert summary["default"]["value"] == pytest.approx(sum(p["mean"] for p in trial0["curve"]) / 2)  # the curve's mean, 2 points
+    # an interrupted sitting leaves a running trial: the next sitting marks it failed and still completes the budget
+    journal = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(tmp_path / "Breakout__dqn_strong.journal")))
+    optuna.load_study(study_name="Breakout__dqn_strong", storage=journal).ask()
+    summary = study(3)
+    assert summary["finished"] and [t["number"] for t in summary["trials"]] == [0, 2, 3]
+    assert all(json.loads((tmp_path / "trials" / f"Breakout__dqn_strong__t{n}.json").read_text())["finished"] for n in (0, 2, 3))
+    assert summary["best"]["value"] == max(t["value"] for t in summary["trials"])
+
+
+def test_tuning_adopts_the_best_trial_only_if_fresh_seeds_confirm_it(tmp_path, monkeypatch):
+    tune = pytest.importorskip("tune")
+    defaults = {k: tune.settings_of("Breakout", "dqn_strong", "minatar")[k] for k in tune.SPACES["dqn_strong"][1]}
+    confirm_gain = {}
+
+    def fake_run(game, method, suite, seed, steps, eval_every, params, path, extra):
+        # the study favours any change from the defaults; on the fresh seeds the sign of confirm_gain decides
+        score = (0.0 if params == defaults else 1.0) if "trial" in extra else (confirm_gain[seed] if extra["which"] == "best" else 0.0)
+        path.write_text(json.dumps({"which": extra.get("which"), "seed": seed, "finished": True, "curve": [{"mean": score}]}))
+        return score
+
+    monkeypatch.setattr(tune, "train_and_score", fake_run)
+    for gains, adopted in (({1: -1.0, 2: 0.5}, False), ({1: 1.0, 2: 0.5}, True)):
+        confirm_gain.update(gains)
+        for old in (tmp_path / "confirm").glob("*.json"):
+            old.unlink()
+        monkeypatch.setattr(sys, "argv", ["tune.py", "--method", "dqn_strong", "--trials", "3", "--out", str(tmp_path), "--confirm", "1", "2"])
+        tune.main()
+        summary = json.loads((tmp_path / "Breakout__dqn_strong.json").read_text())
+        assert summary["default"]["value"] == 0.0 and summary["best"]["number"] != 0
+        assert summary["confirm_gain"] == pytest.approx(sum(gains.values()) / 2) and summary["adopt"] is adopted
