@@ -67,7 +67,8 @@ def k_step_errors(model: DynaDQN, windows, horizon: int):
     with th.inference_mode():
         for k in range(horizon):
             actions = th.as_tensor(windows.actions[:, k], device=device)
-            frame, _, state, history = model.env_model.imagine_step(state, history, actions)
+            step = model.env_model.imagine_step(state, history, actions)
+            frame, state, history = step.frame, step.next_state, step.next_history
             truth = th.as_tensor(windows.next_frames[:, k], device=device).float()
             rows.append({"k": k + 1, "model_mse": float(((frame.float() - truth) ** 2).mean()), "copy_last_mse": float(((last - truth) ** 2).mean())})
     return rows
@@ -151,7 +152,7 @@ def main() -> None:
     with th.inference_mode():
         obs = th.as_tensor(one.obs, device=model.device)
         actions = th.as_tensor(one.actions[:, 0], device=model.device)
-        fake = spec.decode(model.env_model(spec.to_float(obs), th.as_tensor(one.reward_history, device=model.device), actions)[0])
+        fake = spec.decode(model.env_model(spec.to_float(obs), th.as_tensor(one.reward_history, device=model.device), actions).frame)
         real = th.as_tensor(one.next_frames[:, 0], device=model.device)
         real_scores = model.validator.probability(spec.context(obs), real, actions).cpu().numpy()
         fake_scores = model.validator.probability(spec.context(obs), fake, actions).cpu().numpy()

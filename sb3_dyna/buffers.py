@@ -119,6 +119,7 @@ class Windows(NamedTuple):
     actions: np.ndarray  # (B, length)
     rewards: np.ndarray  # (B, length), clipped to [-1, 1]
     next_frames: np.ndarray  # (B, length, *frame_shape), storage dtype
+    terminations: np.ndarray  # (B, length), the transition ended the episode (not by a time limit)
 
 
 class RecentRealBuffer:
@@ -126,7 +127,7 @@ class RecentRealBuffer:
     A circular buffer of the most recent real transitions, laid out ``(capacity, n_envs)`` like SB3's.
 
     Each row keeps the observation, the action, the reward, the newest frame of the next observation
-    (the terminal one at an episode end), an episode id and the global step, so windows of consecutive
+    (the terminal one at an episode end), whether the episode terminated there, an episode id and the global step, so windows of consecutive
     transitions can be sampled without ever straddling an episode boundary or the write position.
 
     :param buffer_size: total number of transitions kept (split over ``n_envs``)
@@ -134,6 +135,8 @@ class RecentRealBuffer:
     :param n_envs: number of parallel environments
     :param keep_snapshots: also keep, per row, the emulator snapshot of the start observation (``add(snapshots=)``)
     """
+
+    HELD_OUT_EVERY = 10  # every 10th real step is held out of the validator's training (``subset="held_out"``)
 
     def __init__(self, buffer_size: int, spec: FrameSpec, n_envs: int, keep_snapshots: bool = False) -> None:
         self.capacity = max(buffer_size // n_envs, 1)
@@ -145,6 +148,7 @@ class RecentRealBuffer:
         self.next_frames = np.zeros((self.capacity, n_envs, *spec.frame_shape), dtype=dtype)
         self.actions = np.zeros((self.capacity, n_envs), dtype=np.int64)
         self.rewards = np.zeros((self.capacity, n_envs), dtype=np.float32)
+        self.terminations = np.zeros((self.capacity, n_envs), dtype=bool)
         self.reward_history = np.zeros((self.capacity, n_envs, history), dtype=np.float32)
         self.previous_actions = np.zeros((self.capacity, n_envs), dtype=np.int64)
         self.episode_ids = np.zeros((self.capacity, n_envs), dtype=np.int64)
@@ -168,6 +172,7 @@ class RecentRealBuffer:
         rewards: np.ndarray,
         dones: np.ndarray,
         snapshots: list[bytes] | None = None,
+        terminations: np.ndarray | None = None,
     ) -> None:
         """
         Record one vectorised step (``n_envs`` transitions).
@@ -178,15 +183,19 @@ class RecentRealBuffer:
         :param rewards: rewards, ``(n_envs,)``
         :param dones: episode ends (termination or truncation), ``(n_envs,)``
         :param snapshots: the emulator states that produced ``obs``, one per env (only with ``keep_snapshots``)
+        :param terminations: which of the ``dones`` are terminations rather than time-limit truncations,
+            ``(n_envs,)``; None counts every done as a termination
         """
         clipped = np.clip(np.asarray(rewards, dtype=np.float32).reshape(-1), -1.0, 1.0)
         actions = np.asarray(actions).reshape(-1)
         dones = np.asarray(dones, dtype=bool).reshape(-1)
+        terminations = dones if terminations is None else np.asarray(terminations, dtype=bool).reshape(-1) & dones
         p = self.pos
         self.obs[p] = np.asarray(obs).reshape(self.n_envs, *self.spec.obs_shape)
         self.next_frames[p] = self.spec.newest(np.asarray(next_obs).reshape(self.n_envs, *self.spec.obs_shape))
         self.actions[p] = actions
         self.rewards[p] = clipped
+        self.terminations[p] = terminations
         self.reward_history[p] = self._history
         self.previous_actions[p] = self._previous
         self.episode_ids[p] = self._episode
@@ -203,8 +212,13 @@ class RecentRealBuffer:
         self._step += 1
         self.pos = (p + 1) % self.capacity
 
-    def valid_starts(self, length: int) -> tuple[np.ndarray, np.ndarray]:
-        """Rows and envs from which ``length`` consecutive transitions of one episode are stored."""
+    def valid_starts(self, length: int, subset: str = "all") -> tuple[np.ndarray, np.ndarray]:
+        """
+        Rows and envs from which ``length`` consecutive transitions of one episode are stored.
+
+        :param subset: ``"all"``, ``"train"`` (every row but the held-out ones) or ``"held_out"`` (every
+            ``HELD_OUT_EVERY``-th real step: frames the validator never trains on, to calibrate its threshold)
+        """
         if length > self.capacity:
             return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
         end = (np.arange(self.capacity) + length - 1) % self.capacity
@@ -213,6 +227,9 @@ class RecentRealBuffer:
             & (self.steps[end] - self.steps == length - 1)  # contiguous in time, not across the write position
             & (self.episode_ids[end] == self.episode_ids)  # one episode
         )
+        if subset != "all":
+            held_out = self.steps % self.HELD_OUT_EVERY == self.HELD_OUT_EVERY - 1
+            valid &= held_out if subset == "held_out" else ~held_out
         return np.nonzero(valid)
 
     def snapshot_bytes(self) -> int:
@@ -221,13 +238,14 @@ class RecentRealBuffer:
             return 0
         return sum(len(snapshot) for snapshot in self.snapshots.reshape(-1) if snapshot is not None)
 
-    def sample(self, batch_size: int, length: int, rng: np.random.Generator) -> Windows | None:
+    def sample(self, batch_size: int, length: int, rng: np.random.Generator, subset: str = "all") -> Windows | None:
         """
         Sample ``batch_size`` windows of ``length`` consecutive transitions (with replacement).
 
+        :param subset: which rows may start a window (see ``valid_starts``)
         :return: the windows, or None when no window of that length is stored yet
         """
-        picked = self._pick(batch_size, length, rng)
+        picked = self._pick(batch_size, length, rng, subset)
         return None if picked is None else self._windows(*picked, length)
 
     def sample_starts(self, batch_size: int, rng: np.random.Generator) -> tuple[Windows, list[bytes] | None] | None:
@@ -242,8 +260,8 @@ class RecentRealBuffer:
         snapshots = None if self.snapshots is None else list(self.snapshots[picked])
         return self._windows(*picked, 1), snapshots
 
-    def _pick(self, batch_size: int, length: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
-        rows, envs = self.valid_starts(length)
+    def _pick(self, batch_size: int, length: int, rng: np.random.Generator, subset: str = "all") -> tuple[np.ndarray, np.ndarray] | None:
+        rows, envs = self.valid_starts(length, subset)
         if len(rows) == 0:
             return None
         pick = rng.integers(0, len(rows), size=batch_size)
@@ -258,4 +276,5 @@ class RecentRealBuffer:
             actions=self.actions[span, envs[:, None]],
             rewards=self.rewards[span, envs[:, None]],
             next_frames=self.next_frames[span, envs[:, None]],
+            terminations=self.terminations[span, envs[:, None]],
         )

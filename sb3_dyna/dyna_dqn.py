@@ -6,6 +6,7 @@ import io
 import math
 import os
 import pathlib
+import warnings
 from collections.abc import Sequence
 from typing import Any, ClassVar, TypeVar
 
@@ -31,18 +32,22 @@ from sb3_dyna.planner import GroundTruthCounts, ImaginedTransitions, Planner
 from sb3_dyna.policies import CnnPolicy, MinAtarPolicy, MlpPolicy, MultiInputPolicy
 from sb3_dyna.schedules import SAGreedySchedule, curriculum_stage, estimate_total_episodes
 from sb3_dyna.trainer import DynamicsTrainer
-from sb3_dyna.validator import Validator
+from sb3_dyna.validator import VALIDATOR_FAKE_TERMS, Validator
 
 SelfDynaDQN = TypeVar("SelfDynaDQN", bound="DynaDQN")
 
 EXPLORATION_STRATEGIES = ("sa_greedy", "linear")
 IMAGINED_UPDATE_SCHEDULES = ("spread", "burst")
 PLANNING_MODELS = ("learned", "emulator")
+VALIDATOR_ACCEPTANCES = ("threshold", "calibrated")
+CALIBRATION_FRAMES = 512  # held-out real frames scored per calibration (half set the threshold, half check it)
 # the constructor arguments DynaDQN adds to DQN's, validated by _validate_settings
 DYNA_SETTINGS = (
     "planning_horizon", "n_rollouts", "planning_freq", "planning_model", "emulator_class", "ground_truth_acceptance",
-    "ground_truth_metrics", "use_validator", "validator_threshold", "sticky_action_prob",
-    "imagined_train_freq", "imagined_update_schedule", "model_arch", "model_predict_delta", "model_learning_starts", "model_train_freq", "model_gradient_steps",
+    "ground_truth_metrics", "use_validator", "validator_threshold", "validator_acceptance", "validator_real_quantile",
+    "validator_fake_term", "sticky_action_prob",
+    "imagined_train_freq", "imagined_update_schedule", "model_arch", "model_predict_delta", "model_predict_termination",
+    "model_round_reward", "model_learning_starts", "model_train_freq", "model_gradient_steps",
     "model_batch_size", "model_curriculum", "model_curriculum_switch", "model_learning_rate", "frame_loss_clip",
     "validator_gradient_steps", "validator_batch_size", "validator_learning_rate", "recent_buffer_size",
     "exploration_strategy", "sa_beta", "sa_total_episodes",
@@ -107,6 +112,13 @@ class DynaDQN(DQN):
         injected transitions (``dyna/imagined_exact_fraction``, ``dyna/imagined_reward_error``)
     :param use_validator: stop rollouts at the first frame the validator rejects (False: Rollout-Dyna-DQN)
     :param validator_threshold: T: a predicted frame is accepted when D's probability is greater than T (paper: 0.8)
+    :param validator_acceptance: ``"threshold"`` accepts above the fixed T (the paper); ``"calibrated"`` sets the
+        threshold after each validator round so that ``1 - validator_real_quantile`` of held-out real frames pass
+        (every 10th real step is kept out of D's training for this), logged as ``dyna/validator_threshold``
+        with the held-out acceptance ``dyna/validator_heldout_real_acc``
+    :param validator_real_quantile: q of the calibrated rule: the share of held-out real frames it may reject
+    :param validator_fake_term: how eq. (6)'s fake side is averaged: ``"per_fake"`` over the wrong predictions only
+        (the more exact the model, the more each wrong one weighs), or ``"mean"`` over the batch, as eq. (6) writes it
     :param sticky_action_prob: probability of repeating the previous action inside a rollout (paper: 0.25)
     :param imagined_train_freq: one extra Q-learning gradient step per ``imagined_train_freq`` imagined transitions
         injected ("every 4 steps of real and model experience", paper); None: Q-updates follow real steps only
@@ -118,6 +130,12 @@ class DynaDQN(DQN):
         images) or ``"mlp"`` (vector and Discrete observations)
     :param model_predict_delta: pixel and vector models output the change to the last frame (an untrained model
         then copies the last frame); False predicts the frame itself, as Oh et al. 2015
+    :param model_predict_termination: give the model a termination head, trained on real terminations (time-limit
+        truncations are not terminations); an imagined step it predicts terminal enters the replay buffer with
+        ``done=True`` and ends its rollout. False: imagined rows never end an episode (the paper's model)
+    :param model_round_reward: round imagined rewards to -1, 0 or 1, the values clipped real rewards take; False
+        keeps the regression's output clipped to [-1, 1] (the paper's reward head). Both are on the clipped
+        scale: real rewards outside [-1, 1] (no reward clipping in the env) differ in scale from imagined ones
     :param model_learning_starts: real steps collected before the model and validator start training
     :param model_train_freq: train the model and the validator every ``model_train_freq`` real steps
     :param model_gradient_steps: model updates per training round
@@ -185,11 +203,16 @@ class DynaDQN(DQN):
         ground_truth_metrics: bool = False,
         use_validator: bool = True,
         validator_threshold: float = 0.8,
+        validator_acceptance: str = "threshold",
+        validator_real_quantile: float = 0.1,
+        validator_fake_term: str = "per_fake",
         sticky_action_prob: float = 0.25,
         imagined_train_freq: int | None = 4,
         imagined_update_schedule: str = "spread",
         model_arch: str = "auto",
         model_predict_delta: bool = True,
+        model_predict_termination: bool = False,
+        model_round_reward: bool = False,
         model_learning_starts: int = 1000,
         model_train_freq: int = 250,
         model_gradient_steps: int = 25,
@@ -267,6 +290,8 @@ class DynaDQN(DQN):
         self._next_model_update = model_learning_starts
         self._next_plan = model_learning_starts
         self._dynamics_healthy = True
+        self._acceptance_threshold = validator_threshold  # T, or the calibrated rule's latest threshold
+        self._warned_reward_scale = False
         self._dyna_rng = np.random.default_rng(seed)
         self._truth_totals = {"judged": 0, "correct": 0, "accepted": 0, "accepted_correct": 0}
         if self.planning_enabled and _init_setup_model:
@@ -318,6 +343,15 @@ class DynaDQN(DQN):
             require(is_int(value) and value >= 1, f"{name}={value!r} must be an integer >= 1")
         require(is_int(self.model_learning_starts) and self.model_learning_starts >= 0, f"model_learning_starts={self.model_learning_starts!r} must be an integer >= 0")
         require(0.0 < self.validator_threshold < 1.0, f"validator_threshold={self.validator_threshold!r} must be in (0, 1) (paper: 0.8)")
+        require(
+            self.validator_acceptance in VALIDATOR_ACCEPTANCES,
+            f"validator_acceptance={self.validator_acceptance!r} is unknown: use one of {VALIDATOR_ACCEPTANCES}",
+        )
+        require(0.0 < self.validator_real_quantile < 1.0, f"validator_real_quantile={self.validator_real_quantile!r} must be in (0, 1), e.g. 0.1")
+        require(
+            self.validator_fake_term in VALIDATOR_FAKE_TERMS,
+            f"validator_fake_term={self.validator_fake_term!r} is unknown: use one of {VALIDATOR_FAKE_TERMS}",
+        )
         require(0.0 <= self.sticky_action_prob <= 1.0, f"sticky_action_prob={self.sticky_action_prob!r} must be in [0, 1] (paper: 0.25)")
         require(
             self.imagined_train_freq is None or (is_int(self.imagined_train_freq) and self.imagined_train_freq >= 1),
@@ -336,6 +370,9 @@ class DynaDQN(DQN):
             self.emulator_class is None or (isinstance(self.emulator_class, type) and issubclass(self.emulator_class, Emulator)),
             f"emulator_class={self.emulator_class!r} must be a subclass of sb3_dyna.emulator.Emulator (or None)",
         )
+        for name in ("use_validator", "model_predict_delta", "model_predict_termination", "model_round_reward",
+                     "ground_truth_acceptance", "ground_truth_metrics"):  # fmt: skip
+            require(isinstance(getattr(self, name), (bool, np.bool_)), f"{name}={getattr(self, name)!r} must be True or False")
         require(self.model_arch in ("auto", *MODEL_ARCHS), f"model_arch={self.model_arch!r} is unknown: use 'auto' or one of {sorted(MODEL_ARCHS)}")
         require(
             len(self.model_curriculum) >= 1 and all(is_int(k) and k >= 1 for k in self.model_curriculum),
@@ -421,7 +458,7 @@ class DynaDQN(DQN):
         self.recent_buffer = RecentRealBuffer(self.recent_buffer_size, spec, self.n_envs, keep_snapshots=self.needs_emulator)
         if self.uses_learned_model:
             arch = resolve_arch(self.model_arch, spec)
-            self.env_model = EnvironmentModel(spec, n_actions, arch, self.model_predict_delta).to(self.device)
+            self.env_model = self._new_env_model()
             self.env_model_optimizer = th.optim.Adam(self.env_model.parameters(), lr=self._model_learning_rates()[0])
             if self.use_validator:
                 self.validator = Validator(spec, n_actions, arch).to(self.device)
@@ -433,7 +470,7 @@ class DynaDQN(DQN):
         # the emulator reads the live environment, so it is attached when learning starts (after load or set_env too)
         self.planner = Planner(
             spec, self.env_model, self.validator, self.q_net, n_actions, self.planning_horizon,
-            self.validator_threshold, self.sticky_action_prob, ground_truth_acceptance=self.ground_truth_acceptance,
+            self._acceptance_threshold, self.sticky_action_prob, ground_truth_acceptance=self.ground_truth_acceptance,
         )  # fmt: skip
         self._start_snapshots: list[bytes] | None = None
         self._good_dynamics: dict[str, Any] | None = None
@@ -481,13 +518,24 @@ class DynaDQN(DQN):
         if self.planning_enabled:
             # read back the row SB3 just wrote: same terminal-observation and normalisation handling
             row = (replay_buffer.pos - 1) % replay_buffer.buffer_size
+            rewards = replay_buffer.rewards[row]
+            if not self._warned_reward_scale and np.abs(rewards).max() > 1.0:
+                self._warned_reward_scale = True
+                warnings.warn(
+                    f"DynaDQN: a real reward of {float(np.abs(rewards).max()):g} reached the replay buffer, but the model "
+                    "predicts clipped rewards in [-1, 1]: imagined rows are on another scale than real ones. "
+                    "Clip rewards in the environment (AtariWrapper does, as does gymnasium.wrappers.ClipReward).",
+                    stacklevel=2,
+                )
+            truncated = np.array([info.get("TimeLimit.truncated", False) for info in infos], dtype=bool)
             self.recent_buffer.add(
                 replay_buffer.observations[row],
                 replay_buffer.next_observations[row],
                 replay_buffer.actions[row],
-                replay_buffer.rewards[row],
+                rewards,
                 dones,
                 self._start_snapshots,
+                terminations=dones & ~truncated,  # what the termination head learns
             )
             if self._start_snapshots is not None:  # after the step (and any reset): the states of new_obs
                 emulator = self.planner.emulator
@@ -513,9 +561,11 @@ class DynaDQN(DQN):
         )
         if model_stats is None:  # no window of this length stored yet
             return
+        calibrated = self.validator_acceptance == "calibrated"
         validator_stats = self.trainer.train_validator(
-            self.validator_gradient_steps, self.validator_batch_size, self.validator_threshold, self._dyna_rng
-        )
+            self.validator_gradient_steps, self.validator_batch_size, self._acceptance_threshold, self._dyna_rng,
+            self.validator_fake_term, subset="train" if calibrated else "all",
+        )  # fmt: skip
         losses = [model_stats["loss"]] + ([validator_stats["loss"]] if validator_stats else [])
         if not all(math.isfinite(loss) for loss in losses):
             self._recover_dynamics()
@@ -526,9 +576,18 @@ class DynaDQN(DQN):
         self.logger.record("dyna/model_loss", model_stats["loss"])
         self.logger.record("dyna/frame_loss", model_stats["frame_loss"])
         self.logger.record("dyna/reward_loss", model_stats["reward_loss"])
+        if self.model_predict_termination:
+            self.logger.record("dyna/termination_loss", model_stats["termination_loss"])
         self.logger.record("dyna/curriculum_k", horizon)
         self.logger.record("dyna/model_updates", self._n_model_updates)
+        if validator_stats and calibrated:
+            calibration = self.trainer.calibrate_threshold(self.validator_real_quantile, CALIBRATION_FRAMES, self._dyna_rng)
+            if calibration is not None:
+                self._acceptance_threshold, heldout_acc = calibration
+                self.planner.threshold = self._acceptance_threshold
+                self.logger.record("dyna/validator_heldout_real_acc", heldout_acc)
         if validator_stats:
+            self.logger.record("dyna/validator_threshold", self._acceptance_threshold)
             self.logger.record("dyna/validator_loss", validator_stats["loss"])
             self.logger.record("dyna/validator_real_acc", validator_stats["real_acc"])
             self.logger.record("dyna/validator_fake_acc", validator_stats["fake_acc"])
@@ -549,10 +608,17 @@ class DynaDQN(DQN):
             for name, state in self._good_dynamics.items():
                 getattr(self, name).load_state_dict(state)
 
+    def _new_env_model(self) -> EnvironmentModel:
+        """G as the settings describe it, freshly initialised (at setup, and to re-create it after a divergence)."""
+        arch = resolve_arch(self.model_arch, self.frame_spec)
+        n_actions = int(self.action_space.n)  # type: ignore[attr-defined]
+        model = EnvironmentModel(self.frame_spec, n_actions, arch, self.model_predict_delta, self.model_predict_termination, self.model_round_reward)
+        return model.to(self.device)
+
     def _reinitialise_dynamics(self) -> None:
         arch = resolve_arch(self.model_arch, self.frame_spec)
         n_actions = int(self.action_space.n)  # type: ignore[attr-defined]
-        self.env_model.load_state_dict(EnvironmentModel(self.frame_spec, n_actions, arch, self.model_predict_delta).to(self.device).state_dict())
+        self.env_model.load_state_dict(self._new_env_model().state_dict())
         self.env_model_optimizer.state.clear()
         if self.validator is not None and self.validator_optimizer is not None:
             self.validator.load_state_dict(Validator(self.frame_spec, n_actions, arch).to(self.device).state_dict())
@@ -603,6 +669,7 @@ class DynaDQN(DQN):
             self.logger.record("dyna/imagined_exact_fraction", truth.injected_correct / truth.injected)
             self.logger.record("dyna/imagined_reward_error", truth.injected_reward_error / truth.injected)
             self.logger.record("dyna/imagined_missed_terminals", truth.injected_past_terminal / truth.injected)
+            self.logger.record("dyna/imagined_false_terminals", truth.injected_false_terminal / truth.injected)
 
     @property
     def validator_truth_totals(self) -> dict[str, float]:

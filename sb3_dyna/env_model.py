@@ -1,6 +1,7 @@
 """
 The action-conditional environment model of paper 2.1 (Oh et al. 2015, with the reward head of
-Leibfried et al. 2016), its architecture presets, and its K-step training loss (eq. 4).
+Leibfried et al. 2016), its architecture presets, and its K-step training loss (eq. 4). An optional termination
+head predicts whether the episode ends, so imagined rows can carry ``done`` as real rows do.
 
 Data flow of one prediction::
 
@@ -9,8 +10,8 @@ Data flow of one prediction::
                                        (W_h h) ⊙ (W_a a)   (multiplicative action interaction)
                                                  │ fc
                                   ┌──────────────┴──────────────┐
-                        fc + deconv decoder               reward head
-                         next frame f_{k+1}                 r_{k+1}
+                        fc + deconv decoder               reward head (and termination head)
+                         next frame f_{k+1}                 r_{k+1}   (P(episode ends))
 """
 
 from dataclasses import dataclass
@@ -116,13 +117,31 @@ def shift_reward_history(history: th.Tensor, reward: th.Tensor) -> th.Tensor:
     return th.cat([history[:, 1:], reward.clamp(-1.0, 1.0).unsqueeze(1)], dim=1)
 
 
+class Prediction(NamedTuple):
+    """The raw outputs of one forward pass of the model."""
+
+    frame: th.Tensor  # the raw next-frame output (see ``FrameSpec.decode``)
+    reward: th.Tensor  # the predicted clipped reward, ``(B,)``
+    termination: th.Tensor | None  # the logit of "this transition ends the episode", ``(B,)``; None without the head
+
+
 class ImaginedStep(NamedTuple):
     """One predicted transition in storage form, as planning stores it."""
 
     frame: th.Tensor  # the predicted next frame
-    reward: th.Tensor  # the predicted reward, clipped to [-1, 1]
+    reward: th.Tensor  # the predicted reward, clipped to [-1, 1] (and rounded with ``round_reward``)
     next_state: th.Tensor  # the next stack: the current one shifted, plus ``frame``
     next_history: th.Tensor  # the reward history of ``next_state``
+    terminated: th.Tensor  # the predicted termination (bool); all False without a termination head
+
+
+class ModelLoss(NamedTuple):
+    """The K-step loss of eq. (4) and its parts (means per step, detached) for logging."""
+
+    loss: th.Tensor
+    frame: th.Tensor
+    reward: th.Tensor
+    termination: th.Tensor  # zero without a termination head
 
 
 class EnvironmentModel(nn.Module):
@@ -136,12 +155,25 @@ class EnvironmentModel(nn.Module):
     :param predict_delta: for pixel and vector frames, output the change to the newest input frame
         (``f_{k+1} = f_k + delta``), so an untrained model starts as "copy the last frame";
         False outputs the frame itself, as Oh et al. do
+    :param predict_termination: add a head that predicts whether a transition ends the episode (trained on
+        terminations, not on time-limit truncations); an imagined step is terminal when its probability is above 0.5
+    :param round_reward: imagined rewards are the prediction rounded to the nearest of -1, 0, 1, the values clipped
+        real rewards take (a regression alone leaves small non-zero rewards on every imagined row)
     """
 
-    def __init__(self, spec: FrameSpec, n_actions: int, arch: str, predict_delta: bool = True) -> None:
+    def __init__(
+        self,
+        spec: FrameSpec,
+        n_actions: int,
+        arch: str,
+        predict_delta: bool = True,
+        predict_termination: bool = False,
+        round_reward: bool = False,
+    ) -> None:
         super().__init__()
         self.spec = spec
         self.predict_delta = predict_delta and spec.kind in ("pixels", "vector")
+        self.round_reward = round_reward
         self.n_actions = n_actions
         self.arch_name = arch
         preset = MODEL_ARCHS[arch]
@@ -162,6 +194,7 @@ class EnvironmentModel(nn.Module):
         self.action_factor = nn.Linear(n_actions, preset.factor, bias=False)
         self.decoder_fc = nn.Sequential(nn.Linear(preset.factor, preset.hidden), nn.ReLU())
         self.reward_head = nn.Linear(preset.hidden, 1)
+        self.termination_head = nn.Linear(preset.hidden, 1) if predict_termination else None
         if spec.is_image:
             self.decoder_in = nn.Sequential(nn.Linear(preset.hidden, flat), nn.ReLU())
             deconvs = []
@@ -174,12 +207,12 @@ class EnvironmentModel(nn.Module):
         else:
             self.decoder_out = nn.Linear(preset.hidden, spec.float_frame_size)
 
-    def forward(self, obs: th.Tensor, reward_history: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    def forward(self, obs: th.Tensor, reward_history: th.Tensor, actions: th.Tensor) -> Prediction:
         """
         :param obs: float observations (``FrameSpec.to_float``), shape ``(B, *obs_shape)`` or ``(B, n)``
         :param reward_history: clipped rewards of the transitions inside the stack, shape ``(B, n_stack - 1)``
         :param actions: integer actions, shape ``(B,)``
-        :return: the raw next-frame output (see ``FrameSpec.decode``) and the predicted reward, shape ``(B,)``
+        :return: the raw next-frame output, the predicted reward and the termination logit
         """
         skips = []
         features = obs
@@ -192,6 +225,7 @@ class EnvironmentModel(nn.Module):
         one_hot = F.one_hot(actions.long(), self.n_actions).float()
         hidden = self.decoder_fc(self.state_factor(hidden) * self.action_factor(one_hot))
         reward = self.reward_head(hidden).squeeze(1)
+        termination = None if self.termination_head is None else self.termination_head(hidden).squeeze(1)
         if self.spec.is_image:
             x = self.decoder_in(hidden).view(-1, *self._conv_out)
             for step, deconv in enumerate(self.deconvs):
@@ -206,7 +240,7 @@ class EnvironmentModel(nn.Module):
             x = self.decoder_out(hidden)
         if self.predict_delta:
             x = x + self.spec.newest(obs)
-        return x, reward
+        return Prediction(x, reward, termination)
 
     def imagine_step(self, state: th.Tensor, reward_history: th.Tensor, actions: th.Tensor) -> ImaginedStep:
         """
@@ -216,10 +250,14 @@ class EnvironmentModel(nn.Module):
         :param reward_history: their clipped reward histories, ``(B, n_stack - 1)``
         :param actions: integer actions, ``(B,)``
         """
-        raw, reward = self(self.spec.to_float(state), reward_history, actions)
+        raw, reward, termination = self(self.spec.to_float(state), reward_history, actions)
         frame = self.spec.decode(raw)
         reward = reward.clamp(-1.0, 1.0)
-        return ImaginedStep(frame, reward, self.spec.shift(state, frame), shift_reward_history(reward_history, reward))
+        if self.round_reward:
+            reward = reward.round()
+        # a logit above 0 is a probability above 0.5
+        terminated = th.zeros_like(actions, dtype=th.bool) if termination is None else termination > 0
+        return ImaginedStep(frame, reward, self.spec.shift(state, frame), shift_reward_history(reward_history, reward), terminated)
 
 
 def multi_step_loss(
@@ -229,10 +267,13 @@ def multi_step_loss(
     actions: th.Tensor,
     rewards: th.Tensor,
     next_frames: th.Tensor,
-) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    terminations: th.Tensor | None = None,
+) -> ModelLoss:
     """
     The K-step objective of eq. (4), predictions fed back into the model:
     ``L_K = 1/(2K) sum_k ( ||f_hat_k - f_k||^2 + (r_hat_k - r_k)^2 )``, frame term clipped as ``max(loss, C)``.
+    With a termination head, its binary cross-entropy joins each step's sum (not in the paper, whose model
+    predicts no terminations).
 
     :param model: the environment model
     :param obs: start observations in storage form, ``(B, *obs_shape)``
@@ -240,19 +281,25 @@ def multi_step_loss(
     :param actions: the K actions taken, ``(B, K)``
     :param rewards: the K clipped rewards received, ``(B, K)``
     :param next_frames: the K true next frames in storage form, ``(B, K, *frame_shape)``
-    :return: the loss, and its frame and reward parts (means per step) for logging
+    :param terminations: whether each of the K transitions ended the episode, ``(B, K)`` (needed with the head)
+    :return: the loss and its parts
     """
     spec = model.spec
     horizon = actions.shape[1]
     x = spec.to_float(obs)
     frame_loss = th.zeros((), device=obs.device)
     reward_loss = th.zeros((), device=obs.device)
+    termination_loss = th.zeros((), device=obs.device)
     for k in range(horizon):
-        raw, reward = model(x, reward_history, actions[:, k])
+        raw, reward, termination = model(x, reward_history, actions[:, k])
         frame_loss = frame_loss + spec.frame_loss(raw, next_frames[:, k]).mean()
         reward_loss = reward_loss + F.mse_loss(reward, rewards[:, k])
+        if termination is not None:
+            if terminations is None:
+                raise ValueError("a model with a termination head needs the terminations of its training windows")
+            termination_loss = termination_loss + F.binary_cross_entropy_with_logits(termination, terminations[:, k].float())
         # multi-step training: the predicted frame joins the last frames of the stack (paper 2.1)
         x = spec.shift(x, spec.soft(raw))
         reward_history = shift_reward_history(reward_history, reward)
-    loss = (frame_loss + reward_loss) / (2 * horizon)  # eq. (4)
-    return loss, frame_loss.detach() / horizon, reward_loss.detach() / horizon
+    loss = (frame_loss + reward_loss + termination_loss) / (2 * horizon)  # eq. (4)
+    return ModelLoss(loss, frame_loss.detach() / horizon, reward_loss.detach() / horizon, termination_loss.detach() / horizon)

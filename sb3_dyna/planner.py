@@ -25,7 +25,7 @@ class ImaginedTransitions:
     next_obs: np.ndarray  # (N, *obs_shape)
     actions: np.ndarray  # (N,)
     rewards: np.ndarray  # (N,), predicted clipped rewards (the emulator's own when it plans)
-    dones: np.ndarray  # (N,), terminations (always False from the learned model: it predicts none)
+    dones: np.ndarray  # (N,), terminations: the emulator's, or the learned model's termination head (else all False)
     rollouts: np.ndarray  # (N,), the start state (0..m-1) each transition's rollout began from
     rollout_lengths: np.ndarray  # (m,), accepted steps of each rollout
     scores: np.ndarray  # (N,), validator probability of each accepted frame (1.0 without validator)
@@ -57,7 +57,8 @@ class GroundTruthCounts:
     injected: int = 0  # transitions that reached the replay buffer
     injected_correct: int = 0
     injected_reward_error: float = 0.0  # sum of |predicted - true clipped reward| over the injected ones
-    injected_past_terminal: int = 0  # injected transitions whose real counterpart ended the episode (done lost)
+    injected_past_terminal: int = 0  # injected transitions whose real counterpart ended the episode, without done
+    injected_false_terminal: int = 0  # injected transitions marked done whose real counterpart did not end it
 
     @property
     def precision(self) -> float:
@@ -166,7 +167,7 @@ class Planner:
             if learned:
                 step = self.env_model.imagine_step(state, history, actions)  # type: ignore[union-attr]
                 frame, reward, next_state, next_history = step.frame, step.reward, step.next_state, step.next_history
-                done = th.zeros(n_alive, dtype=th.bool, device=device)
+                done = step.terminated  # all False without a termination head
             else:  # the perfect model: the emulator's own frame, reward and termination
                 frame, reward, done = true_frame.to(state.dtype), true_reward, true_done
                 next_state = spec.shift(state, frame)
@@ -187,7 +188,7 @@ class Planner:
                 reward_error = (reward - true_reward.clamp(-1.0, 1.0)).abs()
                 fields = [judged, judged & correct, verdict, verdict & correct, accepted, accepted & correct]
                 tallies.append(th.stack([*(f.sum().double() for f in fields), reward_error[accepted].sum().double(),
-                                         (accepted & true_done).sum().double()]))  # fmt: skip
+                                         (accepted & true_done & ~done).sum().double(), (accepted & done & ~true_done).sum().double()]))  # fmt: skip
 
             kept.append((state[accepted], next_state[accepted], actions[accepted], reward[accepted], done[accepted], alive[accepted], score[accepted]))
             lengths[alive[accepted]] += 1
@@ -200,8 +201,8 @@ class Planner:
         obs_, next_obs, actions_, rewards, dones, rollouts, scores = (th.cat(column).cpu().numpy() for column in zip(*kept))
         truth = None
         if judging:
-            *counts, reward_error, past_terminal = th.stack(tallies).sum(0).tolist()
-            truth = GroundTruthCounts(*(int(c) for c in counts), reward_error, int(past_terminal))
+            *counts, reward_error, past_terminal, false_terminal = th.stack(tallies).sum(0).tolist()
+            truth = GroundTruthCounts(*(int(c) for c in counts), reward_error, int(past_terminal), int(false_terminal))
         return ImaginedTransitions(
             obs=obs_,
             next_obs=next_obs,

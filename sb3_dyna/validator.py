@@ -19,6 +19,9 @@ class LeakyReLU(nn.LeakyReLU):
         super().__init__(0.2)
 
 
+VALIDATOR_FAKE_TERMS = ("per_fake", "mean")
+
+
 class Validator(nn.Module):
     """
     :param spec: the frame layout of the observations
@@ -66,6 +69,7 @@ def validator_loss(
     real_frames: th.Tensor,
     fake_frames: th.Tensor,
     actions: th.Tensor,
+    fake_term: str = "per_fake",
 ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
     """
     The conditioned GAN objective of eq. (6), as a loss to minimise:
@@ -73,12 +77,19 @@ def validator_loss(
 
     A prediction identical to the real frame is a real frame, not a fake one: it is left out of the
     fake term (this happens often with MinAtar's binary frames, never in practice with Atari pixels).
+    How the remaining fake terms are averaged (``fake_term``):
+
+    - ``"per_fake"``: over the wrong predictions only. As the model improves, the few wrong ones weigh as much as
+      a whole batch, and D's scores of real frames fall with them;
+    - ``"mean"``: over the whole batch, as eq. (6) writes it (1/m): an exact prediction adds nothing to the fake
+      side, so the fake side weakens as the model gets better.
 
     :param validator: D
     :param context: the conditioning frames ``f_2..f_4`` in storage form
     :param real_frames: the real next frames ``f_5``
     :param fake_frames: the model's predictions ``G(f_1..f_4, a)`` in storage form
     :param actions: the actions ``a``
+    :param fake_term: ``"per_fake"`` or ``"mean"`` (above)
     :return: the loss, and the real and fake logits (detached) for accuracy metrics
     """
     real_logits = validator(context, real_frames, actions)
@@ -86,5 +97,6 @@ def validator_loss(
     is_fake = (fake_frames != real_frames).flatten(1).any(dim=1).float()
     real_term = F.binary_cross_entropy_with_logits(real_logits, th.ones_like(real_logits))
     fake_terms = F.binary_cross_entropy_with_logits(fake_logits, th.zeros_like(fake_logits), reduction="none")
-    fake_term = (fake_terms * is_fake).sum() / is_fake.sum().clamp(min=1.0)
-    return real_term + fake_term, real_logits.detach(), fake_logits.detach()[is_fake.bool()]
+    normaliser = is_fake.sum().clamp(min=1.0) if fake_term == "per_fake" else float(len(fake_terms))
+    fake = (fake_terms * is_fake).sum() / normaliser
+    return real_term + fake, real_logits.detach(), fake_logits.detach()[is_fake.bool()]

@@ -66,7 +66,8 @@ def rollout_beside_real(
                 action = th.as_tensor([rng.integers(model.action_space.n)], device=device)
             else:
                 action = model.q_net(state).argmax(dim=1)
-            frame, _, next_state, next_history = model.env_model.imagine_step(state, history, action)
+            step = model.env_model.imagine_step(state, history, action)
+            frame, next_state, next_history = step.frame, step.next_state, step.next_history
             score = model.validator.probability(spec.context(state), frame, action) if model.validator else th.tensor([np.nan])
             obs, _, dones, infos = env.step(action.cpu().numpy())
             true_next = infos[0]["terminal_observation"][None] if dones[0] else obs

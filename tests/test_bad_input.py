@@ -32,6 +32,8 @@ from stable_baselines3.common.buffers import ReplayBuffer
         ({"optimize_memory_usage": True, "replay_buffer_kwargs": {"handle_timeout_termination": False}}, "optimize_memory_usage"),
         ({"n_steps": 3}, "n_steps"),
         ({"replay_buffer_class": ReplayBuffer}, "replay_buffer_class"),
+        ({"model_predict_termination": "yes"}, "model_predict_termination='yes' must be True or False"),
+        ({"model_round_reward": 1}, "model_round_reward=1 must be True or False"),
     ],
 )
 def test_bad_settings_raise_before_training(kwargs, match):

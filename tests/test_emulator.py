@@ -7,7 +7,7 @@ from stable_baselines3.common.vec_env import VecFrameStack
 
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
 from sb3_dyna.emulator import MinAtarEmulator, make_emulator
-from sb3_dyna.env_model import EnvironmentModel
+from sb3_dyna.env_model import EnvironmentModel, Prediction
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.planner import Planner
 
@@ -30,6 +30,7 @@ class CopyLastFrame(th.nn.Module):
     """The copy-last-frame model: binary logits that reproduce the newest frame, reward 0."""
 
     imagine_step = EnvironmentModel.imagine_step  # the planner's interface to a model
+    round_reward = False
 
     def __init__(self, spec):
         super().__init__()
@@ -37,7 +38,7 @@ class CopyLastFrame(th.nn.Module):
         self.dummy = th.nn.Parameter(th.zeros(1))
 
     def forward(self, x, reward_history, actions):
-        return 10.0 * (2.0 * x - 1.0), th.zeros(len(x))
+        return Prediction(10.0 * (2.0 * x - 1.0), th.zeros(len(x)), None)
 
 
 def play(env, steps, rng):

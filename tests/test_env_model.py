@@ -26,9 +26,9 @@ def test_model_output_shapes(space, n_stack, arch):
     spec = FrameSpec(space, n_stack)
     model = EnvironmentModel(spec, n_actions=5, arch=resolve_arch(arch, spec))
     obs = th.as_tensor(np.stack([space.sample() for _ in range(3)])).reshape(3, *spec.obs_shape)
-    raw, reward = model(spec.to_float(obs), th.zeros(3, max(n_stack - 1, 0)), th.tensor([0, 2, 4]))
+    raw, reward, termination = model(spec.to_float(obs), th.zeros(3, max(n_stack - 1, 0)), th.tensor([0, 2, 4]))
     frame = spec.decode(raw)
-    assert reward.shape == (3,)
+    assert reward.shape == (3,) and termination is None  # no termination head unless asked for
     assert frame.shape == (3, *spec.frame_shape)
     assert spec.shift(obs, frame).shape == obs.shape
 
@@ -51,7 +51,7 @@ def k_step_errors(model, spec, windows, horizon):
     model_err, copy_err = [], []
     with th.no_grad():
         for k in range(horizon):
-            raw, _ = model(x, history, th.as_tensor(windows.actions[:, k]))
+            raw = model(x, history, th.as_tensor(windows.actions[:, k])).frame
             truth = th.as_tensor(windows.next_frames[:, k]).float()
             model_err.append(((spec.decode(raw).float() - truth) ** 2).mean().item())
             copy_err.append(((last - truth) ** 2).mean().item())
@@ -77,20 +77,29 @@ def test_model_beats_copy_last_frame_on_moving_block():
     assert model_err[2] < 0.5 * copy_err[2], (model_err, copy_err)  # 3-step, predictions fed back
 
 
-def test_multi_step_loss_is_eq4():
-    """L_K = 1/(2K) sum_k (||f_hat - f||^2 + (r_hat - r)^2), checked against a hand computation."""
+@pytest.mark.parametrize("termination_head", [False, True])
+def test_multi_step_loss_is_eq4(termination_head):
+    """
+    L_K = 1/(2K) sum_k (||f_hat - f||^2 + (r_hat - r)^2), checked against a hand computation; a termination
+    head adds its binary cross-entropy -[d log p + (1 - d) log(1 - p)] to each step's sum.
+    """
     th.manual_seed(0)
     spec = FrameSpec(spaces.Box(-10, 10, (3,), np.float32), 1)
-    model = EnvironmentModel(spec, 2, "mlp")
+    model = EnvironmentModel(spec, 2, "mlp", predict_termination=termination_head)
     obs, actions = th.randn(4, 3), th.randint(0, 2, (4, 2))
     rewards, next_frames = th.rand(4, 2), th.randn(4, 2, 3)
-    loss, _, _ = multi_step_loss(model, obs, th.zeros(4, 0), actions, rewards, next_frames)
-    x, expected = obs, 0.0
+    terminations = th.tensor([[False, True], [False, False], [False, True], [False, False]])
+    loss, _, _, termination_loss = multi_step_loss(model, obs, th.zeros(4, 0), actions, rewards, next_frames, terminations)
+    x, expected, expected_termination = obs, 0.0, 0.0
     for k in range(2):
-        raw, r = model(x, th.zeros(4, 0), actions[:, k])
+        raw, r, logit = model(x, th.zeros(4, 0), actions[:, k])
         expected += ((raw - next_frames[:, k]) ** 2).sum(1).mean() + ((r - rewards[:, k]) ** 2).mean()
+        if termination_head:
+            p, d = th.sigmoid(logit), terminations[:, k].float()
+            expected_termination += -(d * th.log(p) + (1 - d) * th.log(1 - p)).mean()
         x = raw
-    assert loss.item() == pytest.approx(expected.item() / 4, rel=1e-5)
+    assert loss.item() == pytest.approx((expected + expected_termination).item() / 4, rel=1e-5)
+    assert termination_loss.item() == pytest.approx(float(expected_termination) / 2, rel=1e-5)
 
 
 def test_pixel_loss_clipped_from_below():
@@ -143,3 +152,44 @@ def test_light_model_beats_copy_last_frame_on_real_ale_frames():
     model_err, copy_err = k_step_errors(model, spec, held_out.sample(256, 3, rng), 3)
     assert model_err[0] < 0.95 * copy_err[0], (model_err, copy_err)  # 1-step
     assert model_err[2] < 0.95 * copy_err[2], (model_err, copy_err)  # 3-step, predictions fed back
+
+
+def test_termination_head_learns_real_terminations_and_reward_rounding_gives_real_values():
+    """
+    MinAtar Breakout, random play: an episode ends when the ball passes the paddle, which the frame (ball and
+    its trail) shows a step ahead. After 1,000 1-step updates the head must rank held-out terminal transitions
+    above the others (ROC AUC) and flag most of them at p > 0.5 with few false alarms (recall swings between
+    0.8 and 0.99 from one batch order to another, false alarms stay under 1%); without a head no imagined step
+    ever ends an episode (the paper's model). Rounded rewards must be right on rows that score, not only on the
+    96% that do not.
+    """
+    from sb3_dyna import make_minatar_env
+
+    th.manual_seed(0)
+    rng = np.random.default_rng(0)
+    env = make_minatar_env("MinAtar/Breakout-v1", seed=0, max_episode_steps=None)  # every done is a termination
+    spec = FrameSpec(env.observation_space, 1)
+    train, held_out = RecentRealBuffer(4000, spec, 1), RecentRealBuffer(1500, spec, 1)
+    collect_ale(env, train, 4000, rng)
+    collect_ale(env, held_out, 1500, rng)
+    model = EnvironmentModel(spec, env.action_space.n, "small", predict_termination=True, round_reward=True)
+    trainer = DynamicsTrainer(model, None, th.optim.Adam(model.parameters()), None, train, th.device("cpu"))
+    trainer.train_model(1000, 32, 1, 1e-3, rng)
+    windows = held_out.sample(1500, 1, rng)
+    terminal = windows.terminations[:, 0]
+    obs, actions = th.as_tensor(windows.obs), th.as_tensor(windows.actions[:, 0])
+    with th.no_grad():
+        step = model.imagine_step(obs, th.zeros(1500, 0), actions)
+        logits = model(spec.to_float(obs), th.zeros(1500, 0), actions).termination.numpy()
+    predicted = step.terminated.numpy()
+    assert terminal.sum() >= 30  # enough held-out episode ends to judge
+    auc = ((logits[terminal][:, None] > logits[~terminal][None, :]).mean())
+    recall, false_rate = predicted[terminal].mean(), predicted[~terminal].mean()
+    assert auc >= 0.97 and recall >= 0.7 and false_rate <= 0.02, (auc, recall, false_rate)
+    # rounded rewards take the values real clipped rewards take (measured: 85% of scoring rows exact, 99.7% of others)
+    rewards, real = step.reward.numpy(), windows.rewards[:, 0]
+    assert set(np.unique(rewards)) <= {-1.0, 0.0, 1.0}
+    scoring = real != 0
+    assert scoring.sum() >= 20 and (rewards[scoring] == real[scoring]).mean() >= 0.7 and (rewards[~scoring] == 0).mean() >= 0.98
+    plain = EnvironmentModel(spec, env.action_space.n, "small")
+    assert not plain.imagine_step(th.as_tensor(windows.obs[:8]), th.zeros(8, 0), th.as_tensor(windows.actions[:8, 0])).terminated.any()

@@ -4,7 +4,7 @@ import torch as th
 from gymnasium import spaces
 from torch import nn
 
-from sb3_dyna.env_model import EnvironmentModel
+from sb3_dyna.env_model import EnvironmentModel, Prediction
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.planner import Planner
 
@@ -17,6 +17,7 @@ class CountingModel(nn.Module):
     """Next frame = [id, step + 1] of the newest frame; reward = 0.1 * action."""
 
     imagine_step = EnvironmentModel.imagine_step  # the planner's interface to a model
+    round_reward = False
 
     def __init__(self):
         super().__init__()
@@ -25,7 +26,7 @@ class CountingModel(nn.Module):
 
     def forward(self, x, reward_history, actions):
         newest = x[:, 2:]
-        return th.stack([newest[:, 0], newest[:, 1] + 1], dim=1), 0.1 * actions.float()
+        return Prediction(th.stack([newest[:, 0], newest[:, 1] + 1], dim=1), 0.1 * actions.float(), None)
 
 
 class ScriptedValidator(nn.Module):
@@ -89,3 +90,26 @@ def test_sticky_actions_repeat_at_configured_rate():
 def test_exploration_rate_drives_random_actions():
     imagined = make_planner(None, horizon=1).rollout(*start_states(3000), 1.0, np.random.default_rng(2))
     assert np.bincount(imagined.actions, minlength=3) / 3000 == pytest.approx([1 / 3] * 3, abs=0.04)
+
+
+class TerminatingModel(CountingModel):
+    """CountingModel whose step ``ends[id]`` ends the episode (termination logit > 0 there)."""
+
+    def __init__(self, ends):
+        super().__init__()
+        self.ends = th.as_tensor(ends)
+
+    def forward(self, x, reward_history, actions):
+        frame, reward, _ = super().forward(x, reward_history, actions)
+        return Prediction(frame, reward, th.where(frame[:, 1] == self.ends[frame[:, 0].long()], 5.0, -5.0))
+
+
+def test_a_predicted_termination_ends_the_rollout_with_done():
+    ends = [1, 3, 9, 2]  # 9 > K: that rollout never ends early
+    planner = Planner(SPEC, TerminatingModel(ends), None, ConstantQ(), 3, 6, threshold=0.8, sticky_action_prob=0.0)
+    imagined = planner.rollout(*start_states(4), exploration_rate=0.0, rng=np.random.default_rng(0))
+    assert imagined.rollout_lengths.tolist() == [1, 3, 6, 2]
+    ids, steps = imagined.next_obs[:, 2].astype(int), imagined.next_obs[:, 3].astype(int)
+    # done exactly on the step the model predicts terminal, nowhere else
+    np.testing.assert_array_equal(imagined.dones, steps == np.asarray(ends)[ids])
+    assert imagined.dones.sum() == 3

@@ -1,4 +1,5 @@
 import csv
+import warnings
 
 import numpy as np
 import pytest
@@ -171,3 +172,54 @@ def test_strong_protocol_dqn_is_sb3_dqn():
     assert dyna._n_updates == dqn._n_updates == 400
     for a, b in zip(dyna.policy.state_dict().values(), dqn.policy.state_dict().values()):
         th.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+class EpisodeEnds(BaseCallback):
+    """Counts the real episode ends by kind, as the VecEnv reports them."""
+
+    def __init__(self):
+        super().__init__()
+        self.terminated = self.truncated = 0
+
+    def _on_step(self) -> bool:
+        for done, info in zip(self.locals["dones"], self.locals["infos"]):
+            if done:
+                truncated = info.get("TimeLimit.truncated", False)
+                self.truncated += truncated
+                self.terminated += not truncated
+        return True
+
+
+def test_termination_head_learns_terminations_not_truncations(tmp_path, memory_logger):
+    # a 25-step time limit on MinAtar Breakout: both kinds of episode end occur
+    env = make_minatar_env("MinAtar/Breakout-v1", seed=0, max_episode_steps=25)
+    settings = {**FAST_DYNA, "recent_buffer_size": 2000, "model_predict_termination": True, "model_round_reward": True}
+    model = DynaDQN("MinAtarPolicy", env, seed=0, **settings)
+    model.set_logger(memory_logger)
+    ends = EpisodeEnds()
+    model.learn(600, callback=ends, log_interval=1)
+    assert ends.terminated > 0 and ends.truncated > 0
+    assert model.recent_buffer.terminations.sum() == ends.terminated  # what the head is trained on
+    assert "dyna/termination_loss" in logged_columns(memory_logger)[0]
+    imagined = model.replay_buffer.imagined[: model.replay_buffer.size()]
+    assert imagined.any()
+    assert set(np.unique(model.replay_buffer.rewards[: model.replay_buffer.size()].reshape(-1)[imagined])) <= {-1.0, 0.0, 1.0}
+    model.save(tmp_path / "model")
+    loaded = DynaDQN.load(tmp_path / "model", env=env)
+    head, loaded_head = model.env_model.termination_head, loaded.env_model.termination_head
+    assert loaded.model_predict_termination and th.equal(head.weight, loaded_head.weight)
+
+
+def test_unclipped_rewards_warn_once_naming_the_fix():
+    import gymnasium as gym
+    from gymnasium.wrappers import TransformReward
+
+    env = TransformReward(gym.make("CartPole-v1"), lambda reward: 5.0 * reward)
+    model = DynaDQN("MlpPolicy", env, seed=0, **FAST_DYNA)
+    with pytest.warns(UserWarning, match="ClipReward") as caught:
+        model.learn(120)
+    assert sum("ClipReward" in str(w.message) for w in caught) == 1
+    clipped = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, **FAST_DYNA)  # rewards of 1: nothing to warn about
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        clipped.learn(120)

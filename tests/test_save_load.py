@@ -39,8 +39,8 @@ def test_save_load_round_trip(tmp_path):
         actions = th.arange(16) % 2
         for m in (model, loaded):
             m.env_model.eval()
-        a = model.env_model(start, th.zeros(16, 0), actions)
-        b = loaded.env_model(start, th.zeros(16, 0), actions)
+        a = model.env_model(start, th.zeros(16, 0), actions)[:2]
+        b = loaded.env_model(start, th.zeros(16, 0), actions)[:2]
     th.testing.assert_close(a, b)
 
 

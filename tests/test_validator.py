@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import torch as th
 from gymnasium import spaces
 
@@ -6,6 +7,7 @@ from sb3_dyna.buffers import RecentRealBuffer
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.validator import Validator, validator_loss
 from tests.helpers import MovingBlockEnv
+from tests.conftest import FAST_DYNA
 from tests.test_env_model import collect
 
 
@@ -63,3 +65,58 @@ def test_identical_prediction_is_not_a_fake():
     fakes[:3] = 1 - fakes[:3]  # only the first three differ from the truth
     _, real_logits, fake_logits = validator_loss(validator, frames, frames, fakes, th.zeros(6, dtype=th.long))
     assert len(real_logits) == 6 and len(fake_logits) == 3
+
+
+def test_fake_term_averages_over_wrong_predictions_or_the_whole_batch():
+    """eq. (6)'s fake side, -log(1 - D(fake)), summed over the wrong predictions, divided by their number or by m."""
+    th.manual_seed(0)
+    spec = FrameSpec(spaces.Box(0, 1, (2, 5, 5), np.uint8), 1)
+    validator = Validator(spec, 2, "small")
+    frames = th.randint(0, 2, (8, 2, 5, 5), dtype=th.uint8)
+    fakes = frames.clone()
+    fakes[:2] = 1 - fakes[:2]  # 2 wrong predictions of 8
+    actions = th.zeros(8, dtype=th.long)
+    with th.no_grad():
+        real_part = -th.log(validator.probability(frames, frames, actions)).mean()
+        fake_sum = -th.log(1 - validator.probability(frames, fakes, actions))[:2].sum()
+        per_fake, *_ = validator_loss(validator, frames, frames, fakes, actions, "per_fake")
+        mean, *_ = validator_loss(validator, frames, frames, fakes, actions, "mean")
+    assert per_fake.item() == pytest.approx((real_part + fake_sum / 2).item(), rel=1e-5)
+    assert mean.item() == pytest.approx((real_part + fake_sum / 8).item(), rel=1e-5)
+
+
+def test_calibrated_threshold_passes_the_chosen_share_of_unseen_real_frames():
+    """
+    The calibrated rule on a validator trained as DynaDQN trains it (MinAtar Breakout, learned model, every 10th real
+    step held out): the threshold lets 1 - q of the held-out real frames through, measured on frames the
+    calibration did not use, where the fixed T = 0.8 would let through whatever D happens to score above 0.8.
+    """
+    from sb3_dyna import DynaDQN, make_minatar_env
+
+    env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
+    model = DynaDQN("MinAtarPolicy", env, seed=0, validator_acceptance="calibrated", validator_real_quantile=0.1,
+                    **{**FAST_DYNA, "recent_buffer_size": 3000, "model_gradient_steps": 20, "validator_gradient_steps": 20})  # fmt: skip
+    trained_on = []
+    sample = model.recent_buffer.sample
+
+    def spy(batch_size, length, rng, subset="all"):
+        trained_on.append(subset)
+        return sample(batch_size, length, rng, subset)
+
+    model.recent_buffer.sample = spy
+    model.learn(1000)
+    assert model.planner.threshold == model._acceptance_threshold != 0.8  # planning uses the calibrated value
+    assert "train" in trained_on and "held_out" in trained_on  # D trains without the held-out rows
+    buffer = model.recent_buffer
+    rows, envs = buffer.valid_starts(1, "held_out")
+    assert len(rows) and (buffer.steps[rows, envs] % buffer.HELD_OUT_EVERY == buffer.HELD_OUT_EVERY - 1).all()
+    train_rows, train_envs = buffer.valid_starts(1, "train")
+    assert len(rows) + len(train_rows) == len(buffer.valid_starts(1)[0])
+    # every held-out real frame (including those calibration never drew), scored by D: about 90% pass
+    spec = model.frame_spec
+    with th.no_grad():
+        obs = th.as_tensor(buffer.obs[rows, envs])
+        scores = model.validator.probability(spec.context(obs), th.as_tensor(buffer.next_frames[rows, envs]), th.as_tensor(buffer.actions[rows, envs]))
+    passed = float((scores > model.planner.threshold).float().mean())
+    print(f"held-out real frames passing: {passed:.3f} at threshold {model.planner.threshold:.4f}")
+    assert 0.8 <= passed <= 0.97, passed
