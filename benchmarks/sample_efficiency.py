@@ -29,6 +29,14 @@ Controls and budget ablations of the ceiling (not in the default list):
   dyna_emulator_x4       four times the imagined transitions (planning every 250 real steps), the same extra
                          Q-updates (one per 4 imagined transitions): more imagined data, not more compute
   dyna_emulator_u4       four times the imagined transitions and four times the extra Q-updates
+Screening ablations of dyna_validator_strong (issue "make imagined experience pay"), one change each, precision/recall
+logged; screened at 50k steps beside dqn_strong and dyna_validator_strong at the same budget (epsilon anneals over the
+budget, so 100k runs are no reference), in a folder of their own:
+    python benchmarks/sample_efficiency.py --protocol strong --steps 50000 --games Breakout Freeway --seeds 0 1 \
+        --methods dqn_strong dyna_validator_strong dvs_termination dvs_calibrated dvs_mean_fake --out benchmarks/results/screen_50k
+  dvs_termination        a termination head (imagined rows can end an episode) and rounded rewards
+  dvs_calibrated         the calibrated acceptance rule (10% of held-out real frames rejected) instead of T = 0.8
+  dvs_mean_fake          eq. (6)'s fake term averaged over the batch, not over the wrong predictions
 
 Settings of the paper protocol come from the game's entry of zoo_configs/dyna_dqn.yml (`minatar` or `atari` anchors; the Atari one
 uses data-efficient settings: learning starts 1.6k, target update 2k, train_freq 4). Every run writes its own JSON result
@@ -89,6 +97,9 @@ STRONG_SWITCHES = {
     "dyna_validator_strong": {"ground_truth_metrics": True},
     "dyna_emulator_x4": {"planning_model": "emulator", "planning_freq": 250, "imagined_train_freq": 4},
     "dyna_emulator_u4": {"planning_model": "emulator", "planning_freq": 250},
+    "dvs_termination": {"ground_truth_metrics": True, "model_predict_termination": True, "model_round_reward": True},
+    "dvs_calibrated": {"ground_truth_metrics": True, "validator_acceptance": "calibrated"},
+    "dvs_mean_fake": {"ground_truth_metrics": True, "validator_fake_term": "mean"},
 }
 SWITCHES = {
     "dqn_eps": {"planning_horizon": 0, "exploration_strategy": "linear", "exploration_initial_eps": 0.3, "exploration_final_eps": 0.3},
