@@ -45,7 +45,7 @@ CALIBRATION_FRAMES = 512  # held-out real frames scored per calibration (half se
 DYNA_SETTINGS = (
     "planning_horizon", "n_rollouts", "planning_freq", "planning_model", "emulator_class", "ground_truth_acceptance",
     "ground_truth_metrics", "use_validator", "validator_threshold", "validator_acceptance", "validator_real_quantile",
-    "validator_fake_term", "sticky_action_prob",
+    "validator_fake_term", "sticky_action_prob", "planning_exploration_floor", "planning_random_first_action",
     "imagined_train_freq", "imagined_update_schedule", "model_arch", "model_predict_delta", "model_predict_termination",
     "model_round_reward", "model_learning_starts", "model_train_freq", "model_gradient_steps",
     "model_batch_size", "model_curriculum", "model_curriculum_switch", "model_learning_rate", "frame_loss_clip",
@@ -120,6 +120,11 @@ class DynaDQN(DQN):
     :param validator_fake_term: how eq. (6)'s fake side is averaged: ``"per_fake"`` over the wrong predictions only
         (the more exact the model, the more each wrong one weighs), or ``"mean"`` over the batch, as eq. (6) writes it
     :param sticky_action_prob: probability of repeating the previous action inside a rollout (paper: 0.25)
+    :param planning_exploration_floor: rollouts choose at random with probability ``max(exploration_rate, floor)``:
+        late in training the live epsilon is small and rollouts mostly repeat what the buffer holds (paper: 0, the
+        live epsilon); logged as ``dyna/planning_exploration_rate``
+    :param planning_random_first_action: the first action of each rollout is uniformly random, a counterfactual
+        of the real agent's choice (no sticky repeat)
     :param imagined_train_freq: one extra Q-learning gradient step per ``imagined_train_freq`` imagined transitions
         injected ("every 4 steps of real and model experience", paper); None: Q-updates follow real steps only
     :param imagined_update_schedule: when those extra updates run: ``"spread"`` evenly over the real steps until the
@@ -207,6 +212,8 @@ class DynaDQN(DQN):
         validator_real_quantile: float = 0.1,
         validator_fake_term: str = "per_fake",
         sticky_action_prob: float = 0.25,
+        planning_exploration_floor: float = 0.0,
+        planning_random_first_action: bool = False,
         imagined_train_freq: int | None = 4,
         imagined_update_schedule: str = "spread",
         model_arch: str = "auto",
@@ -352,6 +359,10 @@ class DynaDQN(DQN):
             self.validator_fake_term in VALIDATOR_FAKE_TERMS,
             f"validator_fake_term={self.validator_fake_term!r} is unknown: use one of {VALIDATOR_FAKE_TERMS}",
         )
+        require(
+            isinstance(self.planning_exploration_floor, (int, float)) and 0.0 <= self.planning_exploration_floor <= 1.0,
+            f"planning_exploration_floor={self.planning_exploration_floor!r} must be in [0, 1] (0: the live epsilon)",
+        )
         require(0.0 <= self.sticky_action_prob <= 1.0, f"sticky_action_prob={self.sticky_action_prob!r} must be in [0, 1] (paper: 0.25)")
         require(
             self.imagined_train_freq is None or (is_int(self.imagined_train_freq) and self.imagined_train_freq >= 1),
@@ -370,7 +381,7 @@ class DynaDQN(DQN):
             self.emulator_class is None or (isinstance(self.emulator_class, type) and issubclass(self.emulator_class, Emulator)),
             f"emulator_class={self.emulator_class!r} must be a subclass of sb3_dyna.emulator.Emulator (or None)",
         )
-        for name in ("use_validator", "model_predict_delta", "model_predict_termination", "model_round_reward",
+        for name in ("use_validator", "planning_random_first_action", "model_predict_delta", "model_predict_termination", "model_round_reward",
                      "ground_truth_acceptance", "ground_truth_metrics"):  # fmt: skip
             require(isinstance(getattr(self, name), (bool, np.bool_)), f"{name}={getattr(self, name)!r} must be True or False")
         require(self.model_arch in ("auto", *MODEL_ARCHS), f"model_arch={self.model_arch!r} is unknown: use 'auto' or one of {sorted(MODEL_ARCHS)}")
@@ -471,6 +482,7 @@ class DynaDQN(DQN):
         self.planner = Planner(
             spec, self.env_model, self.validator, self.q_net, n_actions, self.planning_horizon,
             self._acceptance_threshold, self.sticky_action_prob, ground_truth_acceptance=self.ground_truth_acceptance,
+            random_first_action=self.planning_random_first_action,
         )  # fmt: skip
         self._start_snapshots: list[bytes] | None = None
         self._good_dynamics: dict[str, Any] | None = None
@@ -639,9 +651,8 @@ class DynaDQN(DQN):
         for network in (self.env_model, self.validator):
             if network is not None:
                 network.eval()
-        imagined = self.planner.rollout(
-            start.obs, start.reward_history, start.previous_actions, self.exploration_rate, self._dyna_rng, snapshots
-        )
+        epsilon = max(self.exploration_rate, self.planning_exploration_floor)
+        imagined = self.planner.rollout(start.obs, start.reward_history, start.previous_actions, epsilon, self._dyna_rng, snapshots)
         finite = np.isfinite(imagined.rewards)
         if imagined.next_obs.dtype.kind == "f":
             finite &= np.isfinite(imagined.next_obs.reshape(len(finite), -1 if len(finite) else 0)).all(axis=1)
@@ -650,6 +661,7 @@ class DynaDQN(DQN):
         )
         self._n_imagined += inserted
         self._owe_extra_updates(inserted)
+        self.logger.record("dyna/planning_exploration_rate", epsilon)
         self.logger.record("dyna/accept_rate", imagined.accept_rate)
         self.logger.record("dyna/mean_rollout_length", float(imagined.rollout_lengths.mean()))
         self.logger.record("dyna/imagined_transitions", self._n_imagined)

@@ -82,6 +82,8 @@ class Planner:
     :param emulator: the real environment's emulator: it takes the steps itself (``env_model=None``, the
         perfect-model ceiling) or steps in lockstep beside G to judge its frames
     :param ground_truth_acceptance: accept G's frames while they are correct (needs the emulator), not by D
+    :param random_first_action: the first action of every rollout is uniformly random (a counterfactual of the
+        real agent's choice, so rollouts leave the states the buffer already holds); later ones follow the rule above
     """
 
     def __init__(
@@ -96,6 +98,7 @@ class Planner:
         sticky_action_prob: float,
         emulator: Emulator | None = None,
         ground_truth_acceptance: bool = False,
+        random_first_action: bool = False,
     ) -> None:
         self.spec = spec
         self.env_model = env_model
@@ -107,6 +110,7 @@ class Planner:
         self.sticky_action_prob = sticky_action_prob
         self.emulator = emulator
         self.ground_truth_acceptance = ground_truth_acceptance
+        self.random_first_action = random_first_action
 
     @th.inference_mode()
     def rollout(
@@ -148,7 +152,7 @@ class Planner:
         lengths = th.zeros(n_rollouts, dtype=th.long, device=device)
         kept: list[tuple[th.Tensor, ...]] = []
         model_steps = 0
-        for _ in range(self.horizon):
+        for k in range(self.horizon):
             n_alive = len(alive)
             model_steps += n_alive
             # epsilon-greedy on the current Q-network, then sticky actions (repeat with prob. 0.25)
@@ -157,6 +161,8 @@ class Planner:
             random_actions = th.as_tensor(rng.integers(0, self.n_actions, size=n_alive), device=device)
             sticky = th.as_tensor(rng.random(n_alive) < self.sticky_action_prob, device=device)
             actions = th.where(sticky, previous, th.where(explore, random_actions, greedy))
+            if k == 0 and self.random_first_action:
+                actions = random_actions
 
             if games is not None:  # the emulator steps the same rollouts with the same actions (host side)
                 alive_list = alive.cpu().tolist()

@@ -113,3 +113,33 @@ def test_a_predicted_termination_ends_the_rollout_with_done():
     # done exactly on the step the model predicts terminal, nowhere else
     np.testing.assert_array_equal(imagined.dones, steps == np.asarray(ends)[ids])
     assert imagined.dones.sum() == 3
+
+
+def test_random_first_action_is_a_counterfactual_and_later_actions_follow_the_policy():
+    planner = Planner(SPEC, CountingModel(), None, ConstantQ(), 3, 4, threshold=0.8, sticky_action_prob=1.0, random_first_action=True)
+    m = 600
+    imagined = planner.rollout(*start_states(m), exploration_rate=0.0, rng=np.random.default_rng(0))
+    steps = imagined.next_obs[:, 3].astype(int)
+    first, later = imagined.actions[steps == 1], imagined.actions[steps > 1]
+    # the first action is uniform over the 3 actions (neither the greedy 1 nor the sticky previous 0) ...
+    counts = np.bincount(first, minlength=3)
+    assert len(first) == m and (np.abs(counts / m - 1 / 3) < 0.06).all(), counts
+    # ... and with sticky probability 1 every later action repeats it
+    assert (imagined.rollouts[steps == 1] == np.arange(m)).all()
+    np.testing.assert_array_equal(later, first[imagined.rollouts[steps > 1]])
+
+
+def test_planning_epsilon_has_a_floor(memory_logger):
+    from sb3_dyna import DynaDQN
+    from tests.conftest import FAST_DYNA
+    from tests.test_run import logged_columns
+
+    model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, planning_exploration_floor=0.4, exploration_strategy="linear",
+                    exploration_initial_eps=0.05, exploration_final_eps=0.05, **FAST_DYNA)  # fmt: skip
+    model.set_logger(memory_logger)
+    rates = []
+    rollout = model.planner.rollout
+    model.planner.rollout = lambda *args, **kwargs: rates.append(args[3]) or rollout(*args, **kwargs)
+    model.learn(300, log_interval=1)
+    assert rates and all(rate == 0.4 for rate in rates)  # max(live 0.05, floor 0.4)
+    assert "dyna/planning_exploration_rate" in logged_columns(memory_logger)[0]
