@@ -1,8 +1,9 @@
 """
-The two buffers of paper 2.2:
+The buffers of paper 2.2:
 
 - ``DynaReplayBuffer``: SB3's replay buffer holding real experience plus accepted imagined transitions
-  (marked, so the imagined share of sampled batches can be logged); it feeds the Q-learning.
+  (marked, so the imagined share of sampled batches can be logged); it feeds the Q-learning. With an
+  ``ImaginedBuffer`` attached, imagined transitions live apart and each batch mixes a set share of them.
 - ``RecentRealBuffer``: the most recent real transitions (frames, actions, rewards, episode boundaries, and with
   an emulator the emulator state of each start observation); it trains the environment model and the validator
   and provides planning start states.
@@ -11,27 +12,72 @@ The two buffers of paper 2.2:
 from typing import Any, NamedTuple
 
 import numpy as np
+import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_dyna.frames import FrameSpec
+
+
+class ImaginedBuffer:
+    """
+    Accepted imagined transitions kept apart from real experience: a short-lived circular store of ``capacity``
+    transitions (the newest replace the oldest), so imagined data never pushes real rows out of the replay buffer.
+
+    :param capacity: transitions kept
+    :param obs_shape: the observation shape, as the replay buffer stores it
+    :param obs_dtype: the replay buffer's observation dtype
+    :param action_dim: the replay buffer's action dimension
+    """
+
+    def __init__(self, capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype, action_dim: int) -> None:
+        self.capacity = capacity
+        self.observations = np.zeros((capacity, *obs_shape), dtype=obs_dtype)
+        self.next_observations = np.zeros((capacity, *obs_shape), dtype=obs_dtype)
+        self.actions = np.zeros((capacity, action_dim), dtype=np.int64)
+        self.rewards = np.zeros(capacity, dtype=np.float32)
+        self.dones = np.zeros(capacity, dtype=np.float32)
+        self.pos = 0
+        self.count = 0
+
+    def __len__(self) -> int:
+        return self.count
+
+    def add(self, obs: np.ndarray, next_obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, dones: np.ndarray | None) -> int:
+        """Store a batch (the newest ``capacity`` of it when it is larger); returns how many were stored."""
+        n = min(len(obs), self.capacity)
+        if n == 0:
+            return 0
+        take = slice(len(obs) - n, len(obs))
+        rows = (self.pos + np.arange(n)) % self.capacity
+        self.observations[rows] = obs[take]
+        self.next_observations[rows] = next_obs[take]
+        self.actions[rows] = np.asarray(actions[take]).reshape(n, -1)
+        self.rewards[rows] = rewards[take]
+        self.dones[rows] = 0.0 if dones is None else np.asarray(dones[take], dtype=np.float32)
+        self.pos = (self.pos + n) % self.capacity
+        self.count = min(self.count + n, self.capacity)
+        return n
 
 
 class DynaReplayBuffer(ReplayBuffer):
     """
     A ``ReplayBuffer`` that also accepts batches of imagined transitions (``add_imagined``).
 
-    Imagined transitions fill whole rows of ``n_envs`` cells, so the imagined mark is kept per row.
-    ``optimize_memory_usage`` is refused: it stores each next observation in the following row,
-    which an inserted imagined row would overwrite.
+    By default imagined transitions share the circular buffer with real ones (the paper's Dyna-Q buffer): they fill
+    whole rows of ``n_envs`` cells, so the imagined mark is kept per row, and they push out the oldest real rows.
+    After ``use_imagined_buffer`` they live in an ``ImaginedBuffer`` of their own and every sampled batch holds a set
+    fraction of them (MBPO's real ratio). ``optimize_memory_usage`` (each next observation stored in the following
+    row) works only then: a shared imagined row would overwrite the next observation of the real row before it.
 
     :param buffer_size: max number of rows (each of ``n_envs`` transitions)
     :param observation_space: observation space
     :param action_space: action space
     :param device: PyTorch device
     :param n_envs: number of parallel environments
-    :param optimize_memory_usage: must be False
+    :param optimize_memory_usage: SB3's memory-efficient layout (needs imagined transitions kept apart)
     :param handle_timeout_termination: handle timeout termination separately (see ``ReplayBuffer``)
     """
 
@@ -45,15 +91,20 @@ class DynaReplayBuffer(ReplayBuffer):
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
     ) -> None:
-        if optimize_memory_usage:
-            raise ValueError(
-                "optimize_memory_usage=True is not supported with planning: that layout stores each next "
-                "observation in the following row, which imagined rows would overwrite. Use optimize_memory_usage=False."
-            )
-        super().__init__(buffer_size, observation_space, action_space, device, n_envs, False, handle_timeout_termination)
+        super().__init__(buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage, handle_timeout_termination)
         self.imagined = np.zeros(self.buffer_size, dtype=bool)
+        self.imagined_store: ImaginedBuffer | None = None
+        self.imagined_batch_fraction = 0.0
         self.sampled_rows = 0
         self.sampled_imagined_rows = 0
+
+    def use_imagined_buffer(self, capacity: int, batch_fraction: float) -> None:
+        """
+        Keep imagined transitions apart, in an ``ImaginedBuffer`` of ``capacity``, and make ``batch_fraction`` of
+        every sampled batch imagined (rounded; real rows only while it is empty).
+        """
+        self.imagined_store = ImaginedBuffer(capacity, self.obs_shape, self.observations.dtype, self.action_dim)
+        self.imagined_batch_fraction = batch_fraction
 
     def add(self, obs, next_obs, action, reward, done, infos) -> None:  # type: ignore[override]
         self.imagined[self.pos] = False
@@ -73,6 +124,10 @@ class DynaReplayBuffer(ReplayBuffer):
         :param dones: terminations, ``(N,)``; None: none (the learned model predicts no termination)
         :return: the number of transitions inserted
         """
+        if self.imagined_store is not None:
+            return self.imagined_store.add(obs, next_obs, actions, rewards, dones)
+        if self.optimize_memory_usage:
+            raise ValueError("imagined rows in an optimize_memory_usage buffer would overwrite next observations: call use_imagined_buffer first")
         n_rows = len(obs) // self.n_envs
         if n_rows == 0:
             return 0
@@ -95,6 +150,27 @@ class DynaReplayBuffer(ReplayBuffer):
         self.full = self.full or self.pos + n_rows >= self.buffer_size
         self.pos = (self.pos + n_rows) % self.buffer_size
         return count
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
+        """A batch of real rows, plus ``imagined_batch_fraction`` of imagined ones when they are kept apart."""
+        store = self.imagined_store
+        n_imagined = int(round(batch_size * self.imagined_batch_fraction)) if store is not None and len(store) else 0
+        if n_imagined == 0:
+            return super().sample(batch_size, env)
+        real = super().sample(batch_size - n_imagined, env) if n_imagined < batch_size else None
+        rows = np.random.randint(0, len(store), size=n_imagined)  # type: ignore[arg-type]  # SB3 samples with np.random too
+        imagined = ReplayBufferSamples(*map(self.to_torch, (
+            self._normalize_obs(store.observations[rows], env),
+            store.actions[rows],
+            self._normalize_obs(store.next_observations[rows], env),
+            store.dones[rows].reshape(-1, 1),
+            self._normalize_reward(store.rewards[rows].reshape(-1, 1), env),
+        )))  # fmt: skip
+        self.sampled_rows += n_imagined
+        self.sampled_imagined_rows += n_imagined
+        if real is None:
+            return imagined
+        return ReplayBufferSamples(*(th.cat([a, b]) for a, b in zip(real[:5], imagined[:5])))
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None):  # type: ignore[override]
         self.sampled_rows += len(batch_inds)

@@ -46,7 +46,7 @@ DYNA_SETTINGS = (
     "planning_horizon", "n_rollouts", "planning_freq", "planning_model", "emulator_class", "ground_truth_acceptance",
     "ground_truth_metrics", "use_validator", "validator_threshold", "validator_acceptance", "validator_real_quantile",
     "validator_fake_term", "sticky_action_prob", "planning_exploration_floor", "planning_random_first_action",
-    "imagined_train_freq", "imagined_update_schedule", "model_arch", "model_predict_delta", "model_predict_termination",
+    "imagined_train_freq", "imagined_update_schedule", "imagined_buffer_size", "imagined_batch_fraction", "model_arch", "model_predict_delta", "model_predict_termination",
     "model_round_reward", "model_learning_starts", "model_train_freq", "model_gradient_steps",
     "model_batch_size", "model_curriculum", "model_curriculum_switch", "model_learning_rate", "frame_loss_clip",
     "validator_gradient_steps", "validator_batch_size", "validator_learning_rate", "recent_buffer_size",
@@ -89,7 +89,7 @@ class DynaDQN(DQN):
     :param gradient_steps: how many Q-learning gradient steps to do after each rollout
     :param replay_buffer_class: replay buffer class; with planning it must subclass ``DynaReplayBuffer``
     :param replay_buffer_kwargs: keyword arguments to pass to the replay buffer on creation
-    :param optimize_memory_usage: SB3's memory-efficient buffer; not supported with planning
+    :param optimize_memory_usage: SB3's memory-efficient buffer; with planning it needs ``imagined_buffer_size``
     :param n_steps: n-step returns; only 1 with planning (imagined rows would break the n-step sums)
     :param target_update_interval: update the target network every ``target_update_interval`` environment steps
     :param exploration_fraction: fraction of training over which epsilon decreases (``"linear"`` strategy only)
@@ -130,6 +130,11 @@ class DynaDQN(DQN):
     :param imagined_update_schedule: when those extra updates run: ``"spread"`` evenly over the real steps until the
         next planning round (each ``train()`` call takes its share, so one target network sees no burst), or
         ``"burst"``, all at the first ``train()`` call after the round (how the published paper-settings grid ran)
+    :param imagined_buffer_size: None: imagined transitions share the replay buffer with real ones and push out its
+        oldest real rows (the paper's Dyna-Q buffer); an integer: they live in a separate buffer of that many
+        transitions (the newest kept), so the real history stays whole
+    :param imagined_batch_fraction: with a separate imagined buffer, the share of imagined transitions in every
+        Q-learning batch (real rows only while it is empty), whatever ``n_envs`` is
     :param model_arch: the environment model preset: ``"auto"`` (by observation space), ``"oh2015"``
         (the paper's model, a GPU setting), ``"nature"`` (light Atari-sized model), ``"small"`` (MinAtar-sized
         images) or ``"mlp"`` (vector and Discrete observations)
@@ -216,6 +221,8 @@ class DynaDQN(DQN):
         planning_random_first_action: bool = False,
         imagined_train_freq: int | None = 4,
         imagined_update_schedule: str = "spread",
+        imagined_buffer_size: int | None = None,
+        imagined_batch_fraction: float = 0.5,
         model_arch: str = "auto",
         model_predict_delta: bool = True,
         model_predict_termination: bool = False,
@@ -372,6 +379,14 @@ class DynaDQN(DQN):
             self.imagined_update_schedule in IMAGINED_UPDATE_SCHEDULES,
             f"imagined_update_schedule={self.imagined_update_schedule!r} is unknown: use one of {IMAGINED_UPDATE_SCHEDULES}",
         )
+        require(
+            self.imagined_buffer_size is None or (is_int(self.imagined_buffer_size) and self.imagined_buffer_size >= 1),
+            f"imagined_buffer_size={self.imagined_buffer_size!r} must be None (imagined rows share the replay buffer) or an integer >= 1",
+        )
+        require(
+            isinstance(self.imagined_batch_fraction, (int, float)) and 0.0 < self.imagined_batch_fraction < 1.0,
+            f"imagined_batch_fraction={self.imagined_batch_fraction!r} must be in (0, 1), e.g. 0.5",
+        )
         require(self.planning_model in PLANNING_MODELS, f"planning_model={self.planning_model!r} is unknown: use one of {PLANNING_MODELS}")
         require(
             not (self.planning_model == "emulator" and self.ground_truth_acceptance),
@@ -421,7 +436,11 @@ class DynaDQN(DQN):
             f"recent_buffer_size={self.recent_buffer_size} is smaller than one training window "
             f"({max(self.model_curriculum)} transitions of model_curriculum, plus one)",
         )
-        require(not optimize_memory_usage, "optimize_memory_usage=True is not supported with planning (imagined rows would overwrite next observations): set it to False or planning_horizon=0")
+        require(
+            not optimize_memory_usage or self.imagined_buffer_size is not None,
+            "optimize_memory_usage=True with planning needs imagined transitions stored apart (shared imagined rows would "
+            "overwrite next observations): set imagined_buffer_size (e.g. 10_000), optimize_memory_usage=False or planning_horizon=0",
+        )
         require(n_steps == 1, f"n_steps={n_steps} is not supported with planning (imagined rows would corrupt n-step returns): use n_steps=1 or planning_horizon=0")
         require(
             replay_buffer_class is None or issubclass(replay_buffer_class, DynaReplayBuffer),
@@ -461,6 +480,8 @@ class DynaDQN(DQN):
             return
         if isinstance(self.observation_space, spaces.Dict):
             raise TypeError("Planning needs Box or Discrete observations, got a Dict space: set planning_horizon=0")
+        if self.imagined_buffer_size is not None:
+            self.replay_buffer.use_imagined_buffer(self.imagined_buffer_size, self.imagined_batch_fraction)  # type: ignore[attr-defined]
         self.frame_spec = spec = FrameSpec(self.observation_space, self.frame_stack, self.frame_loss_clip)
         n_actions = int(self.action_space.n)  # type: ignore[attr-defined]
         self.env_model, self.env_model_optimizer = None, None
@@ -530,6 +551,8 @@ class DynaDQN(DQN):
         if self.planning_enabled:
             # read back the row SB3 just wrote: same terminal-observation and normalisation handling
             row = (replay_buffer.pos - 1) % replay_buffer.buffer_size
+            # the memory-efficient layout keeps the next observation in the following row (overwritten next step)
+            next_obs = replay_buffer.observations[replay_buffer.pos] if replay_buffer.optimize_memory_usage else replay_buffer.next_observations[row]
             rewards = replay_buffer.rewards[row]
             if not self._warned_reward_scale and np.abs(rewards).max() > 1.0:
                 self._warned_reward_scale = True
@@ -542,7 +565,7 @@ class DynaDQN(DQN):
             truncated = np.array([info.get("TimeLimit.truncated", False) for info in infos], dtype=bool)
             self.recent_buffer.add(
                 replay_buffer.observations[row],
-                replay_buffer.next_observations[row],
+                next_obs,
                 replay_buffer.actions[row],
                 rewards,
                 dones,

@@ -50,9 +50,42 @@ def test_imagined_fraction_of_sampled_batches():
     assert buffer.pop_imagined_fraction() is None
 
 
-def test_optimize_memory_usage_is_refused():
-    with pytest.raises(ValueError, match="optimize_memory_usage"):
-        DynaReplayBuffer(10, OBS, spaces.Discrete(3), device="cpu", optimize_memory_usage=True)
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_a_separate_imagined_buffer_keeps_real_rows_and_mixes_a_set_fraction(n_envs):
+    buffer = DynaReplayBuffer(40, OBS, spaces.Discrete(3), device="cpu", n_envs=n_envs)  # 20 rows of n_envs = 2
+    buffer.use_imagined_buffer(capacity=30, batch_fraction=0.25)
+    real = np.full((n_envs, 2, 3, 3), 250, np.uint8)
+    buffer.add(real, real, np.zeros((n_envs, 1)), np.ones(n_envs), np.zeros(n_envs), [{}] * n_envs)
+    np.random.seed(0)
+    assert (buffer.sample(32).observations == 250).all()  # nothing imagined yet: real rows only
+    for _ in range(9):
+        buffer.add(real, real, np.zeros((n_envs, 1)), np.ones(n_envs), np.zeros(n_envs), [{}] * n_envs)
+    before = buffer.observations.copy()
+    obs, next_obs, actions, rewards = imagined_batch(45)  # more than the 30 it keeps: the newest 30 stay
+    dones = np.arange(45) % 5 == 0
+    assert buffer.add_imagined(obs, next_obs, actions, rewards, dones) == 30
+    np.testing.assert_array_equal(buffer.observations, before)  # no real row touched
+    assert buffer.pos == 10 % buffer.buffer_size and not buffer.imagined.any()
+    assert sorted(buffer.imagined_store.observations[:, 0, 0, 0]) == list(range(15, 45))
+    buffer.pop_imagined_fraction()
+    for _ in range(20):
+        batch = buffer.sample(32)
+        is_imagined = (batch.observations != 250).flatten(1).any(1)
+        assert len(batch.observations) == 32 and int(is_imagined.sum()) == 8  # round(0.25 * 32), every batch
+        # each imagined row is a stored transition, its parts kept together
+        ids = batch.observations[is_imagined][:, 0, 0, 0].long()
+        assert (batch.next_observations[is_imagined][:, 0, 0, 0].long() == ids + 100).all()
+        assert (batch.dones[is_imagined][:, 0] == (ids % 5 == 0).float()).all()
+        assert (batch.actions[is_imagined][:, 0] == ids % 3).all()
+    assert buffer.pop_imagined_fraction() == pytest.approx(0.25)
+
+
+def test_optimize_memory_usage_needs_imagined_transitions_apart():
+    buffer = DynaReplayBuffer(10, OBS, spaces.Discrete(3), device="cpu", optimize_memory_usage=True, handle_timeout_termination=False)
+    with pytest.raises(ValueError, match="use_imagined_buffer"):
+        buffer.add_imagined(*imagined_batch(4))
+    buffer.use_imagined_buffer(10, 0.5)
+    assert buffer.add_imagined(*imagined_batch(4)) == 4
 
 
 def test_recent_buffer_windows_stay_inside_episodes():

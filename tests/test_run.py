@@ -223,3 +223,21 @@ def test_unclipped_rewards_warn_once_naming_the_fix():
     with warnings.catch_warnings():
         warnings.simplefilter("error", UserWarning)
         clipped.learn(120)
+
+
+def test_a_separate_imagined_buffer_keeps_the_real_history_even_in_sb3s_memory_layout(memory_logger):
+    env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
+    model = DynaDQN("MinAtarPolicy", env, seed=0, imagined_buffer_size=500, imagined_batch_fraction=0.5,
+                    optimize_memory_usage=True, replay_buffer_kwargs={"handle_timeout_termination": False}, **FAST_DYNA)  # fmt: skip
+    model.set_logger(memory_logger)
+    model.learn(600, log_interval=1)
+    buffer = model.replay_buffer
+    assert model._n_imagined > 0 and len(buffer.imagined_store) == min(model._n_imagined, 500)
+    assert not buffer.imagined.any()  # every row of the replay buffer is real
+    _, rows = logged_columns(memory_logger)
+    fractions = [float(row["dyna/imagined_fraction_sampled"]) for row in rows if row.get("dyna/imagined_fraction_sampled")]
+    assert fractions and fractions[-1] == pytest.approx(0.5)
+    # the recent buffer read each next observation from the following row of SB3's memory-efficient layout
+    recent = model.recent_buffer
+    starts, envs = recent.valid_starts(2)
+    np.testing.assert_array_equal(recent.next_frames[starts, envs], recent.obs[(starts + 1) % recent.capacity, envs])
