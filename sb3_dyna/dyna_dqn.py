@@ -1,6 +1,5 @@
 """DynaDQN: SB3's DQN with a learned environment model, validator-controlled planning and SA-greedy exploration."""
 
-import copy
 import inspect
 import io
 import math
@@ -506,7 +505,6 @@ class DynaDQN(DQN):
             random_first_action=self.planning_random_first_action,
         )  # fmt: skip
         self._start_snapshots: list[bytes] | None = None
-        self._good_dynamics: dict[str, Any] | None = None
 
     # --- the training loop ------------------------------------------------------------------------------
     def learn(
@@ -602,18 +600,19 @@ class DynaDQN(DQN):
             self.validator_fake_term, subset="train" if calibrated else "all",
         )  # fmt: skip
         losses = [model_stats["loss"]] + ([validator_stats["loss"]] if validator_stats else [])
-        if not all(math.isfinite(loss) for loss in losses):
+        # diverged: no step of the round was finite, or the networks themselves hold NaN or inf
+        if not all(math.isfinite(loss) for loss in losses) or not self._dynamics_finite():
             self._recover_dynamics()
             return
         self._n_model_updates += self.model_gradient_steps
         self._dynamics_healthy = True
-        self._good_dynamics = self._dynamics_state()
         self.logger.record("dyna/model_loss", model_stats["loss"])
         self.logger.record("dyna/frame_loss", model_stats["frame_loss"])
         self.logger.record("dyna/reward_loss", model_stats["reward_loss"])
         if self.model_predict_termination:
             self.logger.record("dyna/termination_loss", model_stats["termination_loss"])
         self.logger.record("dyna/curriculum_k", horizon)
+        self.logger.record("dyna/skipped_steps", model_stats["skipped_steps"] + (validator_stats["skipped_steps"] if validator_stats else 0))
         self.logger.record("dyna/model_updates", self._n_model_updates)
         if validator_stats and calibrated:
             calibration = self.trainer.calibrate_threshold(self.validator_real_quantile, CALIBRATION_FRAMES, self._dyna_rng)
@@ -627,21 +626,21 @@ class DynaDQN(DQN):
             self.logger.record("dyna/validator_real_acc", validator_stats["real_acc"])
             self.logger.record("dyna/validator_fake_acc", validator_stats["fake_acc"])
 
-    def _dynamics_state(self) -> dict[str, Any]:
-        names = ["env_model", "env_model_optimizer"] + (["validator", "validator_optimizer"] if self.use_validator else [])
-        return {name: copy.deepcopy(getattr(self, name).state_dict()) for name in names}
+    def _dynamics_finite(self) -> bool:
+        """Every parameter of G and D is finite (one host sync)."""
+        networks = [self.env_model] + ([self.validator] if self.validator is not None else [])
+        return bool(th.stack([th.isfinite(p).all() for network in networks for p in network.parameters()]).all())
 
     def _recover_dynamics(self) -> None:
-        """A NaN or inf loss: stop planning and roll G and D back to their last finite state (or re-create them)."""
+        """
+        A diverged round (non-finite steps are skipped one by one, so this takes networks that are not finite
+        themselves): stop planning and re-create G and D with fresh weights and optimizer states.
+        """
         self._dynamics_healthy = False
         self.logger.record("dyna/dynamics_diverged", 1)
         if self.verbose >= 1:
-            print("DynaDQN: the environment model or validator loss is not finite; planning paused, networks rolled back")
-        if self._good_dynamics is None:
-            self._reinitialise_dynamics()
-        else:
-            for name, state in self._good_dynamics.items():
-                getattr(self, name).load_state_dict(state)
+            print("DynaDQN: the environment model or validator diverged; planning paused, networks re-created")
+        self._reinitialise_dynamics()
 
     def _new_env_model(self) -> EnvironmentModel:
         """G as the settings describe it, freshly initialised (at setup, and to re-create it after a divergence)."""
@@ -757,7 +756,7 @@ class DynaDQN(DQN):
         return [
             *super()._excluded_save_params(),
             "env_model", "validator", "env_model_optimizer", "validator_optimizer",
-            "recent_buffer", "trainer", "planner", "frame_spec", "sa_schedule", "_good_dynamics", "_start_snapshots",
+            "recent_buffer", "trainer", "planner", "frame_spec", "sa_schedule", "_start_snapshots",
         ]  # fmt: skip
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

@@ -13,6 +13,10 @@ class DynamicsTrainer:
     Trains G and D on windows of the recent real-state buffer. Holds no counters of its own:
     the algorithm passes the curriculum horizon and learning rate, so everything it needs survives save/load.
 
+    A gradient step whose loss or gradient is not finite is skipped (the networks and Adam states stay as they
+    were), so one bad batch costs one step and nothing needs copying for a rollback. Losses are summed on the
+    device and read once per round.
+
     :param env_model: G
     :param validator: D, or None when planning runs without a validator
     :param model_optimizer: G's optimizer
@@ -54,27 +58,29 @@ class DynamicsTrainer:
         for group in self.model_optimizer.param_groups:
             group["lr"] = learning_rate  # the curriculum's rate: 1e-4 for 1-step, 1e-5 after (paper)
         self.env_model.train()
-        totals, frames, rewards, terminations = [], [], [], []
+        sums, taken = th.zeros(4, device=self.device), 0
         for _ in range(gradient_steps):
             windows = self.recent_buffer.sample(batch_size, horizon, rng)
             if windows is None:
                 return None
             w = self._tensors(windows)
-            loss, frame_loss, reward_loss, termination_loss = multi_step_loss(
-                self.env_model, w.obs, w.reward_history, w.actions, w.rewards, w.next_frames, w.terminations
-            )
-            if not th.isfinite(loss):
-                return dict.fromkeys(("loss", "frame_loss", "reward_loss", "termination_loss"), float("nan"))
-            self.model_optimizer.zero_grad()
-            loss.backward()
-            th.nn.utils.clip_grad_norm_(self.env_model.parameters(), self.max_grad_norm)
-            self.model_optimizer.step()
-            totals.append(loss.item())
-            frames.append(frame_loss.item())
-            rewards.append(reward_loss.item())
-            terminations.append(termination_loss.item())
-        return {"loss": float(np.mean(totals)), "frame_loss": float(np.mean(frames)), "reward_loss": float(np.mean(rewards)),
-                "termination_loss": float(np.mean(terminations))}  # fmt: skip
+            parts = multi_step_loss(self.env_model, w.obs, w.reward_history, w.actions, w.rewards, w.next_frames, w.terminations)
+            if self._step(self.model_optimizer, parts.loss, self.env_model):
+                sums += th.stack([parts.loss.detach(), parts.frame, parts.reward, parts.termination])
+                taken += 1
+        means = (sums / taken).tolist() if taken else [float("nan")] * 4
+        return {**dict(zip(("loss", "frame_loss", "reward_loss", "termination_loss"), means)), "skipped_steps": gradient_steps - taken}
+
+    def _step(self, optimizer: th.optim.Optimizer, loss: th.Tensor, network: th.nn.Module) -> bool:
+        """One clipped gradient step; skipped (False) when the loss or the gradient is not finite."""
+        optimizer.zero_grad()
+        loss.backward()
+        norm = th.nn.utils.clip_grad_norm_(network.parameters(), self.max_grad_norm)
+        if not th.isfinite(norm):  # a NaN or inf loss gives a non-finite norm too; the step's one host sync
+            optimizer.zero_grad()
+            return False
+        optimizer.step()
+        return True
 
     def train_validator(
         self,
@@ -97,7 +103,7 @@ class DynamicsTrainer:
             return None
         spec = self.env_model.spec
         self.validator.train()
-        losses, real_acc, fake_acc = [], [], []
+        sums, taken = th.zeros(4, device=self.device), 0  # loss, real frames recognised, fakes recognised, fakes
         for _ in range(gradient_steps):
             windows = self.recent_buffer.sample(batch_size, 1, rng, subset)
             if windows is None:
@@ -106,20 +112,17 @@ class DynamicsTrainer:
             with th.no_grad():
                 fake = spec.decode(self.env_model(spec.to_float(w.obs), w.reward_history, w.actions[:, 0]).frame)  # D judges frames in the form planning stores them
             loss, real_logits, fake_logits = validator_loss(self.validator, spec.context(w.obs), w.next_frames[:, 0], fake, w.actions[:, 0], fake_term)
-            if not th.isfinite(loss):
-                return {"loss": float("nan"), "real_acc": float("nan"), "fake_acc": float("nan")}
-            self.validator_optimizer.zero_grad()
-            loss.backward()
-            th.nn.utils.clip_grad_norm_(self.validator.parameters(), self.max_grad_norm)
-            self.validator_optimizer.step()
-            losses.append(loss.item())
-            real_acc.append((th.sigmoid(real_logits) > threshold).float().mean().item())
-            if len(fake_logits):
-                fake_acc.append((th.sigmoid(fake_logits) <= threshold).float().mean().item())
+            if self._step(self.validator_optimizer, loss, self.validator):
+                real_hits = (th.sigmoid(real_logits) > threshold).float().mean()
+                fake_hits = (th.sigmoid(fake_logits) <= threshold).float().sum()
+                sums += th.stack([loss.detach(), real_hits, fake_hits, th.tensor(float(len(fake_logits)), device=self.device)])
+                taken += 1
+        loss_sum, real_sum, fake_hits, fakes = sums.tolist()
         return {
-            "loss": float(np.mean(losses)),
-            "real_acc": float(np.mean(real_acc)),
-            "fake_acc": float(np.mean(fake_acc)) if fake_acc else float("nan"),
+            "loss": loss_sum / taken if taken else float("nan"),
+            "real_acc": real_sum / taken if taken else float("nan"),
+            "fake_acc": fake_hits / fakes if fakes else float("nan"),
+            "skipped_steps": gradient_steps - taken,
         }
 
     @th.no_grad()

@@ -47,8 +47,10 @@ def test_divergence_is_contained(tmp_path):
     model.train_dynamics()
     assert not model._dynamics_healthy
     assert model._n_model_updates == updates  # the diverged round does not count
-    for key, value in model.env_model.state_dict().items():  # rolled back to the last finite state
-        assert th.equal(value, good[key]), key
+    # re-created: finite, fresh weights (not the diverged ones, not the last good ones), fresh Adam state
+    assert all(th.isfinite(value).all() for value in model.env_model.state_dict().values())
+    assert not th.equal(model.env_model.encoder_fc[0].weight, good["encoder_fc.0.weight"])
+    assert not model.env_model_optimizer.state
     model.logger.dump(model.num_timesteps)
     with open(tmp_path / "progress.csv") as file:
         assert any(row.get("dyna/dynamics_diverged") == "1" for row in csv.DictReader(file))
@@ -84,3 +86,26 @@ def test_missing_sb3_internal_is_reported(monkeypatch):
     monkeypatch.setattr(sb3_dyna.compat, "_REQUIRED", (*sb3_dyna.compat._REQUIRED, (DynaDQN.__mro__[1], "_a_removed_method")))
     with pytest.raises(ImportError, match="_a_removed_method"):
         DynaDQN("MlpPolicy", "CartPole-v1")
+
+
+def test_a_non_finite_step_is_skipped_without_touching_the_networks(monkeypatch):
+    """One bad batch costs one gradient step: the round goes on from unchanged weights, nothing is re-created."""
+    import sb3_dyna.trainer as trainer_module
+
+    model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, **FAST_DYNA)
+    model.learn(300)
+    real_loss, calls = trainer_module.multi_step_loss, []
+
+    def first_loss_nan(*args, **kwargs):
+        parts = real_loss(*args, **kwargs)
+        calls.append(1)
+        return parts._replace(loss=parts.loss * float("nan")) if len(calls) == 1 else parts
+
+    monkeypatch.setattr(trainer_module, "multi_step_loss", first_loss_nan)
+    before = {k: v.clone() for k, v in model.env_model.state_dict().items()}
+    stats = model.trainer.train_model(1, 32, 1, 1e-4, np.random.default_rng(0))
+    assert stats["skipped_steps"] == 1 and all(th.equal(v, before[k]) for k, v in model.env_model.state_dict().items())
+    updates = model._n_model_updates
+    model.train_dynamics()  # the next steps are finite: a healthy round, the weights moved on from where they were
+    assert model._dynamics_healthy and model._n_model_updates == updates + model.model_gradient_steps
+    assert all(th.isfinite(v).all() for v in model.env_model.state_dict().values())

@@ -50,7 +50,14 @@ def test_n_envs_and_frame_stack():
     model = DynaDQN("CnnPolicy", env, seed=0, **FAST_DYNA)
     assert model.frame_stack == 2 and model.frame_spec.frame_size == 1
     model.learn(600)
-    assert model._n_imagined > 0 and model._n_imagined % 3 == 0  # whole rows of n_envs
+    buffer, spec = model.replay_buffer, model.frame_spec
+    rows = np.flatnonzero(buffer.imagined[: buffer.size()])
+    assert model._n_imagined > 0 and len(rows) > 0
+    # every cell of an imagined row is a whole transition: its next stack is its stack shifted by one predicted frame
+    obs = th.as_tensor(buffer.observations[rows].reshape(-1, *spec.obs_shape))
+    next_obs = th.as_tensor(buffer.next_observations[rows].reshape(-1, *spec.obs_shape))
+    th.testing.assert_close(spec.shift(obs, spec.newest(next_obs)), next_obs)
+    assert not th.equal(obs, next_obs)
 
 
 def test_plain_dqn_switch_is_sb3_dqn():
