@@ -482,14 +482,24 @@ class DynaDQN(DQN):
         if self.imagined_buffer_size is not None:
             self.replay_buffer.use_imagined_buffer(self.imagined_buffer_size, self.imagined_batch_fraction)  # type: ignore[attr-defined]
         self.frame_spec = spec = FrameSpec(self.observation_space, self.frame_stack, self.frame_loss_clip)
-        n_actions = int(self.action_space.n)  # type: ignore[attr-defined]
-        self.env_model, self.env_model_optimizer = None, None
-        self.validator, self.validator_optimizer = None, None
-        self.trainer: DynamicsTrainer | None = None
         self.recent_buffer = RecentRealBuffer(self.recent_buffer_size, spec, self.n_envs, keep_snapshots=self.needs_emulator)
+        self.planner: Planner | None = None
+        self._build_dynamics()
+        self._start_snapshots: list[bytes] | None = None
+
+    def _build_dynamics(self) -> None:
+        """
+        G and D with their optimizers, the trainer that fits them and the planner that rolls them out, freshly
+        initialised: at setup, and to start over after a divergence. The recent buffer and the emulator stay
+        (the emulator reads the live environment, so ``_setup_learn`` attaches it, after load or set_env too).
+        """
+        spec, n_actions = self.frame_spec, int(self.action_space.n)  # type: ignore[attr-defined]
+        self.env_model = self.env_model_optimizer = self.validator = self.validator_optimizer = self.trainer = None
         if self.uses_learned_model:
             arch = resolve_arch(self.model_arch, spec)
-            self.env_model = self._new_env_model()
+            self.env_model = EnvironmentModel(
+                spec, n_actions, arch, self.model_predict_delta, self.model_predict_termination, self.model_round_reward
+            ).to(self.device)
             self.env_model_optimizer = self._adam(self.env_model, lr=self._model_learning_rates()[0])
             if self.use_validator:
                 self.validator = Validator(spec, n_actions, arch).to(self.device)
@@ -498,13 +508,12 @@ class DynaDQN(DQN):
                 self.env_model, self.validator, self.env_model_optimizer, self.validator_optimizer,
                 self.recent_buffer, self.device, self.max_grad_norm,
             )  # fmt: skip
-        # the emulator reads the live environment, so it is attached when learning starts (after load or set_env too)
+        emulator = self.planner.emulator if self.planner is not None else None
         self.planner = Planner(
             spec, self.env_model, self.validator, self.q_net, n_actions, self.planning_horizon,
-            self._acceptance_threshold, self.sticky_action_prob, ground_truth_acceptance=self.ground_truth_acceptance,
-            random_first_action=self.planning_random_first_action,
+            self._acceptance_threshold, self.sticky_action_prob, emulator=emulator,
+            ground_truth_acceptance=self.ground_truth_acceptance, random_first_action=self.planning_random_first_action,
         )  # fmt: skip
-        self._start_snapshots: list[bytes] | None = None
 
     # --- the training loop ------------------------------------------------------------------------------
     def learn(
@@ -640,7 +649,7 @@ class DynaDQN(DQN):
         self.logger.record("dyna/dynamics_diverged", 1)
         if self.verbose >= 1:
             print("DynaDQN: the environment model or validator diverged; planning paused, networks re-created")
-        self._reinitialise_dynamics()
+        self._build_dynamics()
 
     def _adam(self, network: th.nn.Module, lr: float, betas: tuple[float, float] = (0.9, 0.999)) -> th.optim.Adam:
         """
@@ -650,22 +659,6 @@ class DynaDQN(DQN):
         """
         fused = True if self.device.type in ("cpu", "cuda") else None
         return th.optim.Adam(network.parameters(), lr=lr, betas=betas, fused=fused)
-
-    def _new_env_model(self) -> EnvironmentModel:
-        """G as the settings describe it, freshly initialised (at setup, and to re-create it after a divergence)."""
-        arch = resolve_arch(self.model_arch, self.frame_spec)
-        n_actions = int(self.action_space.n)  # type: ignore[attr-defined]
-        model = EnvironmentModel(self.frame_spec, n_actions, arch, self.model_predict_delta, self.model_predict_termination, self.model_round_reward)
-        return model.to(self.device)
-
-    def _reinitialise_dynamics(self) -> None:
-        arch = resolve_arch(self.model_arch, self.frame_spec)
-        n_actions = int(self.action_space.n)  # type: ignore[attr-defined]
-        self.env_model.load_state_dict(self._new_env_model().state_dict())
-        self.env_model_optimizer.state.clear()
-        if self.validator is not None and self.validator_optimizer is not None:
-            self.validator.load_state_dict(Validator(self.frame_spec, n_actions, arch).to(self.device).state_dict())
-            self.validator_optimizer.state.clear()
 
     def plan(self) -> ImaginedTransitions | None:
         """
