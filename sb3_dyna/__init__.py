@@ -5,6 +5,7 @@ from sb3_dyna.callbacks import ModelLearningCallback
 from sb3_dyna.dyna_dqn import DynaDQN
 from sb3_dyna.env_model import EnvironmentModel
 from sb3_dyna.envs import MinAtarWrapper, make_atari_vec_env, make_minatar_env
+from sb3_dyna.frame_buffer import FrameStackDynaReplayBuffer, FrameStackReplayBuffer
 from sb3_dyna.planner import Planner
 from sb3_dyna.policies import MinAtarCNN, MinAtarPolicy
 from sb3_dyna.schedules import SAGreedySchedule
@@ -16,6 +17,8 @@ __all__ = [
     "DynaDQN",
     "DynaReplayBuffer",
     "EnvironmentModel",
+    "FrameStackDynaReplayBuffer",
+    "FrameStackReplayBuffer",
     "MinAtarCNN",
     "MinAtarPolicy",
     "MinAtarWrapper",

@@ -103,7 +103,7 @@ class DynaReplayBuffer(ReplayBuffer):
         Keep imagined transitions apart, in an ``ImaginedBuffer`` of ``capacity``, and make ``batch_fraction`` of
         every sampled batch imagined (rounded; real rows only while it is empty).
         """
-        self.imagined_store = ImaginedBuffer(capacity, self.obs_shape, self.observations.dtype, self.action_dim)
+        self.imagined_store = ImaginedBuffer(capacity, self.obs_shape, self.observation_space.dtype, self.action_dim)
         self.imagined_batch_fraction = batch_fraction
 
     def add(self, obs, next_obs, action, reward, done, infos) -> None:  # type: ignore[override]

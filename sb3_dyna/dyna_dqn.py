@@ -25,6 +25,7 @@ from sb3_dyna.buffers import DynaReplayBuffer, RecentRealBuffer
 from sb3_dyna.callbacks import ModelLearningCallback
 from sb3_dyna.compat import check_sb3_internals
 from sb3_dyna.emulator import Emulator, make_emulator
+from sb3_dyna.frame_buffer import FrameStackDynaReplayBuffer, FrameStackReplayBuffer
 from sb3_dyna.env_model import MODEL_ARCHS, EnvironmentModel, resolve_arch
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.planner import GroundTruthCounts, ImaginedTransitions, Planner
@@ -86,7 +87,10 @@ class DynaDQN(DQN):
     :param gamma: the discount factor (paper: 0.95)
     :param train_freq: update the Q-network every ``train_freq`` real steps
     :param gradient_steps: how many Q-learning gradient steps to do after each rollout
-    :param replay_buffer_class: replay buffer class; with planning it must subclass ``DynaReplayBuffer``
+    :param replay_buffer_class: replay buffer class; with planning it must subclass ``DynaReplayBuffer``. None picks
+        ``FrameStackReplayBuffer`` (each frame stored once) for image observations a ``VecFrameStack`` stacks, with
+        planning too when ``imagined_buffer_size`` keeps imagined transitions apart; else SB3's (or
+        ``DynaReplayBuffer`` with planning)
     :param replay_buffer_kwargs: keyword arguments to pass to the replay buffer on creation
     :param optimize_memory_usage: SB3's memory-efficient buffer; with planning it needs ``imagined_buffer_size``
     :param n_steps: n-step returns; only 1 with planning (imagined rows would break the n-step sums)
@@ -261,8 +265,6 @@ class DynaDQN(DQN):
             env = maybe_make_env(env, verbose)
             if env is not None and not isinstance(env.action_space, spaces.Discrete):
                 raise TypeError(f"DynaDQN needs a Discrete action space, got {env.action_space}")
-        if self.planning_enabled and replay_buffer_class is None:
-            replay_buffer_class = DynaReplayBuffer
         super().__init__(
             policy,
             env,
@@ -292,6 +294,10 @@ class DynaDQN(DQN):
             _init_setup_model=False,
         )
         self.frame_stack = frame_stack if frame_stack is not None else _detect_frame_stack(self.env)
+        if replay_buffer_class is None:  # chosen now that the frame stack is known; SB3 builds it in _setup_model
+            self.replay_buffer_class, n_stack = self._default_replay_buffer(stacked_by_vec_env=frame_stack is None)
+            if n_stack:
+                self.replay_buffer_kwargs = {"n_stack": n_stack, **self.replay_buffer_kwargs}
         # counters of the Dyna loop: plain attributes, so save/load and continuation keep them
         self._n_model_updates = 0
         self._n_imagined = 0
@@ -315,6 +321,26 @@ class DynaDQN(DQN):
                 make_emulator(self.env, self.emulator_class)
         if _init_setup_model:
             self._setup_model()
+
+    def _default_replay_buffer(self, stacked_by_vec_env: bool) -> tuple[type[ReplayBuffer] | None, int]:
+        """
+        The replay buffer when none is given, and the ``n_stack`` a frame-once buffer needs (0 for the others).
+        Image observations that a ``VecFrameStack`` stacks get frame-once storage (7 KB instead of 56 KB per Atari
+        transition), with planning when imagined transitions are kept apart (``imagined_buffer_size``); imagined
+        rows that share the buffer (the paper's) need full stacks, as does ``optimize_memory_usage``.
+        """
+        space = getattr(self, "observation_space", None)  # None while load() builds the model without an env
+        if space is None:
+            return (DynaReplayBuffer if self.planning_enabled else None), 0  # load() then restores the saved choice
+        frame_once = (
+            stacked_by_vec_env and self.frame_stack > 1 and isinstance(space, spaces.Box) and len(space.shape) == 3
+            and space.shape[0] % self.frame_stack == 0 and not self.optimize_memory_usage
+        )  # fmt: skip
+        if not self.planning_enabled:
+            return (FrameStackReplayBuffer, self.frame_stack) if frame_once else (None, 0)
+        if frame_once and self.imagined_buffer_size is not None:
+            return FrameStackDynaReplayBuffer, self.frame_stack
+        return DynaReplayBuffer, 0
 
     @property
     def planning_enabled(self) -> bool:
@@ -558,8 +584,7 @@ class DynaDQN(DQN):
         if self.planning_enabled:
             # read back the row SB3 just wrote: same terminal-observation and normalisation handling
             row = (replay_buffer.pos - 1) % replay_buffer.buffer_size
-            # the memory-efficient layout keeps the next observation in the following row (overwritten next step)
-            next_obs = replay_buffer.observations[replay_buffer.pos] if replay_buffer.optimize_memory_usage else replay_buffer.next_observations[row]
+            obs, next_obs = _stored_transition(replay_buffer, row)
             rewards = replay_buffer.rewards[row]
             if not self._warned_reward_scale and np.abs(rewards).max() > 1.0:
                 self._warned_reward_scale = True
@@ -571,7 +596,7 @@ class DynaDQN(DQN):
                 )
             truncated = np.array([info.get("TimeLimit.truncated", False) for info in infos], dtype=bool)
             self.recent_buffer.add(
-                replay_buffer.observations[row],
+                obs,
                 next_obs,
                 replay_buffer.actions[row],
                 rewards,
@@ -812,6 +837,15 @@ class DynaDQN(DQN):
         self.recent_buffer = buffer
         if self.trainer is not None:
             self.trainer.recent_buffer = buffer
+
+
+def _stored_transition(buffer: ReplayBuffer, row: int) -> tuple[np.ndarray, np.ndarray]:
+    """The observations and next observations of ``row``, ``(n_envs, *obs_shape)``, in any of the three layouts."""
+    if isinstance(buffer, FrameStackReplayBuffer):  # rebuilt from the frames stored once
+        return buffer.stored_row(row)
+    if buffer.optimize_memory_usage:  # the next observation sits in the following row until the next step
+        return buffer.observations[row], buffer.observations[(row + 1) % buffer.buffer_size]
+    return buffer.observations[row], buffer.next_observations[row]
 
 
 def _detect_frame_stack(env: VecEnv | None) -> int:

@@ -1,0 +1,185 @@
+"""
+Replay that stores each frame once (as Dopamine's circular replay does), for observations that are stacks of
+frames: SB3's ``ReplayBuffer`` keeps two full stacks per transition (56 KB for an Atari 4 x 84 x 84 pair), this
+one keeps one 84 x 84 frame (7 KB) and rebuilds both stacks when it samples.
+
+Why it can: with ``VecFrameStack``, the observation of step t is the previous one shifted by one frame plus the
+newest frame, and an episode start is zeros plus the first frame. So a row needs only its newest frame, how many
+earlier frames of its episode its stack holds, and, where the episode ended there, the newest frame of the
+terminal observation (the next row starts a new episode). The next observation of any other row is the next
+row's observation of the same env; for the newest row it is kept until the next step arrives.
+"""
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
+from stable_baselines3.common.vec_env import VecNormalize
+
+from sb3_dyna.buffers import DynaReplayBuffer
+
+
+class FrameStackReplayBuffer(ReplayBuffer):
+    """
+    SB3's ``ReplayBuffer`` for stacked-frame observations (channel-first, frames along the first axis, newest
+    last, as ``VecFrameStack`` + ``VecTransposeImage`` give them), storing each frame once. ``sample`` returns
+    what SB3's ``ReplayBuffer`` returns for the same transitions, with the same draws from NumPy's global
+    generator, so training with it is training with SB3's buffer. Use it with any SB3 off-policy algorithm:
+    ``DQN(..., replay_buffer_class=FrameStackReplayBuffer, replay_buffer_kwargs={"n_stack": 4})``.
+
+    Each ``add`` checks that the observation is the previous one shifted by one frame (or an episode start),
+    and raises a ValueError naming the mismatch otherwise (a stack this buffer could not rebuild).
+
+    :param buffer_size: max number of rows (each of ``n_envs`` transitions)
+    :param observation_space: observation space, ``(n_stack * channels, height, width)``
+    :param action_space: action space
+    :param device: PyTorch device
+    :param n_envs: number of parallel environments
+    :param optimize_memory_usage: must be False (this buffer already stores each frame once)
+    :param handle_timeout_termination: handle timeout termination separately (see ``ReplayBuffer``)
+    :param n_stack: frames per observation (``VecFrameStack``'s ``n_stack``)
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: Any = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        n_stack: int = 4,
+    ) -> None:
+        # BaseBuffer only: ReplayBuffer.__init__ would allocate the two full observation arrays this buffer avoids
+        BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
+        if optimize_memory_usage:
+            raise ValueError("optimize_memory_usage=True: FrameStackReplayBuffer already stores each frame once; set it to False")
+        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 3:
+            raise ValueError(f"FrameStackReplayBuffer needs image observations (C, H, W), got {observation_space}")
+        if not isinstance(n_stack, int) or n_stack < 1 or observation_space.shape[0] % n_stack:
+            raise ValueError(f"n_stack={n_stack!r} must be a positive integer dividing the {observation_space.shape[0]} channels")
+        self.buffer_size = max(buffer_size // n_envs, 1)
+        self.optimize_memory_usage = False
+        self.handle_timeout_termination = handle_timeout_termination
+        self.n_stack = n_stack
+        self.frame_channels = observation_space.shape[0] // n_stack
+        frame_shape = (self.frame_channels, *observation_space.shape[1:])
+        # a frame slot per step, n_stack - 1 more than rows: the oldest row's history is never overwritten
+        self.frame_capacity = self.buffer_size + n_stack - 1
+        self.frames = np.zeros((self.frame_capacity, n_envs, *frame_shape), dtype=observation_space.dtype)
+        self.steps = np.zeros(self.buffer_size, dtype=np.int64)  # the step (number of adds before it) of each row
+        self.history = np.zeros((self.buffer_size, n_envs), dtype=np.int8)  # earlier frames of its episode in the stack
+        self.terminal_frames: dict[int, dict[int, np.ndarray]] = {}  # row -> env -> newest frame of the terminal obs
+        self.actions = np.zeros((self.buffer_size, n_envs, self.action_dim), dtype=self._maybe_cast_dtype(action_space.dtype))
+        self.rewards = np.zeros((self.buffer_size, n_envs), dtype=np.float32)
+        self.dones = np.zeros((self.buffer_size, n_envs), dtype=np.float32)
+        self.timeouts = np.zeros((self.buffer_size, n_envs), dtype=np.float32)
+        self._n_added = 0
+        self._episode_frames = np.zeros(n_envs, dtype=np.int8)  # frames of the running episode before the next obs
+        self._newest_next = np.zeros((n_envs, *frame_shape), dtype=observation_space.dtype)  # the newest row's next frame
+        self._previous_done = np.ones(n_envs, dtype=bool)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the stored frames, actions, rewards and flags (the dominant arrays)."""
+        terminal = sum(frame.nbytes for row in self.terminal_frames.values() for frame in row.values())
+        arrays = (self.frames, self.steps, self.history, self.actions, self.rewards, self.dones, self.timeouts)
+        return sum(a.nbytes for a in arrays) + terminal
+
+    def add(self, obs, next_obs, action, reward, done, infos: list[dict[str, Any]]) -> None:  # type: ignore[override]
+        obs = np.asarray(obs).reshape(self.n_envs, *self.obs_shape)
+        next_obs = np.asarray(next_obs).reshape(self.n_envs, *self.obs_shape)
+        done = np.asarray(done, dtype=bool).reshape(self.n_envs)
+        c = self.frame_channels
+        self.frames[self._n_added % self.frame_capacity] = obs[:, -c:]
+        self.steps[self.pos] = self._n_added
+        self.history[self.pos] = self._episode_frames
+        rebuilt = self._stacks(np.full(self.n_envs, self.pos), np.arange(self.n_envs))
+        wrong = (rebuilt != obs).reshape(self.n_envs, -1).any(1)
+        # an episode that goes on must start this step from the frame the last step's next observation ended on
+        wrong |= ~self._previous_done & (self._newest_next != obs[:, -c:]).reshape(self.n_envs, -1).any(1)
+        if wrong.any():
+            env = int(np.flatnonzero(wrong)[0])
+            raise ValueError(
+                f"FrameStackReplayBuffer: the observation of env {env} is not the previous one shifted by one frame "
+                f"(nor an episode start: zeros plus one frame), so its stack cannot be rebuilt from single frames. "
+                f"Use it with VecFrameStack(n_stack={self.n_stack}) observations, or SB3's ReplayBuffer."
+            )
+        self.terminal_frames.pop(self.pos, None)  # the row's previous occupant
+        if done.any():
+            self.terminal_frames[self.pos] = {int(e): next_obs[e, -c:].copy() for e in np.flatnonzero(done)}
+        self._newest_next = next_obs[:, -c:].copy()
+        self.actions[self.pos] = np.asarray(action).reshape(self.n_envs, self.action_dim)
+        self.rewards[self.pos] = np.asarray(reward)
+        self.dones[self.pos] = done
+        if self.handle_timeout_termination:
+            self.timeouts[self.pos] = np.array([info.get("TimeLimit.truncated", False) for info in infos])
+        self._previous_done = done
+        self._episode_frames = np.where(done, 0, np.minimum(self._episode_frames + 1, self.n_stack - 1)).astype(np.int8)
+        self._n_added += 1
+        self.pos += 1
+        if self.pos == self.buffer_size:
+            self.full = True
+            self.pos = 0
+
+    def stored_row(self, row: int) -> tuple[np.ndarray, np.ndarray]:
+        """The observations and next observations of every env at ``row``, rebuilt, ``(n_envs, *obs_shape)`` each."""
+        rows, envs = np.full(self.n_envs, row), np.arange(self.n_envs)
+        obs = self._stacks(rows, envs)
+        return obs, np.concatenate([obs[:, self.frame_channels :], self._next_frames(rows, envs)], axis=1)
+
+    def _stacks(self, rows: np.ndarray, envs: np.ndarray) -> np.ndarray:
+        """The observations of (row, env) pairs, rebuilt: older frames of the same episode, zeros before its start."""
+        steps, history = self.steps[rows], self.history[rows, envs]
+        stacks = np.zeros((len(rows), self.n_stack, *self.frames.shape[2:]), dtype=self.frames.dtype)
+        for back in range(self.n_stack):  # n_stack vectorised gathers, newest frame last
+            inside = back <= history
+            stacks[inside, self.n_stack - 1 - back] = self.frames[(steps[inside] - back) % self.frame_capacity, envs[inside]]
+        return stacks.reshape(len(rows), *self.obs_shape)
+
+    def _next_frames(self, rows: np.ndarray, envs: np.ndarray) -> np.ndarray:
+        """The newest frame of each next observation: the next step's frame, the terminal one, or the pending one."""
+        steps = self.steps[rows]
+        frames = self.frames[(steps + 1) % self.frame_capacity, envs]
+        newest = steps == self._n_added - 1
+        frames[newest] = self._newest_next[envs[newest]]
+        for i in np.flatnonzero(self.dones[rows, envs] > 0):  # episode ends only: a few rows of a batch
+            frames[i] = self.terminal_frames[int(rows[i])][int(envs[i])]
+        return frames
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:  # type: ignore[override]
+        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # the draw SB3 makes
+        obs = self._stacks(batch_inds, env_indices)
+        next_obs = np.concatenate([obs[:, self.frame_channels :], self._next_frames(batch_inds, env_indices)], axis=1)
+        data = (
+            self._normalize_obs(obs, env),
+            self.actions[batch_inds, env_indices, :],
+            self._normalize_obs(next_obs, env),
+            (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1),
+            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
+        )
+        return ReplayBufferSamples(*tuple(map(self.to_torch, data)))
+
+
+class FrameStackDynaReplayBuffer(FrameStackReplayBuffer, DynaReplayBuffer):
+    """
+    ``FrameStackReplayBuffer`` for planning: real frames stored once, imagined transitions in their own
+    ``ImaginedBuffer`` (full stacks: they are not chains of real frames), ``imagined_batch_fraction`` of every batch.
+
+    :param imagined_buffer_size: transitions the imagined buffer keeps
+    :param imagined_batch_fraction: the imagined share of every sampled batch
+    (the other parameters are ``FrameStackReplayBuffer``'s)
+    """
+
+    def __init__(self, *args: Any, imagined_buffer_size: int = 10_000, imagined_batch_fraction: float = 0.5, **kwargs: Any) -> None:
+        FrameStackReplayBuffer.__init__(self, *args, **kwargs)
+        self.imagined = np.zeros(self.buffer_size, dtype=bool)  # no real row is ever imagined here
+        self.sampled_rows = self.sampled_imagined_rows = 0
+        self.use_imagined_buffer(imagined_buffer_size, imagined_batch_fraction)
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:  # type: ignore[override]
+        self.sampled_rows += len(batch_inds)  # real rows; DynaReplayBuffer.sample counts the imagined ones
+        return FrameStackReplayBuffer._get_samples(self, batch_inds, env)

@@ -1,0 +1,130 @@
+"""FrameStackReplayBuffer: each frame stored once, and exactly what SB3's ReplayBuffer returns for the same rows."""
+
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import DQN
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.vec_env import VecTransposeImage
+
+from sb3_dyna import make_atari_vec_env
+from sb3_dyna.frame_buffer import FrameStackReplayBuffer
+
+
+def atari_stream(buffers, steps, seed=0):
+    """Random play of Breakout in 2 envs (life losses end episodes, a 400-frame time limit truncates them), fed
+    to every buffer as SB3's off-policy loop feeds its own (terminal observations at episode ends)."""
+    env = VecTransposeImage(make_atari_vec_env("BreakoutNoFrameskip-v4", n_envs=2, seed=seed, env_kwargs={"max_episode_steps": 400}))
+    rng = np.random.default_rng(seed)
+    obs = env.reset()
+    for _ in range(steps):
+        actions = rng.integers(env.action_space.n, size=2)
+        new_obs, rewards, dones, infos = env.step(actions)
+        next_obs = new_obs.copy()
+        for i in np.flatnonzero(dones):
+            next_obs[i] = infos[i]["terminal_observation"]
+        for buffer in buffers:
+            buffer.add(obs, next_obs, actions.reshape(-1, 1), rewards, dones, infos)
+        obs = new_obs
+    return env
+
+
+def test_batches_equal_sb3_replay_buffer_on_a_real_atari_stream():
+    space = spaces.Box(0, 255, (4, 84, 84), np.uint8)
+    sb3 = ReplayBuffer(300, space, spaces.Discrete(4), device="cpu", n_envs=2)  # 150 rows: the stream wraps around
+    ours = FrameStackReplayBuffer(300, space, spaces.Discrete(4), device="cpu", n_envs=2, n_stack=4)
+    atari_stream([sb3, ours], 520)
+    assert ours.full and ours.pos == 520 % 150
+    assert sb3.dones.sum() >= 4 and sb3.timeouts.sum() >= 1  # episode ends of both kinds are in the buffer
+    rows = np.arange(150)
+    for seed in range(3):  # every row, each time with other envs drawn, and SB3's own random batches
+        for sample in (lambda b: b._get_samples(rows), lambda b: b.sample(64)):
+            np.random.seed(seed)
+            expected = sample(sb3)
+            np.random.seed(seed)
+            got = sample(ours)
+            for name in ("observations", "actions", "next_observations", "dones", "rewards"):
+                assert th.equal(getattr(got, name), getattr(expected, name)), name
+    # one frame per transition, plus n_stack - 1 and the terminal frames, against two full stacks
+    assert ours.nbytes < (sb3.observations.nbytes + sb3.next_observations.nbytes) / 7
+
+
+def test_dqn_trains_with_it_exactly_as_with_sb3s_buffer(tmp_path):
+    def train(**kwargs):
+        env = make_atari_vec_env("BreakoutNoFrameskip-v4", n_envs=1, seed=0, env_kwargs={"max_episode_steps": 400})
+        model = DQN("CnnPolicy", env, buffer_size=500, learning_starts=100, train_freq=4, seed=0, device="cpu", **kwargs)
+        return model.learn(300)
+
+    ours = train(replay_buffer_class=FrameStackReplayBuffer, replay_buffer_kwargs={"n_stack": 4})
+    sb3 = train()
+    for a, b in zip(ours.policy.state_dict().values(), sb3.policy.state_dict().values()):
+        assert th.equal(a, b)
+    # save_replay_buffer / load_replay_buffer keep every frame
+    ours.save_replay_buffer(tmp_path / "replay.pkl")
+    loaded = DQN("CnnPolicy", ours.get_env(), buffer_size=500, seed=0, device="cpu",
+                 replay_buffer_class=FrameStackReplayBuffer, replay_buffer_kwargs={"n_stack": 4})  # fmt: skip
+    loaded.load_replay_buffer(tmp_path / "replay.pkl")
+    np.random.seed(1)
+    a = ours.replay_buffer.sample(32)
+    np.random.seed(1)
+    b = loaded.replay_buffer.sample(32)
+    assert all(th.equal(x, y) for x, y in zip(a[:5], b[:5]))
+
+
+def test_a_500k_row_fill_stays_within_one_frame_per_transition():
+    space = spaces.Box(0, 255, (4, 6, 6), np.uint8)  # small frames: the bound, not Atari's size, is under test
+    buffer = FrameStackReplayBuffer(500_000, space, spaces.Discrete(3), device="cpu", n_stack=4)
+    frame = np.zeros((1, 1, 6, 6), np.uint8)
+    stack = np.zeros((1, 4, 6, 6), np.uint8)
+    for step in range(500_000):
+        frame[:] = step % 251
+        obs, stack = stack, np.concatenate([stack[:, 1:], frame], axis=1)
+        buffer.add(obs, stack, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{}])
+    assert buffer.full
+    per_transition = buffer.nbytes / 500_000
+    # a 36-byte frame, 8 + 1 bytes of step and history, 8 of action, 12 of reward, done, timeout
+    assert per_transition <= 36 + 8 + 1 + 8 + 12 + 1, per_transition
+    np.random.seed(0)
+    batch = buffer.sample(256)
+    assert th.equal(batch.observations[:, 1:], batch.next_observations[:, :-1])  # stacks rebuilt consistently
+
+
+def test_observations_that_are_not_frame_stacks_are_refused():
+    space = spaces.Box(0, 255, (2, 3, 3), np.uint8)
+    buffer = FrameStackReplayBuffer(10, space, spaces.Discrete(2), device="cpu", n_stack=2)
+    first = np.zeros((1, 2, 3, 3), np.uint8)
+    first[:, 1] = 5
+    second = np.full((1, 2, 3, 3), 7, np.uint8)  # its older frame (7) is not the newest of the last one (5)
+    buffer.add(first, second, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{}])
+    with pytest.raises(ValueError, match="VecFrameStack"):
+        buffer.add(second, second, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{}])
+    with pytest.raises(ValueError, match="n_stack=3"):
+        FrameStackReplayBuffer(10, space, spaces.Discrete(2), n_stack=3)
+
+
+def test_dyna_dqn_stores_atari_frames_once_and_plans_exactly_as_with_full_stacks():
+    """
+    The default buffer for VecFrameStack images is the frame-once one, with planning too once imagined transitions
+    are kept apart; the model, validator and Q-network then train bit for bit as with full-stack storage.
+    """
+    from sb3_dyna import DynaDQN
+    from sb3_dyna.buffers import DynaReplayBuffer
+    from sb3_dyna.frame_buffer import FrameStackDynaReplayBuffer
+    from tests.conftest import FAST_DYNA
+
+    def train(**kwargs):
+        env = make_atari_vec_env("PongNoFrameskip-v4", n_envs=2, seed=0)
+        settings = {**FAST_DYNA, "buffer_size": 600, "imagined_buffer_size": 300, "n_rollouts": 4, "model_gradient_steps": 2, "validator_gradient_steps": 2}
+        return DynaDQN("CnnPolicy", env, seed=0, device="cpu", **settings, **kwargs).learn(260)
+
+    assert DynaDQN("CnnPolicy", make_atari_vec_env("PongNoFrameskip-v4", seed=0), planning_horizon=0).replay_buffer_class is FrameStackReplayBuffer
+    frame_once = train()
+    full = train(replay_buffer_class=DynaReplayBuffer)
+    assert isinstance(frame_once.replay_buffer, FrameStackDynaReplayBuffer) and frame_once._n_imagined > 0
+    assert frame_once._n_imagined == full._n_imagined
+    for network in ("policy", "env_model", "validator"):
+        for a, b in zip(getattr(frame_once, network).state_dict().values(), getattr(full, network).state_dict().values()):
+            assert th.equal(a, b), network
+    np.testing.assert_array_equal(frame_once.recent_buffer.next_frames, full.recent_buffer.next_frames)
+    assert frame_once.replay_buffer.nbytes < (full.replay_buffer.observations.nbytes + full.replay_buffer.next_observations.nbytes) / 6
