@@ -33,12 +33,13 @@ Screening ablations of dyna_validator_strong (issue "make imagined experience pa
 logged; screened at 50k steps beside dqn_strong and dyna_validator_strong at the same budget (epsilon anneals over the
 budget, so 100k runs are no reference), in a folder of their own:
     python benchmarks/sample_efficiency.py --protocol strong --steps 50000 --games Breakout Freeway --seeds 0 1 \
-        --methods dqn_strong dyna_validator_strong dvs_termination dvs_calibrated dvs_mean_fake dvs_explore dvs_apart --out benchmarks/results/screen_50k
+        --methods dqn_strong dyna_validator_strong dvs_termination dvs_calibrated dvs_mean_fake dvs_explore dvs_apart dvs_adaptive_k --out benchmarks/results/screen_50k
   dvs_termination        a termination head (imagined rows can end an episode) and rounded rewards
   dvs_calibrated         the calibrated acceptance rule (10% of held-out real frames rejected) instead of T = 0.8
   dvs_mean_fake          eq. (6)'s fake term averaged over the batch, not over the wrong predictions
   dvs_explore            rollouts explore: epsilon at least 0.3 inside planning, and a random first action
   dvs_apart              imagined transitions in a buffer of their own (10k), half of every Q-batch imagined
+  dvs_adaptive_k         the adaptive planning horizon, bounded by K = 10
 
 Settings of the paper protocol come from the game's entry of zoo_configs/dyna_dqn.yml (`minatar` or `atari` anchors; the Atari one
 uses data-efficient settings: learning starts 1.6k, target update 2k, train_freq 4). Every run writes its own JSON result
@@ -103,6 +104,7 @@ STRONG_SWITCHES = {
     "dvs_calibrated": {"ground_truth_metrics": True, "validator_acceptance": "calibrated"},
     "dvs_mean_fake": {"ground_truth_metrics": True, "validator_fake_term": "mean"},
     "dvs_apart": {"ground_truth_metrics": True, "imagined_buffer_size": 10_000, "imagined_batch_fraction": 0.5},
+    "dvs_adaptive_k": {"ground_truth_metrics": True, "adaptive_horizon": True},
     "dvs_explore": {"ground_truth_metrics": True, "planning_exploration_floor": 0.3, "planning_random_first_action": True},
 }
 SWITCHES = {

@@ -30,7 +30,7 @@ from sb3_dyna.env_model import MODEL_ARCHS, EnvironmentModel, resolve_arch
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.planner import GroundTruthCounts, ImaginedTransitions, Planner
 from sb3_dyna.policies import CnnPolicy, MinAtarPolicy, MlpPolicy, MultiInputPolicy
-from sb3_dyna.schedules import SAGreedySchedule, curriculum_stage, estimate_total_episodes
+from sb3_dyna.schedules import SAGreedySchedule, curriculum_stage, estimate_total_episodes, next_planning_horizon
 from sb3_dyna.trainer import DynamicsTrainer
 from sb3_dyna.validator import VALIDATOR_FAKE_TERMS, Validator
 
@@ -43,7 +43,7 @@ VALIDATOR_ACCEPTANCES = ("threshold", "calibrated")
 CALIBRATION_FRAMES = 512  # held-out real frames scored per calibration (half set the threshold, half check it)
 # the constructor arguments DynaDQN adds to DQN's, validated by _validate_settings
 DYNA_SETTINGS = (
-    "planning_horizon", "n_rollouts", "planning_freq", "planning_model", "emulator_class", "ground_truth_acceptance",
+    "planning_horizon", "adaptive_horizon", "n_rollouts", "planning_freq", "planning_model", "emulator_class", "ground_truth_acceptance",
     "ground_truth_metrics", "use_validator", "validator_threshold", "validator_acceptance", "validator_real_quantile",
     "validator_fake_term", "sticky_action_prob", "planning_exploration_floor", "planning_random_first_action",
     "imagined_train_freq", "imagined_update_schedule", "imagined_buffer_size", "imagined_batch_fraction", "model_arch", "model_predict_delta", "model_predict_termination",
@@ -100,6 +100,10 @@ class DynaDQN(DQN):
     :param exploration_final_eps: final exploration rate (eps_f of eq. 2)
     :param max_grad_norm: the maximum value for the gradient clipping (Q-network, model and validator)
     :param planning_horizon: K, the maximal length of an imagined rollout; 0 disables planning (plain DQN)
+    :param adaptive_horizon: choose K per planning round from how deep the previous round's rollouts were accepted
+        (``sb3_dyna.schedules.next_planning_horizon``), bounded by ``planning_horizon``, logged as
+        ``dyna/planning_horizon``. It needs an acceptance rule (the validator or ground truth): without one every
+        rollout runs to the bound
     :param n_rollouts: m, the number of start states of one planning round (paper: 100)
     :param planning_freq: plan every ``planning_freq`` real steps once the model has been trained
     :param planning_model: what takes the imagined steps: ``"learned"`` (the environment model, the method) or
@@ -208,6 +212,7 @@ class DynaDQN(DQN):
         exploration_final_eps: float = 0.01,
         max_grad_norm: float = 10,
         planning_horizon: int = 10,
+        adaptive_horizon: bool = False,
         n_rollouts: int = 100,
         planning_freq: int = 1000,
         planning_model: str = "learned",
@@ -310,6 +315,7 @@ class DynaDQN(DQN):
         self._next_plan = model_learning_starts
         self._dynamics_healthy = True
         self._acceptance_threshold = validator_threshold  # T, or the calibrated rule's latest threshold
+        self._round_horizon = planning_horizon  # K of the next planning round (adaptive_horizon moves it)
         self._warned_reward_scale = False
         self._dyna_rng = np.random.default_rng(seed)
         self._truth_totals = {"judged": 0, "correct": 0, "accepted": 0, "accepted_correct": 0}
@@ -421,7 +427,7 @@ class DynaDQN(DQN):
             self.emulator_class is None or (isinstance(self.emulator_class, type) and issubclass(self.emulator_class, Emulator)),
             f"emulator_class={self.emulator_class!r} must be a subclass of sb3_dyna.emulator.Emulator (or None)",
         )
-        for name in ("use_validator", "planning_random_first_action", "model_predict_delta", "model_predict_termination", "model_round_reward",
+        for name in ("use_validator", "adaptive_horizon", "planning_random_first_action", "model_predict_delta", "model_predict_termination", "model_round_reward",
                      "ground_truth_acceptance", "ground_truth_metrics"):  # fmt: skip
             require(isinstance(getattr(self, name), (bool, np.bool_)), f"{name}={getattr(self, name)!r} must be True or False")
         require(self.model_arch in ("auto", *MODEL_ARCHS), f"model_arch={self.model_arch!r} is unknown: use 'auto' or one of {sorted(MODEL_ARCHS)}")
@@ -701,6 +707,7 @@ class DynaDQN(DQN):
             if network is not None:
                 network.eval()
         epsilon = max(self.exploration_rate, self.planning_exploration_floor)
+        self.planner.horizon = self._round_horizon
         imagined = self.planner.rollout(start.obs, start.reward_history, start.previous_actions, epsilon, self._dyna_rng, snapshots)
         finite = np.isfinite(imagined.rewards)
         if imagined.next_obs.dtype.kind == "f":
@@ -711,6 +718,9 @@ class DynaDQN(DQN):
         self._n_imagined += inserted
         self._owe_extra_updates(inserted)
         self.logger.record("dyna/planning_exploration_rate", epsilon)
+        self.logger.record("dyna/planning_horizon", self.planner.horizon)
+        if self.adaptive_horizon:
+            self._round_horizon = next_planning_horizon(imagined.rollout_lengths, self.planner.horizon, self.planning_horizon)
         self.logger.record("dyna/accept_rate", imagined.accept_rate)
         self.logger.record("dyna/mean_rollout_length", float(imagined.rollout_lengths.mean()))
         self.logger.record("dyna/imagined_transitions", self._n_imagined)

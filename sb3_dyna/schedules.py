@@ -1,7 +1,9 @@
-"""Exploration and curriculum schedules of Dyna-Validator."""
+"""Exploration, curriculum and planning-horizon schedules of Dyna-Validator."""
 
 import math
 from collections.abc import Sequence
+
+import numpy as np
 
 
 class SAGreedySchedule:
@@ -72,3 +74,22 @@ def curriculum_stage(n_updates: int, switch_points: Sequence[int]) -> int:
     :return: the index of the current stage (0 for the first)
     """
     return sum(n_updates >= point for point in switch_points)
+
+
+def next_planning_horizon(rollout_lengths: np.ndarray, horizon: int, max_horizon: int) -> int:
+    """
+    The adaptive planning horizon (the paper's future work): the next round's K from how deep this round's
+    rollouts were accepted. At least half of them accepted through all K steps: look twice as deep (up to
+    ``max_horizon``); else one step past the depth 90% of them did not exceed, so K follows the acceptance.
+
+    :param rollout_lengths: accepted steps of each rollout of the round
+    :param horizon: the round's K
+    :param max_horizon: ``planning_horizon``, the bound
+    :return: K for the next round, in ``[1, max_horizon]``
+    """
+    if len(rollout_lengths) == 0:
+        return horizon
+    if np.mean(rollout_lengths >= horizon) >= 0.5:
+        return min(2 * horizon, max_horizon)
+    depth = np.quantile(rollout_lengths, 0.9, method="inverted_cdf")  # the smallest depth 90% do not exceed
+    return int(min(max(depth + 1, 1), max_horizon))

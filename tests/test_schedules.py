@@ -43,3 +43,34 @@ def test_total_episode_estimate():
 
 def test_curriculum_stage():
     assert [curriculum_stage(n, (10, 20)) for n in (0, 9, 10, 19, 20, 1000)] == [0, 0, 1, 1, 2, 2]
+
+
+def test_adaptive_horizon_follows_how_deep_rollouts_are_accepted():
+    from sb3_dyna.schedules import next_planning_horizon
+
+    assert next_planning_horizon(np.full(100, 4), 4, 10) == 8  # all accepted through K: look twice as deep
+    assert next_planning_horizon(np.full(100, 8), 8, 10) == 10  # ... up to the bound
+    lengths = np.r_[np.zeros(50), np.full(40, 2), np.full(10, 7)]  # 90% accepted 2 steps or fewer
+    assert next_planning_horizon(lengths, 10, 10) == 3
+    assert next_planning_horizon(np.zeros(100), 5, 10) == 1  # nothing accepted: the shortest rollouts
+    assert next_planning_horizon(np.array([]), 5, 10) == 5
+
+
+def test_adaptive_horizon_in_training(tmp_path):
+    from stable_baselines3.common.logger import configure
+
+    from sb3_dyna import DynaDQN
+    from tests.conftest import FAST_DYNA
+    from tests.test_run import logged_columns
+
+    def horizons(name, **kwargs):
+        model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, adaptive_horizon=True, **{**FAST_DYNA, "planning_horizon": 8, **kwargs})
+        logger = configure(str(tmp_path / name), ["csv"])
+        model.set_logger(logger)
+        model.learn(600, log_interval=1)
+        _, rows = logged_columns(logger)
+        return [int(float(row["dyna/planning_horizon"])) for row in rows if row.get("dyna/planning_horizon")]
+
+    strict = horizons("strict", validator_threshold=0.99)  # most frames rejected early: K shrinks below the bound
+    assert strict[0] == 8 and min(strict) < 8
+    assert set(horizons("rollout_dyna", use_validator=False)) == {8}  # no acceptance rule: every rollout runs to the bound
