@@ -35,6 +35,8 @@ PROTOCOLS = {
     "strong": ("strong_minatar", "dqn_strong", "dqn_strong", "dyna_"),
 }
 CEILING = "dyna_emulator"
+# below this gain over the strong DQN (return points) the ceiling gained nothing a share could be a fraction of
+MIN_CEILING_GAIN = 0.1
 
 
 def random_score(game: str, episodes: int = 100) -> float:
@@ -133,7 +135,10 @@ def main() -> None:
                     if m in (normaliser, CEILING) or not common:
                         continue
                     rung_gain = float(np.mean([values[m][s] - values[normaliser][s] for s in common]))
-                    kept.append(f"{m} {rung_gain:+.2f}" + (f" ({rung_gain / gain:.2f} of it)" if gain > 0 else "") + f" [seeds {common}]")
+                    # the share of the ceiling's gain on the same seeds, where the ceiling clearly gained at all
+                    ceiling_gain = float(np.mean([values[CEILING][s] - values[normaliser][s] for s in common]))
+                    share = f" ({rung_gain / ceiling_gain:.2f} of the ceiling's {ceiling_gain:+.2f})" if ceiling_gain >= MIN_CEILING_GAIN else ""
+                    kept.append(f"{m} {rung_gain:+.2f}{share} [seeds {common}]")
                 rows.append(f"| {game} | {measure} | {seeds} | {base:.2f} | {gain:+.2f} | " + ("; ".join(kept) or "–") + " |")
         if rows:
             lines += ["", f"Per game, on the seeds both ran: {normaliser}'s return, the ceiling's ({CEILING}) gain over it, and each "

@@ -120,16 +120,20 @@ def test_strong_protocol_normalises_by_the_strong_dqn_and_reports_the_ceiling_ga
             write_run(tmp_path, game, "dyna_emulator", seed, 2.0 * dqn)  # the ceiling: normalised 2, gain 1
             write_run(tmp_path, game, "dyna_truth", seed, 1.5 * dqn)  # keeps half the gain
             write_run(tmp_path, game, "dyna_validator_strong", seed, 0.75 * dqn)  # loses a quarter: -0.25 of the gain
+    # a game where the ceiling gained nothing (and the DQN learned too little to enter the aggregate): no share
+    for method, value in (("dqn_strong", 0.5), ("dyna_emulator", 0.5), ("dyna_truth", 1.5)):
+        write_run(tmp_path, "Asterix", method, 0, value)
     monkeypatch.setattr(sys, "argv", ["aggregate.py", "--protocol", "strong", "--results", str(tmp_path)])
     aggregate.main()
     summary = json.loads((tmp_path / "summary.json").read_text())
+    assert "| Asterix | final | [0] | 0.50 | +0.00 | dyna_truth +1.00 [seeds [0]] |" in (tmp_path / "summary.md").read_text()
     assert summary["iqm"]["dqn_strong"] == pytest.approx(1.0) and summary["ceiling_gain"] == pytest.approx(1.0)
     assert summary["gain_kept"] == pytest.approx({"dyna_truth": 0.5, "dyna_validator_strong": -0.25})
     table = (tmp_path / "summary.md").read_text()
     assert "the strong DQN protocol" in table and "| dyna_truth | 0.50 |" in table
     # per game on common seeds: Breakout's strong DQN 4, ceiling 8, the rung 6: half the gain; curves [r/2, r] average 0.75 r
-    assert "| Breakout | final | [0, 1, 2, 3] | 4.00 | +4.00 | dyna_truth +2.00 (0.50 of it) [seeds [0, 1, 2, 3]]" in table
-    assert "| Breakout | area | [0, 1, 2, 3] | 3.00 | +3.00 | dyna_truth +1.50 (0.50 of it)" in table
+    assert "| Breakout | final | [0, 1, 2, 3] | 4.00 | +4.00 | dyna_truth +2.00 (0.50 of the ceiling's +4.00) [seeds [0, 1, 2, 3]]" in table
+    assert "| Breakout | area | [0, 1, 2, 3] | 3.00 | +3.00 | dyna_truth +1.50 (0.50 of the ceiling's +3.00)" in table
     assert "| dyna_emulator vs dqn_strong | 1.00" in table and "| dyna_truth vs dyna_validator_strong | 1.00" in table
 
 
