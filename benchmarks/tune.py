@@ -67,9 +67,15 @@ def settings_of(game: str, method: str, suite: str) -> dict:
 
 
 def train_and_score(game: str, method: str, suite: str, seed: int, steps: int, eval_every: int, params: dict, path: Path, extra: dict) -> float:
-    """One run at the budget, its record written under `path` as it goes; returns the mean of its evaluation curve."""
-    if path.exists() and (done := json.loads(path.read_text())).get("finished"):
-        return float(np.mean([point["mean"] for point in done["curve"]]))
+    """
+    One run at the budget, its record written under `path` as it goes; returns the mean of its evaluation curve.
+    A finished record at `path` is reused only if it ran these settings at this budget.
+    """
+    if path.exists():
+        done = json.loads(path.read_text())
+        same = all(done.get(key) == value for key, value in (("params", params), ("steps", steps), ("suite", suite), ("seed", seed)))
+        if done.get("finished") and same:
+            return float(np.mean([point["mean"] for point in done["curve"]]))
     _, env_pattern, policy, make_env = SUITES[suite]
     env_id = env_pattern.format(game)
     settings = {**settings_of(game, method, suite), **params}
@@ -86,22 +92,32 @@ def train_and_score(game: str, method: str, suite: str, seed: int, steps: int, e
 
 def load_study(game: str, method: str, out: Path, seed: int) -> optuna.Study:
     storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(out / f"{game}__{method}.journal")))
-    study = optuna.create_study(study_name=f"{game}__{method}", storage=storage, direction="maximize",
-                                sampler=optuna.samplers.TPESampler(seed=seed), load_if_exists=True)  # fmt: skip
+    study = optuna.create_study(study_name=f"{game}__{method}", storage=storage, direction="maximize", load_if_exists=True)
     for trial in study.get_trials(states=(optuna.trial.TrialState.RUNNING,)):  # left by an interrupted sitting
         study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
+    # seeded by the sitting: a resumed study draws new settings, not those of the trials it already ran
+    study.sampler = optuna.samplers.TPESampler(seed=seed + len(study.trials))
     return study
 
 
+def is_defaults(trial: optuna.trial.FrozenTrial) -> bool:
+    """The trial that runs the protocol's settings (marked when queued; trial 0 in studies from before the mark)."""
+    return bool(trial.user_attrs.get("defaults")) or (trial.number == 0 and "defaults" not in trial.user_attrs)
+
+
 def summarise(study: optuna.Study, game: str, method: str, args, out: Path) -> dict:
-    trials = [{"number": t.number, "params": t.params, "value": t.value} for t in study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))]
-    default = next((t for t in trials if t["number"] == 0), None)
+    complete = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+    trials = [{"number": t.number, "params": t.params, "value": t.value, "defaults": is_defaults(t)} for t in complete]
+    default = next((t for t in trials if t["defaults"]), None)
     best = max(trials, key=lambda t: t["value"]) if trials else None
     summary = {"game": game, "method": method, "seed": args.seed, "steps": args.steps, "budget_trials": args.trials,
                "objective": f"mean of the greedy evaluation curve (every {args.eval_every:,} steps, 10 episodes)", "trials": trials,
                "default": default, "best": best, "machine": describe_machine(), "commit": commit(),
                "command": " ".join(["python", *sys.argv]), "finished": len(trials) >= args.trials}  # fmt: skip
-    confirmations = sorted(out.glob(f"confirm/{game}__{method}__*.json"))
+    # the defaults' confirmation runs, and the current best trial's (a later, better trial has none yet)
+    confirmations = sorted(out.glob(f"confirm/{game}__{method}__default__s*.json"))
+    if best is not None:
+        confirmations += sorted(out.glob(f"confirm/{game}__{method}__best_t{best['number']}__s*.json"))
     if confirmations:
         runs = [json.loads(p.read_text()) for p in confirmations]
         scores = {}
@@ -111,7 +127,7 @@ def summarise(study: optuna.Study, game: str, method: str, args, out: Path) -> d
         common = sorted(set(scores.get("best", {})) & set(scores.get("default", {})))
         if common and best and default:
             gain = float(np.mean([scores["best"][s] - scores["default"][s] for s in common]))
-            summary["adopt"] = bool(best["number"] != 0 and gain > 0)
+            summary["adopt"] = bool(not best["defaults"] and gain > 0)
             summary["confirm_gain"] = gain
     write_atomic(out / f"{game}__{method}.json", summary)
     lines = [f"# Tuning study: {method} on {game}", "", f"{len(trials)} of {args.trials} trials, {args.steps:,} real steps each, seed {args.seed}; "
@@ -119,7 +135,7 @@ def summarise(study: optuna.Study, game: str, method: str, args, out: Path) -> d
              "|---|" + "---|" * (len(SPACES[method][1]) + 1)]  # fmt: skip
     for t in sorted(trials, key=lambda t: -t["value"]):
         values = " | ".join(f"{t['params'][k]:.3g}" if isinstance(t["params"][k], float) else str(t["params"][k]) for k in SPACES[method][1])
-        lines.append(f"| {t['number']}{' (defaults)' if t['number'] == 0 else ''} | {values} | {t['value']:.2f} |")
+        lines.append(f"| {t['number']}{' (defaults)' if t['defaults'] else ''} | {values} | {t['value']:.2f} |")
     if "confirm" in summary:
         lines += ["", "Confirmation on fresh seeds (curve mean): " + "; ".join(f"{which} " + ", ".join(f"s{s} {v:.2f}" for s, v in sorted(d.items()))
                                                                            for which, d in sorted(summary["confirm"].items()))]  # fmt: skip
@@ -149,9 +165,10 @@ def main() -> None:
     (out / "trials").mkdir(parents=True, exist_ok=True)
     space, names = SPACES[args.method]
     study = load_study(args.game, args.method, out, args.seed)
-    if not study.trials:
+    queued = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.WAITING)
+    if not any(is_defaults(t) for t in study.get_trials(states=queued)):  # first sitting, or its defaults run failed
         defaults = settings_of(args.game, args.method, args.suite)
-        study.enqueue_trial({name: defaults[name] for name in names})
+        study.enqueue_trial({name: defaults[name] for name in names}, user_attrs={"defaults": True})
 
     def objective(trial: optuna.Trial) -> float:
         params = space(trial)
@@ -166,9 +183,10 @@ def main() -> None:
         (out / "confirm").mkdir(exist_ok=True)
         for seed in args.confirm:
             for which, params in (("default", summary["default"]["params"]), ("best", summary["best"]["params"])):
-                if which == "best" and summary["best"]["number"] == 0:
+                if which == "best" and summary["best"]["defaults"]:
                     continue  # the defaults won the study: nothing to confirm
-                path = out / "confirm" / f"{args.game}__{args.method}__{which}__s{seed}.json"
+                name = "default" if which == "default" else f"best_t{summary['best']['number']}"
+                path = out / "confirm" / f"{args.game}__{args.method}__{name}__s{seed}.json"
                 train_and_score(args.game, args.method, args.suite, seed, args.steps, args.eval_every, params, path, {"which": which})
         summary = summarise(study, args.game, args.method, args, out)
     print(json.dumps({k: summary.get(k) for k in ("default", "best", "confirm", "adopt")}, indent=1))

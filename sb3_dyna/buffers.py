@@ -314,14 +314,15 @@ class RecentRealBuffer:
             return 0
         return sum(len(snapshot) for snapshot in self.snapshots.reshape(-1) if snapshot is not None)
 
-    def sample(self, batch_size: int, length: int, rng: np.random.Generator, subset: str = "all") -> Windows | None:
+    def sample(self, batch_size: int, length: int, rng: np.random.Generator, subset: str = "all", replace: bool = True) -> Windows | None:
         """
-        Sample ``batch_size`` windows of ``length`` consecutive transitions (with replacement).
+        Sample ``batch_size`` windows of ``length`` consecutive transitions.
 
         :param subset: which rows may start a window (see ``valid_starts``)
+        :param replace: with replacement; False gives distinct windows, at most as many as are stored
         :return: the windows, or None when no window of that length is stored yet
         """
-        picked = self._pick(batch_size, length, rng, subset)
+        picked = self._pick(batch_size, length, rng, subset, replace)
         return None if picked is None else self._windows(*picked, length)
 
     def sample_starts(self, batch_size: int, rng: np.random.Generator) -> tuple[Windows, list[bytes] | None] | None:
@@ -336,11 +337,11 @@ class RecentRealBuffer:
         snapshots = None if self.snapshots is None else list(self.snapshots[picked])
         return self._windows(*picked, 1), snapshots
 
-    def _pick(self, batch_size: int, length: int, rng: np.random.Generator, subset: str = "all") -> tuple[np.ndarray, np.ndarray] | None:
+    def _pick(self, batch_size: int, length: int, rng: np.random.Generator, subset: str = "all", replace: bool = True) -> tuple[np.ndarray, np.ndarray] | None:
         rows, envs = self.valid_starts(length, subset)
         if len(rows) == 0:
             return None
-        pick = rng.integers(0, len(rows), size=batch_size)
+        pick = rng.integers(0, len(rows), size=batch_size) if replace else rng.permutation(len(rows))[:batch_size]
         return rows[pick], envs[pick]
 
     def _windows(self, rows: np.ndarray, envs: np.ndarray, length: int) -> Windows:

@@ -316,6 +316,7 @@ class DynaDQN(DQN):
         self._dynamics_healthy = True
         self._acceptance_threshold = validator_threshold  # T, or the calibrated rule's latest threshold
         self._round_horizon = planning_horizon  # K of the next planning round (adaptive_horizon moves it)
+        self._curriculum_start = 0  # model updates before the current G was created (a divergence re-creates it)
         self._warned_reward_scale = False
         self._dyna_rng = np.random.default_rng(seed)
         self._truth_totals = {"judged": 0, "correct": 0, "accepted": 0, "accepted_correct": 0}
@@ -340,8 +341,8 @@ class DynaDQN(DQN):
             return (DynaReplayBuffer if self.planning_enabled else None), 0  # load() then restores the saved choice
         frame_once = (
             stacked_by_vec_env and self.frame_stack > 1 and isinstance(space, spaces.Box) and len(space.shape) == 3
-            and space.shape[0] % self.frame_stack == 0 and not self.optimize_memory_usage
-        )  # fmt: skip
+            and space.shape[0] % self.frame_stack == 0 and not self.optimize_memory_usage and self.n_steps == 1
+        )  # fmt: skip  (n-step returns keep SB3's own n-step buffer)
         if not self.planning_enabled:
             return (FrameStackReplayBuffer, self.frame_stack) if frame_once else (None, 0)
         if frame_once and self.imagined_buffer_size is not None:
@@ -627,7 +628,8 @@ class DynaDQN(DQN):
 
     def train_dynamics(self) -> None:
         """One training round of the environment model (eq. 4) and then of the validator (eq. 6)."""
-        stage = curriculum_stage(self._n_model_updates, self.model_curriculum_switch)
+        # a re-created model starts the curriculum over
+        stage = curriculum_stage(self._n_model_updates - self._curriculum_start, self.model_curriculum_switch)
         horizon = self.model_curriculum[stage]
         model_stats = self.trainer.train_model(
             self.model_gradient_steps, self.model_batch_size, horizon, self._model_learning_rates()[stage], self._dyna_rng
@@ -680,6 +682,9 @@ class DynaDQN(DQN):
         self.logger.record("dyna/dynamics_diverged", 1)
         if self.verbose >= 1:
             print("DynaDQN: the environment model or validator diverged; planning paused, networks re-created")
+        # what the old networks had earned goes with them: curriculum, calibrated threshold, adaptive horizon
+        self._curriculum_start = self._n_model_updates
+        self._acceptance_threshold, self._round_horizon = self.validator_threshold, self.planning_horizon
         self._build_dynamics()
 
     def _adam(self, network: th.nn.Module, lr: float, betas: tuple[float, float] = (0.9, 0.999)) -> th.optim.Adam:
@@ -720,7 +725,9 @@ class DynaDQN(DQN):
         self.logger.record("dyna/planning_exploration_rate", epsilon)
         self.logger.record("dyna/planning_horizon", self.planner.horizon)
         if self.adaptive_horizon:
-            self._round_horizon = next_planning_horizon(imagined.rollout_lengths, self.planner.horizon, self.planning_horizon)
+            depth = imagined.rollout_lengths.copy()
+            depth[imagined.rollouts[imagined.dones.astype(bool)]] = self.planner.horizon  # ended by a termination, not rejected
+            self._round_horizon = next_planning_horizon(depth, self.planner.horizon, self.planning_horizon)
         self.logger.record("dyna/accept_rate", imagined.accept_rate)
         self.logger.record("dyna/mean_rollout_length", float(imagined.rollout_lengths.mean()))
         self.logger.record("dyna/imagined_transitions", self._n_imagined)

@@ -6,7 +6,9 @@ one keeps one 84 x 84 frame (7 KB) and rebuilds both stacks when it samples.
 Why it can: with ``VecFrameStack``, the observation of step t is the previous one shifted by one frame plus the
 newest frame, and an episode start is zeros plus the first frame. So a row needs only its newest frame, how many
 earlier frames of its episode its stack holds, and, where the episode ended there, the newest frame of the
-terminal observation (the next row starts a new episode). The next observation of any other row is the next
+terminal observation (the next row starts a new episode). An episode also ends without ``done`` when the
+environment is reset (a second ``learn()``, ``set_env``, an evaluation on the training env): the next
+observation is then an episode start, and the last next frame of the broken episode is kept the same way. The next observation of any other row is the next
 row's observation of the same env; for the newest row it is kept until the next step arrives.
 """
 
@@ -72,7 +74,9 @@ class FrameStackReplayBuffer(ReplayBuffer):
         self.frames = np.zeros((self.frame_capacity, n_envs, *frame_shape), dtype=observation_space.dtype)
         self.steps = np.zeros(self.buffer_size, dtype=np.int64)  # the step (number of adds before it) of each row
         self.history = np.zeros((self.buffer_size, n_envs), dtype=np.int8)  # earlier frames of its episode in the stack
-        self.terminal_frames: dict[int, dict[int, np.ndarray]] = {}  # row -> env -> newest frame of the terminal obs
+        # row -> env -> newest frame of the next observation, for rows where the episode ended (done or a reset)
+        self.terminal_frames: dict[int, dict[int, np.ndarray]] = {}
+        self.ended = np.zeros((self.buffer_size, n_envs), dtype=bool)  # which (row, env) have one
         self.actions = np.zeros((self.buffer_size, n_envs, self.action_dim), dtype=self._maybe_cast_dtype(action_space.dtype))
         self.rewards = np.zeros((self.buffer_size, n_envs), dtype=np.float32)
         self.dones = np.zeros((self.buffer_size, n_envs), dtype=np.float32)
@@ -86,7 +90,7 @@ class FrameStackReplayBuffer(ReplayBuffer):
     def nbytes(self) -> int:
         """Bytes held by the stored frames, actions, rewards and flags (the dominant arrays)."""
         terminal = sum(frame.nbytes for row in self.terminal_frames.values() for frame in row.values())
-        arrays = (self.frames, self.steps, self.history, self.actions, self.rewards, self.dones, self.timeouts)
+        arrays = (self.frames, self.steps, self.history, self.ended, self.actions, self.rewards, self.dones, self.timeouts)
         return sum(a.nbytes for a in arrays) + terminal
 
     def add(self, obs, next_obs, action, reward, done, infos: list[dict[str, Any]]) -> None:  # type: ignore[override]
@@ -98,9 +102,18 @@ class FrameStackReplayBuffer(ReplayBuffer):
         self.steps[self.pos] = self._n_added
         self.history[self.pos] = self._episode_frames
         rebuilt = self._stacks(np.full(self.n_envs, self.pos), np.arange(self.n_envs))
-        wrong = (rebuilt != obs).reshape(self.n_envs, -1).any(1)
+        chained = ~(rebuilt != obs).reshape(self.n_envs, -1).any(1)
         # an episode that goes on must start this step from the frame the last step's next observation ended on
-        wrong |= ~self._previous_done & (self._newest_next != obs[:, -c:]).reshape(self.n_envs, -1).any(1)
+        chained &= self._previous_done | ~(self._newest_next != obs[:, -c:]).reshape(self.n_envs, -1).any(1)
+        # not chained but an episode start (zeros, then one frame): the environment was reset without a done
+        restarted = ~chained & ~obs[:, :-c].reshape(self.n_envs, -1).any(1)
+        if restarted.any():
+            previous = (self.pos - 1) % self.buffer_size  # exists: a first add is always an episode start
+            for e in np.flatnonzero(restarted):
+                self.terminal_frames.setdefault(previous, {})[int(e)] = self._newest_next[e].copy()
+            self.ended[previous, restarted] = True
+            self.history[self.pos, restarted] = 0
+        wrong = ~chained & ~restarted
         if wrong.any():
             env = int(np.flatnonzero(wrong)[0])
             raise ValueError(
@@ -109,6 +122,7 @@ class FrameStackReplayBuffer(ReplayBuffer):
                 f"Use it with VecFrameStack(n_stack={self.n_stack}) observations, or SB3's ReplayBuffer."
             )
         self.terminal_frames.pop(self.pos, None)  # the row's previous occupant
+        self.ended[self.pos] = done
         if done.any():
             self.terminal_frames[self.pos] = {int(e): next_obs[e, -c:].copy() for e in np.flatnonzero(done)}
         self._newest_next = next_obs[:, -c:].copy()
@@ -118,7 +132,7 @@ class FrameStackReplayBuffer(ReplayBuffer):
         if self.handle_timeout_termination:
             self.timeouts[self.pos] = np.array([info.get("TimeLimit.truncated", False) for info in infos])
         self._previous_done = done
-        self._episode_frames = np.where(done, 0, np.minimum(self._episode_frames + 1, self.n_stack - 1)).astype(np.int8)
+        self._episode_frames = np.where(done, 0, np.minimum(self.history[self.pos] + 1, self.n_stack - 1)).astype(np.int8)
         self._n_added += 1
         self.pos += 1
         if self.pos == self.buffer_size:
@@ -146,7 +160,7 @@ class FrameStackReplayBuffer(ReplayBuffer):
         frames = self.frames[(steps + 1) % self.frame_capacity, envs]
         newest = steps == self._n_added - 1
         frames[newest] = self._newest_next[envs[newest]]
-        for i in np.flatnonzero(self.dones[rows, envs] > 0):  # episode ends only: a few rows of a batch
+        for i in np.flatnonzero(self.ended[rows, envs]):  # episode ends only: a few rows of a batch
             frames[i] = self.terminal_frames[int(rows[i])][int(envs[i])]
         return frames
 

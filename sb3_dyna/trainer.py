@@ -129,18 +129,19 @@ class DynamicsTrainer:
     def calibrate_threshold(self, quantile: float, n_frames: int, rng: np.random.Generator) -> tuple[float, float] | None:
         """
         The acceptance threshold at which ``1 - quantile`` of real frames pass: the ``quantile``-quantile of D's
-        scores of held-out real frames (rows it never trains on), from one half of ``n_frames`` of them; the
-        other half measures the share of unseen real frames that then pass.
+        scores of held-out real frames (rows it never trains on), from one half of up to ``n_frames`` distinct ones;
+        the other, disjoint half measures the share of unseen real frames that then pass.
 
         :return: the threshold and the held-out acceptance, or None before there are held-out frames
         """
-        windows = self.recent_buffer.sample(n_frames, 1, rng, "held_out")
-        if windows is None or self.validator is None:
+        windows = self.recent_buffer.sample(n_frames, 1, rng, "held_out", replace=False)
+        if windows is None or self.validator is None or len(windows.obs) < 2:
             return None
         w = self._tensors(windows)
         self.validator.eval()
         scores = self.validator.probability(self.env_model.spec.context(w.obs), w.next_frames[:, 0], w.actions[:, 0])
-        calibration, check = scores[: n_frames // 2], scores[n_frames // 2 :]
+        half = len(scores) // 2
+        calibration, check = scores[:half], scores[half:]
         # a frame passes when D scores it at least as high as the quantile (planning accepts score > threshold, so the
         # threshold is the next float below it: ties, common among MinAtar's repeated frames, pass), inside (0, 1) as T
         level = th.quantile(calibration, quantile)

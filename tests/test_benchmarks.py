@@ -164,6 +164,16 @@ def test_tuning_study_starts_from_the_protocol_resumes_and_adopts_only_what_fres
     assert summary["finished"] and [t["number"] for t in summary["trials"]] == [0, 2, 3]
     assert all(json.loads((tmp_path / "trials" / f"Breakout__dqn_strong__t{n}.json").read_text())["finished"] for n in (0, 2, 3))
     assert summary["best"]["value"] == max(t["value"] for t in summary["trials"])
+    # interrupted during the defaults' own run: the next sitting queues the defaults again
+    fresh = tmp_path / "fresh"
+    monkeypatch.setattr(sys, "argv", ["tune.py", "--method", "dqn_strong", "--trials", "0", "--out", str(fresh)])
+    tune.main()  # queues the defaults, runs nothing
+    storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(fresh / "Breakout__dqn_strong.journal")))
+    optuna.load_study(study_name="Breakout__dqn_strong", storage=storage).ask()  # the defaults' run starts, the sitting dies
+    monkeypatch.setattr(sys, "argv", ["tune.py", "--method", "dqn_strong", "--trials", "1", "--steps", "300", "--eval-every", "150", "--out", str(fresh)])
+    tune.main()
+    again = json.loads((fresh / "Breakout__dqn_strong.json").read_text())
+    assert again["default"] is not None and again["default"]["params"] == summary["default"]["params"] and again["default"]["number"] == 1
 
 
 def test_tuning_adopts_the_best_trial_only_if_fresh_seeds_confirm_it(tmp_path, monkeypatch):

@@ -51,13 +51,17 @@ def test_batches_equal_sb3_replay_buffer_on_a_real_atari_stream():
 
 
 def test_dqn_trains_with_it_exactly_as_with_sb3s_buffer(tmp_path):
+    """Two learn() calls (the second resets the env in mid-episode), then save/load of the buffer."""
     def train(**kwargs):
         env = make_atari_vec_env("BreakoutNoFrameskip-v4", n_envs=1, seed=0, env_kwargs={"max_episode_steps": 400})
         model = DQN("CnnPolicy", env, buffer_size=500, learning_starts=100, train_freq=4, seed=0, device="cpu", **kwargs)
-        return model.learn(300)
+        model.learn(300)
+        # a second learn() resets the env in mid-episode: an episode end without done
+        return model.learn(150)
 
     ours = train(replay_buffer_class=FrameStackReplayBuffer, replay_buffer_kwargs={"n_stack": 4})
     sb3 = train()
+    assert ours.replay_buffer.ended.sum() > ours.replay_buffer.dones.sum()  # the reset did end an episode without done
     for a, b in zip(ours.policy.state_dict().values(), sb3.policy.state_dict().values()):
         assert th.equal(a, b)
     # save_replay_buffer / load_replay_buffer keep every frame

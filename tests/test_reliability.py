@@ -51,6 +51,7 @@ def test_divergence_is_contained(tmp_path):
     assert all(th.isfinite(value).all() for value in model.env_model.state_dict().values())
     assert not th.equal(model.env_model.encoder_fc[0].weight, good["encoder_fc.0.weight"])
     assert not model.env_model_optimizer.state
+    assert model._curriculum_start == updates  # the new model starts the curriculum from its 1-step stage
     model.logger.dump(model.num_timesteps)
     with open(tmp_path / "progress.csv") as file:
         assert any(row.get("dyna/dynamics_diverged") == "1" for row in csv.DictReader(file))

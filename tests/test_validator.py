@@ -99,9 +99,9 @@ def test_calibrated_threshold_passes_the_chosen_share_of_unseen_real_frames():
     trained_on = []
     sample = model.recent_buffer.sample
 
-    def spy(batch_size, length, rng, subset="all"):
+    def spy(batch_size, length, rng, subset="all", replace=True):
         trained_on.append(subset)
-        return sample(batch_size, length, rng, subset)
+        return sample(batch_size, length, rng, subset, replace)
 
     model.recent_buffer.sample = spy
     model.learn(1000)
