@@ -25,6 +25,9 @@ The strong protocol (`--protocol strong`, issue "the measuring stick"): every me
                          no validator is trained)
   dyna_validator_strong  Dyna-Validator (learned model, learned validator), validator precision/recall logged
 Controls and budget ablations of the ceiling (not in the default list):
+  dqn_strong_tuned       the strong DQN with the best settings of its tuning study (results/tuning/Breakout__dqn_strong.md:
+                         lr 2.76e-4, target every 500, epsilon decayed over the first 10%); not adopted, since its fresh
+                         seeds split; run beside dqn_strong on every game to settle which baseline is the stronger
   dqn_strong_emulator_updates  the strong DQN with as many Q-updates as dyna_emulator made (real data only)
   dyna_emulator_x4       four times the imagined transitions (planning every 250 real steps), the same extra
                          Q-updates (one per 4 imagined transitions): more imagined data, not more compute
@@ -95,6 +98,7 @@ STRONG_SWITCHES = {
     "dqn_strong": {"planning_horizon": 0},
     "dqn_strong_updates": {"planning_horizon": 0},
     "dqn_strong_emulator_updates": {"planning_horizon": 0},
+    "dqn_strong_tuned": {"planning_horizon": 0, "learning_rate": 0.0002759390127064807, "target_update_interval": 500, "exploration_fraction": 0.1},
     "dyna_emulator": {"planning_model": "emulator"},
     "dyna_truth": {"ground_truth_acceptance": True, "use_validator": False},  # no validator to train: it decides nothing
     "dyna_validator_strong": {"ground_truth_metrics": True},

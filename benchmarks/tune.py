@@ -13,7 +13,9 @@ The objective is the mean of the evaluation curve (greedy, every 10k steps, 10 e
 curve-mean, a sample-efficiency score rather than the last point alone.
 
 The best of a few noisy trials beats trial 0 by chance alone (one seed per trial), so a result is adopted only if
-the best settings also beat the defaults on fresh seeds (`--confirm`, each run at the same budget). Every trial
+the best settings also beat the defaults on every one of the fresh seeds (`--confirm`, each run at the same
+budget). The first study (dqn_strong on Breakout) was judged by the mean gain over those seeds; its seeds split
+(one worse, one better), and a split is not evidence, so the rule now asks for every seed. Every trial
 writes a grid-format result file under trials/ as it goes; the study lives in an Optuna journal file, so an
 interrupted study resumes (an unfinished trial is marked failed and replaced). The summary, `<game>__<method>.json`
 and `.md`, lists every trial.
@@ -127,7 +129,8 @@ def summarise(study: optuna.Study, game: str, method: str, args, out: Path) -> d
         common = sorted(set(scores.get("best", {})) & set(scores.get("default", {})))
         if common and best and default:
             gain = float(np.mean([scores["best"][s] - scores["default"][s] for s in common]))
-            summary["adopt"] = bool(not best["defaults"] and gain > 0)
+            better_everywhere = all(scores["best"][s] > scores["default"][s] for s in common)
+            summary["adopt"] = bool(not best["defaults"] and better_everywhere)
             summary["confirm_gain"] = gain
     write_atomic(out / f"{game}__{method}.json", summary)
     lines = [f"# Tuning study: {method} on {game}", "", f"{len(trials)} of {args.trials} trials, {args.steps:,} real steps each, seed {args.seed}; "
@@ -140,7 +143,9 @@ def summarise(study: optuna.Study, game: str, method: str, args, out: Path) -> d
         lines += ["", "Confirmation on fresh seeds (curve mean): " + "; ".join(f"{which} " + ", ".join(f"s{s} {v:.2f}" for s, v in sorted(d.items()))
                                                                            for which, d in sorted(summary["confirm"].items()))]  # fmt: skip
         if "adopt" in summary:
-            lines.append(f"Best minus defaults on the confirmation seeds: {summary['confirm_gain']:+.2f}; adopted: {'yes' if summary['adopt'] else 'no'}.")
+            gains = ", ".join(f"s{s} {summary['confirm']['best'][s] - summary['confirm']['default'][s]:+.2f}" for s in sorted(summary["confirm"]["best"]) if s in summary["confirm"]["default"])
+            lines.append(f"Best minus defaults on the confirmation seeds: {gains} (mean {summary['confirm_gain']:+.2f}); "
+                         f"adopted (better on every seed): {'yes' if summary['adopt'] else 'no'}.")
     (out / f"{game}__{method}.md").write_text("\n".join(lines) + "\n")
     return summary
 
