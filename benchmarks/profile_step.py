@@ -2,8 +2,9 @@
 Wall-clock per real step, DynaDQN (default settings) against DQN, measured side by side in one process,
 and where DynaDQN's time goes: model training, validator training, planning, Q-learning (issue: evidence, section 2).
 
-    python benchmarks/profile_step.py [--env MinAtar/Breakout-v1] [--steps 5000]
-Writes benchmarks/results/profile_<env>.json and .md.
+    python benchmarks/profile_step.py [--env MinAtar/Breakout-v1] [--steps 5000] [--protocol strong]
+Writes benchmarks/results/profile_<env>.json and .md (``profile_<env>_strong.*`` at the strong protocol: both
+methods with zoo_configs/dyna_dqn_strong.yml's settings, learning and model learning from step 1000).
 """
 
 import argparse
@@ -43,18 +44,26 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--env", default="MinAtar/Breakout-v1")
     parser.add_argument("--steps", type=int, default=5000)
+    parser.add_argument("--protocol", choices=("defaults", "strong"), default="defaults")
     args = parser.parse_args()
     minatar = args.env.startswith("MinAtar/")
     make = (lambda: make_minatar_env(args.env, seed=0)) if minatar else (lambda: make_atari_vec_env(args.env, seed=0))
     policy = "MinAtarPolicy" if minatar else "CnnPolicy"
     common = dict(seed=0, buffer_size=50_000, learning_starts=1000)
+    if args.protocol == "strong":
+        import yaml
+
+        from sb3_dyna.zoo import ZOO_KEYS
+
+        entry = yaml.safe_load((RESULTS.parent.parent / "zoo_configs" / "dyna_dqn_strong.yml").read_text())[args.env]
+        common = {**{k: v for k, v in entry.items() if k not in ZOO_KEYS}, **common, "model_learning_starts": 1000}
 
     start = time.perf_counter()
-    DynaDQN(policy, make(), planning_horizon=0, **common).learn(args.steps)
+    DynaDQN(policy, make(), **{**common, "planning_horizon": 0}).learn(args.steps)
     dqn_seconds = time.perf_counter() - start
 
     timer = Timer()
-    model = DynaDQN(policy, make(), model_learning_starts=1000, **common)
+    model = DynaDQN(policy, make(), **{"model_learning_starts": 1000, **common})
     timer.wrap(DynamicsTrainer, "train_model", "model training")
     timer.wrap(DynamicsTrainer, "train_validator", "validator training")
     timer.wrap(model, "plan", "planning")
@@ -71,10 +80,10 @@ def main() -> None:
         "machine": describe_machine(),
         "command": " ".join(["python", *sys.argv]),
     }  # fmt: skip
-    name = args.env.replace("/", "-")
+    name = args.env.replace("/", "-") + ("_strong" if args.protocol == "strong" else "")
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / f"profile_{name}.json").write_text(json.dumps(result, indent=2))
-    lines = [f"# Wall-clock per real step on {args.env}, {args.steps} steps", "", f"Command: `{result['command']}`", "",
+    lines = [f"# Wall-clock per real step on {args.env}, {args.steps} steps, {args.protocol} settings", "", f"Command: `{result['command']}`", "",
              f"DQN {result['dqn_seconds']} s, DynaDQN {result['dyna_seconds']} s: ratio {result['dyna_over_dqn_per_real_step']}", "",
              "| part of DynaDQN's time | share |", "|---|---|"] + [f"| {k} | {v:.1%} |" for k, v in shares.items()]  # fmt: skip
     (RESULTS / f"profile_{name}.md").write_text("\n".join(lines) + "\n")
