@@ -61,7 +61,6 @@ def test_dqn_trains_with_it_exactly_as_with_sb3s_buffer(tmp_path):
 
     ours = train(replay_buffer_class=FrameStackReplayBuffer, replay_buffer_kwargs={"n_stack": 4})
     sb3 = train()
-    assert ours.replay_buffer.ended.sum() > ours.replay_buffer.dones.sum()  # the reset did end an episode without done
     for a, b in zip(ours.policy.state_dict().values(), sb3.policy.state_dict().values()):
         assert th.equal(a, b)
     # save_replay_buffer / load_replay_buffer keep every frame
@@ -87,8 +86,8 @@ def test_a_500k_row_fill_stays_within_one_frame_per_transition():
         buffer.add(obs, stack, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{}])
     assert buffer.full
     per_transition = buffer.nbytes / 500_000
-    # a 36-byte frame, 8 + 1 bytes of step and history, 8 of action, 12 of reward, done, timeout
-    assert per_transition <= 36 + 8 + 1 + 8 + 12 + 1, per_transition
+    # a 36-byte frame, 8 + 1 + 1 bytes of step, history and episode-end flag, 8 of action, 12 of reward, done, timeout
+    assert per_transition <= 36 + 8 + 1 + 1 + 8 + 12 + 1, per_transition
     np.random.seed(0)
     batch = buffer.sample(256)
     assert th.equal(batch.observations[:, 1:], batch.next_observations[:, :-1])  # stacks rebuilt consistently
@@ -132,3 +131,27 @@ def test_dyna_dqn_stores_atari_frames_once_and_plans_exactly_as_with_full_stacks
             assert th.equal(a, b), network
     np.testing.assert_array_equal(frame_once.recent_buffer.next_frames, full.recent_buffer.next_frames)
     assert frame_once.replay_buffer.nbytes < (full.replay_buffer.observations.nbytes + full.replay_buffer.next_observations.nbytes) / 6
+
+
+def test_an_env_reset_without_done_is_an_episode_end():
+    """A second learn() or set_env resets the env in mid-episode: the next row starts an episode, nothing breaks."""
+    space = spaces.Box(0, 255, (2, 3, 3), np.uint8)
+    sb3 = ReplayBuffer(20, space, spaces.Discrete(2), device="cpu")
+    ours = FrameStackReplayBuffer(20, space, spaces.Discrete(2), device="cpu", n_stack=2)
+    frame = lambda value: np.full((1, 1, 3, 3), value, np.uint8)  # noqa: E731
+    stack = np.concatenate([frame(0), frame(1)], axis=1)  # an episode start: zeros, then the first frame
+    for value in list(range(2, 7)) + ["reset"] + list(range(20, 24)):
+        if value == "reset":  # the agent's last next observation is dropped; the env starts over, no done
+            stack = np.concatenate([frame(0), frame(10)], axis=1)
+            continue
+        next_stack = np.concatenate([stack[:, 1:], frame(value)], axis=1)
+        for buffer in (sb3, ours):
+            buffer.add(stack, next_stack, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{}])
+        stack = next_stack
+    assert ours.ended.sum() == 1 and ours.dones.sum() == 0
+    rows = np.arange(sb3.size())
+    np.random.seed(0)
+    expected = sb3._get_samples(rows)
+    np.random.seed(0)
+    got = ours._get_samples(rows)
+    assert th.equal(got.observations, expected.observations) and th.equal(got.next_observations, expected.next_observations)
