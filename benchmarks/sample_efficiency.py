@@ -133,6 +133,11 @@ def base_settings(env_id: str, protocol: str) -> dict:
     return {k: v for k, v in entry.items() if k not in ZOO_KEYS}
 
 
+def method_settings(env_id: str, method: str) -> dict:
+    """A method's DynaDQN settings on an env: its protocol's YAML entry, then the method's switches."""
+    return {**base_settings(env_id, protocol_of(method)), **SWITCHES[method]}
+
+
 def finite_or_none(totals: dict) -> dict:
     """NaN (a ratio with nothing to count) as JSON null."""
     return {key: None if isinstance(value, float) and value != value else value for key, value in totals.items()}
@@ -176,7 +181,7 @@ def run(game, method, seed, args) -> None:
         return
     _, env_pattern, policy, make_env = SUITES[args.suite]
     env_id = env_pattern.format(game)
-    settings = {**base_settings(env_id, protocol), **SWITCHES[method]}
+    settings = method_settings(env_id, method)
     if method in UPDATE_MATCHED:
         reference = out / f"{game}__{UPDATE_MATCHED[method]}__s{seed}.json"
         if not reference.exists() or not json.loads(reference.read_text()).get("finished"):

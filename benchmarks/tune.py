@@ -32,7 +32,7 @@ import optuna
 import torch as th
 
 from machine import commit, describe_machine
-from sample_efficiency import ROOT, SUITES, SWITCHES, Evaluate, base_settings, protocol_of, write_atomic
+from sample_efficiency import ROOT, SUITES, Evaluate, method_settings, protocol_of, write_atomic
 from sb3_dyna import DynaDQN
 
 RESULTS = ROOT / "benchmarks" / "results" / "tuning"
@@ -64,8 +64,7 @@ SPACES = {
 
 
 def settings_of(game: str, method: str, suite: str) -> dict:
-    env_id = SUITES[suite][1].format(game)
-    return {**base_settings(env_id, protocol_of(method)), **SWITCHES[method]}
+    return method_settings(SUITES[suite][1].format(game), method)
 
 
 def train_and_score(game: str, method: str, suite: str, seed: int, steps: int, eval_every: int, params: dict, path: Path, extra: dict) -> float:
