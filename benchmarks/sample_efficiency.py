@@ -110,6 +110,12 @@ STRONG_SWITCHES = {
     "dvs_apart": {"ground_truth_metrics": True, "imagined_buffer_size": 10_000, "imagined_batch_fraction": 0.5},
     "dvs_adaptive_k": {"ground_truth_metrics": True, "adaptive_horizon": True},
     "dvs_explore": {"ground_truth_metrics": True, "planning_exploration_floor": 0.3, "planning_random_first_action": True},
+    # the ceiling's working point (dyna_emulator_x4: 4x the planning rounds, the same Q-updates) with the learned
+    # model, alone and with the validator and model fixes of issue 14 together
+    "dvs_x4": {"ground_truth_metrics": True, "planning_freq": 250, "imagined_train_freq": 4},
+    "dvs_x4_fixed": {"ground_truth_metrics": True, "planning_freq": 250, "imagined_train_freq": 4, "validator_acceptance": "calibrated",
+                     "model_predict_termination": True, "model_round_reward": True},
+    "dyna_truth_x4": {"ground_truth_acceptance": True, "use_validator": False, "planning_freq": 250, "imagined_train_freq": 4},
 }
 SWITCHES = {
     "dqn_eps": {"planning_horizon": 0, "exploration_strategy": "linear", "exploration_initial_eps": 0.3, "exploration_final_eps": 0.3},
