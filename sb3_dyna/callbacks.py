@@ -20,7 +20,6 @@ class ModelLearningCallback(BaseCallback):
     model: "DynaDQN"
 
     def _on_step(self) -> bool:
-        if self.model.num_timesteps >= self.model._next_model_update:
+        if self.model.model_update_due:
             self.model.train_dynamics()
-            self.model._next_model_update = self.model.num_timesteps + self.model.model_train_freq
         return True

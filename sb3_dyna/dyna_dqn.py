@@ -41,17 +41,6 @@ IMAGINED_UPDATE_SCHEDULES = ("spread", "burst")
 PLANNING_MODELS = ("learned", "emulator")
 VALIDATOR_ACCEPTANCES = ("threshold", "calibrated")
 CALIBRATION_FRAMES = 512  # held-out real frames scored per calibration (half set the threshold, half check it)
-# the constructor arguments DynaDQN adds to DQN's, validated by _validate_settings
-DYNA_SETTINGS = (
-    "planning_horizon", "adaptive_horizon", "n_rollouts", "planning_freq", "planning_model", "emulator_class", "ground_truth_acceptance",
-    "ground_truth_metrics", "use_validator", "validator_threshold", "validator_acceptance", "validator_real_quantile",
-    "validator_fake_term", "sticky_action_prob", "planning_exploration_floor", "planning_random_first_action",
-    "imagined_train_freq", "imagined_update_schedule", "imagined_buffer_size", "imagined_batch_fraction", "model_arch", "model_predict_delta", "model_predict_termination",
-    "model_round_reward", "model_learning_starts", "model_train_freq", "model_gradient_steps",
-    "model_batch_size", "model_curriculum", "model_curriculum_switch", "model_learning_rate", "frame_loss_clip",
-    "validator_gradient_steps", "validator_batch_size", "validator_learning_rate", "recent_buffer_size",
-    "exploration_strategy", "sa_beta", "sa_total_episodes",
-)  # fmt: skip
 
 
 class DynaDQN(DQN):
@@ -260,9 +249,43 @@ class DynaDQN(DQN):
         _init_setup_model: bool = True,
     ) -> None:
         check_sb3_internals()
-        arguments = locals()
-        for name in DYNA_SETTINGS:
-            setattr(self, name, arguments[name])
+        self.planning_horizon = planning_horizon
+        self.adaptive_horizon = adaptive_horizon
+        self.n_rollouts = n_rollouts
+        self.planning_freq = planning_freq
+        self.planning_model = planning_model
+        self.emulator_class = emulator_class
+        self.ground_truth_acceptance = ground_truth_acceptance
+        self.ground_truth_metrics = ground_truth_metrics
+        self.use_validator = use_validator
+        self.validator_threshold = validator_threshold
+        self.validator_acceptance = validator_acceptance
+        self.validator_real_quantile = validator_real_quantile
+        self.validator_fake_term = validator_fake_term
+        self.sticky_action_prob = sticky_action_prob
+        self.planning_exploration_floor = planning_exploration_floor
+        self.planning_random_first_action = planning_random_first_action
+        self.imagined_train_freq = imagined_train_freq
+        self.imagined_update_schedule = imagined_update_schedule
+        self.imagined_buffer_size = imagined_buffer_size
+        self.imagined_batch_fraction = imagined_batch_fraction
+        self.model_arch = model_arch
+        self.model_predict_delta = model_predict_delta
+        self.model_predict_termination = model_predict_termination
+        self.model_round_reward = model_round_reward
+        self.model_learning_starts = model_learning_starts
+        self.model_train_freq = model_train_freq
+        self.model_gradient_steps = model_gradient_steps
+        self.model_batch_size = model_batch_size
+        self.model_learning_rate = model_learning_rate
+        self.frame_loss_clip = frame_loss_clip
+        self.validator_gradient_steps = validator_gradient_steps
+        self.validator_batch_size = validator_batch_size
+        self.validator_learning_rate = validator_learning_rate
+        self.recent_buffer_size = recent_buffer_size
+        self.exploration_strategy = exploration_strategy
+        self.sa_beta = sa_beta
+        self.sa_total_episodes = sa_total_episodes
         self.model_curriculum = tuple(model_curriculum)
         self.model_curriculum_switch = tuple(model_curriculum_switch)
         self._validate_settings(exploration_initial_eps, exploration_final_eps, optimize_memory_usage, n_steps, replay_buffer_class)
@@ -616,18 +639,39 @@ class DynaDQN(DQN):
                 self._start_snapshots = [emulator.snapshot(i) for i in range(self.n_envs)]  # type: ignore[union-attr]
 
     def _on_step(self) -> None:
-        super()._on_step()  # target network update, linear epsilon
+        """
+        After every real step. One step of the Dyna loop, in the order SB3's ``collect_rollouts`` runs it:
+
+        1. the callbacks: ``ModelLearningCallback`` trains G (eq. 4), then D (eq. 6), when ``model_update_due``;
+        2. ``_store_transition``: the real transition into the replay buffer and the recent buffer;
+        3. here: the exploration rate (eq. 2), then, when ``planning_due``, a planning round (``plan``): rollouts
+           from recent real states, each stopped at the first frame D rejects, the accepted transitions stored;
+        4. ``train``: the Q-update on real and imagined rows, plus the extra updates imagined rows earned.
+        """
+        super()._on_step()  # SB3: target network update, linear epsilon
         if self.exploration_strategy == "sa_greedy":
             total_episodes = self.sa_total_episodes or estimate_total_episodes(self._episode_num, self.num_timesteps, self._total_timesteps)
             self.exploration_rate = self.sa_schedule(self._episode_num, total_episodes)  # eq. (2)
             self.logger.record("rollout/exploration_rate", self.exploration_rate)
-        model_ready = self._n_model_updates > 0 and self._dynamics_healthy if self.uses_learned_model else True
-        if self.planning_enabled and self.num_timesteps >= self._next_plan and model_ready:
-            self.plan()
+        if self.planning_due:
             self._next_plan = self.num_timesteps + self.planning_freq
+            self.plan()
+
+    @property
+    def model_update_due(self) -> bool:
+        """A round of model and validator training is due: every ``model_train_freq`` steps from ``model_learning_starts``."""
+        return self.uses_learned_model and self.num_timesteps >= self._next_model_update
+
+    @property
+    def planning_due(self) -> bool:
+        """A planning round is due: every ``planning_freq`` steps, once a healthy model has been trained."""
+        if not self.planning_enabled or self.num_timesteps < self._next_plan:
+            return False
+        return self._n_model_updates > 0 and self._dynamics_healthy if self.uses_learned_model else True
 
     def train_dynamics(self) -> None:
         """One training round of the environment model (eq. 4) and then of the validator (eq. 6)."""
+        self._next_model_update = self.num_timesteps + self.model_train_freq
         # a re-created model starts the curriculum over
         stage = curriculum_stage(self._n_model_updates - self._curriculum_start, self.model_curriculum_switch)
         horizon = self.model_curriculum[stage]
@@ -888,3 +932,10 @@ def _detect_frame_stack(env: VecEnv | None) -> int:
             f"Use VecFrameStack(env, n_stack={stacked.n_stack}, channels_order='first')"
         )
     return int(stacked.n_stack)
+
+
+# the constructor arguments DynaDQN adds to DQN's (check_settings validates them without an environment)
+DYNA_SETTINGS = tuple(
+    name for name in inspect.signature(DynaDQN.__init__).parameters
+    if name not in inspect.signature(DQN.__init__).parameters and name != "frame_stack"
+)  # fmt: skip

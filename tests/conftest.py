@@ -19,7 +19,12 @@ FAST_DYNA = dict(
     n_rollouts=8,
     planning_horizon=3,
     model_curriculum_switch=(10, 20),
-    validator_threshold=0.01,  # accept nearly everything so injection is exercised
+    validator_acceptance="calibrated",  # a rule a user would run: D passes about 90% of held-out real frames
     buffer_size=2000,
     recent_buffer_size=500,
 )
+# For tests of what becomes of imagined rows (layout, storage, rewards, terminations) rather than of which rows
+# the validator lets through: D still trains and scores every frame, but accepts nearly each one (T = 1e-6).
+# Within a few hundred steps the calibrated rule of FAST_DYNA rightly rejects a young model's MinAtar and Atari
+# frames; test_run.py's realistic test checks what D decides.
+ACCEPT_EVERY_FRAME = {**FAST_DYNA, "validator_acceptance": "threshold", "validator_threshold": 1e-6}

@@ -114,11 +114,11 @@ def test_dyna_dqn_stores_atari_frames_once_and_plans_exactly_as_with_full_stacks
     from sb3_dyna import DynaDQN
     from sb3_dyna.buffers import DynaReplayBuffer
     from sb3_dyna.frame_buffer import FrameStackDynaReplayBuffer
-    from tests.conftest import FAST_DYNA
+    from tests.conftest import ACCEPT_EVERY_FRAME
 
     def train(**kwargs):
         env = make_atari_vec_env("PongNoFrameskip-v4", n_envs=2, seed=0)
-        settings = {**FAST_DYNA, "buffer_size": 600, "imagined_buffer_size": 300, "n_rollouts": 4, "model_gradient_steps": 2, "validator_gradient_steps": 2}
+        settings = {**ACCEPT_EVERY_FRAME, "buffer_size": 600, "imagined_buffer_size": 300, "n_rollouts": 4, "model_gradient_steps": 2, "validator_gradient_steps": 2}
         return DynaDQN("CnnPolicy", env, seed=0, device="cpu", **settings, **kwargs).learn(260)
 
     assert DynaDQN("CnnPolicy", make_atari_vec_env("PongNoFrameskip-v4", seed=0), planning_horizon=0).replay_buffer_class is FrameStackReplayBuffer

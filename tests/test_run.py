@@ -10,7 +10,7 @@ from stable_baselines3.common.envs import FakeImageEnv, IdentityEnv
 from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
 
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
-from tests.conftest import FAST_DYNA
+from tests.conftest import ACCEPT_EVERY_FRAME, FAST_DYNA
 
 DYNA_METRICS = [
     "dyna/model_loss", "dyna/reward_loss", "dyna/validator_loss", "dyna/validator_real_acc",
@@ -98,7 +98,7 @@ def test_callbacks_progress_bar_and_early_stop():
 
 def test_minatar_end_to_end(memory_logger):
     env = make_minatar_env("MinAtar/Breakout-v1", n_envs=1, seed=0)
-    model = DynaDQN("MinAtarPolicy", env, seed=0, **FAST_DYNA)
+    model = DynaDQN("MinAtarPolicy", env, seed=0, **ACCEPT_EVERY_FRAME)
     model.set_logger(memory_logger)
     model.learn(400, log_interval=1)
     assert model.frame_spec.kind == "binary" and model.env_model.arch_name == "small"
@@ -110,7 +110,7 @@ def test_minatar_end_to_end(memory_logger):
 @pytest.mark.slow
 def test_pong_end_to_end(memory_logger):
     env = make_atari_vec_env("PongNoFrameskip-v4", n_envs=1, seed=0)
-    model = DynaDQN("CnnPolicy", env, seed=0, **FAST_DYNA)
+    model = DynaDQN("CnnPolicy", env, seed=0, **ACCEPT_EVERY_FRAME)
     model.set_logger(memory_logger)
     model.learn(400, log_interval=1)
     model.logger.dump(model.num_timesteps)  # no Pong episode ends in 400 steps, so SB3 has not dumped yet
@@ -200,7 +200,7 @@ class EpisodeEnds(BaseCallback):
 def test_termination_head_learns_terminations_not_truncations(tmp_path, memory_logger):
     # a 25-step time limit on MinAtar Breakout: both kinds of episode end occur
     env = make_minatar_env("MinAtar/Breakout-v1", seed=0, max_episode_steps=25)
-    settings = {**FAST_DYNA, "recent_buffer_size": 2000, "model_predict_termination": True, "model_round_reward": True}
+    settings = {**ACCEPT_EVERY_FRAME, "recent_buffer_size": 2000, "model_predict_termination": True, "model_round_reward": True}
     model = DynaDQN("MinAtarPolicy", env, seed=0, **settings)
     model.set_logger(memory_logger)
     ends = EpisodeEnds()
@@ -235,7 +235,7 @@ def test_unclipped_rewards_warn_once_naming_the_fix():
 def test_a_separate_imagined_buffer_keeps_the_real_history_even_in_sb3s_memory_layout(memory_logger):
     env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
     model = DynaDQN("MinAtarPolicy", env, seed=0, imagined_buffer_size=500, imagined_batch_fraction=0.5,
-                    optimize_memory_usage=True, replay_buffer_kwargs={"handle_timeout_termination": False}, **FAST_DYNA)  # fmt: skip
+                    optimize_memory_usage=True, replay_buffer_kwargs={"handle_timeout_termination": False}, **ACCEPT_EVERY_FRAME)  # fmt: skip
     model.set_logger(memory_logger)
     model.learn(600, log_interval=1)
     buffer = model.replay_buffer
@@ -248,3 +248,22 @@ def test_a_separate_imagined_buffer_keeps_the_real_history_even_in_sb3s_memory_l
     recent = model.recent_buffer
     starts, envs = recent.valid_starts(2)
     np.testing.assert_array_equal(recent.next_frames[starts, envs], recent.obs[(starts + 1) % recent.capacity, envs])
+
+
+def test_at_realistic_settings_the_validator_decides_what_reaches_the_buffer():
+    """
+    MinAtar Breakout at the paper's T = 0.8, the learned model's frames judged against the emulator: the validator
+    accepts some frames and rejects others, what it accepts is right more often than the model's frames are on
+    average, and exactly the accepted frames reached the replay buffer, as imagined rows.
+    """
+    env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
+    settings = {**FAST_DYNA, "validator_acceptance": "threshold", "validator_threshold": 0.8, "buffer_size": 10_000,
+                "recent_buffer_size": 3000, "model_train_freq": 25, "model_gradient_steps": 25, "validator_gradient_steps": 25,
+                "model_curriculum_switch": (3000, 6000), "planning_freq": 100}  # fmt: skip
+    model = DynaDQN("MinAtarPolicy", env, seed=0, ground_truth_metrics=True, **settings)
+    model.learn(2000)  # about 1,900 model updates: a third of the frames are exact (seed 0: 71 of 209)
+    totals = model.validator_truth_totals
+    assert 0 < totals["accepted"] < totals["judged"]
+    assert totals["precision"] > totals["correct"] / totals["judged"] + 0.1
+    imagined_rows = model.replay_buffer.imagined[: model.replay_buffer.size()]
+    assert imagined_rows.sum() == model._n_imagined == totals["accepted"]

@@ -94,8 +94,8 @@ def test_calibrated_threshold_passes_the_chosen_share_of_unseen_real_frames():
     from sb3_dyna import DynaDQN, make_minatar_env
 
     env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
-    model = DynaDQN("MinAtarPolicy", env, seed=0, validator_acceptance="calibrated", validator_real_quantile=0.1,
-                    **{**FAST_DYNA, "recent_buffer_size": 3000, "model_gradient_steps": 20, "validator_gradient_steps": 20})  # fmt: skip
+    model = DynaDQN("MinAtarPolicy", env, seed=0, validator_real_quantile=0.1,
+                    **{**FAST_DYNA, "validator_acceptance": "calibrated", "recent_buffer_size": 3000, "model_gradient_steps": 20, "validator_gradient_steps": 20})  # fmt: skip
     trained_on = []
     sample = model.recent_buffer.sample
 
