@@ -675,12 +675,14 @@ class DynaDQN(DQN):
         # a re-created model starts the curriculum over
         stage = curriculum_stage(self._n_model_updates - self._curriculum_start, self.model_curriculum_switch)
         horizon = self.model_curriculum[stage]
+        calibrated = self.validator_acceptance == "calibrated"
         model_stats = self.trainer.train_model(
-            self.model_gradient_steps, self.model_batch_size, horizon, self._model_learning_rates()[stage], self._dyna_rng
-        )
+            self.model_gradient_steps, self.model_batch_size, horizon, self._model_learning_rates()[stage], self._dyna_rng,
+            subset="train" if calibrated else "all",  # the held-out rows stay unseen by D, to which G lends its batches
+            keep_predictions=self.validator is not None and self.validator_batch_size == self.model_batch_size,
+        )  # fmt: skip
         if model_stats is None:  # no window of this length stored yet
             return
-        calibrated = self.validator_acceptance == "calibrated"
         validator_stats = self.trainer.train_validator(
             self.validator_gradient_steps, self.validator_batch_size, self._acceptance_threshold, self._dyna_rng,
             self.validator_fake_term, subset="train" if calibrated else "all",

@@ -142,6 +142,7 @@ class ModelLoss(NamedTuple):
     frame: th.Tensor
     reward: th.Tensor
     termination: th.Tensor  # zero without a termination head
+    first_frame: th.Tensor  # the raw one-step prediction from the real stacks, detached (the validator's fakes)
 
 
 class EnvironmentModel(nn.Module):
@@ -290,8 +291,11 @@ def multi_step_loss(
     frame_loss = th.zeros((), device=obs.device)
     reward_loss = th.zeros((), device=obs.device)
     termination_loss = th.zeros((), device=obs.device)
+    first_frame = None
     for k in range(horizon):
         raw, reward, termination = model(x, reward_history, actions[:, k])
+        if k == 0:
+            first_frame = raw.detach()
         frame_loss = frame_loss + spec.frame_loss(raw, next_frames[:, k]).mean()
         reward_loss = reward_loss + F.mse_loss(reward, rewards[:, k])
         if termination is not None:
@@ -302,4 +306,4 @@ def multi_step_loss(
         x = spec.shift(x, spec.soft(raw))
         reward_history = shift_reward_history(reward_history, reward)
     loss = (frame_loss + reward_loss + termination_loss) / (2 * horizon)  # eq. (4)
-    return ModelLoss(loss, frame_loss.detach() / horizon, reward_loss.detach() / horizon, termination_loss.detach() / horizon)
+    return ModelLoss(loss, frame_loss.detach() / horizon, reward_loss.detach() / horizon, termination_loss.detach() / horizon, first_frame)

@@ -17,6 +17,11 @@ class DynamicsTrainer:
     were), so one bad batch costs one step and nothing needs copying for a rollback. Losses are summed on the
     device and read once per round.
 
+    The validator's fakes are G's one-step predictions. The model round makes them anyway (the first step of each
+    K-step loss starts from real stacks), so with ``keep_predictions`` it lends its batches to the validator round
+    that follows: D's first steps then cost no G forward and no sampling (on MinAtar that forward was 40% of D's
+    round).
+
     :param env_model: G
     :param validator: D, or None when planning runs without a validator
     :param model_optimizer: G's optimizer
@@ -43,28 +48,42 @@ class DynamicsTrainer:
         self.recent_buffer = recent_buffer
         self.device = device
         self.max_grad_norm = max_grad_norm
+        self._lent: list[tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]] = []  # (context, real, fake, action) batches
 
     def _tensors(self, windows):
         return windows._replace(**{name: th.as_tensor(value, device=self.device) for name, value in windows._asdict().items()})
 
     def train_model(
-        self, gradient_steps: int, batch_size: int, horizon: int, learning_rate: float, rng: np.random.Generator
+        self,
+        gradient_steps: int,
+        batch_size: int,
+        horizon: int,
+        learning_rate: float,
+        rng: np.random.Generator,
+        subset: str = "all",
+        keep_predictions: bool = False,
     ) -> dict[str, float] | None:
         """
         ``gradient_steps`` updates of the K-step loss (eq. 4) with ``K = horizon``.
 
+        :param subset: the recent rows G trains on (``RecentRealBuffer.valid_starts``)
+        :param keep_predictions: keep each batch's one-step predictions for the next ``train_validator``
         :return: mean losses, or None when the buffer holds no window of that length yet
         """
         for group in self.model_optimizer.param_groups:
             group["lr"] = learning_rate  # the curriculum's rate: 1e-4 for 1-step, 1e-5 after (paper)
         self.env_model.train()
+        self._lent = []
+        spec = self.env_model.spec
         sums, taken = th.zeros(4, device=self.device), 0
         for _ in range(gradient_steps):
-            windows = self.recent_buffer.sample(batch_size, horizon, rng)
+            windows = self.recent_buffer.sample(batch_size, horizon, rng, subset)
             if windows is None:
                 return None
             w = self._tensors(windows)
             parts = multi_step_loss(self.env_model, w.obs, w.reward_history, w.actions, w.rewards, w.next_frames, w.terminations)
+            if keep_predictions:  # D judges frames in the form planning stores them
+                self._lent.append((spec.context(w.obs), w.next_frames[:, 0], spec.decode(parts.first_frame), w.actions[:, 0]))
             if self._step(self.model_optimizer, parts.loss, self.env_model):
                 sums += th.stack([parts.loss.detach(), parts.frame, parts.reward, parts.termination])
                 taken += 1
@@ -92,11 +111,13 @@ class DynamicsTrainer:
         subset: str = "all",
     ) -> dict[str, float] | None:
         """
-        ``gradient_steps`` updates of eq. (6): real 5-frame windows against G's predictions for the same windows.
+        ``gradient_steps`` updates of eq. (6): real 5-frame windows against G's predictions for the same windows,
+        first on the batches the model round lent (``keep_predictions``), then on freshly sampled ones.
 
         :param threshold: T, for the accuracy metrics (a real frame counts as recognised when D > T)
         :param fake_term: how the fake side of the loss is averaged (``validator_loss``)
         :param subset: the recent rows D trains on: ``"all"``, or ``"train"`` to keep the held-out ones unseen
+            (the model round that lends its batches must have sampled the same subset)
         :return: the mean loss and accuracies, or None when the buffer is empty
         """
         if self.validator is None or self.validator_optimizer is None:
@@ -104,14 +125,19 @@ class DynamicsTrainer:
         spec = self.env_model.spec
         self.validator.train()
         sums, taken = th.zeros(4, device=self.device), 0  # loss, real frames recognised, fakes recognised, fakes
-        for _ in range(gradient_steps):
-            windows = self.recent_buffer.sample(batch_size, 1, rng, subset)
-            if windows is None:
-                return None
-            w = self._tensors(windows)
-            with th.no_grad():
-                fake = spec.decode(self.env_model(spec.to_float(w.obs), w.reward_history, w.actions[:, 0]).frame)  # D judges frames in the form planning stores them
-            loss, real_logits, fake_logits = validator_loss(self.validator, spec.context(w.obs), w.next_frames[:, 0], fake, w.actions[:, 0], fake_term)
+        lent, self._lent = self._lent[:gradient_steps], []
+        for step in range(gradient_steps):
+            if step < len(lent):
+                context, real, fake, action = lent[step]
+            else:
+                windows = self.recent_buffer.sample(batch_size, 1, rng, subset)
+                if windows is None:
+                    return None
+                w = self._tensors(windows)
+                with th.no_grad():
+                    fake = spec.decode(self.env_model(spec.to_float(w.obs), w.reward_history, w.actions[:, 0]).frame)
+                context, real, action = spec.context(w.obs), w.next_frames[:, 0], w.actions[:, 0]
+            loss, real_logits, fake_logits = validator_loss(self.validator, context, real, fake, action, fake_term)
             if self._step(self.validator_optimizer, loss, self.validator):
                 real_hits = (th.sigmoid(real_logits) > threshold).float().mean()
                 fake_hits = (th.sigmoid(fake_logits) <= threshold).float().sum()

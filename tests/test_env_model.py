@@ -89,10 +89,12 @@ def test_multi_step_loss_is_eq4(termination_head):
     obs, actions = th.randn(4, 3), th.randint(0, 2, (4, 2))
     rewards, next_frames = th.rand(4, 2), th.randn(4, 2, 3)
     terminations = th.tensor([[False, True], [False, False], [False, True], [False, False]])
-    loss, _, _, termination_loss = multi_step_loss(model, obs, th.zeros(4, 0), actions, rewards, next_frames, terminations)
+    loss, _, _, termination_loss, first_frame = multi_step_loss(model, obs, th.zeros(4, 0), actions, rewards, next_frames, terminations)
     x, expected, expected_termination = obs, 0.0, 0.0
     for k in range(2):
         raw, r, logit = model(x, th.zeros(4, 0), actions[:, k])
+        if k == 0:
+            th.testing.assert_close(first_frame, raw.detach())  # the one-step prediction lent to the validator
         expected += ((raw - next_frames[:, k]) ** 2).sum(1).mean() + ((r - rewards[:, k]) ** 2).mean()
         if termination_head:
             p, d = th.sigmoid(logit), terminations[:, k].float()

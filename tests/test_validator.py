@@ -120,3 +120,27 @@ def test_calibrated_threshold_passes_the_chosen_share_of_unseen_real_frames():
     passed = float((scores > model.planner.threshold).float().mean())
     print(f"held-out real frames passing: {passed:.3f} at threshold {model.planner.threshold:.4f}")
     assert 0.8 <= passed <= 0.97, passed
+
+
+def test_the_validator_round_reuses_the_model_rounds_predictions():
+    """
+    With ``keep_predictions`` the model round lends its batches to the validator round: D's first steps draw no
+    windows and make no G forward of their own; only the steps beyond the lent ones sample and predict afresh.
+    """
+    from sb3_dyna import DynaDQN, make_minatar_env
+
+    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), seed=0,
+                    learning_starts=10**6, model_learning_starts=10**6, recent_buffer_size=1000)  # fmt: skip
+    model.learn(600)  # fills the recent buffer; nothing trains
+    trainer, rng = model.trainer, np.random.default_rng(0)
+    forwards, draws = [], []
+    model.env_model.register_forward_hook(lambda *_: forwards.append(1))
+    sample = model.recent_buffer.sample
+    model.recent_buffer.sample = lambda *args, **kwargs: draws.append(1) or sample(*args, **kwargs)
+    trainer.train_model(5, 32, 1, 1e-4, rng, keep_predictions=True)
+    assert (len(forwards), len(draws)) == (5, 5)
+    stats = trainer.train_validator(8, 32, 0.8, rng)
+    assert (len(forwards), len(draws)) == (8, 8)  # 5 lent steps, 3 sampled
+    assert stats["skipped_steps"] == 0 and np.isfinite(stats["loss"])
+    trainer.train_validator(2, 32, 0.8, rng)  # a lent batch serves one validator round only
+    assert (len(forwards), len(draws)) == (10, 10)
