@@ -1,5 +1,6 @@
 """DynaDQN: SB3's DQN with a learned environment model, validator-controlled planning and SA-greedy exploration."""
 
+import dataclasses
 import inspect
 import io
 import math
@@ -342,7 +343,7 @@ class DynaDQN(DQN):
         self._curriculum_start = 0  # model updates before the current G was created (a divergence re-creates it)
         self._warned_reward_scale = False
         self._dyna_rng = np.random.default_rng(seed)
-        self._truth_totals = {"judged": 0, "correct": 0, "accepted": 0, "accepted_correct": 0}
+        self._truth_totals = {field.name: 0 for field in dataclasses.fields(GroundTruthCounts)}
         if self.planning_enabled and _init_setup_model:
             # checked now, before any training: the frame layout and the model preset fit the observations,
             # and an emulator exists where one is asked for
@@ -784,8 +785,8 @@ class DynaDQN(DQN):
 
     def _log_ground_truth(self, truth: GroundTruthCounts) -> None:
         """The round's frames against the emulator's; precision and recall also accumulate over training."""
-        for name in ("judged", "correct", "accepted", "accepted_correct"):
-            self._truth_totals[name] += getattr(truth, name)
+        for field in dataclasses.fields(truth):
+            self._truth_totals[field.name] = self._truth_totals.get(field.name, 0) + getattr(truth, field.name)
         if truth.judged:
             self.logger.record("dyna/validator_precision", truth.precision)
             self.logger.record("dyna/validator_recall", truth.recall)
@@ -798,12 +799,19 @@ class DynaDQN(DQN):
     @property
     def validator_truth_totals(self) -> dict[str, float]:
         """
-        Over all planning rounds so far (``ground_truth_metrics``): frames the validator judged, the correct ones
-        among them, those it accepted, and its precision and recall against the emulator.
+        Over all planning rounds so far (``ground_truth_metrics``): the ``GroundTruthCounts`` summed (frames judged,
+        correct, accepted; transitions injected, exact, their reward error and terminal mistakes), with the
+        validator's precision and recall against the emulator and, per injected transition, the share that was
+        exact, the mean reward error and the shares of missed and false terminals.
         """
         totals = dict(self._truth_totals)
         totals["precision"] = totals["accepted_correct"] / totals["accepted"] if totals["accepted"] else float("nan")
         totals["recall"] = totals["accepted_correct"] / totals["correct"] if totals["correct"] else float("nan")
+        injected = totals.get("injected", 0)
+        for share, count in (("injected_exact_fraction", "injected_correct"), ("injected_mean_reward_error", "injected_reward_error"),
+                             ("injected_missed_terminal_fraction", "injected_past_terminal"),
+                             ("injected_false_terminal_fraction", "injected_false_terminal")):  # fmt: skip
+            totals[share] = totals.get(count, 0) / injected if injected else float("nan")
         return totals
 
     def _owe_extra_updates(self, inserted: int) -> None:

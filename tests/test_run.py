@@ -266,4 +266,5 @@ def test_at_realistic_settings_the_validator_decides_what_reaches_the_buffer():
     assert 0 < totals["accepted"] < totals["judged"]
     assert totals["precision"] > totals["correct"] / totals["judged"] + 0.1
     imagined_rows = model.replay_buffer.imagined[: model.replay_buffer.size()]
-    assert imagined_rows.sum() == model._n_imagined == totals["accepted"]
+    assert imagined_rows.sum() == model._n_imagined == totals["accepted"] == totals["injected"]
+    assert totals["injected_exact_fraction"] == pytest.approx(totals["precision"])  # the injected rows are the accepted ones
