@@ -115,6 +115,9 @@ STRONG_SWITCHES = {
     "dvs_x4": {"ground_truth_metrics": True, "planning_freq": 250, "imagined_train_freq": 4},
     "dvs_x4_fixed": {"ground_truth_metrics": True, "planning_freq": 250, "imagined_train_freq": 4, "validator_acceptance": "calibrated",
                      "model_predict_termination": True, "model_round_reward": True},
+    # dvs_x4_fixed with D trained on the pairs planning judges (5-step rollouts, imagined contexts)
+    "dvs_x4_rollout_d": {"ground_truth_metrics": True, "planning_freq": 250, "imagined_train_freq": 4, "validator_acceptance": "calibrated",
+                         "model_predict_termination": True, "model_round_reward": True, "validator_horizon": 5},
     "dyna_truth_x4": {"ground_truth_acceptance": True, "use_validator": False, "planning_freq": 250, "imagined_train_freq": 4},
 }
 SWITCHES = {

@@ -116,6 +116,10 @@ class DynaDQN(DQN):
     :param validator_real_quantile: q of the calibrated rule: the share of held-out real frames it may reject
     :param validator_fake_term: how eq. (6)'s fake side is averaged: ``"per_fake"`` over the wrong predictions only
         (the more exact the model, the more each wrong one weighs), or ``"mean"`` over the batch, as eq. (6) writes it
+    :param validator_horizon: where D's fakes come from. 1: G's one-step predictions from real stacks (paper).
+        H > 1: G rolled out H steps along real windows, each imagined frame judged in its imagined context, as
+        planning asks D about it, and fake when it or an earlier frame of its rollout is wrong (the same number of
+        pairs per batch: ``validator_batch_size / H`` windows of H steps)
     :param sticky_action_prob: probability of repeating the previous action inside a rollout (paper: 0.25)
     :param planning_exploration_floor: rollouts choose at random with probability ``max(exploration_rate, floor)``:
         late in training the live epsilon is small and rollouts mostly repeat what the buffer holds (paper: 0, the
@@ -214,6 +218,7 @@ class DynaDQN(DQN):
         validator_acceptance: str = "threshold",
         validator_real_quantile: float = 0.1,
         validator_fake_term: str = "per_fake",
+        validator_horizon: int = 1,
         sticky_action_prob: float = 0.25,
         planning_exploration_floor: float = 0.0,
         planning_random_first_action: bool = False,
@@ -263,6 +268,7 @@ class DynaDQN(DQN):
         self.validator_acceptance = validator_acceptance
         self.validator_real_quantile = validator_real_quantile
         self.validator_fake_term = validator_fake_term
+        self.validator_horizon = validator_horizon
         self.sticky_action_prob = sticky_action_prob
         self.planning_exploration_floor = planning_exploration_floor
         self.planning_random_first_action = planning_random_first_action
@@ -421,6 +427,10 @@ class DynaDQN(DQN):
         require(
             self.validator_fake_term in VALIDATOR_FAKE_TERMS,
             f"validator_fake_term={self.validator_fake_term!r} is unknown: use one of {VALIDATOR_FAKE_TERMS}",
+        )
+        require(
+            is_int(self.validator_horizon) and 1 <= self.validator_horizon <= self.recent_buffer_size,
+            f"validator_horizon={self.validator_horizon!r} must be an integer from 1 (the paper's one-step fakes) to recent_buffer_size, e.g. 5",
         )
         require(
             isinstance(self.planning_exploration_floor, (int, float)) and 0.0 <= self.planning_exploration_floor <= 1.0,
@@ -680,13 +690,13 @@ class DynaDQN(DQN):
         model_stats = self.trainer.train_model(
             self.model_gradient_steps, self.model_batch_size, horizon, self._model_learning_rates()[stage], self._dyna_rng,
             subset="train" if calibrated else "all",  # the held-out rows stay unseen by D, to which G lends its batches
-            keep_predictions=self.validator is not None and self.validator_batch_size == self.model_batch_size,
+            keep_predictions=self.validator is not None and self.validator_horizon == 1 and self.validator_batch_size == self.model_batch_size,
         )  # fmt: skip
         if model_stats is None:  # no window of this length stored yet
             return
         validator_stats = self.trainer.train_validator(
             self.validator_gradient_steps, self.validator_batch_size, self._acceptance_threshold, self._dyna_rng,
-            self.validator_fake_term, subset="train" if calibrated else "all",
+            self.validator_fake_term, subset="train" if calibrated else "all", horizon=self.validator_horizon,
         )  # fmt: skip
         losses = [model_stats["loss"]] + ([validator_stats["loss"]] if validator_stats else [])
         # diverged: no step of the round was finite, or the networks themselves hold NaN or inf

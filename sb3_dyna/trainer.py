@@ -109,6 +109,7 @@ class DynamicsTrainer:
         rng: np.random.Generator,
         fake_term: str = "per_fake",
         subset: str = "all",
+        horizon: int = 1,
     ) -> dict[str, float] | None:
         """
         ``gradient_steps`` updates of eq. (6): real 5-frame windows against G's predictions for the same windows,
@@ -118,6 +119,7 @@ class DynamicsTrainer:
         :param fake_term: how the fake side of the loss is averaged (``validator_loss``)
         :param subset: the recent rows D trains on: ``"all"``, or ``"train"`` to keep the held-out ones unseen
             (the model round that lends its batches must have sampled the same subset)
+        :param horizon: 1: fakes are G's one-step predictions from real stacks (eq. 6); H > 1: ``rollout_pairs``
         :return: the mean loss and accuracies, or None when the buffer is empty
         """
         if self.validator is None or self.validator_optimizer is None:
@@ -127,8 +129,14 @@ class DynamicsTrainer:
         sums, taken = th.zeros(4, device=self.device), 0  # loss, real frames recognised, fakes recognised, fakes
         lent, self._lent = self._lent[:gradient_steps], []
         for step in range(gradient_steps):
+            fake_context, is_fake = None, None
             if step < len(lent):
                 context, real, fake, action = lent[step]
+            elif horizon > 1:
+                windows = self.recent_buffer.sample(-(-batch_size // horizon), horizon, rng, subset)
+                if windows is None:
+                    return None
+                context, real, fake_context, fake, action, is_fake = self.rollout_pairs(self._tensors(windows))
             else:
                 windows = self.recent_buffer.sample(batch_size, 1, rng, subset)
                 if windows is None:
@@ -137,7 +145,7 @@ class DynamicsTrainer:
                 with th.no_grad():
                     fake = spec.decode(self.env_model(spec.to_float(w.obs), w.reward_history, w.actions[:, 0]).frame)
                 context, real, action = spec.context(w.obs), w.next_frames[:, 0], w.actions[:, 0]
-            loss, real_logits, fake_logits = validator_loss(self.validator, context, real, fake, action, fake_term)
+            loss, real_logits, fake_logits = validator_loss(self.validator, context, real, fake, action, fake_term, fake_context, is_fake)
             if self._step(self.validator_optimizer, loss, self.validator):
                 real_hits = (th.sigmoid(real_logits) > threshold).float().mean()
                 fake_hits = (th.sigmoid(fake_logits) <= threshold).float().sum()
@@ -150,6 +158,27 @@ class DynamicsTrainer:
             "fake_acc": fake_hits / fakes if fakes else float("nan"),
             "skipped_steps": gradient_steps - taken,
         }
+
+    @th.no_grad()
+    def rollout_pairs(self, w):
+        """
+        The pairs planning asks D about, with the real pairs beside them: G rolled out along each real window's
+        actions, as the planner rolls it (``imagine_step``, storage form). At every depth k: the real context and
+        frame k, and the imagined context and G's frame k, which counts as fake when it or any earlier frame of its
+        rollout is not the real one (``FrameSpec.frames_match``), the ground truth's definition of a wrong frame.
+
+        :return: real contexts, real frames, imagined contexts, imagined frames, actions, fake marks (depths stacked)
+        """
+        spec = self.env_model.spec
+        real_state, state, history = w.obs, w.obs, w.reward_history
+        on_track = th.ones(len(w.obs), dtype=th.bool, device=self.device)
+        pairs = []
+        for k in range(w.actions.shape[1]):
+            step = self.env_model.imagine_step(state, history, w.actions[:, k])
+            on_track = on_track & spec.frames_match(step.frame, w.next_frames[:, k])
+            pairs.append((spec.context(real_state), w.next_frames[:, k], spec.context(state), step.frame, w.actions[:, k], ~on_track))
+            real_state, state, history = spec.shift(real_state, w.next_frames[:, k]), step.next_state, step.next_history
+        return tuple(th.cat(parts) for parts in zip(*pairs))
 
     @th.no_grad()
     def calibrate_threshold(self, quantile: float, n_frames: int, rng: np.random.Generator) -> tuple[float, float] | None:

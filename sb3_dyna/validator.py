@@ -70,6 +70,8 @@ def validator_loss(
     fake_frames: th.Tensor,
     actions: th.Tensor,
     fake_term: str = "per_fake",
+    fake_context: th.Tensor | None = None,
+    is_fake: th.Tensor | None = None,
 ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
     """
     The conditioned GAN objective of eq. (6), as a loss to minimise:
@@ -90,11 +92,16 @@ def validator_loss(
     :param fake_frames: the model's predictions ``G(f_1..f_4, a)`` in storage form
     :param actions: the actions ``a``
     :param fake_term: ``"per_fake"`` or ``"mean"`` (above)
+    :param fake_context: the frames the fakes are conditioned on, when they are not the real ones (a prediction
+        deep in a rollout, in its imagined context, as planning asks D about it); default ``context``
+    :param is_fake: which fakes count as fake (default: those that differ from the real frame)
     :return: the loss, and the real and fake logits (detached) for accuracy metrics
     """
     real_logits = validator(context, real_frames, actions)
-    fake_logits = validator(context, fake_frames, actions)
-    is_fake = (fake_frames != real_frames).flatten(1).any(dim=1).float()
+    fake_logits = validator(context if fake_context is None else fake_context, fake_frames, actions)
+    if is_fake is None:
+        is_fake = (fake_frames != real_frames).flatten(1).any(dim=1)
+    is_fake = is_fake.float()
     real_term = F.binary_cross_entropy_with_logits(real_logits, th.ones_like(real_logits))
     fake_terms = F.binary_cross_entropy_with_logits(fake_logits, th.zeros_like(fake_logits), reduction="none")
     normaliser = is_fake.sum().clamp(min=1.0) if fake_term == "per_fake" else float(len(fake_terms))

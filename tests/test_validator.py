@@ -144,3 +144,35 @@ def test_the_validator_round_reuses_the_model_rounds_predictions():
     assert stats["skipped_steps"] == 0 and np.isfinite(stats["loss"])
     trainer.train_validator(2, 32, 0.8, rng)  # a lent batch serves one validator round only
     assert (len(forwards), len(draws)) == (10, 10)
+
+
+def test_rollout_pairs_are_the_pairs_planning_judges():
+    """
+    ``validator_horizon > 1``: D's fakes are G's frames along real windows, each in its imagined context. On MinAtar
+    Breakout with a briefly trained G: a rollout still on track has the real context; after its first wrong frame
+    the imagined context is not the real one, and it stays fake; and D trains on these pairs.
+    """
+    from sb3_dyna import DynaDQN, make_minatar_env
+
+    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), seed=0, validator_horizon=4,
+                    learning_starts=10**6, model_learning_starts=10**6, recent_buffer_size=2000)  # fmt: skip
+    model.learn(1500)
+    trainer, rng, spec = model.trainer, np.random.default_rng(0), model.frame_spec
+    trainer.train_model(150, 32, 1, 1e-3, rng)  # a model that is right often, not always
+    windows = trainer._tensors(model.recent_buffer.sample(64, 4, rng))
+    real_context, real_frame, context, frame, actions, fake = trainer.rollout_pairs(windows)
+    depth = th.arange(4).repeat_interleave(64)
+    fake_by_rollout = fake.reshape(4, 64)
+    assert fake_by_rollout.any() and not fake_by_rollout.all()  # the test sees both kinds
+    assert (fake_by_rollout[1:] >= fake_by_rollout[:-1]).all()  # once wrong, a rollout stays fake
+    same_context = (context == real_context).flatten(1).all(1)
+    assert same_context[depth == 0].all()  # every rollout starts from the real stack
+    on_track_before = th.cat([th.ones(64, dtype=th.bool), ~fake_by_rollout[:-1].reshape(-1)])
+    assert same_context[on_track_before].all()  # while no frame went wrong, the imagined stack is the real one
+    frame_wrong = ~(frame == real_frame).flatten(1).all(1)
+    after_a_wrong_frame = th.cat([th.zeros(64, dtype=th.bool), frame_wrong[:-64]])
+    assert after_a_wrong_frame.any() and not same_context[after_a_wrong_frame].any()  # the wrong frame is in the context
+    assert th.equal(fake, ~on_track_before | frame_wrong)
+    assert th.equal(actions, windows.actions.T.reshape(-1))
+    stats = trainer.train_validator(10, 32, 0.8, rng, horizon=4)
+    assert stats["skipped_steps"] == 0 and np.isfinite(stats["loss"]) and np.isfinite(stats["fake_acc"])
