@@ -118,6 +118,9 @@ STRONG_SWITCHES = {
     # dvs_x4_fixed with D trained on the pairs planning judges (5-step rollouts, imagined contexts)
     "dvs_x4_rollout_d": {"ground_truth_metrics": True, "planning_freq": 250, "imagined_train_freq": 4, "validator_acceptance": "calibrated",
                          "model_predict_termination": True, "model_round_reward": True, "validator_horizon": 5},
+    # dvs_x4_fixed with the termination head's threshold at 0.2: it missed half the real terminations at 0.5
+    "dvs_x4_term02": {"ground_truth_metrics": True, "planning_freq": 250, "imagined_train_freq": 4, "validator_acceptance": "calibrated",
+                      "model_predict_termination": True, "model_round_reward": True, "model_termination_threshold": 0.2},
     "dyna_truth_x4": {"ground_truth_acceptance": True, "use_validator": False, "planning_freq": 250, "imagined_train_freq": 4},
 }
 SWITCHES = {

@@ -144,6 +144,10 @@ class DynaDQN(DQN):
     :param model_predict_termination: give the model a termination head, trained on real terminations (time-limit
         truncations are not terminations); an imagined step it predicts terminal enters the replay buffer with
         ``done=True`` and ends its rollout. False: imagined rows never end an episode (the paper's model)
+    :param model_termination_threshold: an imagined step is terminal when the head's probability exceeds this.
+        Terminations are rare (a few % of transitions), so the cross-entropy-trained head is cautious: on MinAtar
+        Breakout a trained head caught 49% of real terminations at 0.5 (0.1% false alarms) and 86% at 0.2 (1.1%).
+        A missed termination bootstraps through the end of an episode, a false one cuts a target short
     :param model_round_reward: round imagined rewards to -1, 0 or 1, the values clipped real rewards take; False
         keeps the regression's output clipped to [-1, 1] (the paper's reward head). Both are on the clipped
         scale: real rewards outside [-1, 1] (no reward clipping in the env) differ in scale from imagined ones
@@ -230,6 +234,7 @@ class DynaDQN(DQN):
         model_predict_delta: bool = True,
         model_predict_termination: bool = False,
         model_round_reward: bool = False,
+        model_termination_threshold: float = 0.5,
         model_learning_starts: int = 1000,
         model_train_freq: int = 250,
         model_gradient_steps: int = 25,
@@ -280,6 +285,7 @@ class DynaDQN(DQN):
         self.model_predict_delta = model_predict_delta
         self.model_predict_termination = model_predict_termination
         self.model_round_reward = model_round_reward
+        self.model_termination_threshold = model_termination_threshold
         self.model_learning_starts = model_learning_starts
         self.model_train_freq = model_train_freq
         self.model_gradient_steps = model_gradient_steps
@@ -465,6 +471,10 @@ class DynaDQN(DQN):
         for name in ("use_validator", "adaptive_horizon", "planning_random_first_action", "model_predict_delta", "model_predict_termination", "model_round_reward",
                      "ground_truth_acceptance", "ground_truth_metrics"):  # fmt: skip
             require(isinstance(getattr(self, name), (bool, np.bool_)), f"{name}={getattr(self, name)!r} must be True or False")
+        require(
+            isinstance(self.model_termination_threshold, (int, float)) and 0.0 < self.model_termination_threshold < 1.0,
+            f"model_termination_threshold={self.model_termination_threshold!r} must be in (0, 1), e.g. 0.5",
+        )
         require(self.model_arch in ("auto", *MODEL_ARCHS), f"model_arch={self.model_arch!r} is unknown: use 'auto' or one of {sorted(MODEL_ARCHS)}")
         require(
             len(self.model_curriculum) >= 1 and all(is_int(k) and k >= 1 for k in self.model_curriculum),
@@ -565,7 +575,8 @@ class DynaDQN(DQN):
         if self.uses_learned_model:
             arch = resolve_arch(self.model_arch, spec)
             self.env_model = EnvironmentModel(
-                spec, n_actions, arch, self.model_predict_delta, self.model_predict_termination, self.model_round_reward
+                spec, n_actions, arch, self.model_predict_delta, self.model_predict_termination, self.model_round_reward,
+                self.model_termination_threshold,
             ).to(self.device)
             self.env_model_optimizer = self._adam(self.env_model, lr=self._model_learning_rates()[0])
             if self.use_validator:

@@ -14,6 +14,7 @@ Data flow of one prediction::
                          next frame f_{k+1}                 r_{k+1}   (P(episode ends))
 """
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -157,9 +158,11 @@ class EnvironmentModel(nn.Module):
         (``f_{k+1} = f_k + delta``), so an untrained model starts as "copy the last frame";
         False outputs the frame itself, as Oh et al. do
     :param predict_termination: add a head that predicts whether a transition ends the episode (trained on
-        terminations, not on time-limit truncations); an imagined step is terminal when its probability is above 0.5
+        terminations, not on time-limit truncations); an imagined step is terminal when its probability is above
+        ``termination_threshold``
     :param round_reward: imagined rewards are the prediction rounded to the nearest of -1, 0, 1, the values clipped
         real rewards take (a regression alone leaves small non-zero rewards on every imagined row)
+    :param termination_threshold: the head's probability above which an imagined step ends the episode
     """
 
     def __init__(
@@ -170,11 +173,13 @@ class EnvironmentModel(nn.Module):
         predict_delta: bool = True,
         predict_termination: bool = False,
         round_reward: bool = False,
+        termination_threshold: float = 0.5,
     ) -> None:
         super().__init__()
         self.spec = spec
         self.predict_delta = predict_delta and spec.kind in ("pixels", "vector")
         self.round_reward = round_reward
+        self.termination_logit = math.log(termination_threshold / (1.0 - termination_threshold))  # p > t as a logit
         self.n_actions = n_actions
         self.arch_name = arch
         preset = MODEL_ARCHS[arch]
@@ -256,8 +261,7 @@ class EnvironmentModel(nn.Module):
         reward = reward.clamp(-1.0, 1.0)
         if self.round_reward:
             reward = reward.round()
-        # a logit above 0 is a probability above 0.5
-        terminated = th.zeros_like(actions, dtype=th.bool) if termination is None else termination > 0
+        terminated = th.zeros_like(actions, dtype=th.bool) if termination is None else termination > self.termination_logit
         return ImaginedStep(frame, reward, self.spec.shift(state, frame), shift_reward_history(reward_history, reward), terminated)
 
 

@@ -35,6 +35,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
         ({"model_predict_termination": "yes"}, "model_predict_termination='yes' must be True or False"),
         ({"model_round_reward": 1}, "model_round_reward=1 must be True or False"),
         ({"validator_horizon": 0}, "validator_horizon=0 must be an integer from 1"),
+        ({"model_termination_threshold": 1.0}, "model_termination_threshold=1.0 must be in"),
     ],
 )
 def test_bad_settings_raise_before_training(kwargs, match):

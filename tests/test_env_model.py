@@ -188,6 +188,13 @@ def test_termination_head_learns_real_terminations_and_reward_rounding_gives_rea
     auc = ((logits[terminal][:, None] > logits[~terminal][None, :]).mean())
     recall, false_rate = predicted[terminal].mean(), predicted[~terminal].mean()
     assert auc >= 0.97 and recall >= 0.7 and false_rate <= 0.02, (auc, recall, false_rate)
+    # a lower termination threshold flags exactly the steps whose probability exceeds it: more of the terminals
+    lenient = EnvironmentModel(spec, env.action_space.n, "small", predict_termination=True, termination_threshold=0.2)
+    lenient.load_state_dict(model.state_dict())
+    with th.no_grad():
+        flagged = lenient.imagine_step(obs, th.zeros(1500, 0), actions).terminated.numpy()
+    np.testing.assert_array_equal(flagged, 1 / (1 + np.exp(-logits)) > 0.2)
+    assert flagged[terminal].mean() >= recall and flagged.sum() > predicted.sum()
     # rounded rewards take the values real clipped rewards take (measured: 85% of scoring rows exact, 99.7% of others)
     rewards, real = step.reward.numpy(), windows.rewards[:, 0]
     assert set(np.unique(rewards)) <= {-1.0, 0.0, 1.0}
