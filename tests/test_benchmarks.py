@@ -197,3 +197,27 @@ def test_tuning_adopts_the_best_trial_only_if_fresh_seeds_confirm_it(tmp_path, m
         summary = json.loads((tmp_path / "Breakout__dqn_strong.json").read_text())
         assert summary["default"]["value"] == 0.0 and summary["best"]["number"] != 0
         assert summary["confirm_gain"] == pytest.approx(sum(gains.values()) / 2) and summary["adopt"] is adopted
+
+
+def test_diagnosis_reads_a_saved_runs_q_values_and_termination_head(tmp_path, monkeypatch):
+    """diagnose_run.py on a saved run with a termination head: its Q statistics bound the Q-values of the first
+    state it sees, and per threshold a recall and a false-alarm rate that only grow as the threshold falls."""
+    import numpy as np
+    import torch as th
+
+    from sb3_dyna import DynaDQN, make_minatar_env
+
+    diagnose_run = pytest.importorskip("diagnose_run")
+    monkeypatch.setattr(diagnose_run, "RESULTS", tmp_path)
+    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), seed=0, learning_starts=100,
+                    model_learning_starts=100, model_train_freq=100, model_gradient_steps=20, model_predict_termination=True)  # fmt: skip
+    model.learn(600)
+    model.save(tmp_path / "models" / "Breakout__dvs_test__s0")
+    result = diagnose_run.diagnose("Breakout__dvs_test__s0", steps=400)
+    with th.no_grad():
+        first = model.q_net(th.as_tensor(make_minatar_env("MinAtar/Breakout-v1", seed=5).reset())).numpy()
+    assert result["q_min"] <= first.min() and first.max() <= result["q_max"]
+    assert result["real_terminations"] > 0
+    recalls = [result["termination_head"][str(t)]["recall"] for t in diagnose_run.THRESHOLDS]
+    alarms = [result["termination_head"][str(t)]["false_alarm_rate"] for t in diagnose_run.THRESHOLDS]
+    assert np.all(np.diff(recalls) >= 0) and np.all(np.diff(alarms) >= 0)  # THRESHOLDS fall
