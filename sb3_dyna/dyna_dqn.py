@@ -822,12 +822,14 @@ class DynaDQN(DQN):
         """
         Over all planning rounds so far (``ground_truth_metrics``): the ``GroundTruthCounts`` summed (frames judged,
         correct, accepted; transitions injected, exact, their reward error and terminal mistakes), with the
-        validator's precision and recall against the emulator and, per injected transition, the share that was
+        validator's precision and recall against the emulator, the share of wrong frames it accepted and, per injected transition, the share that was
         exact, the mean reward error and the shares of missed and false terminals.
         """
         totals = dict(self._truth_totals)
         totals["precision"] = totals["accepted_correct"] / totals["accepted"] if totals["accepted"] else float("nan")
         totals["recall"] = totals["accepted_correct"] / totals["correct"] if totals["correct"] else float("nan")
+        wrong = totals["judged"] - totals["correct"]  # issue 14's target: at most 10% of the wrong frames accepted
+        totals["wrong_accepted_fraction"] = (totals["accepted"] - totals["accepted_correct"]) / wrong if wrong else float("nan")
         injected = totals.get("injected", 0)
         for share, count in (("injected_exact_fraction", "injected_correct"), ("injected_mean_reward_error", "injected_reward_error"),
                              ("injected_missed_terminal_fraction", "injected_past_terminal"),

@@ -265,6 +265,8 @@ def test_at_realistic_settings_the_validator_decides_what_reaches_the_buffer():
     totals = model.validator_truth_totals
     assert 0 < totals["accepted"] < totals["judged"]
     assert totals["precision"] > totals["correct"] / totals["judged"] + 0.1
+    wrong, wrong_accepted = totals["judged"] - totals["correct"], totals["accepted"] - totals["accepted_correct"]
+    assert totals["wrong_accepted_fraction"] == pytest.approx(wrong_accepted / wrong) and totals["wrong_accepted_fraction"] < totals["recall"]
     imagined_rows = model.replay_buffer.imagined[: model.replay_buffer.size()]
     assert imagined_rows.sum() == model._n_imagined == totals["accepted"] == totals["injected"]
     assert totals["injected_exact_fraction"] == pytest.approx(totals["precision"])  # the injected rows are the accepted ones
