@@ -1,8 +1,9 @@
 """
 Planning throughput and cost on this machine (issue: evidence, section 2):
 imagined transitions per second (model step + validator score + replay insertion) at m = 100 and
-K in {10, 50, 100} per model preset, beside the cost of one DQN gradient step measured in the same process,
-and the compute the validator saves (model steps run / m*K).
+K in {10, 50, 100} per model preset, beside the bare batched model forward (K chained ``imagine_step`` calls on
+the same m start states: no Q-network, validator, sampling or insertion) and the cost of one DQN gradient step,
+all measured in the same process.
 
     python benchmarks/throughput.py            # full
     python benchmarks/throughput.py --quick    # K = 10 only, fewer repeats
@@ -15,6 +16,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+import torch as th
 from stable_baselines3.common.envs import FakeImageEnv
 
 from machine import describe_machine
@@ -34,6 +37,23 @@ def build(preset: str, horizon: int) -> DynaDQN:
                     validator_threshold=1e-6, buffer_size=20_000, learning_starts=10**9, model_learning_starts=10**9, seed=0)  # fmt: skip
     model.learn(300)  # fill the recent buffer with real transitions
     return model
+
+
+def bare_forward(model: DynaDQN, horizon: int):
+    """K chained model steps on 100 recent start states, nothing else: the ceiling planning's throughput aims at."""
+    starts, _ = model.recent_buffer.sample_starts(100, np.random.default_rng(0))
+    state = th.as_tensor(starts.obs, device=model.device)
+    history = th.as_tensor(starts.reward_history, device=model.device)
+    actions = th.zeros(len(state), dtype=th.long, device=model.device)
+
+    @th.inference_mode()
+    def run() -> None:
+        current, rewards = state, history
+        for _ in range(horizon):
+            step = model.env_model.imagine_step(current, rewards, actions)
+            current, rewards = step.next_state, step.next_history
+
+    return run
 
 
 def timed(fn, repeats: int) -> float:
@@ -59,10 +79,12 @@ def main() -> None:
             model = build(preset, horizon)  # D scores every frame but accepts all: the full cost of m*K
             model.exploration_rate = 0.1
             seconds = timed(model.plan, repeats)
+            bare = timed(bare_forward(model, horizon), repeats)
             model.train(1, 32)
             dqn_step = timed(lambda: model.train(1, 32), 20)
             row = {"preset": preset, "m": 100, "K": horizon, "imagined_per_s": round(100 * horizon / seconds, 1),
-                   "seconds_per_round": round(seconds, 3), "dqn_gradient_step_s": round(dqn_step, 4),
+                   "seconds_per_round": round(seconds, 3), "bare_forward_per_s": round(100 * horizon / bare, 1),
+                   "planning_over_bare": round(bare / seconds, 3), "dqn_gradient_step_s": round(dqn_step, 4),
                    "imagined_per_dqn_step_time": round(100 * horizon / seconds * dqn_step, 2)}  # fmt: skip
             print(row, flush=True)
             rows.append(row)
@@ -72,9 +94,12 @@ def main() -> None:
     (RESULTS / f"{name}.json").write_text(json.dumps(result, indent=2))
     lines = [f"# Planning throughput ({result['machine']['cpu']}, {result['machine']['cores']} threads, torch {result['machine']['torch']})",
              "", f"Command: `{result['command']}`", "",
-             "| preset | m | K | imagined transitions/s | s per round | DQN gradient step (s) | imagined per DQN-step time |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
-    lines += [f"| {r['preset']} | {r['m']} | {r['K']} | {r['imagined_per_s']} | {r['seconds_per_round']} | {r['dqn_gradient_step_s']} | {r['imagined_per_dqn_step_time']} |" for r in rows]
+             "Planning over bare: the share of the bare batched model forward's throughput that a whole planning round",
+             "(Q-network actions, validator scores, replay insertion) keeps; issue 15 asks for at least 0.5.", "",
+             "| preset | m | K | imagined transitions/s | s per round | bare model forward transitions/s | planning over bare | DQN gradient step (s) | imagined per DQN-step time |",
+             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines += [f"| {r['preset']} | {r['m']} | {r['K']} | {r['imagined_per_s']} | {r['seconds_per_round']} | {r['bare_forward_per_s']} | {r['planning_over_bare']} "
+              f"| {r['dqn_gradient_step_s']} | {r['imagined_per_dqn_step_time']} |" for r in rows]
     (RESULTS / f"{name}.md").write_text("\n".join(lines) + "\n")
 
 
