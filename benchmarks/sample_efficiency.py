@@ -43,6 +43,13 @@ budget, so 100k runs are no reference), in a folder of their own:
   dvs_explore            rollouts explore: epsilon at least 0.3 inside planning, and a random first action
   dvs_apart              imagined transitions in a buffer of their own (10k), half of every Q-batch imagined
   dvs_adaptive_k         the adaptive planning horizon, bounded by K = 10
+The learned model at the ceiling's working point (dyna_emulator_x4's budget: planning every 250 steps, one extra
+Q-update per 4 imagined transitions), at 100k steps beside the measuring stick's runs:
+  dvs_x4                 Dyna-Validator (T = 0.8) at that budget
+  dvs_x4_fixed           and the calibrated rule, a termination head and rounded rewards
+  dvs_x4_rollout_d       dvs_x4_fixed with D trained on 5-step rollouts in imagined contexts (validator_horizon=5)
+  dvs_x4_term02          dvs_x4_fixed with the termination threshold at 0.2
+  dyna_truth_x4          the learned model with ground-truth acceptance at that budget (no validator)
 
 Settings of the paper protocol come from the game's entry of zoo_configs/dyna_dqn.yml (`minatar` or `atari` anchors; the Atari one
 uses data-efficient settings: learning starts 1.6k, target update 2k, train_freq 4). Every run writes its own JSON result
