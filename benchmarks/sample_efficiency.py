@@ -49,6 +49,7 @@ Q-update per 4 imagined transitions), at 100k steps beside the measuring stick's
   dvs_x4_fixed           and the calibrated rule, a termination head and rounded rewards
   dvs_x4_rollout_d       dvs_x4_fixed with D trained on 5-step rollouts in imagined contexts (validator_horizon=5)
   dvs_x4_term02          dvs_x4_fixed with the termination threshold at 0.2
+  dvs_x4_termw           dvs_x4_fixed with terminal transitions weighted 10x in the termination head's loss (not run yet)
   dyna_truth_x4          the learned model with ground-truth acceptance at that budget (no validator)
 
 Settings of the paper protocol come from the game's entry of zoo_configs/dyna_dqn.yml (`minatar` or `atari` anchors; the Atari one
@@ -128,6 +129,9 @@ STRONG_SWITCHES = {
     # dvs_x4_fixed with the termination head's threshold at 0.2: it missed half the real terminations at 0.5
     "dvs_x4_term02": {"ground_truth_metrics": True, "planning_freq": 250, "imagined_train_freq": 4, "validator_acceptance": "calibrated",
                       "model_predict_termination": True, "model_round_reward": True, "model_termination_threshold": 0.2},
+    # dvs_x4_fixed with terminal transitions weighted 10x in the termination head's loss (unweighted heads learned "never")
+    "dvs_x4_termw": {"ground_truth_metrics": True, "planning_freq": 250, "imagined_train_freq": 4, "validator_acceptance": "calibrated",
+                     "model_predict_termination": True, "model_round_reward": True, "model_termination_weight": 10.0},
     "dyna_truth_x4": {"ground_truth_acceptance": True, "use_validator": False, "planning_freq": 250, "imagined_train_freq": 4},
 }
 SWITCHES = {

@@ -148,6 +148,9 @@ class DynaDQN(DQN):
         Terminations are rare (a few % of transitions), so the cross-entropy-trained head is cautious: on MinAtar
         Breakout a trained head caught 49% of real terminations at 0.5 (0.1% false alarms) and 86% at 0.2 (1.1%).
         A missed termination bootstraps through the end of an episode, a false one cuts a target short
+    :param model_termination_weight: the weight of terminal transitions in the termination head's cross-entropy
+        (1: unweighted). In 100k-step Breakout runs an unweighted head flagged no real termination in two of four
+        runs by the end (terminations grow rare in the recent buffer as the agent improves)
     :param model_round_reward: round imagined rewards to -1, 0 or 1, the values clipped real rewards take; False
         keeps the regression's output clipped to [-1, 1] (the paper's reward head). Both are on the clipped
         scale: real rewards outside [-1, 1] (no reward clipping in the env) differ in scale from imagined ones
@@ -235,6 +238,7 @@ class DynaDQN(DQN):
         model_predict_termination: bool = False,
         model_round_reward: bool = False,
         model_termination_threshold: float = 0.5,
+        model_termination_weight: float = 1.0,
         model_learning_starts: int = 1000,
         model_train_freq: int = 250,
         model_gradient_steps: int = 25,
@@ -286,6 +290,7 @@ class DynaDQN(DQN):
         self.model_predict_termination = model_predict_termination
         self.model_round_reward = model_round_reward
         self.model_termination_threshold = model_termination_threshold
+        self.model_termination_weight = model_termination_weight
         self.model_learning_starts = model_learning_starts
         self.model_train_freq = model_train_freq
         self.model_gradient_steps = model_gradient_steps
@@ -475,6 +480,10 @@ class DynaDQN(DQN):
             isinstance(self.model_termination_threshold, (int, float)) and 0.0 < self.model_termination_threshold < 1.0,
             f"model_termination_threshold={self.model_termination_threshold!r} must be in (0, 1), e.g. 0.5",
         )
+        require(
+            isinstance(self.model_termination_weight, (int, float)) and self.model_termination_weight > 0,
+            f"model_termination_weight={self.model_termination_weight!r} must be a number > 0 (1: unweighted), e.g. 10",
+        )
         require(self.model_arch in ("auto", *MODEL_ARCHS), f"model_arch={self.model_arch!r} is unknown: use 'auto' or one of {sorted(MODEL_ARCHS)}")
         require(
             len(self.model_curriculum) >= 1 and all(is_int(k) and k >= 1 for k in self.model_curriculum),
@@ -576,7 +585,7 @@ class DynaDQN(DQN):
             arch = resolve_arch(self.model_arch, spec)
             self.env_model = EnvironmentModel(
                 spec, n_actions, arch, self.model_predict_delta, self.model_predict_termination, self.model_round_reward,
-                self.model_termination_threshold,
+                self.model_termination_threshold, self.model_termination_weight,
             ).to(self.device)
             self.env_model_optimizer = self._adam(self.env_model, lr=self._model_learning_rates()[0])
             if self.use_validator:

@@ -163,6 +163,9 @@ class EnvironmentModel(nn.Module):
     :param round_reward: imagined rewards are the prediction rounded to the nearest of -1, 0, 1, the values clipped
         real rewards take (a regression alone leaves small non-zero rewards on every imagined row)
     :param termination_threshold: the head's probability above which an imagined step ends the episode
+    :param termination_weight: the weight of terminal transitions in the head's cross-entropy (``pos_weight``):
+        terminations are a few % of transitions, and fewer as the agent improves, so an unweighted head can learn
+        "never"
     """
 
     def __init__(
@@ -174,12 +177,14 @@ class EnvironmentModel(nn.Module):
         predict_termination: bool = False,
         round_reward: bool = False,
         termination_threshold: float = 0.5,
+        termination_weight: float = 1.0,
     ) -> None:
         super().__init__()
         self.spec = spec
         self.predict_delta = predict_delta and spec.kind in ("pixels", "vector")
         self.round_reward = round_reward
         self.termination_logit = math.log(termination_threshold / (1.0 - termination_threshold))  # p > t as a logit
+        self.termination_weight = termination_weight
         self.n_actions = n_actions
         self.arch_name = arch
         preset = MODEL_ARCHS[arch]
@@ -305,7 +310,8 @@ def multi_step_loss(
         if termination is not None:
             if terminations is None:
                 raise ValueError("a model with a termination head needs the terminations of its training windows")
-            termination_loss = termination_loss + F.binary_cross_entropy_with_logits(termination, terminations[:, k].float())
+            weight = None if model.termination_weight == 1.0 else termination.new_tensor(model.termination_weight)
+            termination_loss = termination_loss + F.binary_cross_entropy_with_logits(termination, terminations[:, k].float(), pos_weight=weight)
         # multi-step training: the predicted frame joins the last frames of the stack (paper 2.1)
         x = spec.shift(x, spec.soft(raw))
         reward_history = shift_reward_history(reward_history, reward)

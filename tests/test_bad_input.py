@@ -36,6 +36,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
         ({"model_round_reward": 1}, "model_round_reward=1 must be True or False"),
         ({"validator_horizon": 0}, "validator_horizon=0 must be an integer from 1"),
         ({"model_termination_threshold": 1.0}, "model_termination_threshold=1.0 must be in"),
+        ({"model_termination_weight": 0}, "model_termination_weight=0 must be a number > 0"),
     ],
 )
 def test_bad_settings_raise_before_training(kwargs, match):

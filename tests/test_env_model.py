@@ -104,6 +104,19 @@ def test_multi_step_loss_is_eq4(termination_head):
     assert termination_loss.item() == pytest.approx(float(expected_termination) / 2, rel=1e-5)
 
 
+def test_termination_weight_multiplies_the_terminal_terms_of_the_cross_entropy():
+    """model_termination_weight w: -[w d log p + (1 - d) log(1 - p)], by hand, on a one-step window."""
+    th.manual_seed(0)
+    spec = FrameSpec(spaces.Box(-10, 10, (3,), np.float32), 1)
+    model = EnvironmentModel(spec, 2, "mlp", predict_termination=True, termination_weight=4.0)
+    obs, actions, rewards, next_frames = th.randn(6, 3), th.randint(0, 2, (6, 1)), th.rand(6, 1), th.randn(6, 1, 3)
+    terminations = th.tensor([[True], [False], [False], [True], [False], [False]])
+    termination_loss = multi_step_loss(model, obs, th.zeros(6, 0), actions, rewards, next_frames, terminations).termination
+    p, d = th.sigmoid(model(obs, th.zeros(6, 0), actions[:, 0]).termination), terminations[:, 0].float()
+    expected = -(4.0 * d * th.log(p) + (1 - d) * th.log(1 - p)).mean()
+    assert termination_loss.item() == pytest.approx(expected.item(), rel=1e-5)
+
+
 def test_pixel_loss_clipped_from_below():
     spec = FrameSpec(spaces.Box(0, 255, (1, 4, 4), np.uint8), 1, frame_loss_clip=15.0)
     target = th.full((1, 1, 4, 4), 100, dtype=th.uint8)
