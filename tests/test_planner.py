@@ -18,6 +18,7 @@ class CountingModel(nn.Module):
 
     imagine_step = EnvironmentModel.imagine_step  # the planner's interface to a model
     round_reward = False
+    termination_logit = 0.0  # a step is terminal at p > 0.5
 
     def __init__(self):
         super().__init__()
