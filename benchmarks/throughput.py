@@ -92,7 +92,7 @@ def main() -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
     name = "throughput_quick" if args.quick else "throughput"
     (RESULTS / f"{name}.json").write_text(json.dumps(result, indent=2))
-    lines = [f"# Planning throughput ({result['machine']['cpu']}, {result['machine']['cores']} threads, torch {result['machine']['torch']})",
+    lines = [f"# Planning throughput ({result['machine']['cpu']}, {result['machine'].get('torch_threads', result['machine']['cores'])} torch threads on {result['machine']['cores']} cores, torch {result['machine']['torch']})",
              "", f"Command: `{result['command']}`", "",
              "Planning over bare: the share of the bare batched model forward's throughput that a whole planning round",
              "(Q-network actions, validator scores, replay insertion) keeps; issue 15 asks for at least 0.5.", "",
