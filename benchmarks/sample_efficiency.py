@@ -102,6 +102,9 @@ PROTOCOLS = {
 # update-matched control -> the planning method whose Q-update count it matches
 UPDATE_MATCHED = {"dqn_sa_updates": "dyna_validator", "dqn_strong_updates": "dyna_validator_strong",
                   "dqn_strong_emulator_updates": "dyna_emulator"}
+X4_BUDGET = {"planning_freq": 250, "imagined_train_freq": 4}  # dyna_emulator_x4's: 4x the imagined data, same updates
+DVS_X4 = {"ground_truth_metrics": True, **X4_BUDGET}
+DVS_X4_FIXED = {**DVS_X4, "validator_acceptance": "calibrated", "model_predict_termination": True, "model_round_reward": True}
 STRONG_SWITCHES = {
     "dqn_strong": {"planning_horizon": 0},
     "dqn_strong_updates": {"planning_horizon": 0},
@@ -110,7 +113,7 @@ STRONG_SWITCHES = {
     "dyna_emulator": {"planning_model": "emulator"},
     "dyna_truth": {"ground_truth_acceptance": True, "use_validator": False},  # no validator to train: it decides nothing
     "dyna_validator_strong": {"ground_truth_metrics": True},
-    "dyna_emulator_x4": {"planning_model": "emulator", "planning_freq": 250, "imagined_train_freq": 4},
+    "dyna_emulator_x4": {"planning_model": "emulator", **X4_BUDGET},
     "dyna_emulator_u4": {"planning_model": "emulator", "planning_freq": 250},
     "dvs_termination": {"ground_truth_metrics": True, "model_predict_termination": True, "model_round_reward": True},
     "dvs_calibrated": {"ground_truth_metrics": True, "validator_acceptance": "calibrated"},
@@ -119,20 +122,15 @@ STRONG_SWITCHES = {
     "dvs_adaptive_k": {"ground_truth_metrics": True, "adaptive_horizon": True},
     "dvs_explore": {"ground_truth_metrics": True, "planning_exploration_floor": 0.3, "planning_random_first_action": True},
     # the ceiling's working point (dyna_emulator_x4: 4x the planning rounds, the same Q-updates) with the learned
-    # model, alone and with the validator and model fixes of issue 14 together
-    "dvs_x4": {"ground_truth_metrics": True, "planning_freq": 250, "imagined_train_freq": 4},
-    "dvs_x4_fixed": {"ground_truth_metrics": True, "planning_freq": 250, "imagined_train_freq": 4, "validator_acceptance": "calibrated",
-                     "model_predict_termination": True, "model_round_reward": True},
-    # dvs_x4_fixed with D trained on the pairs planning judges (5-step rollouts, imagined contexts)
-    "dvs_x4_rollout_d": {"ground_truth_metrics": True, "planning_freq": 250, "imagined_train_freq": 4, "validator_acceptance": "calibrated",
-                         "model_predict_termination": True, "model_round_reward": True, "validator_horizon": 5},
-    # dvs_x4_fixed with the termination head's threshold at 0.2: it missed half the real terminations at 0.5
-    "dvs_x4_term02": {"ground_truth_metrics": True, "planning_freq": 250, "imagined_train_freq": 4, "validator_acceptance": "calibrated",
-                      "model_predict_termination": True, "model_round_reward": True, "model_termination_threshold": 0.2},
-    # dvs_x4_fixed with terminal transitions weighted 10x in the termination head's loss (unweighted heads learned "never")
-    "dvs_x4_termw": {"ground_truth_metrics": True, "planning_freq": 250, "imagined_train_freq": 4, "validator_acceptance": "calibrated",
-                     "model_predict_termination": True, "model_round_reward": True, "model_termination_weight": 10.0},
-    "dyna_truth_x4": {"ground_truth_acceptance": True, "use_validator": False, "planning_freq": 250, "imagined_train_freq": 4},
+    # model, alone (dvs_x4), with the validator and model fixes of issue 14 together (dvs_x4_fixed), and that with
+    # one more change: D trained on 5-step rollouts in imagined contexts, the termination head's threshold at 0.2
+    # (it missed half the real terminations at 0.5), terminal transitions weighted 10x in its loss
+    "dvs_x4": {**DVS_X4},
+    "dvs_x4_fixed": {**DVS_X4_FIXED},
+    "dvs_x4_rollout_d": {**DVS_X4_FIXED, "validator_horizon": 5},
+    "dvs_x4_term02": {**DVS_X4_FIXED, "model_termination_threshold": 0.2},
+    "dvs_x4_termw": {**DVS_X4_FIXED, "model_termination_weight": 10.0},
+    "dyna_truth_x4": {"ground_truth_acceptance": True, "use_validator": False, **X4_BUDGET},
 }
 SWITCHES = {
     "dqn_eps": {"planning_horizon": 0, "exploration_strategy": "linear", "exploration_initial_eps": 0.3, "exploration_final_eps": 0.3},

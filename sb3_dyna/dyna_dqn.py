@@ -707,16 +707,17 @@ class DynaDQN(DQN):
         stage = curriculum_stage(self._n_model_updates - self._curriculum_start, self.model_curriculum_switch)
         horizon = self.model_curriculum[stage]
         calibrated = self.validator_acceptance == "calibrated"
+        subset = "train" if calibrated else "all"  # the held-out rows stay unseen by D, to which G lends its batches
         model_stats = self.trainer.train_model(
             self.model_gradient_steps, self.model_batch_size, horizon, self._model_learning_rates()[stage], self._dyna_rng,
-            subset="train" if calibrated else "all",  # the held-out rows stay unseen by D, to which G lends its batches
+            subset=subset,
             keep_predictions=self.validator is not None and self.validator_horizon == 1 and self.validator_batch_size == self.model_batch_size,
         )  # fmt: skip
         if model_stats is None:  # no window of this length stored yet
             return
         validator_stats = self.trainer.train_validator(
             self.validator_gradient_steps, self.validator_batch_size, self._acceptance_threshold, self._dyna_rng,
-            self.validator_fake_term, subset="train" if calibrated else "all", horizon=self.validator_horizon,
+            self.validator_fake_term, subset=subset, horizon=self.validator_horizon,
         )  # fmt: skip
         losses = [model_stats["loss"]] + ([validator_stats["loss"]] if validator_stats else [])
         # diverged: no step of the round was finite, or the networks themselves hold NaN or inf
@@ -831,8 +832,9 @@ class DynaDQN(DQN):
         """
         Over all planning rounds so far (``ground_truth_metrics``): the ``GroundTruthCounts`` summed (frames judged,
         correct, accepted; transitions injected, exact, their reward error and terminal mistakes), with the
-        validator's precision and recall against the emulator, the share of wrong frames it accepted and, per injected transition, the share that was
-        exact, the mean reward error and the shares of missed and false terminals.
+        validator's precision and recall against the emulator, the share of wrong frames it accepted and, per
+        injected transition, the share that was exact, the mean reward error and the shares of missed and false
+        terminals.
         """
         totals = dict(self._truth_totals)
         totals["precision"] = totals["accepted_correct"] / totals["accepted"] if totals["accepted"] else float("nan")

@@ -74,7 +74,6 @@ class DynamicsTrainer:
             group["lr"] = learning_rate  # the curriculum's rate: 1e-4 for 1-step, 1e-5 after (paper)
         self.env_model.train()
         self._lent = []
-        spec = self.env_model.spec
         sums, taken = th.zeros(4, device=self.device), 0
         for _ in range(gradient_steps):
             windows = self.recent_buffer.sample(batch_size, horizon, rng, subset)
@@ -82,8 +81,8 @@ class DynamicsTrainer:
                 return None
             w = self._tensors(windows)
             parts = multi_step_loss(self.env_model, w.obs, w.reward_history, w.actions, w.rewards, w.next_frames, w.terminations)
-            if keep_predictions:  # D judges frames in the form planning stores them
-                self._lent.append((spec.context(w.obs), w.next_frames[:, 0], spec.decode(parts.first_frame), w.actions[:, 0]))
+            if keep_predictions:
+                self._lent.append(self._one_step_pairs(w, parts.first_frame))
             if self._step(self.model_optimizer, parts.loss, self.env_model):
                 sums += th.stack([parts.loss.detach(), parts.frame, parts.reward, parts.termination])
                 taken += 1
@@ -143,8 +142,8 @@ class DynamicsTrainer:
                     return None
                 w = self._tensors(windows)
                 with th.no_grad():
-                    fake = spec.decode(self.env_model(spec.to_float(w.obs), w.reward_history, w.actions[:, 0]).frame)
-                context, real, action = spec.context(w.obs), w.next_frames[:, 0], w.actions[:, 0]
+                    raw = self.env_model(spec.to_float(w.obs), w.reward_history, w.actions[:, 0]).frame
+                context, real, fake, action = self._one_step_pairs(w, raw)
             loss, real_logits, fake_logits = validator_loss(self.validator, context, real, fake, action, fake_term, fake_context, is_fake)
             if self._step(self.validator_optimizer, loss, self.validator):
                 real_hits = (th.sigmoid(real_logits) > threshold).float().mean()
@@ -158,6 +157,11 @@ class DynamicsTrainer:
             "fake_acc": fake_hits / fakes if fakes else float("nan"),
             "skipped_steps": gradient_steps - taken,
         }
+
+    def _one_step_pairs(self, w, raw_frames: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """Eq. (6)'s inputs for one-step windows: the real context, real next frame, G's frame in the form planning
+        stores it (what D judges), and the action."""
+        return self.env_model.spec.context(w.obs), w.next_frames[:, 0], self.env_model.spec.decode(raw_frames), w.actions[:, 0]
 
     @th.no_grad()
     def rollout_pairs(self, w):
