@@ -131,6 +131,9 @@ STRONG_SWITCHES = {
     "dvs_x4_term02": {**DVS_X4_FIXED, "model_termination_threshold": 0.2},
     "dvs_x4_termw": {**DVS_X4_FIXED, "model_termination_weight": 10.0},
     "dyna_truth_x4": {"ground_truth_acceptance": True, "use_validator": False, **X4_BUDGET},
+    # every injected row equal to the real one (frame, reward, termination): what learned-model rows can buy
+    "dyna_truth_x4_transition": {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
+                                 "model_round_reward": True, "model_termination_weight": 10.0, **X4_BUDGET},
 }
 SWITCHES = {
     "dqn_eps": {"planning_horizon": 0, "exploration_strategy": "linear", "exploration_initial_eps": 0.3, "exploration_final_eps": 0.3},

@@ -40,6 +40,7 @@ SelfDynaDQN = TypeVar("SelfDynaDQN", bound="DynaDQN")
 EXPLORATION_STRATEGIES = ("sa_greedy", "linear")
 IMAGINED_UPDATE_SCHEDULES = ("spread", "burst")
 PLANNING_MODELS = ("learned", "emulator")
+GROUND_TRUTH_ACCEPTANCE = (False, True, "frame", "transition")
 VALIDATOR_ACCEPTANCES = ("threshold", "calibrated")
 CALIBRATION_FRAMES = 512  # held-out real frames scored per calibration (half set the threshold, half check it)
 
@@ -103,7 +104,10 @@ class DynaDQN(DQN):
     :param emulator_class: the ``sb3_dyna.emulator.Emulator`` subclass that restores and steps ``env``;
         None picks the one that fits (MinAtar, or ALE Atari behind ``AtariWrapper``, in a ``DummyVecEnv``)
     :param ground_truth_acceptance: with the learned model, accept each predicted frame while it (and every earlier
-        one of its rollout) equals the emulator's, instead of asking the validator: a perfect validator
+        one of its rollout) equals the emulator's, instead of asking the validator: a perfect validator. ``True``
+        (or ``"frame"``) judges frames, as the validator does; ``"transition"`` also rejects a step whose reward does
+        not round to the true clipped reward or whose termination differs from the emulator's (what no frame
+        validator sees)
     :param ground_truth_metrics: step the emulator beside the learned model and log the validator's precision and
         recall against it (``dyna/validator_precision``, ``dyna/validator_recall``) and the errors of the
         injected transitions (``dyna/imagined_exact_fraction``, ``dyna/imagined_reward_error``)
@@ -218,7 +222,7 @@ class DynaDQN(DQN):
         planning_freq: int = 1000,
         planning_model: str = "learned",
         emulator_class: type[Emulator] | None = None,
-        ground_truth_acceptance: bool = False,
+        ground_truth_acceptance: bool | str = False,
         ground_truth_metrics: bool = False,
         use_validator: bool = True,
         validator_threshold: float = 0.8,
@@ -466,6 +470,10 @@ class DynaDQN(DQN):
         )
         require(self.planning_model in PLANNING_MODELS, f"planning_model={self.planning_model!r} is unknown: use one of {PLANNING_MODELS}")
         require(
+            isinstance(self.ground_truth_acceptance, (bool, np.bool_)) or self.ground_truth_acceptance in GROUND_TRUTH_ACCEPTANCE[2:],
+            f"ground_truth_acceptance={self.ground_truth_acceptance!r} is unknown: use one of {GROUND_TRUTH_ACCEPTANCE}",
+        )
+        require(
             not (self.planning_model == "emulator" and self.ground_truth_acceptance),
             "ground_truth_acceptance=True judges the learned model's frames: it needs planning_model='learned'",
         )
@@ -474,7 +482,7 @@ class DynaDQN(DQN):
             f"emulator_class={self.emulator_class!r} must be a subclass of sb3_dyna.emulator.Emulator (or None)",
         )
         for name in ("use_validator", "adaptive_horizon", "planning_random_first_action", "model_predict_delta", "model_predict_termination", "model_round_reward",
-                     "ground_truth_acceptance", "ground_truth_metrics"):  # fmt: skip
+                     "ground_truth_metrics"):  # fmt: skip
             require(isinstance(getattr(self, name), (bool, np.bool_)), f"{name}={getattr(self, name)!r} must be True or False")
         require(
             isinstance(self.model_termination_threshold, (int, float)) and 0.0 < self.model_termination_threshold < 1.0,

@@ -81,7 +81,9 @@ class Planner:
     :param sticky_action_prob: probability of repeating the previous action (paper: 0.25)
     :param emulator: the real environment's emulator: it takes the steps itself (``env_model=None``, the
         perfect-model ceiling) or steps in lockstep beside G to judge its frames
-    :param ground_truth_acceptance: accept G's frames while they are correct (needs the emulator), not by D
+    :param ground_truth_acceptance: accept G's steps while they are correct (needs the emulator), not by D:
+        ``"frame"`` (or True) judges the frame only, ``"transition"`` also the reward (it rounds to the true clipped
+        reward) and the termination (the model's equals the emulator's); False asks D
     :param random_first_action: the first action of every rollout is uniformly random (a counterfactual of the
         real agent's choice, so rollouts leave the states the buffer already holds); later ones follow the rule above
     """
@@ -97,7 +99,7 @@ class Planner:
         threshold: float,
         sticky_action_prob: float,
         emulator: Emulator | None = None,
-        ground_truth_acceptance: bool = False,
+        ground_truth_acceptance: bool | str = False,
         random_first_action: bool = False,
     ) -> None:
         self.spec = spec
@@ -109,7 +111,9 @@ class Planner:
         self.threshold = threshold
         self.sticky_action_prob = sticky_action_prob
         self.emulator = emulator
-        self.ground_truth_acceptance = ground_truth_acceptance
+        self.ground_truth_acceptance = {True: "frame", False: None}.get(ground_truth_acceptance, ground_truth_acceptance)  # type: ignore[call-overload]
+        if self.ground_truth_acceptance not in (None, "frame", "transition"):
+            raise ValueError(f"ground_truth_acceptance={ground_truth_acceptance!r} must be False, 'frame' (True) or 'transition'")
         self.random_first_action = random_first_action
 
     @th.inference_mode()
@@ -188,8 +192,10 @@ class Planner:
                 correct = on_track[alive] & spec.frames_match(frame, true_frame)
                 judged = th.full_like(correct, self.validator is not None)  # the validator's verdicts, where it gave one
                 verdict = accepted & judged
-                if self.ground_truth_acceptance:
+                if self.ground_truth_acceptance == "frame":
                     accepted = correct
+                elif self.ground_truth_acceptance == "transition":  # the row the buffer gets is the real one
+                    accepted = correct & ((reward - true_reward.clamp(-1.0, 1.0)).abs() < 0.5) & (done == true_done)
                 on_track[alive] = correct & ~true_done  # past a real termination there is no ground truth
                 reward_error = (reward - true_reward.clamp(-1.0, 1.0)).abs()
                 fields = [judged, judged & correct, verdict, verdict & correct, accepted, accepted & correct]

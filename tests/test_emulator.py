@@ -7,7 +7,7 @@ from stable_baselines3.common.vec_env import VecFrameStack
 
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
 from sb3_dyna.emulator import MinAtarEmulator, make_emulator
-from sb3_dyna.env_model import EnvironmentModel, Prediction
+from sb3_dyna.env_model import EnvironmentModel, ImaginedStep, Prediction
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.planner import Planner
 
@@ -144,6 +144,70 @@ def test_ground_truth_acceptance_equals_lockstep_labels():
     assert truth.precision == pytest.approx(sum(label_lengths) / (6 * len(starts))) and truth.recall == 1.0
 
 
+class RightFramesNoOutcomes(th.nn.Module):
+    """A model whose frames are the emulator's (looked up from a recorded greedy run; a blank frame past its end)
+    but whose reward is always 0 and which never predicts a termination: right frames, wrong outcomes, what a frame
+    validator cannot see."""
+
+    def __init__(self, spec, table):
+        super().__init__()
+        self.spec, self.table = spec, table
+        self.dummy = th.nn.Parameter(th.zeros(1))
+
+    def imagine_step(self, state, reward_history, actions):
+        blank = np.zeros_like(self.spec.newest(state)[0].numpy())
+        frames = th.as_tensor(np.stack([self.table.get((s.tobytes(), int(a)), blank) for s, a in zip(state.numpy(), actions)]))
+        zeros = th.zeros(len(state))
+        return ImaginedStep(frames, zeros, self.spec.shift(state, frames), reward_history, zeros.bool())
+
+
+def test_transition_ground_truth_rejects_wrong_rewards_and_terminations():
+    """
+    With every frame right and every outcome wrong (reward 0, never done), frame ground truth injects rows whose real
+    reward was not 0 or that ended the episode; transition ground truth stops each rollout just before the first such
+    step, at exactly the length a greedy emulator run gives.
+    """
+    env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
+    emulator, record = play(env, 300, np.random.default_rng(3))
+    spec = FrameSpec(env.observation_space)
+    q_net = LinearQ(spec, env.action_space.n)
+    horizon, runs = 8, []
+    with th.inference_mode():  # the greedy emulator run of each start: the model's frames and the labels
+        for start in record[::3]:
+            state, game, length, ended, steps = th.as_tensor(start[0][None]), emulator.restore(start[1]), 0, False, []
+            for _ in range(horizon):
+                action = q_net(state).argmax(1)
+                true = emulator.step([game], action.numpy())
+                steps.append(((state[0].numpy().tobytes(), int(action[0])), true.frames[0]))
+                ended = ended or true.rewards[0] != 0 or true.terminated[0]
+                length += not ended
+                if true.terminated[0]:
+                    break
+                state = spec.shift(state, th.as_tensor(true.frames))
+            runs.append((start, steps, length))
+    # MinAtar's state is more than its frame (a key can lead to two frames): keep the starts a table can serve
+    frames_of = {}
+    for _, steps, _ in runs:
+        for key, frame in steps:
+            frames_of.setdefault(key, set()).add(frame.tobytes())
+    runs = [run for run in runs if all(len(frames_of[key]) == 1 for key, _ in run[1])]
+    assert len(runs) > 50
+    starts, expected = [run[0] for run in runs], [run[2] for run in runs]
+    table = {key: frame for _, steps, _ in runs for key, frame in steps}
+    model = RightFramesNoOutcomes(spec, table)
+    obs, history = np.stack([s[0] for s in starts]), np.zeros((len(starts), 0), np.float32)
+    results = {}
+    for mode in ("frame", "transition"):
+        planner = Planner(spec, model, None, q_net, env.action_space.n, horizon, 0.8, 0.0, emulator=emulator, ground_truth_acceptance=mode)
+        results[mode] = planner.rollout(obs, history, np.zeros(len(starts), np.int64), 0.0, np.random.default_rng(4), [s[1] for s in starts])
+    frame, transition = results["frame"].truth, results["transition"].truth
+    assert frame.injected_correct == frame.injected  # every frame right ...
+    assert frame.injected_reward_error > 0 and frame.injected_past_terminal > 0  # ... and outcomes wrong: the test can tell
+    assert list(results["transition"].rollout_lengths) == expected
+    assert transition.injected_reward_error == 0 and transition.injected_past_terminal == 0
+    assert 0 < transition.injected < frame.injected
+
+
 def test_snapshot_memory_per_recent_transition_is_bounded(memory_logger):
     """A full recent buffer of emulator snapshots: measured bytes per transition under the stated bound."""
     env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
@@ -162,6 +226,8 @@ def test_emulator_planning_needs_an_emulator():
         DynaDQN("MlpPolicy", "CartPole-v1", planning_model="emulator")
     with pytest.raises(ValueError, match="ground_truth_acceptance"):
         DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), planning_model="emulator", ground_truth_acceptance=True)
+    with pytest.raises(ValueError, match="ground_truth_acceptance='reward'.*'transition'"):
+        DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), ground_truth_acceptance="reward")
     with pytest.raises(ValueError, match="planning_model"):
         DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), planning_model="oracle")
 
