@@ -47,10 +47,13 @@ def stacked_atari(size: int, **kwargs) -> DynaDQN:
 
 
 CASES = {
-    "Atari 4x84x84 uint8": lambda size: DynaDQN("CnnPolicy", FakeImageEnv(screen_height=84, screen_width=84, n_channels=4), frame_stack=4, buffer_size=size),
-    # each frame once (FrameStackReplayBuffer), imagined transitions in a 10k buffer of their own
-    "Atari 4x84x84 uint8, frames stored once": lambda size: stacked_atari(size, imagined_buffer_size=10_000),
-    "MinAtar Breakout 4x10x10": lambda size: DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), buffer_size=size),
+    # SB3's layout: both stacks of every row stored, imagined rows sharing the buffer (the paper's Dyna-Q buffer)
+    "Atari 4x84x84 uint8, SB3 layout, imagined rows shared": lambda size: DynaDQN(
+        "CnnPolicy", FakeImageEnv(screen_height=84, screen_width=84, n_channels=4), frame_stack=4, buffer_size=size, imagined_buffer_size=None
+    ),
+    # every setting at its default: each frame once (FrameStackReplayBuffer), imagined transitions in a 10k buffer apart
+    "Atari 4x84x84 uint8, defaults (frames stored once)": lambda size: stacked_atari(size),
+    "MinAtar Breakout 4x10x10, defaults": lambda size: DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), buffer_size=size),
 }
 STEPS = 600  # enough for Q-learning, model and validator training and one planning round with the settings below
 SHORT = {"learning_starts": 100, "model_learning_starts": 100, "model_train_freq": 100, "planning_freq": 250, "batch_size": 32}

@@ -49,8 +49,12 @@ Q-update per 4 imagined transitions), at 100k steps beside the measuring stick's
   dvs_x4_fixed           and the calibrated rule, a termination head and rounded rewards
   dvs_x4_rollout_d       dvs_x4_fixed with D trained on 5-step rollouts in imagined contexts (validator_horizon=5)
   dvs_x4_term02          dvs_x4_fixed with the termination threshold at 0.2
-  dvs_x4_termw           dvs_x4_fixed with terminal transitions weighted 10x in the termination head's loss (not run yet)
+  dvs_x4_termw           dvs_x4_fixed with terminal transitions weighted 10x in the termination head's loss
+  dvs_x4_sure            dvs_x4_termw, rollouts stopped before a step whose reward or termination the model is unsure of
+                         (model_outcome_margin=0.2)
   dyna_truth_x4          the learned model with ground-truth acceptance at that budget (no validator)
+  dyna_truth_x4_transition  the learned model (termination head weighted 10x, rounded rewards) with ground-truth
+                         acceptance of the whole transition: every injected row equals the real one
 
 Settings of the paper protocol come from the game's entry of zoo_configs/dyna_dqn.yml (`minatar` or `atari` anchors; the Atari one
 uses data-efficient settings: learning starts 1.6k, target update 2k, train_freq 4). Every run writes its own JSON result
@@ -131,6 +135,7 @@ STRONG_SWITCHES = {
     "dvs_x4_term02": {**DVS_X4_FIXED, "model_termination_threshold": 0.2},
     "dvs_x4_termw": {**DVS_X4_FIXED, "model_termination_weight": 10.0},
     "dyna_truth_x4": {"ground_truth_acceptance": True, "use_validator": False, **X4_BUDGET},
+    "dvs_x4_sure": {**DVS_X4_FIXED, "model_termination_weight": 10.0, "model_outcome_margin": 0.2},
     # every injected row equal to the real one (frame, reward, termination): what learned-model rows can buy
     "dyna_truth_x4_transition": {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
                                  "model_round_reward": True, "model_termination_weight": 10.0, **X4_BUDGET},

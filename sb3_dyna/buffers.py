@@ -1,9 +1,9 @@
 """
 The buffers of paper 2.2:
 
-- ``DynaReplayBuffer``: SB3's replay buffer holding real experience plus accepted imagined transitions
-  (marked, so the imagined share of sampled batches can be logged); it feeds the Q-learning. With an
-  ``ImaginedBuffer`` attached, imagined transitions live apart and each batch mixes a set share of them.
+- ``DynaReplayBuffer``: SB3's replay buffer holding real experience plus accepted imagined transitions; it feeds
+  the Q-learning. With an ``ImaginedBuffer`` attached (DynaDQN's default) imagined transitions live apart and each
+  batch mixes them in; without one they share the circular buffer, marked, as in the paper.
 - ``RecentRealBuffer``: the most recent real transitions (frames, actions, rewards, episode boundaries, and with
   an emulator the emulator state of each start observation); it trains the environment model and the validator
   and provides planning start states.
@@ -62,15 +62,27 @@ class ImaginedBuffer:
         return n
 
 
+class StoredImagined(NamedTuple):
+    """Every imagined transition a replay buffer holds, whichever layout it uses (in storage order)."""
+
+    obs: np.ndarray  # (N, *obs_shape)
+    next_obs: np.ndarray
+    actions: np.ndarray  # (N, action_dim)
+    rewards: np.ndarray  # (N,)
+    dones: np.ndarray  # (N,)
+
+
 class DynaReplayBuffer(ReplayBuffer):
     """
     A ``ReplayBuffer`` that also accepts batches of imagined transitions (``add_imagined``).
 
-    By default imagined transitions share the circular buffer with real ones (the paper's Dyna-Q buffer): they fill
-    whole rows of ``n_envs`` cells, so the imagined mark is kept per row, and they push out the oldest real rows.
-    After ``use_imagined_buffer`` they live in an ``ImaginedBuffer`` of their own and every sampled batch holds a set
-    fraction of them (MBPO's real ratio). ``optimize_memory_usage`` (each next observation stored in the following
-    row) works only then: a shared imagined row would overwrite the next observation of the real row before it.
+    Until ``use_imagined_buffer`` is called imagined transitions share the circular buffer with real ones (the
+    paper's Dyna-Q buffer): they fill whole rows of ``n_envs`` cells, so the imagined mark is kept per row, and they
+    push out the oldest real rows. After it they live in an ``ImaginedBuffer`` of their own, and every sampled batch
+    holds either a set fraction of them (MBPO's real ratio) or, ``"proportional"``, the share they have among all
+    stored transitions (each stored transition equally likely, as in the shared buffer, without pushing out real
+    ones). ``optimize_memory_usage`` (each next observation stored in the following row) works only apart: a shared
+    imagined row would overwrite the next observation of the real row before it.
 
     :param buffer_size: max number of rows (each of ``n_envs`` transitions)
     :param observation_space: observation space
@@ -94,14 +106,15 @@ class DynaReplayBuffer(ReplayBuffer):
         super().__init__(buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage, handle_timeout_termination)
         self.imagined = np.zeros(self.buffer_size, dtype=bool)
         self.imagined_store: ImaginedBuffer | None = None
-        self.imagined_batch_fraction = 0.0
+        self.imagined_batch_fraction: float | str = 0.0
         self.sampled_rows = 0
         self.sampled_imagined_rows = 0
 
-    def use_imagined_buffer(self, capacity: int, batch_fraction: float) -> None:
+    def use_imagined_buffer(self, capacity: int, batch_fraction: float | str) -> None:
         """
         Keep imagined transitions apart, in an ``ImaginedBuffer`` of ``capacity``, and make ``batch_fraction`` of
-        every sampled batch imagined (rounded; real rows only while it is empty).
+        every sampled batch imagined (rounded; real rows only while it is empty), or with ``"proportional"`` a
+        binomial draw at their share of the stored transitions.
         """
         self.imagined_store = ImaginedBuffer(capacity, self.obs_shape, self.observation_space.dtype, self.action_dim)
         self.imagined_batch_fraction = batch_fraction
@@ -151,10 +164,29 @@ class DynaReplayBuffer(ReplayBuffer):
         self.pos = (self.pos + n_rows) % self.buffer_size
         return count
 
+    def stored_imagined(self) -> StoredImagined:
+        """The imagined transitions held now: the imagined buffer's, or the marked rows of the shared buffer."""
+        store = self.imagined_store
+        if store is not None:
+            n = len(store)
+            return StoredImagined(store.observations[:n], store.next_observations[:n], store.actions[:n], store.rewards[:n], store.dones[:n])
+        rows = np.flatnonzero(self.imagined[: self.size()])
+
+        def cells(array: np.ndarray, *shape: int) -> np.ndarray:  # rows of n_envs transitions, one per transition
+            return array[rows].reshape(len(rows) * self.n_envs, *shape)
+
+        return StoredImagined(cells(self.observations, *self.obs_shape), cells(self.next_observations, *self.obs_shape),
+                              cells(self.actions, self.action_dim), cells(self.rewards), cells(self.dones))  # fmt: skip
+
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
         """A batch of real rows, plus ``imagined_batch_fraction`` of imagined ones when they are kept apart."""
         store = self.imagined_store
-        n_imagined = int(round(batch_size * self.imagined_batch_fraction)) if store is not None and len(store) else 0
+        if store is None or not len(store):
+            n_imagined = 0
+        elif self.imagined_batch_fraction == "proportional":  # uniform over every stored transition
+            n_imagined = np.random.binomial(batch_size, len(store) / (len(store) + self.size() * self.n_envs))
+        else:
+            n_imagined = int(round(batch_size * self.imagined_batch_fraction))  # type: ignore[operator]
         if n_imagined == 0:
             return super().sample(batch_size, env)
         real = super().sample(batch_size - n_imagined, env) if n_imagined < batch_size else None

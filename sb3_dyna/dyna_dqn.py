@@ -135,11 +135,14 @@ class DynaDQN(DQN):
     :param imagined_update_schedule: when those extra updates run: ``"spread"`` evenly over the real steps until the
         next planning round (each ``train()`` call takes its share, so one target network sees no burst), or
         ``"burst"``, all at the first ``train()`` call after the round (how the published paper-settings grid ran)
-    :param imagined_buffer_size: None: imagined transitions share the replay buffer with real ones and push out its
-        oldest real rows (the paper's Dyna-Q buffer); an integer: they live in a separate buffer of that many
-        transitions (the newest kept), so the real history stays whole
-    :param imagined_batch_fraction: with a separate imagined buffer, the share of imagined transitions in every
-        Q-learning batch (real rows only while it is empty), whatever ``n_envs`` is
+    :param imagined_buffer_size: imagined transitions live in a separate buffer of that many transitions (the newest
+        kept; full stacks, about 0.57 GB for 10k Atari transitions), so the real history stays whole and real
+        frames can be stored once; None: they share the replay buffer with real ones and push out its oldest real
+        rows (the paper's Dyna-Q buffer, which needs full stacks for every row)
+    :param imagined_batch_fraction: with a separate imagined buffer, the imagined share of every Q-learning batch:
+        ``"proportional"`` draws each batch row uniformly from all stored transitions, real and imagined (the
+        shared buffer's mix, without pushing out real rows); a number in (0, 1) is a set share (MBPO's real
+        ratio; real rows only while the imagined buffer is empty), whatever ``n_envs`` is
     :param model_arch: the environment model preset: ``"auto"`` (by observation space), ``"oh2015"``
         (the paper's model, a GPU setting), ``"nature"`` (light Atari-sized model), ``"small"`` (MinAtar-sized
         images) or ``"mlp"`` (vector and Discrete observations)
@@ -158,6 +161,10 @@ class DynaDQN(DQN):
     :param model_round_reward: round imagined rewards to -1, 0 or 1, the values clipped real rewards take; False
         keeps the regression's output clipped to [-1, 1] (the paper's reward head). Both are on the clipped
         scale: real rewards outside [-1, 1] (no reward clipping in the env) differ in scale from imagined ones
+    :param model_outcome_margin: planning also stops a rollout before the first step whose outcome the model is
+        unsure of: a clipped reward farther than this from -1, 0 and 1, or (with the termination head) a
+        termination probability farther than this from 0 and 1. The validator judges frames only; this is the
+        check of the rest of the row. None: every outcome is accepted (the paper)
     :param model_learning_starts: real steps collected before the model and validator start training
     :param model_train_freq: train the model and the validator every ``model_train_freq`` real steps
     :param model_gradient_steps: model updates per training round
@@ -235,14 +242,15 @@ class DynaDQN(DQN):
         planning_random_first_action: bool = False,
         imagined_train_freq: int | None = 4,
         imagined_update_schedule: str = "spread",
-        imagined_buffer_size: int | None = None,
-        imagined_batch_fraction: float = 0.5,
+        imagined_buffer_size: int | None = 10_000,
+        imagined_batch_fraction: float | str = "proportional",
         model_arch: str = "auto",
         model_predict_delta: bool = True,
         model_predict_termination: bool = False,
         model_round_reward: bool = False,
         model_termination_threshold: float = 0.5,
         model_termination_weight: float = 1.0,
+        model_outcome_margin: float | None = None,
         model_learning_starts: int = 1000,
         model_train_freq: int = 250,
         model_gradient_steps: int = 25,
@@ -295,6 +303,7 @@ class DynaDQN(DQN):
         self.model_round_reward = model_round_reward
         self.model_termination_threshold = model_termination_threshold
         self.model_termination_weight = model_termination_weight
+        self.model_outcome_margin = model_outcome_margin
         self.model_learning_starts = model_learning_starts
         self.model_train_freq = model_train_freq
         self.model_gradient_steps = model_gradient_steps
@@ -465,8 +474,9 @@ class DynaDQN(DQN):
             f"imagined_buffer_size={self.imagined_buffer_size!r} must be None (imagined rows share the replay buffer) or an integer >= 1",
         )
         require(
-            isinstance(self.imagined_batch_fraction, (int, float)) and 0.0 < self.imagined_batch_fraction < 1.0,
-            f"imagined_batch_fraction={self.imagined_batch_fraction!r} must be in (0, 1), e.g. 0.5",
+            self.imagined_batch_fraction == "proportional"
+            or (isinstance(self.imagined_batch_fraction, (int, float)) and 0.0 < self.imagined_batch_fraction < 1.0),
+            f"imagined_batch_fraction={self.imagined_batch_fraction!r} must be 'proportional' or in (0, 1), e.g. 0.5",
         )
         require(self.planning_model in PLANNING_MODELS, f"planning_model={self.planning_model!r} is unknown: use one of {PLANNING_MODELS}")
         require(
@@ -491,6 +501,10 @@ class DynaDQN(DQN):
         require(
             isinstance(self.model_termination_weight, (int, float)) and self.model_termination_weight > 0,
             f"model_termination_weight={self.model_termination_weight!r} must be a number > 0 (1: unweighted), e.g. 10",
+        )
+        require(
+            self.model_outcome_margin is None or (isinstance(self.model_outcome_margin, (int, float)) and 0.0 < self.model_outcome_margin < 0.5),
+            f"model_outcome_margin={self.model_outcome_margin!r} must be None (accept every outcome) or in (0, 0.5), e.g. 0.2",
         )
         require(self.model_arch in ("auto", *MODEL_ARCHS), f"model_arch={self.model_arch!r} is unknown: use 'auto' or one of {sorted(MODEL_ARCHS)}")
         require(
@@ -593,7 +607,7 @@ class DynaDQN(DQN):
             arch = resolve_arch(self.model_arch, spec)
             self.env_model = EnvironmentModel(
                 spec, n_actions, arch, self.model_predict_delta, self.model_predict_termination, self.model_round_reward,
-                self.model_termination_threshold, self.model_termination_weight,
+                self.model_termination_threshold, self.model_termination_weight, self.model_outcome_margin,
             ).to(self.device)
             self.env_model_optimizer = self._adam(self.env_model, lr=self._model_learning_rates()[0])
             if self.use_validator:

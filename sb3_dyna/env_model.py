@@ -134,6 +134,7 @@ class ImaginedStep(NamedTuple):
     next_state: th.Tensor  # the next stack: the current one shifted, plus ``frame``
     next_history: th.Tensor  # the reward history of ``next_state``
     terminated: th.Tensor  # the predicted termination (bool); all False without a termination head
+    sure: th.Tensor  # the model is sure of the step's outcome (``outcome_margin``); all True without a margin
 
 
 class ModelLoss(NamedTuple):
@@ -166,6 +167,10 @@ class EnvironmentModel(nn.Module):
     :param termination_weight: the weight of terminal transitions in the head's cross-entropy (``pos_weight``):
         terminations are a few % of transitions, and fewer as the agent improves, so an unweighted head can learn
         "never"
+    :param outcome_margin: an imagined step is *sure* when its clipped reward lies within this of -1, 0 or 1 and
+        (with the termination head) its termination probability within this of 0 or 1; planning stops a rollout
+        before a step that is not (None: every step is sure). A frame validator never sees the outcome, and a row
+        that bootstraps through a real termination, or keeps a reward of 0.5, is wrong however right its frame is
     """
 
     def __init__(
@@ -178,6 +183,7 @@ class EnvironmentModel(nn.Module):
         round_reward: bool = False,
         termination_threshold: float = 0.5,
         termination_weight: float = 1.0,
+        outcome_margin: float | None = None,
     ) -> None:
         super().__init__()
         self.spec = spec
@@ -185,6 +191,7 @@ class EnvironmentModel(nn.Module):
         self.round_reward = round_reward
         self.termination_logit = math.log(termination_threshold / (1.0 - termination_threshold))  # p > t as a logit
         self.termination_weight = termination_weight
+        self.outcome_margin = outcome_margin
         self.n_actions = n_actions
         self.arch_name = arch
         preset = MODEL_ARCHS[arch]
@@ -264,10 +271,16 @@ class EnvironmentModel(nn.Module):
         raw, reward, termination = self(self.spec.to_float(state), reward_history, actions)
         frame = self.spec.decode(raw)
         reward = reward.clamp(-1.0, 1.0)
+        sure = th.ones_like(actions, dtype=th.bool)
+        if self.outcome_margin is not None:
+            sure = (reward - reward.round()).abs() <= self.outcome_margin
+            if termination is not None:
+                probability = th.sigmoid(termination)
+                sure &= th.minimum(probability, 1.0 - probability) <= self.outcome_margin
         if self.round_reward:
             reward = reward.round()
         terminated = th.zeros_like(actions, dtype=th.bool) if termination is None else termination > self.termination_logit
-        return ImaginedStep(frame, reward, self.spec.shift(state, frame), shift_reward_history(reward_history, reward), terminated)
+        return ImaginedStep(frame, reward, self.spec.shift(state, frame), shift_reward_history(reward_history, reward), terminated, sure)
 
 
 def multi_step_loss(

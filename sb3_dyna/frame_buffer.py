@@ -181,14 +181,16 @@ class FrameStackReplayBuffer(ReplayBuffer):
 class FrameStackDynaReplayBuffer(FrameStackReplayBuffer, DynaReplayBuffer):
     """
     ``FrameStackReplayBuffer`` for planning: real frames stored once, imagined transitions in their own
-    ``ImaginedBuffer`` (full stacks: they are not chains of real frames), ``imagined_batch_fraction`` of every batch.
+    ``ImaginedBuffer`` (full stacks: they are not chains of real frames), mixed into every batch as
+    ``imagined_batch_fraction`` says.
 
     :param imagined_buffer_size: transitions the imagined buffer keeps
-    :param imagined_batch_fraction: the imagined share of every sampled batch
+    :param imagined_batch_fraction: the imagined share of every sampled batch, or ``"proportional"`` (see
+        ``DynaReplayBuffer``)
     (the other parameters are ``FrameStackReplayBuffer``'s)
     """
 
-    def __init__(self, *args: Any, imagined_buffer_size: int = 10_000, imagined_batch_fraction: float = 0.5, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, imagined_buffer_size: int = 10_000, imagined_batch_fraction: float | str = "proportional", **kwargs: Any) -> None:
         FrameStackReplayBuffer.__init__(self, *args, **kwargs)
         self.imagined = np.zeros(self.buffer_size, dtype=bool)  # no real row is ever imagined here
         self.sampled_rows = self.sampled_imagined_rows = 0

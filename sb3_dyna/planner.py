@@ -177,21 +177,23 @@ class Planner:
             if learned:
                 step = self.env_model.imagine_step(state, history, actions)  # type: ignore[union-attr]
                 frame, reward, next_state, next_history = step.frame, step.reward, step.next_state, step.next_history
-                done = step.terminated  # all False without a termination head
+                done, sure = step.terminated, step.sure  # all False / all True without a termination head / margin
             else:  # the perfect model: the emulator's own frame, reward and termination
                 frame, reward, done = true_frame.to(state.dtype), true_reward, true_done
                 next_state = spec.shift(state, frame)
                 next_history = shift_reward_history(history, reward.clamp(-1.0, 1.0))
+                sure = th.ones(n_alive, dtype=th.bool, device=device)
             if self.validator is None or not learned:
                 score = th.ones(n_alive, device=device)
             else:
                 score = self.validator.probability(spec.context(state), frame, actions)
-            accepted = score > self.threshold  # stop at the first frame judged fake
+            verdict = score > self.threshold
+            accepted = verdict & sure  # stop at the first frame judged fake (or outcome the model is unsure of)
 
             if judging:
                 correct = on_track[alive] & spec.frames_match(frame, true_frame)
                 judged = th.full_like(correct, self.validator is not None)  # the validator's verdicts, where it gave one
-                verdict = accepted & judged
+                verdict = verdict & judged
                 if self.ground_truth_acceptance == "frame":
                     accepted = correct
                 elif self.ground_truth_acceptance == "transition":  # the row the buffer gets is the real one

@@ -37,6 +37,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
         ({"validator_horizon": 0}, "validator_horizon=0 must be an integer from 1"),
         ({"model_termination_threshold": 1.0}, "model_termination_threshold=1.0 must be in"),
         ({"model_termination_weight": 0}, "model_termination_weight=0 must be a number > 0"),
+        ({"model_outcome_margin": 0.7}, r"model_outcome_margin=0.7 must be None \(accept every outcome\) or in \(0, 0.5\)"),
     ],
 )
 def test_bad_settings_raise_before_training(kwargs, match):

@@ -51,6 +51,29 @@ def test_imagined_fraction_of_sampled_batches():
 
 
 @pytest.mark.parametrize("n_envs", [1, 2])
+def test_the_proportional_mix_samples_as_the_shared_buffer_does_and_holds_the_same_transitions(n_envs):
+    """DynaDQN's default: apart, each batch row drawn uniformly from all stored transitions, as in the shared buffer."""
+    shared = DynaReplayBuffer(200, OBS, spaces.Discrete(3), device="cpu", n_envs=n_envs)
+    apart = DynaReplayBuffer(200, OBS, spaces.Discrete(3), device="cpu", n_envs=n_envs)
+    apart.use_imagined_buffer(capacity=100, batch_fraction="proportional")
+    real = np.full((n_envs, 2, 3, 3), 250, np.uint8)
+    for buffer in (shared, apart):
+        for _ in range(25):
+            buffer.add(real, real, np.zeros((n_envs, 1)), np.ones(n_envs), np.zeros(n_envs), [{}] * n_envs)
+        obs, next_obs, actions, rewards = imagined_batch(50)
+        assert buffer.add_imagined(obs, next_obs, actions, rewards, np.arange(50) % 7 == 0) == 50
+    for x, y in zip(shared.stored_imagined(), apart.stored_imagined()):
+        np.testing.assert_array_equal(x, y)
+    assert apart.size() == 25 and not apart.imagined.any()  # the real rows all kept
+    np.random.seed(0)
+    expected = 50 / (50 + 25 * n_envs)
+    for buffer in (shared, apart):
+        for _ in range(200):
+            buffer.sample(64)
+        assert buffer.pop_imagined_fraction() == pytest.approx(expected, abs=0.015)
+
+
+@pytest.mark.parametrize("n_envs", [1, 2])
 def test_a_separate_imagined_buffer_keeps_real_rows_and_mixes_a_set_fraction(n_envs):
     buffer = DynaReplayBuffer(40, OBS, spaces.Discrete(3), device="cpu", n_envs=n_envs)  # 20 rows of n_envs = 2
     buffer.use_imagined_buffer(capacity=30, batch_fraction=0.25)

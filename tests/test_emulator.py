@@ -31,6 +31,7 @@ class CopyLastFrame(th.nn.Module):
 
     imagine_step = EnvironmentModel.imagine_step  # the planner's interface to a model
     round_reward = False
+    outcome_margin = None
 
     def __init__(self, spec):
         super().__init__()
@@ -158,7 +159,7 @@ class RightFramesNoOutcomes(th.nn.Module):
         blank = np.zeros_like(self.spec.newest(state)[0].numpy())
         frames = th.as_tensor(np.stack([self.table.get((s.tobytes(), int(a)), blank) for s, a in zip(state.numpy(), actions)]))
         zeros = th.zeros(len(state))
-        return ImaginedStep(frames, zeros, self.spec.shift(state, frames), reward_history, zeros.bool())
+        return ImaginedStep(frames, zeros, self.spec.shift(state, frames), reward_history, zeros.bool(), ~zeros.bool())
 
 
 def test_transition_ground_truth_rejects_wrong_rewards_and_terminations():

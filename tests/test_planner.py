@@ -19,6 +19,7 @@ class CountingModel(nn.Module):
     imagine_step = EnvironmentModel.imagine_step  # the planner's interface to a model
     round_reward = False
     termination_logit = 0.0  # a step is terminal at p > 0.5
+    outcome_margin = None
 
     def __init__(self):
         super().__init__()
@@ -114,6 +115,32 @@ def test_a_predicted_termination_ends_the_rollout_with_done():
     # done exactly on the step the model predicts terminal, nowhere else
     np.testing.assert_array_equal(imagined.dones, steps == np.asarray(ends)[ids])
     assert imagined.dones.sum() == 3
+
+
+class UnsureModel(CountingModel):
+    """CountingModel (reward 0.1, termination p = 0.007) that is unsure of step ``doubtful_end[id]``'s termination
+    (p = 0.5) and of step ``doubtful_reward[id]``'s reward (0.5), with an outcome margin of 0.2."""
+
+    outcome_margin = 0.2
+
+    def __init__(self, doubtful_end, doubtful_reward):
+        super().__init__()
+        self.doubtful_end, self.doubtful_reward = th.as_tensor(doubtful_end), th.as_tensor(doubtful_reward)
+
+    def forward(self, x, reward_history, actions):
+        frame, reward, _ = super().forward(x, reward_history, actions)
+        ids, steps = frame[:, 0].long(), frame[:, 1]
+        reward = th.where(steps == self.doubtful_reward[ids], 0.5, reward)
+        return Prediction(frame, reward, th.where(steps == self.doubtful_end[ids], 0.0, -5.0))
+
+
+def test_a_rollout_stops_before_the_first_step_whose_outcome_the_model_is_unsure_of():
+    doubtful_end, doubtful_reward = [1, 4, 9, 9, 3], [9, 9, 2, 9, 5]  # 9 > K: never
+    planner = Planner(SPEC, UnsureModel(doubtful_end, doubtful_reward), None, ConstantQ(), 3, 6, threshold=0.8, sticky_action_prob=0.0)
+    imagined = planner.rollout(*start_states(5), exploration_rate=0.0, rng=np.random.default_rng(0))
+    assert imagined.rollout_lengths.tolist() == [0, 3, 1, 6, 2]
+    np.testing.assert_allclose(imagined.rewards, 0.1)  # no doubtful reward reached the buffer
+    assert not imagined.dones.any()
 
 
 def test_random_first_action_is_a_counterfactual_and_later_actions_follow_the_policy():

@@ -29,10 +29,8 @@ def test_same_seed_same_run(tmp_path):
     for name in ("policy", "env_model", "validator"):
         for x, y in zip(getattr(a, name).state_dict().values(), getattr(b, name).state_dict().values()):
             assert th.equal(x, y), name
-    imagined = a.replay_buffer.imagined
-    np.testing.assert_array_equal(imagined, b.replay_buffer.imagined)
-    np.testing.assert_array_equal(a.replay_buffer.observations[imagined], b.replay_buffer.observations[imagined])
-    np.testing.assert_array_equal(a.replay_buffer.rewards[imagined], b.replay_buffer.rewards[imagined])
+    for x, y in zip(a.replay_buffer.stored_imagined(), b.replay_buffer.stored_imagined()):
+        assert len(x) and np.array_equal(x, y)
     assert log_a == log_b and len(log_a) > 3
 
 

@@ -32,7 +32,7 @@ def test_cartpole_plans_and_logs(memory_logger):
     columns, rows = logged_columns(memory_logger)
     assert set(DYNA_METRICS) <= columns
     assert model._n_imagined > 0
-    assert model.replay_buffer.imagined.any()
+    assert len(model.replay_buffer.stored_imagined().rewards) > 0
     fractions = [float(r["dyna/imagined_fraction_sampled"]) for r in rows if r.get("dyna/imagined_fraction_sampled")]
     assert max(fractions) > 0
     assert max(int(float(r["dyna/curriculum_k"])) for r in rows if r.get("dyna/curriculum_k")) == 5
@@ -51,11 +51,10 @@ def test_n_envs_and_frame_stack():
     assert model.frame_stack == 2 and model.frame_spec.frame_size == 1
     model.learn(600)
     buffer, spec = model.replay_buffer, model.frame_spec
-    rows = np.flatnonzero(buffer.imagined[: buffer.size()])
-    assert model._n_imagined > 0 and len(rows) > 0
-    # every cell of an imagined row is a whole transition: its next stack is its stack shifted by one predicted frame
-    obs = th.as_tensor(buffer.observations[rows].reshape(-1, *spec.obs_shape))
-    next_obs = th.as_tensor(buffer.next_observations[rows].reshape(-1, *spec.obs_shape))
+    stored = buffer.stored_imagined()
+    assert model._n_imagined > 0 and len(stored.obs) > 0
+    # every imagined transition is whole: its next stack is its stack shifted by one predicted frame
+    obs, next_obs = th.as_tensor(stored.obs), th.as_tensor(stored.next_obs)
     th.testing.assert_close(spec.shift(obs, spec.newest(next_obs)), next_obs)
     assert not th.equal(obs, next_obs)
 
@@ -103,7 +102,7 @@ def test_minatar_end_to_end(memory_logger):
     model.learn(400, log_interval=1)
     assert model.frame_spec.kind == "binary" and model.env_model.arch_name == "small"
     assert set(DYNA_METRICS) <= logged_columns(memory_logger)[0]
-    stored = model.replay_buffer.observations[model.replay_buffer.imagined]
+    stored = model.replay_buffer.stored_imagined().obs
     assert stored.size and set(np.unique(stored)) <= {0, 1}
 
 
@@ -116,9 +115,8 @@ def test_pong_end_to_end(memory_logger):
     model.logger.dump(model.num_timesteps)  # no Pong episode ends in 400 steps, so SB3 has not dumped yet
     assert model.frame_stack == 4 and model.env_model.arch_name == "nature"
     assert set(DYNA_METRICS) <= logged_columns(memory_logger)[0]
-    rows = np.nonzero(model.replay_buffer.imagined)[0]
-    obs, next_obs = model.replay_buffer.observations[rows, 0], model.replay_buffer.next_observations[rows, 0]
-    assert obs.shape[1:] == (4, 84, 84) and obs.dtype == np.uint8
+    obs, next_obs = model.replay_buffer.stored_imagined()[:2]
+    assert len(obs) and obs.shape[1:] == (4, 84, 84) and obs.dtype == np.uint8
     np.testing.assert_array_equal(next_obs[:, :3], obs[:, 1:])  # next stack = stack shifted + prediction
 
 
@@ -208,9 +206,8 @@ def test_termination_head_learns_terminations_not_truncations(tmp_path, memory_l
     assert ends.terminated > 0 and ends.truncated > 0
     assert model.recent_buffer.terminations.sum() == ends.terminated  # what the head is trained on
     assert "dyna/termination_loss" in logged_columns(memory_logger)[0]
-    imagined = model.replay_buffer.imagined[: model.replay_buffer.size()]
-    assert imagined.any()
-    assert set(np.unique(model.replay_buffer.rewards[: model.replay_buffer.size()].reshape(-1)[imagined])) <= {-1.0, 0.0, 1.0}
+    imagined = model.replay_buffer.stored_imagined()
+    assert len(imagined.rewards) and set(np.unique(imagined.rewards)) <= {-1.0, 0.0, 1.0}
     model.save(tmp_path / "model")
     loaded = DynaDQN.load(tmp_path / "model", env=env)
     head, loaded_head = model.env_model.termination_head, loaded.env_model.termination_head
@@ -267,6 +264,5 @@ def test_at_realistic_settings_the_validator_decides_what_reaches_the_buffer():
     assert totals["precision"] > totals["correct"] / totals["judged"] + 0.1
     wrong, wrong_accepted = totals["judged"] - totals["correct"], totals["accepted"] - totals["accepted_correct"]
     assert totals["wrong_accepted_fraction"] == pytest.approx(wrong_accepted / wrong) and totals["wrong_accepted_fraction"] < totals["recall"]
-    imagined_rows = model.replay_buffer.imagined[: model.replay_buffer.size()]
-    assert imagined_rows.sum() == model._n_imagined == totals["accepted"] == totals["injected"]
+    assert len(model.replay_buffer.stored_imagined().rewards) == model._n_imagined == totals["accepted"] == totals["injected"]
     assert totals["injected_exact_fraction"] == pytest.approx(totals["precision"])  # the injected rows are the accepted ones

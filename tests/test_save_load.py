@@ -65,7 +65,8 @@ def test_continuation_matches_uninterrupted_run(tmp_path):
     loaded = DynaDQN.load(tmp_path / "a", env=model.get_env())
     loaded.load_recent_buffer(tmp_path / "recent.pkl")
     loaded.load_replay_buffer(tmp_path / "replay.pkl")
-    np.testing.assert_array_equal(loaded.replay_buffer.imagined, model.replay_buffer.imagined)
+    for x, y in zip(loaded.replay_buffer.stored_imagined(), model.replay_buffer.stored_imagined()):
+        np.testing.assert_array_equal(x, y)
     np.testing.assert_array_equal(loaded.recent_buffer.obs, model.recent_buffer.obs)
     assert loaded._next_plan == model._next_plan and loaded._next_model_update == model._next_model_update
     loaded.learn(300, reset_num_timesteps=False)

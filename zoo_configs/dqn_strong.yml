@@ -26,6 +26,7 @@ atari_strong:
   sticky_action_prob: 0.25
   imagined_train_freq: 1
   imagined_update_schedule: spread
+  imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
   recent_buffer_size: 10000
@@ -54,6 +55,7 @@ PongNoFrameskip-v4:
   sticky_action_prob: 0.25
   imagined_train_freq: 1
   imagined_update_schedule: spread
+  imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
   recent_buffer_size: 10000
@@ -82,6 +84,7 @@ SpaceInvadersNoFrameskip-v4:
   sticky_action_prob: 0.25
   imagined_train_freq: 1
   imagined_update_schedule: spread
+  imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
   recent_buffer_size: 10000
@@ -110,6 +113,7 @@ MsPacmanNoFrameskip-v4:
   sticky_action_prob: 0.25
   imagined_train_freq: 1
   imagined_update_schedule: spread
+  imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
   recent_buffer_size: 10000
@@ -138,6 +142,7 @@ QbertNoFrameskip-v4:
   sticky_action_prob: 0.25
   imagined_train_freq: 1
   imagined_update_schedule: spread
+  imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
   recent_buffer_size: 10000
@@ -165,6 +170,7 @@ minatar_strong:
   validator_threshold: 0.8
   imagined_train_freq: 1
   imagined_update_schedule: spread
+  imagined_buffer_size: null
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250
@@ -193,6 +199,7 @@ MinAtar/Breakout-v1:
   validator_threshold: 0.8
   imagined_train_freq: 1
   imagined_update_schedule: spread
+  imagined_buffer_size: null
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250
@@ -221,6 +228,7 @@ MinAtar/Freeway-v1:
   validator_threshold: 0.8
   imagined_train_freq: 1
   imagined_update_schedule: spread
+  imagined_buffer_size: null
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250
@@ -249,6 +257,7 @@ MinAtar/Asterix-v1:
   validator_threshold: 0.8
   imagined_train_freq: 1
   imagined_update_schedule: spread
+  imagined_buffer_size: null
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250
@@ -277,6 +286,7 @@ MinAtar/SpaceInvaders-v1:
   validator_threshold: 0.8
   imagined_train_freq: 1
   imagined_update_schedule: spread
+  imagined_buffer_size: null
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250
@@ -305,6 +315,7 @@ MinAtar/Seaquest-v1:
   validator_threshold: 0.8
   imagined_train_freq: 1
   imagined_update_schedule: spread
+  imagined_buffer_size: null
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250

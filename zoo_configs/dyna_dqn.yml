@@ -30,6 +30,7 @@ atari: &atari
   sticky_action_prob: 0.25
   imagined_train_freq: 4
   imagined_update_schedule: burst  # how the published paper-settings grid ran; the class default is spread
+  imagined_buffer_size: null      # imagined rows share the replay buffer, as these grids ran (the class default keeps them apart)
   model_arch: nature             # paper: oh2015 (about 0.5 s per update on 2 CPU cores; use it on a GPU)
   model_learning_starts: 1600
   model_train_freq: 250
@@ -73,6 +74,7 @@ minatar: &minatar
   validator_threshold: 0.8
   imagined_train_freq: 4
   imagined_update_schedule: burst
+  imagined_buffer_size: null
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250

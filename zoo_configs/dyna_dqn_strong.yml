@@ -31,6 +31,7 @@ atari_strong: &atari_strong
   sticky_action_prob: 0.25
   imagined_train_freq: 1          # one extra Q-update per imagined transition, as real ones get
   imagined_update_schedule: spread
+  imagined_buffer_size: null      # imagined rows share the replay buffer, as these grids ran (the class default keeps them apart)
   model_arch: nature
   model_learning_starts: 1600
   recent_buffer_size: 10000
@@ -72,6 +73,7 @@ minatar_strong: &minatar_strong
   validator_threshold: 0.8
   imagined_train_freq: 1
   imagined_update_schedule: spread
+  imagined_buffer_size: null
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250

@@ -26,6 +26,7 @@ atari:
   sticky_action_prob: 0.25
   imagined_train_freq: 4
   imagined_update_schedule: burst
+  imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
   model_train_freq: 250
@@ -68,6 +69,7 @@ PongNoFrameskip-v4:
   sticky_action_prob: 0.25
   imagined_train_freq: 4
   imagined_update_schedule: burst
+  imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
   model_train_freq: 250
@@ -102,6 +104,7 @@ SpaceInvadersNoFrameskip-v4:
   sticky_action_prob: 0.25
   imagined_train_freq: 4
   imagined_update_schedule: burst
+  imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
   model_train_freq: 250
@@ -136,6 +139,7 @@ MsPacmanNoFrameskip-v4:
   sticky_action_prob: 0.25
   imagined_train_freq: 4
   imagined_update_schedule: burst
+  imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
   model_train_freq: 250
@@ -170,6 +174,7 @@ QbertNoFrameskip-v4:
   sticky_action_prob: 0.25
   imagined_train_freq: 4
   imagined_update_schedule: burst
+  imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
   model_train_freq: 250
@@ -202,6 +207,7 @@ minatar:
   validator_threshold: 0.8
   imagined_train_freq: 4
   imagined_update_schedule: burst
+  imagined_buffer_size: null
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250
@@ -229,6 +235,7 @@ MinAtar/Breakout-v1:
   validator_threshold: 0.8
   imagined_train_freq: 4
   imagined_update_schedule: burst
+  imagined_buffer_size: null
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250
@@ -256,6 +263,7 @@ MinAtar/Freeway-v1:
   validator_threshold: 0.8
   imagined_train_freq: 4
   imagined_update_schedule: burst
+  imagined_buffer_size: null
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250
@@ -283,6 +291,7 @@ MinAtar/Asterix-v1:
   validator_threshold: 0.8
   imagined_train_freq: 4
   imagined_update_schedule: burst
+  imagined_buffer_size: null
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250
@@ -310,6 +319,7 @@ MinAtar/SpaceInvaders-v1:
   validator_threshold: 0.8
   imagined_train_freq: 4
   imagined_update_schedule: burst
+  imagined_buffer_size: null
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250
@@ -337,6 +347,7 @@ MinAtar/Seaquest-v1:
   validator_threshold: 0.8
   imagined_train_freq: 4
   imagined_update_schedule: burst
+  imagined_buffer_size: null
   model_arch: small
   model_learning_starts: 1000
   model_train_freq: 250
