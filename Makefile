@@ -36,7 +36,9 @@ bench-quick: install
 bench: install
 	$(PY) benchmarks/throughput.py
 	$(PY) benchmarks/memory.py
+	$(PY) benchmarks/sampling.py
 	$(PY) benchmarks/profile_step.py
+	$(PY) benchmarks/profile_step.py --env PongNoFrameskip-v4 --steps 3000
 	$(PY) benchmarks/sample_efficiency.py
 	$(PY) benchmarks/sample_efficiency.py --games Breakout Freeway SpaceInvaders --methods dyna_validator_t05
 	$(PY) benchmarks/aggregate.py

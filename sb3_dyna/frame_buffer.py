@@ -15,6 +15,7 @@ row's observation of the same env; for the newest row it is kept until the next 
 from typing import Any
 
 import numpy as np
+import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
@@ -141,41 +142,55 @@ class FrameStackReplayBuffer(ReplayBuffer):
 
     def stored_row(self, row: int) -> tuple[np.ndarray, np.ndarray]:
         """The observations and next observations of every env at ``row``, rebuilt, ``(n_envs, *obs_shape)`` each."""
-        rows, envs = np.full(self.n_envs, row), np.arange(self.n_envs)
-        obs = self._stacks(rows, envs)
-        return obs, np.concatenate([obs[:, self.frame_channels :], self._next_frames(rows, envs)], axis=1)
+        window = self._transition_window(np.full(self.n_envs, row), np.arange(self.n_envs))
+        return window[:, :-1].reshape(self.n_envs, *self.obs_shape), window[:, 1:].reshape(self.n_envs, *self.obs_shape)
+
+    def _window(self, rows: np.ndarray, envs: np.ndarray, extra: int) -> np.ndarray:
+        """
+        The frames of (row, env) stacks, ``(B, n_stack + extra, *frame_shape)``, newest last: the stack's frames (zeros
+        before its episode's start), then the ``extra`` frame slots after it as stored. One gather for the batch.
+        """
+        steps, history = self.steps[rows], self.history[rows, envs]
+        offsets = np.arange(1 - self.n_stack, 1 + extra)
+        window = self.frames[(steps[:, None] + offsets) % self.frame_capacity, envs[:, None]]
+        before_start = (self.n_stack - 1 - np.arange(self.n_stack))[None, :] > history[:, None]  # (B, n_stack)
+        if before_start.any():  # only stacks that reach back past an episode start
+            window[:, : self.n_stack][before_start] = 0
+        return window
 
     def _stacks(self, rows: np.ndarray, envs: np.ndarray) -> np.ndarray:
         """The observations of (row, env) pairs, rebuilt: older frames of the same episode, zeros before its start."""
-        steps, history = self.steps[rows], self.history[rows, envs]
-        stacks = np.zeros((len(rows), self.n_stack, *self.frames.shape[2:]), dtype=self.frames.dtype)
-        for back in range(self.n_stack):  # n_stack vectorised gathers, newest frame last
-            inside = back <= history
-            stacks[inside, self.n_stack - 1 - back] = self.frames[(steps[inside] - back) % self.frame_capacity, envs[inside]]
-        return stacks.reshape(len(rows), *self.obs_shape)
+        return self._window(rows, envs, 0).reshape(len(rows), *self.obs_shape)
 
-    def _next_frames(self, rows: np.ndarray, envs: np.ndarray) -> np.ndarray:
-        """The newest frame of each next observation: the next step's frame, the terminal one, or the pending one."""
-        steps = self.steps[rows]
-        frames = self.frames[(steps + 1) % self.frame_capacity, envs]
-        newest = steps == self._n_added - 1
-        frames[newest] = self._newest_next[envs[newest]]
+    def _transition_window(self, rows: np.ndarray, envs: np.ndarray) -> np.ndarray:
+        """
+        The ``n_stack + 1`` frames of (row, env) transitions: the observation is the first ``n_stack``, the next
+        observation the last ``n_stack``, whose newest frame is the next step's, or the terminal one, or the pending one.
+        """
+        window = self._window(rows, envs, 1)
+        newest = self.steps[rows] == self._n_added - 1
+        window[newest, -1] = self._newest_next[envs[newest]]
         for i in np.flatnonzero(self.ended[rows, envs]):  # episode ends only: a few rows of a batch
-            frames[i] = self.terminal_frames[int(rows[i])][int(envs[i])]
-        return frames
+            window[i, -1] = self.terminal_frames[int(rows[i])][int(envs[i])]
+        return window
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:  # type: ignore[override]
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # the draw SB3 makes
-        obs = self._stacks(batch_inds, env_indices)
-        next_obs = np.concatenate([obs[:, self.frame_channels :], self._next_frames(batch_inds, env_indices)], axis=1)
-        data = (
-            self._normalize_obs(obs, env),
+        window = self._transition_window(batch_inds, env_indices)
+        shape = (len(batch_inds), *self.obs_shape)
+        rest = (
             self.actions[batch_inds, env_indices, :],
-            self._normalize_obs(next_obs, env),
             (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1),
             self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
         )
-        return ReplayBufferSamples(*tuple(map(self.to_torch, data)))
+        actions, dones, rewards = map(self.to_torch, rest)
+        if env is None:  # one transfer of n_stack + 1 frames; both stacks are views of it (read-only for Q-learning)
+            frames = th.as_tensor(window, device=self.device)
+            obs, next_obs = frames[:, :-1].reshape(shape), frames[:, 1:].reshape(shape)
+        else:  # VecNormalize works on arrays
+            obs = self.to_torch(self._normalize_obs(window[:, :-1].reshape(shape), env))
+            next_obs = self.to_torch(self._normalize_obs(window[:, 1:].reshape(shape), env))
+        return ReplayBufferSamples(obs, actions, next_obs, dones, rewards)
 
 
 class FrameStackDynaReplayBuffer(FrameStackReplayBuffer, DynaReplayBuffer):
