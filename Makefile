@@ -38,7 +38,7 @@ bench: install
 	$(PY) benchmarks/memory.py
 	$(PY) benchmarks/sampling.py
 	$(PY) benchmarks/profile_step.py
-	$(PY) benchmarks/profile_step.py --env PongNoFrameskip-v4 --steps 3000
+	$(PY) benchmarks/profile_step.py --env PongNoFrameskip-v4
 	$(PY) benchmarks/sample_efficiency.py
 	$(PY) benchmarks/sample_efficiency.py --games Breakout Freeway SpaceInvaders --methods dyna_validator_t05
 	$(PY) benchmarks/aggregate.py
