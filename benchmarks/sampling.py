@@ -85,7 +85,7 @@ def main() -> None:
         f"Command: `{result['command']}`; {args.rows} rows of random Breakout play, batch {args.batch}, "
         f"{args.blocks} alternating blocks of {args.per_block} batches, one torch thread.",
         "",
-        "| buffer | median time per batch (µs) | observation bytes |",
+        "| buffer | median time per batch (µs) | bytes stored |",
         "|---|---|---|",
         f"| SB3 `ReplayBuffer` | {result['median_us_per_batch']['sb3']} | {result['bytes']['sb3']:,} |",
         f"| `FrameStackReplayBuffer` | {result['median_us_per_batch']['frame_once']} | {result['bytes']['frame_once']:,} |",

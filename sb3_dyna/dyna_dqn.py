@@ -71,7 +71,8 @@ class DynaDQN(DQN):
     :param policy: the policy model to use (MlpPolicy, CnnPolicy, MinAtarPolicy, ...)
     :param env: the environment to learn from (if registered in Gym, can be str)
     :param learning_rate: learning rate of the Q-network (paper: 1e-4)
-    :param buffer_size: size of the replay buffer (paper: 500k; the default keeps an Atari buffer near 5.6 GB)
+    :param buffer_size: size of the replay buffer (paper: 500k; at the defaults a full 500k Atari buffer peaked at 5.05 GB
+        of resident memory, each frame stored once)
     :param learning_starts: how many steps of the model to collect transitions for before Q-learning starts
     :param batch_size: minibatch size of each Q-learning gradient update
     :param tau: the soft update coefficient ("Polyak update", between 0 and 1), 1 for a hard update
@@ -138,10 +139,13 @@ class DynaDQN(DQN):
     :param imagined_buffer_size: imagined transitions live in a separate buffer of that many transitions (the newest
         kept; full stacks, about 0.57 GB for 10k Atari transitions), so the real history stays whole and real
         frames can be stored once; None: they share the replay buffer with real ones and push out its oldest real
-        rows (the paper's Dyna-Q buffer, which needs full stacks for every row)
+        rows (the paper's Dyna-Q buffer, which needs full stacks for every row). A short-lived imagined buffer caps
+        the imagined share at ``imagined_buffer_size / (imagined_buffer_size + real)``, where the shared buffer
+        keeps imagined rows until newer rows push them out
     :param imagined_batch_fraction: with a separate imagined buffer, the imagined share of every Q-learning batch:
         ``"proportional"`` draws each batch row uniformly from all stored transitions, real and imagined (the
-        shared buffer's mix, without pushing out real rows); a number in (0, 1) is a set share (MBPO's real
+        shared buffer's mix while fewer than ``imagined_buffer_size`` imagined ones exist, without pushing out real
+        rows); a number in (0, 1) is a set share (MBPO's real
         ratio; real rows only while the imagined buffer is empty), whatever ``n_envs`` is
     :param model_arch: the environment model preset: ``"auto"`` (by observation space), ``"oh2015"``
         (the paper's model, a GPU setting), ``"nature"`` (light Atari-sized model), ``"small"`` (MinAtar-sized
@@ -485,7 +489,7 @@ class DynaDQN(DQN):
         )
         require(
             not (self.planning_model == "emulator" and self.ground_truth_acceptance),
-            "ground_truth_acceptance=True judges the learned model's frames: it needs planning_model='learned'",
+            f"ground_truth_acceptance={self.ground_truth_acceptance!r} judges the learned model's steps: it needs planning_model='learned'",
         )
         require(
             self.emulator_class is None or (isinstance(self.emulator_class, type) and issubclass(self.emulator_class, Emulator)),

@@ -82,8 +82,10 @@ class Planner:
     :param emulator: the real environment's emulator: it takes the steps itself (``env_model=None``, the
         perfect-model ceiling) or steps in lockstep beside G to judge its frames
     :param ground_truth_acceptance: accept G's steps while they are correct (needs the emulator), not by D:
-        ``"frame"`` (or True) judges the frame only, ``"transition"`` also the reward (it rounds to the true clipped
-        reward) and the termination (the model's equals the emulator's); False asks D
+        ``"frame"`` (or True) judges the frame only (the model's outcome margin still applies), ``"transition"``
+        decides alone on the frame, the reward (it rounds to the true clipped reward; the row stores the model's
+        reward, exactly the true one with ``round_reward``) and the termination (the model's equals the emulator's);
+        False asks D
     :param random_first_action: the first action of every rollout is uniformly random (a counterfactual of the
         real agent's choice, so rollouts leave the states the buffer already holds); later ones follow the rule above
     """
@@ -111,8 +113,11 @@ class Planner:
         self.threshold = threshold
         self.sticky_action_prob = sticky_action_prob
         self.emulator = emulator
-        self.ground_truth_acceptance = {True: "frame", False: None}.get(ground_truth_acceptance, ground_truth_acceptance)  # type: ignore[call-overload]
-        if self.ground_truth_acceptance not in (None, "frame", "transition"):
+        if isinstance(ground_truth_acceptance, (bool, np.bool_)):
+            self.ground_truth_acceptance = "frame" if ground_truth_acceptance else None
+        elif ground_truth_acceptance in ("frame", "transition"):
+            self.ground_truth_acceptance = ground_truth_acceptance
+        else:
             raise ValueError(f"ground_truth_acceptance={ground_truth_acceptance!r} must be False, 'frame' (True) or 'transition'")
         self.random_first_action = random_first_action
 
@@ -194,9 +199,9 @@ class Planner:
                 correct = on_track[alive] & spec.frames_match(frame, true_frame)
                 judged = th.full_like(correct, self.validator is not None)  # the validator's verdicts, where it gave one
                 verdict = verdict & judged
-                if self.ground_truth_acceptance == "frame":
-                    accepted = correct
-                elif self.ground_truth_acceptance == "transition":  # the row the buffer gets is the real one
+                if self.ground_truth_acceptance == "frame":  # in place of D; the outcome margin still applies
+                    accepted = correct & sure
+                elif self.ground_truth_acceptance == "transition":  # frame, reward class and termination all right
                     accepted = correct & ((reward - true_reward.clamp(-1.0, 1.0)).abs() < 0.5) & (done == true_done)
                 on_track[alive] = correct & ~true_done  # past a real termination there is no ground truth
                 reward_error = (reward - true_reward.clamp(-1.0, 1.0)).abs()

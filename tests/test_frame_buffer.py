@@ -90,7 +90,11 @@ def test_a_500k_row_fill_stays_within_one_frame_per_transition():
     assert per_transition <= 36 + 8 + 1 + 1 + 8 + 12 + 1, per_transition
     np.random.seed(0)
     batch = buffer.sample(256)
-    assert th.equal(batch.observations[:, 1:], batch.next_observations[:, :-1])  # stacks rebuilt consistently
+    # each stack holds four consecutive frames of the stream (frame value = step % 251), the next stack the following four
+    newest = batch.observations[:, -1, 0, 0].long()
+    for back in range(4):
+        assert th.equal(batch.observations[:, 3 - back, 0, 0].long(), (newest - back) % 251)
+    assert th.equal(batch.next_observations[:, -1, 0, 0].long(), (newest + 1) % 251)
 
 
 def test_observations_that_are_not_frame_stacks_are_refused():
@@ -108,8 +112,8 @@ def test_observations_that_are_not_frame_stacks_are_refused():
 
 def test_dyna_dqn_stores_atari_frames_once_and_plans_exactly_as_with_full_stacks():
     """
-    The default buffer for VecFrameStack images is the frame-once one, with planning too once imagined transitions
-    are kept apart; the model, validator and Q-network then train bit for bit as with full-stack storage.
+    The default buffer for VecFrameStack images is the frame-once one, with planning too (imagined transitions are
+    kept apart by default); the model, validator and Q-network then train bit for bit as with full-stack storage.
     """
     from sb3_dyna import DynaDQN
     from sb3_dyna.buffers import DynaReplayBuffer
@@ -118,10 +122,12 @@ def test_dyna_dqn_stores_atari_frames_once_and_plans_exactly_as_with_full_stacks
 
     def train(**kwargs):
         env = make_atari_vec_env("PongNoFrameskip-v4", n_envs=2, seed=0)
-        settings = {**ACCEPT_EVERY_FRAME, "buffer_size": 600, "imagined_buffer_size": 300, "n_rollouts": 4, "model_gradient_steps": 2, "validator_gradient_steps": 2}
+        settings = {**ACCEPT_EVERY_FRAME, "buffer_size": 600, "n_rollouts": 4, "model_gradient_steps": 2, "validator_gradient_steps": 2}
         return DynaDQN("CnnPolicy", env, seed=0, device="cpu", **settings, **kwargs).learn(260)
 
     assert DynaDQN("CnnPolicy", make_atari_vec_env("PongNoFrameskip-v4", seed=0), planning_horizon=0).replay_buffer_class is FrameStackReplayBuffer
+    shared = DynaDQN("CnnPolicy", make_atari_vec_env("PongNoFrameskip-v4", seed=0), imagined_buffer_size=None)
+    assert shared.replay_buffer_class is DynaReplayBuffer  # the paper's shared buffer needs full stacks
     frame_once = train()
     full = train(replay_buffer_class=DynaReplayBuffer)
     assert isinstance(frame_once.replay_buffer, FrameStackDynaReplayBuffer) and frame_once._n_imagined > 0

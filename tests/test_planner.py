@@ -119,7 +119,7 @@ def test_a_predicted_termination_ends_the_rollout_with_done():
 
 class UnsureModel(CountingModel):
     """CountingModel (reward 0.1, termination p = 0.007) that is unsure of step ``doubtful_end[id]``'s termination
-    (p = 0.5) and of step ``doubtful_reward[id]``'s reward (0.5), with an outcome margin of 0.2."""
+    (p = 0.52) and of step ``doubtful_reward[id]``'s reward (0.5), with an outcome margin of 0.2."""
 
     outcome_margin = 0.2
 
@@ -131,7 +131,7 @@ class UnsureModel(CountingModel):
         frame, reward, _ = super().forward(x, reward_history, actions)
         ids, steps = frame[:, 0].long(), frame[:, 1]
         reward = th.where(steps == self.doubtful_reward[ids], 0.5, reward)
-        return Prediction(frame, reward, th.where(steps == self.doubtful_end[ids], 0.0, -5.0))
+        return Prediction(frame, reward, th.where(steps == self.doubtful_end[ids], 0.1, -5.0))  # p = 0.52: terminal, if accepted
 
 
 def test_a_rollout_stops_before_the_first_step_whose_outcome_the_model_is_unsure_of():

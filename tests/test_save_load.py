@@ -66,6 +66,7 @@ def test_continuation_matches_uninterrupted_run(tmp_path):
     loaded.load_recent_buffer(tmp_path / "recent.pkl")
     loaded.load_replay_buffer(tmp_path / "replay.pkl")
     for x, y in zip(loaded.replay_buffer.stored_imagined(), model.replay_buffer.stored_imagined()):
+        assert len(x)
         np.testing.assert_array_equal(x, y)
     np.testing.assert_array_equal(loaded.recent_buffer.obs, model.recent_buffer.obs)
     assert loaded._next_plan == model._next_plan and loaded._next_model_update == model._next_model_update
