@@ -81,8 +81,9 @@ class DynaReplayBuffer(ReplayBuffer):
     push out the oldest real rows. After it they live in an ``ImaginedBuffer`` of their own, and every sampled batch
     holds either a set fraction of them (MBPO's real ratio) or, ``"proportional"``, the share they have among all
     stored transitions (each stored transition equally likely, as in the shared buffer, without pushing out real
-    ones; the imagined buffer's capacity caps that share). ``optimize_memory_usage`` (each next observation stored in the following row) works only apart: a shared
-    imagined row would overwrite the next observation of the real row before it.
+    ones; the imagined buffer's capacity caps that share). ``optimize_memory_usage`` (each next observation stored
+    in the following row) works only apart: a shared imagined row would overwrite the next observation of the real
+    row before it.
 
     :param buffer_size: max number of rows (each of ``n_envs`` transitions)
     :param observation_space: observation space

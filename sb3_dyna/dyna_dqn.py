@@ -29,7 +29,7 @@ from sb3_dyna.emulator import Emulator, make_emulator
 from sb3_dyna.frame_buffer import FrameStackDynaReplayBuffer, FrameStackReplayBuffer
 from sb3_dyna.env_model import MODEL_ARCHS, EnvironmentModel, resolve_arch
 from sb3_dyna.frames import FrameSpec
-from sb3_dyna.planner import GroundTruthCounts, ImaginedTransitions, Planner
+from sb3_dyna.planner import GroundTruthCounts, ImaginedTransitions, Planner, ground_truth_mode
 from sb3_dyna.policies import CnnPolicy, MinAtarPolicy, MlpPolicy, MultiInputPolicy
 from sb3_dyna.schedules import SAGreedySchedule, curriculum_stage, estimate_total_episodes, next_planning_horizon
 from sb3_dyna.trainer import DynamicsTrainer
@@ -40,7 +40,6 @@ SelfDynaDQN = TypeVar("SelfDynaDQN", bound="DynaDQN")
 EXPLORATION_STRATEGIES = ("sa_greedy", "linear")
 IMAGINED_UPDATE_SCHEDULES = ("spread", "burst")
 PLANNING_MODELS = ("learned", "emulator")
-GROUND_TRUTH_ACCEPTANCE = (False, True, "frame", "transition")
 VALIDATOR_ACCEPTANCES = ("threshold", "calibrated")
 CALIBRATION_FRAMES = 512  # held-out real frames scored per calibration (half set the threshold, half check it)
 
@@ -483,10 +482,7 @@ class DynaDQN(DQN):
             f"imagined_batch_fraction={self.imagined_batch_fraction!r} must be 'proportional' or in (0, 1), e.g. 0.5",
         )
         require(self.planning_model in PLANNING_MODELS, f"planning_model={self.planning_model!r} is unknown: use one of {PLANNING_MODELS}")
-        require(
-            isinstance(self.ground_truth_acceptance, (bool, np.bool_)) or self.ground_truth_acceptance in GROUND_TRUTH_ACCEPTANCE[2:],
-            f"ground_truth_acceptance={self.ground_truth_acceptance!r} is unknown: use one of {GROUND_TRUTH_ACCEPTANCE}",
-        )
+        ground_truth_mode(self.ground_truth_acceptance)  # raises, naming the setting and its accepted values
         require(
             not (self.planning_model == "emulator" and self.ground_truth_acceptance),
             f"ground_truth_acceptance={self.ground_truth_acceptance!r} judges the learned model's steps: it needs planning_model='learned'",

@@ -69,6 +69,15 @@ class GroundTruthCounts:
         return self.accepted_correct / self.correct if self.correct else float("nan")
 
 
+def ground_truth_mode(setting: bool | str) -> str | None:
+    """The acceptance rule a ``ground_truth_acceptance`` setting names: None (D decides), "frame" or "transition"."""
+    if isinstance(setting, (bool, np.bool_)):
+        return "frame" if setting else None
+    if setting in ("frame", "transition"):
+        return setting  # type: ignore[return-value]
+    raise ValueError(f"ground_truth_acceptance={setting!r} must be False, 'frame' (True) or 'transition'")
+
+
 class Planner:
     """
     :param spec: the frame layout
@@ -113,12 +122,7 @@ class Planner:
         self.threshold = threshold
         self.sticky_action_prob = sticky_action_prob
         self.emulator = emulator
-        if isinstance(ground_truth_acceptance, (bool, np.bool_)):
-            self.ground_truth_acceptance = "frame" if ground_truth_acceptance else None
-        elif ground_truth_acceptance in ("frame", "transition"):
-            self.ground_truth_acceptance = ground_truth_acceptance
-        else:
-            raise ValueError(f"ground_truth_acceptance={ground_truth_acceptance!r} must be False, 'frame' (True) or 'transition'")
+        self.ground_truth_acceptance = ground_truth_mode(ground_truth_acceptance)
         self.random_first_action = random_first_action
 
     @th.inference_mode()
@@ -201,10 +205,10 @@ class Planner:
                 verdict = verdict & judged
                 if self.ground_truth_acceptance == "frame":  # in place of D; the outcome margin still applies
                     accepted = correct & sure
-                elif self.ground_truth_acceptance == "transition":  # frame, reward class and termination all right
-                    accepted = correct & ((reward - true_reward.clamp(-1.0, 1.0)).abs() < 0.5) & (done == true_done)
-                on_track[alive] = correct & ~true_done  # past a real termination there is no ground truth
                 reward_error = (reward - true_reward.clamp(-1.0, 1.0)).abs()
+                if self.ground_truth_acceptance == "transition":  # frame, reward class and termination all right
+                    accepted = correct & (reward_error < 0.5) & (done == true_done)
+                on_track[alive] = correct & ~true_done  # past a real termination there is no ground truth
                 fields = [judged, judged & correct, verdict, verdict & correct, accepted, accepted & correct]
                 tallies.append(th.stack([*(f.sum().double() for f in fields), reward_error[accepted].sum().double(),
                                          (accepted & true_done & ~done).sum().double(), (accepted & done & ~true_done).sum().double()]))  # fmt: skip
