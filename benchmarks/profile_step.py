@@ -2,9 +2,12 @@
 Wall-clock per real step, DynaDQN (default settings) against DQN, measured side by side in one process,
 and where DynaDQN's time goes: model training, validator training, planning, Q-learning (issue: evidence, section 2).
 
-    python benchmarks/profile_step.py [--env MinAtar/Breakout-v1] [--steps 5000] [--protocol strong]
+    python benchmarks/profile_step.py [--env MinAtar/Breakout-v1] [--steps 5000] [--protocol strong] [--stage 3]
 Writes benchmarks/results/profile_<env>.json and .md (``profile_<env>_strong.*`` at the strong protocol: both
 methods with zoo_configs/dyna_dqn_strong.yml's settings, learning and model learning from step 1000).
+5k steps stay in the model curriculum's first stage (1-step predictions); ``--stage 2`` or ``3`` starts the model
+there (3- and 5-step predictions, at that stage's batch size), which is what later real steps of a long run cost
+(``_stage<N>`` in the file names).
 """
 
 import argparse
@@ -45,6 +48,7 @@ def main() -> None:
     parser.add_argument("--env", default="MinAtar/Breakout-v1")
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--protocol", choices=("defaults", "strong"), default="defaults")
+    parser.add_argument("--stage", type=int, choices=(1, 2, 3), default=1, help="the model curriculum stage to train at")
     args = parser.parse_args()
     minatar = args.env.startswith("MinAtar/")
     make = (lambda: make_minatar_env(args.env, seed=0)) if minatar else (lambda: make_atari_vec_env(args.env, seed=0))
@@ -58,12 +62,14 @@ def main() -> None:
         entry = yaml.safe_load((RESULTS.parent.parent / "zoo_configs" / "dyna_dqn_strong.yml").read_text())[args.env]
         common = {**{k: v for k, v in entry.items() if k not in ZOO_KEYS}, **common, "model_learning_starts": 1000}
 
+    # the stage from the first model update: every earlier switch at 0 updates, every later one never reached
+    switches = tuple(0 if index < args.stage - 1 else 10**9 for index in range(2))
     start = time.perf_counter()
     DynaDQN(policy, make(), **{**common, "planning_horizon": 0}).learn(args.steps)
     dqn_seconds = time.perf_counter() - start
 
     timer = Timer()
-    model = DynaDQN(policy, make(), **{"model_learning_starts": 1000, **common})
+    model = DynaDQN(policy, make(), **{"model_learning_starts": 1000, **common, "model_curriculum_switch": switches})
     timer.wrap(DynamicsTrainer, "train_model", "model training")
     timer.wrap(DynamicsTrainer, "train_validator", "validator training")
     timer.wrap(model, "plan", "planning")
@@ -74,16 +80,17 @@ def main() -> None:
     shares = {label: round(seconds / dyna_seconds, 3) for label, seconds in timer.seconds.items()}
     shares["environment and the rest"] = round(1 - sum(shares.values()), 3)
     result = {
-        "env": args.env, "steps": args.steps, "dqn_seconds": round(dqn_seconds, 1), "dyna_seconds": round(dyna_seconds, 1),
+        "env": args.env, "steps": args.steps, "curriculum_stage": args.stage, "model_curriculum_k": model.model_curriculum[args.stage - 1], "dqn_seconds": round(dqn_seconds, 1), "dyna_seconds": round(dyna_seconds, 1),
         "dyna_over_dqn_per_real_step": round(dyna_seconds / dqn_seconds, 2), "dyna_time_shares": shares,
         "imagined": model._n_imagined, "model_updates": model._n_model_updates,
         "machine": describe_machine(),
         "command": " ".join(["python", *sys.argv]),
     }  # fmt: skip
-    name = args.env.replace("/", "-") + ("_strong" if args.protocol == "strong" else "")
+    name = args.env.replace("/", "-") + ("_strong" if args.protocol == "strong" else "") + (f"_stage{args.stage}" if args.stage > 1 else "")
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / f"profile_{name}.json").write_text(json.dumps(result, indent=2))
-    lines = [f"# Wall-clock per real step on {args.env}, {args.steps} steps, {args.protocol} settings", "", f"Command: `{result['command']}`", "",
+    lines = [f"# Wall-clock per real step on {args.env}, {args.steps} steps, {args.protocol} settings, model curriculum stage {args.stage} "
+             f"({result['model_curriculum_k']}-step predictions)", "", f"Command: `{result['command']}`", "",
              f"DQN {result['dqn_seconds']} s, DynaDQN {result['dyna_seconds']} s: ratio {result['dyna_over_dqn_per_real_step']}", "",
              "| part of DynaDQN's time | share |", "|---|---|"] + [f"| {k} | {v:.1%} |" for k, v in shares.items()]  # fmt: skip
     (RESULTS / f"profile_{name}.md").write_text("\n".join(lines) + "\n")

@@ -29,6 +29,7 @@ Controls and budget ablations of the ceiling (not in the default list):
                          lr 2.76e-4, target every 500, epsilon decayed over the first 10%); not adopted, since its fresh
                          seeds split; run beside dqn_strong on every game to settle which baseline is the stronger
   dqn_strong_emulator_updates  the strong DQN with as many Q-updates as dyna_emulator made (real data only)
+  dqn_strong_emulator_x4_updates  the same against dyna_emulator_x4 (its control where dyna_emulator was not run)
   dyna_emulator_x4       four times the imagined transitions (planning every 250 real steps), the same extra
                          Q-updates (one per 4 imagined transitions): more imagined data, not more compute
   dyna_emulator_u4       four times the imagined transitions and four times the extra Q-updates
@@ -105,7 +106,7 @@ PROTOCOLS = {
 }  # fmt: skip
 # update-matched control -> the planning method whose Q-update count it matches
 UPDATE_MATCHED = {"dqn_sa_updates": "dyna_validator", "dqn_strong_updates": "dyna_validator_strong",
-                  "dqn_strong_emulator_updates": "dyna_emulator"}
+                  "dqn_strong_emulator_updates": "dyna_emulator", "dqn_strong_emulator_x4_updates": "dyna_emulator_x4"}
 X4_BUDGET = {"planning_freq": 250, "imagined_train_freq": 4}  # dyna_emulator_x4's: 4x the imagined data, same updates
 DVS_X4 = {"ground_truth_metrics": True, **X4_BUDGET}
 DVS_X4_FIXED = {**DVS_X4, "validator_acceptance": "calibrated", "model_predict_termination": True, "model_round_reward": True}
@@ -113,6 +114,7 @@ STRONG_SWITCHES = {
     "dqn_strong": {"planning_horizon": 0},
     "dqn_strong_updates": {"planning_horizon": 0},
     "dqn_strong_emulator_updates": {"planning_horizon": 0},
+    "dqn_strong_emulator_x4_updates": {"planning_horizon": 0},
     "dqn_strong_tuned": {"planning_horizon": 0, "learning_rate": 0.0002759390127064807, "target_update_interval": 500, "exploration_fraction": 0.1},
     "dyna_emulator": {"planning_model": "emulator"},
     "dyna_truth": {"ground_truth_acceptance": True, "use_validator": False},  # no validator to train: it decides nothing

@@ -324,6 +324,23 @@ class RecentRealBuffer:
         self._step += 1
         self.pos = (p + 1) % self.capacity
 
+
+    def fill_with_random_play(self, env, steps: int, rng: np.random.Generator) -> None:
+        """
+        Record ``steps`` vectorised steps of uniformly random actions in ``env`` (a VecEnv), as DynaDQN records real
+        steps: the true last observation of each episode, clipped rewards, time-limit ends kept apart from
+        terminations. For training and checking environment models offline.
+        """
+        obs = env.reset()
+        for _ in range(steps):
+            actions = rng.integers(env.action_space.n, size=env.num_envs)
+            next_obs, rewards, dones, infos = env.step(actions)
+            real_next = next_obs.copy()
+            for i in np.flatnonzero(dones):
+                real_next[i] = infos[i]["terminal_observation"]
+            truncated = np.array([info.get("TimeLimit.truncated", False) for info in infos], dtype=bool)
+            self.add(obs, real_next, actions, rewards, dones, terminations=dones & ~truncated)  # add() clips the rewards
+            obs = next_obs
     def valid_starts(self, length: int, subset: str = "all") -> tuple[np.ndarray, np.ndarray]:
         """
         Rows and envs from which ``length`` consecutive transitions of one episode are stored.

@@ -171,7 +171,9 @@ class DynaDQN(DQN):
     :param model_learning_starts: real steps collected before the model and validator start training
     :param model_train_freq: train the model and the validator every ``model_train_freq`` real steps
     :param model_gradient_steps: model updates per training round
-    :param model_batch_size: minibatch size of the model updates
+    :param model_batch_size: minibatch size of the model updates, one per curriculum stage or one for all
+        (paper: 32 for the 1- and 3-step stages, 8 for the 5-step one, which also keeps a 5-step update near the
+        cost of a 1-step one)
     :param model_curriculum: prediction horizons of the curriculum stages (paper: 1, then 3, then 5 steps)
     :param model_curriculum_switch: model updates after which each next stage starts (one fewer than stages).
         The paper gives none; 3000 leaves the 1-step stage at 1e-4 long enough to learn moving objects (on MinAtar
@@ -257,7 +259,7 @@ class DynaDQN(DQN):
         model_learning_starts: int = 1000,
         model_train_freq: int = 250,
         model_gradient_steps: int = 25,
-        model_batch_size: int = 32,
+        model_batch_size: int | Sequence[int] = (32, 32, 8),
         model_curriculum: Sequence[int] = (1, 3, 5),
         model_curriculum_switch: Sequence[int] = (3000, 6000),
         model_learning_rate: float | Sequence[float] = (1e-4, 1e-5, 1e-5),
@@ -440,7 +442,7 @@ class DynaDQN(DQN):
             return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
         require(is_int(self.planning_horizon) and self.planning_horizon >= 0, f"planning_horizon={self.planning_horizon!r} must be an integer >= 0 (0 disables planning)")
-        for name in ("n_rollouts", "planning_freq", "model_train_freq", "model_gradient_steps", "model_batch_size",
+        for name in ("n_rollouts", "planning_freq", "model_train_freq", "model_gradient_steps",
                      "validator_gradient_steps", "validator_batch_size", "recent_buffer_size"):  # fmt: skip
             value = getattr(self, name)
             require(is_int(value) and value >= 1, f"{name}={value!r} must be an integer >= 1")
@@ -518,10 +520,15 @@ class DynaDQN(DQN):
             f"model_curriculum_switch={self.model_curriculum_switch!r} must hold {len(self.model_curriculum) - 1} "
             "increasing update counts, one per stage after the first of model_curriculum",
         )
-        rates = self._model_learning_rates()
+        rates = self._per_stage(self.model_learning_rate, float)
         require(
             len(rates) == len(self.model_curriculum) and all(rate > 0 for rate in rates),
             f"model_learning_rate={self.model_learning_rate!r} must be a positive float or one per model_curriculum stage",
+        )
+        sizes = self.model_batch_size if isinstance(self.model_batch_size, (list, tuple)) else (self.model_batch_size,) * len(self.model_curriculum)
+        require(
+            len(sizes) == len(self.model_curriculum) and all(is_int(size) and size >= 1 for size in sizes),
+            f"model_batch_size={self.model_batch_size!r} must be an integer >= 1 or one per model_curriculum stage, e.g. (32, 32, 8)",
         )
         require(self.frame_loss_clip >= 0, f"frame_loss_clip={self.frame_loss_clip!r} must be >= 0 (paper: 15)")
         require(self.validator_learning_rate > 0, f"validator_learning_rate={self.validator_learning_rate!r} must be > 0")
@@ -575,10 +582,11 @@ class DynaDQN(DQN):
             values["exploration_initial_eps"], values["exploration_final_eps"], values["optimize_memory_usage"], values["n_steps"], None
         )
 
-    def _model_learning_rates(self) -> tuple[float, ...]:
-        if isinstance(self.model_learning_rate, (int, float)):
-            return (float(self.model_learning_rate),) * len(self.model_curriculum)
-        return tuple(float(rate) for rate in self.model_learning_rate)
+    def _per_stage(self, value: Any, kind: type) -> tuple:
+        """A setting given once for all curriculum stages or once per stage, as one value per stage."""
+        if isinstance(value, Sequence) and not isinstance(value, str):
+            return tuple(kind(item) for item in value)
+        return (kind(value),) * len(self.model_curriculum)
 
     def _setup_model(self) -> None:
         super()._setup_model()
@@ -609,7 +617,7 @@ class DynaDQN(DQN):
                 spec, n_actions, arch, self.model_predict_delta, self.model_predict_termination, self.model_round_reward,
                 self.model_termination_threshold, self.model_termination_weight, self.model_outcome_margin,
             ).to(self.device)
-            self.env_model_optimizer = self._adam(self.env_model, lr=self._model_learning_rates()[0])
+            self.env_model_optimizer = self._adam(self.env_model, lr=self._per_stage(self.model_learning_rate, float)[0])
             if self.use_validator:
                 self.validator = Validator(spec, n_actions, arch).to(self.device)
                 self.validator_optimizer = self._adam(self.validator, lr=self.validator_learning_rate, betas=(0.5, 0.999))  # DCGAN
@@ -730,10 +738,11 @@ class DynaDQN(DQN):
         horizon = self.model_curriculum[stage]
         calibrated = self.validator_acceptance == "calibrated"
         subset = "train" if calibrated else "all"  # the held-out rows stay unseen by D, to which G lends its batches
+        batch_size = self._per_stage(self.model_batch_size, int)[stage]
         model_stats = self.trainer.train_model(
-            self.model_gradient_steps, self.model_batch_size, horizon, self._model_learning_rates()[stage], self._dyna_rng,
+            self.model_gradient_steps, batch_size, horizon, self._per_stage(self.model_learning_rate, float)[stage], self._dyna_rng,
             subset=subset,
-            keep_predictions=self.validator is not None and self.validator_horizon == 1 and self.validator_batch_size == self.model_batch_size,
+            keep_predictions=self.validator is not None and self.validator_horizon == 1 and self.validator_batch_size == batch_size,
         )  # fmt: skip
         if model_stats is None:  # no window of this length stored yet
             return

@@ -24,6 +24,8 @@ from stable_baselines3.common.buffers import ReplayBuffer
         ({"model_arch": "nature"}, "model_arch='nature' needs image observations"),
         ({"model_curriculum": (1, 3), "model_curriculum_switch": (5, 10)}, "model_curriculum_switch"),
         ({"model_learning_rate": (1e-4, 1e-5)}, "model_learning_rate"),
+        ({"model_batch_size": (32, 8)}, r"model_batch_size=\(32, 8\) must be an integer >= 1 or one per model_curriculum stage"),
+        ({"model_batch_size": 0}, "model_batch_size=0 must be an integer >= 1"),
         ({"exploration_strategy": "boltzmann"}, "exploration_strategy"),
         ({"sa_beta": 0}, "sa_beta"),
         ({"sa_total_episodes": 0}, "sa_total_episodes"),

@@ -138,19 +138,6 @@ def test_pixel_loss_clipped_from_below():
     assert off.item() == pytest.approx(16 * 100 / 255**2, rel=1e-4)
 
 
-def collect_ale(env, buffer, steps, rng):
-    """Random-action real frames from a VecEnv; the true last frame of an episode, as DynaDQN stores it."""
-    obs = env.reset()
-    for _ in range(steps):
-        actions = rng.integers(env.action_space.n, size=env.num_envs)
-        next_obs, rewards, dones, infos = env.step(actions)
-        real_next = next_obs.copy()
-        for i in np.flatnonzero(dones):
-            real_next[i] = infos[i]["terminal_observation"]
-        buffer.add(obs, real_next, actions, np.clip(rewards, -1, 1), dones)
-        obs = next_obs
-
-
 @pytest.mark.slow
 def test_light_model_beats_copy_last_frame_on_real_ale_frames():
     """
@@ -169,8 +156,8 @@ def test_light_model_beats_copy_last_frame_on_real_ale_frames():
     env = VecTransposeImage(make_atari_vec_env("FreewayNoFrameskip-v4", seed=0))
     spec = FrameSpec(env.observation_space, n_stack=4)
     train, held_out = RecentRealBuffer(3000, spec, 1), RecentRealBuffer(600, spec, 1)
-    collect_ale(env, train, 3000, rng)
-    collect_ale(env, held_out, 600, rng)
+    train.fill_with_random_play(env, 3000, rng)
+    held_out.fill_with_random_play(env, 600, rng)
     model = EnvironmentModel(spec, env.action_space.n, resolve_arch("auto", spec))
     assert model.arch_name == "nature"
     trainer = DynamicsTrainer(model, None, th.optim.Adam(model.parameters()), None, train, th.device("cpu"))
@@ -197,8 +184,8 @@ def test_termination_head_learns_real_terminations_and_reward_rounding_gives_rea
     env = make_minatar_env("MinAtar/Breakout-v1", seed=0, max_episode_steps=None)  # every done is a termination
     spec = FrameSpec(env.observation_space, 1)
     train, held_out = RecentRealBuffer(4000, spec, 1), RecentRealBuffer(1500, spec, 1)
-    collect_ale(env, train, 4000, rng)
-    collect_ale(env, held_out, 1500, rng)
+    train.fill_with_random_play(env, 4000, rng)
+    held_out.fill_with_random_play(env, 1500, rng)
     model = EnvironmentModel(spec, env.action_space.n, "small", predict_termination=True, round_reward=True)
     trainer = DynamicsTrainer(model, None, th.optim.Adam(model.parameters()), None, train, th.device("cpu"))
     trainer.train_model(1000, 32, 1, 1e-3, rng)

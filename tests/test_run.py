@@ -38,6 +38,28 @@ def test_cartpole_plans_and_logs(memory_logger):
     assert max(int(float(r["dyna/curriculum_k"])) for r in rows if r.get("dyna/curriculum_k")) == 5
 
 
+def test_each_curriculum_stage_trains_at_its_own_batch_size():
+    """The paper's curriculum: 1- and 3-step predictions at batch 32, 5-step ones at batch 8 (the class default)."""
+    model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, **FAST_DYNA)
+    calls = []
+    train_model = model.trainer.train_model
+
+    def recorded(gradient_steps, batch_size, horizon, *args, **kwargs):
+        windows = []
+        sample = model.recent_buffer.sample
+        model.recent_buffer.sample = lambda *a, **k: windows.append(sample(*a, **k)) or windows[-1]
+        try:
+            return train_model(gradient_steps, batch_size, horizon, *args, **kwargs)
+        finally:
+            model.recent_buffer.sample = sample
+            calls.append({(w.actions.shape[0], w.actions.shape[1]) for w in windows})
+
+    model.trainer.train_model = recorded
+    model.learn(600)
+    assert calls[0] == {(32, 1)} and {(32, 3)} in calls and calls[-1] == {(8, 5)}  # (windows, steps per window)
+    assert model._n_imagined > 0  # the validator still trained and planning ran with the small 5-step batches
+
+
 @pytest.mark.parametrize("env_factory", [lambda: IdentityEnv(10), lambda: FakeImageEnv(screen_height=40, screen_width=40, n_channels=2)])
 def test_runs_where_sb3_dqn_runs(env_factory):
     model = DynaDQN("MlpPolicy" if isinstance(env_factory(), IdentityEnv) else "CnnPolicy", env_factory(), seed=1, **FAST_DYNA)
@@ -196,8 +218,9 @@ class EpisodeEnds(BaseCallback):
 
 
 def test_termination_head_learns_terminations_not_truncations(tmp_path, memory_logger):
-    # a 25-step time limit on MinAtar Breakout: both kinds of episode end occur
-    env = make_minatar_env("MinAtar/Breakout-v1", seed=0, max_episode_steps=25)
+    # a 15-step time limit on MinAtar Breakout: both kinds of episode end occur (62 terminations and 15 truncations
+    # in these 600 steps; most episodes of a young agent end within 20 steps, so a longer limit may truncate none)
+    env = make_minatar_env("MinAtar/Breakout-v1", seed=0, max_episode_steps=15)
     settings = {**ACCEPT_EVERY_FRAME, "recent_buffer_size": 2000, "model_predict_termination": True, "model_round_reward": True}
     model = DynaDQN("MinAtarPolicy", env, seed=0, **settings)
     model.set_logger(memory_logger)

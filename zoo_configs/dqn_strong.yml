@@ -29,6 +29,7 @@ atari_strong:
   imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
+  model_batch_size: 32
   recent_buffer_size: 10000
 PongNoFrameskip-v4:
   env_wrapper: *id001
@@ -58,6 +59,7 @@ PongNoFrameskip-v4:
   imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
+  model_batch_size: 32
   recent_buffer_size: 10000
 SpaceInvadersNoFrameskip-v4:
   env_wrapper: *id001
@@ -87,6 +89,7 @@ SpaceInvadersNoFrameskip-v4:
   imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
+  model_batch_size: 32
   recent_buffer_size: 10000
 MsPacmanNoFrameskip-v4:
   env_wrapper: *id001
@@ -116,6 +119,7 @@ MsPacmanNoFrameskip-v4:
   imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
+  model_batch_size: 32
   recent_buffer_size: 10000
 QbertNoFrameskip-v4:
   env_wrapper: *id001
@@ -145,6 +149,7 @@ QbertNoFrameskip-v4:
   imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
+  model_batch_size: 32
   recent_buffer_size: 10000
 minatar_strong:
   env_wrapper: &id002
@@ -175,6 +180,7 @@ minatar_strong:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32
   recent_buffer_size: 10000
 MinAtar/Breakout-v1:
   env_wrapper: *id002
@@ -204,6 +210,7 @@ MinAtar/Breakout-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32
   recent_buffer_size: 10000
 MinAtar/Freeway-v1:
   env_wrapper: *id002
@@ -233,6 +240,7 @@ MinAtar/Freeway-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32
   recent_buffer_size: 10000
 MinAtar/Asterix-v1:
   env_wrapper: *id002
@@ -262,6 +270,7 @@ MinAtar/Asterix-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32
   recent_buffer_size: 10000
 MinAtar/SpaceInvaders-v1:
   env_wrapper: *id002
@@ -291,6 +300,7 @@ MinAtar/SpaceInvaders-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32
   recent_buffer_size: 10000
 MinAtar/Seaquest-v1:
   env_wrapper: *id002
@@ -320,4 +330,5 @@ MinAtar/Seaquest-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32
   recent_buffer_size: 10000

@@ -35,6 +35,7 @@ atari: &atari
   model_learning_starts: 1600
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32             # paper: 32, 32, then 8 at the 5-step stage (the class default); the published grid ran 32 throughout
   model_curriculum: [1, 3, 5]
   model_curriculum_switch: [3000, 6000]  # paper: none given
   model_learning_rate: [!!float 1e-4, !!float 1e-5, !!float 1e-5]
@@ -79,6 +80,7 @@ minatar: &minatar
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32             # paper: 32, 32, then 8 at the 5-step stage (the class default); the published grid ran 32 throughout
   recent_buffer_size: 10000
 
 MinAtar/Breakout-v1:

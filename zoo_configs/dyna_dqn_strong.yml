@@ -34,6 +34,7 @@ atari_strong: &atari_strong
   imagined_buffer_size: null      # imagined rows share the replay buffer, as these grids ran (the class default keeps them apart)
   model_arch: nature
   model_learning_starts: 1600
+  model_batch_size: 32             # paper: 32, 32, then 8 at the 5-step stage (the class default); the strong grid ran 32 throughout
   recent_buffer_size: 10000
 
 PongNoFrameskip-v4:
@@ -78,6 +79,7 @@ minatar_strong: &minatar_strong
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32             # paper: 32, 32, then 8 at the 5-step stage (the class default); the strong grid ran 32 throughout
   recent_buffer_size: 10000
 
 MinAtar/Breakout-v1:

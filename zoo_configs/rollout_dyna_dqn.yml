@@ -31,6 +31,7 @@ atari:
   model_learning_starts: 1600
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32
   model_curriculum: &id002
   - 1
   - 3
@@ -74,6 +75,7 @@ PongNoFrameskip-v4:
   model_learning_starts: 1600
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32
   model_curriculum: *id002
   model_curriculum_switch: *id003
   model_learning_rate: *id004
@@ -109,6 +111,7 @@ SpaceInvadersNoFrameskip-v4:
   model_learning_starts: 1600
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32
   model_curriculum: *id002
   model_curriculum_switch: *id003
   model_learning_rate: *id004
@@ -144,6 +147,7 @@ MsPacmanNoFrameskip-v4:
   model_learning_starts: 1600
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32
   model_curriculum: *id002
   model_curriculum_switch: *id003
   model_learning_rate: *id004
@@ -179,6 +183,7 @@ QbertNoFrameskip-v4:
   model_learning_starts: 1600
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32
   model_curriculum: *id002
   model_curriculum_switch: *id003
   model_learning_rate: *id004
@@ -212,6 +217,7 @@ minatar:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32
   recent_buffer_size: 10000
 MinAtar/Breakout-v1:
   env_wrapper: *id005
@@ -240,6 +246,7 @@ MinAtar/Breakout-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32
   recent_buffer_size: 10000
 MinAtar/Freeway-v1:
   env_wrapper: *id005
@@ -268,6 +275,7 @@ MinAtar/Freeway-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32
   recent_buffer_size: 10000
 MinAtar/Asterix-v1:
   env_wrapper: *id005
@@ -296,6 +304,7 @@ MinAtar/Asterix-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32
   recent_buffer_size: 10000
 MinAtar/SpaceInvaders-v1:
   env_wrapper: *id005
@@ -324,6 +333,7 @@ MinAtar/SpaceInvaders-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32
   recent_buffer_size: 10000
 MinAtar/Seaquest-v1:
   env_wrapper: *id005
@@ -352,4 +362,5 @@ MinAtar/Seaquest-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_batch_size: 32
   recent_buffer_size: 10000
