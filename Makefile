@@ -42,6 +42,7 @@ bench: install
 	$(PY) benchmarks/profile_step.py --protocol strong
 	$(PY) benchmarks/profile_step.py --protocol strong --stage 3
 	$(PY) benchmarks/model_size.py
+	$(PY) benchmarks/model_depth.py
 	$(PY) benchmarks/profile_step.py --env PongNoFrameskip-v4
 	$(PY) benchmarks/sample_efficiency.py
 	$(PY) benchmarks/sample_efficiency.py --games Breakout Freeway SpaceInvaders --methods dyna_validator_t05

@@ -18,10 +18,8 @@ import numpy as np
 import torch as th
 
 from machine import commit, describe_machine
-from sb3_dyna import make_minatar_env
-from sb3_dyna.buffers import RecentRealBuffer
+from random_play import random_play
 from sb3_dyna.env_model import MODEL_ARCHS, EnvironmentModel, ModelArch
-from sb3_dyna.frames import FrameSpec
 from sb3_dyna.trainer import DynamicsTrainer
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -46,12 +44,7 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=2000, help="1-step updates at lr 1e-4 before scoring")
     args = parser.parse_args()
     th.set_num_threads(1)
-    env = make_minatar_env(args.env, seed=0, max_episode_steps=None)
-    spec = FrameSpec(env.observation_space, 1)
-    rng = np.random.default_rng(0)
-    train, held_out = RecentRealBuffer(8000, spec, 1), RecentRealBuffer(2000, spec, 1)
-    train.fill_with_random_play(env, 8000, rng)
-    held_out.fill_with_random_play(env, 2000, rng)
+    env, spec, train, held_out = random_play(args.env, 8000, 2000)
     windows = held_out.sample(2000, 1, np.random.default_rng(1))
     rows = []
     for name, (preset, description) in VARIANTS.items():

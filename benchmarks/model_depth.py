@@ -1,0 +1,68 @@
+"""
+How deep the environment model stays exactly right, by training schedule (issue 14: imagined rows stop at the
+model's first wrong step). Each schedule trains the MinAtar model on the same random-play transitions; on held-out
+5-step windows it is rolled out along the real actions as planning rolls it (``DynamicsTrainer.rollout_pairs``), and
+the share of rollouts still exactly right at each depth is reported: what a perfect validator would keep.
+
+    python benchmarks/model_depth.py [--game Breakout] [--schedules paper,lr_1e-4,one_step]
+Writes benchmarks/results/model_depth_<game>.json and .md.
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch as th
+
+from machine import commit, describe_machine
+from random_play import random_play
+from sb3_dyna.env_model import EnvironmentModel
+from sb3_dyna.trainer import DynamicsTrainer
+
+RESULTS = Path(__file__).resolve().parent / "results"
+# name -> stages of (updates, batch size, horizon, learning rate); 4,000 updates each
+SCHEDULES = {
+    "paper": [(2000, 32, 1, 1e-4), (1000, 32, 3, 1e-5), (1000, 8, 5, 1e-5)],  # DynaDQN's default curriculum
+    "lr_1e-4": [(2000, 32, 1, 1e-4), (1000, 32, 3, 1e-4), (1000, 8, 5, 1e-4)],  # the first stage's rate throughout
+    "one_step": [(4000, 32, 1, 1e-4)],  # no multi-step stage
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--game", default="Breakout")
+    parser.add_argument("--schedules", default=",".join(SCHEDULES))
+    args = parser.parse_args()
+    th.set_num_threads(1)
+    env, spec, train, held_out = random_play(f"MinAtar/{args.game}-v1", 10_000, 3000)
+    windows = held_out.sample(1000, 5, np.random.default_rng(1))
+    rows = []
+    for name in args.schedules.split(","):
+        th.manual_seed(0)
+        model = EnvironmentModel(spec, env.action_space.n, "small", predict_termination=True)
+        trainer = DynamicsTrainer(model, None, th.optim.Adam(model.parameters(), fused=True), None, train, th.device("cpu"))
+        update_rng, start = np.random.default_rng(0), time.perf_counter()
+        for updates, batch_size, horizon, lr in SCHEDULES[name]:
+            trainer.train_model(updates, batch_size, horizon, lr, update_rng)
+        is_fake = trainer.rollout_pairs(trainer._tensors(windows))[5].view(5, -1)  # depth-major: (depth, rollout)
+        exact = (~is_fake).float().mean(1).tolist()
+        rows.append({"schedule": name, "stages": SCHEDULES[name], "exact_through_depth": [round(x, 3) for x in exact],
+                     "exact_rows_per_5_step_rollout": round(sum(exact), 2), "seconds": round(time.perf_counter() - start)})  # fmt: skip
+        print(rows[-1], flush=True)
+    result = {"game": args.game, "train_transitions": 10_000, "held_out_windows": 1000, "rows": rows,
+              "machine": describe_machine(), "commit": commit(), "command": " ".join(["python", *sys.argv])}  # fmt: skip
+    (RESULTS / f"model_depth_{args.game}.json").write_text(json.dumps(result, indent=2))
+    lines = [f"# How deep the MinAtar {args.game} model stays exactly right, by training schedule (random play, 4,000 updates)", "",
+             f"Command: `{result['command']}` (one torch thread)", "",
+             "| schedule: (updates, batch, K, lr) per stage | exact through depth 1 | 2 | 3 | 4 | 5 | exact rows per 5-step rollout |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines += [f"| {r['schedule']}: {r['stages']} | " + " | ".join(f"{x:.1%}" for x in r["exact_through_depth"]) + f" | {r['exact_rows_per_5_step_rollout']} |" for r in rows]
+    (RESULTS / f"model_depth_{args.game}.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
