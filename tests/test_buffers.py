@@ -129,3 +129,25 @@ def test_recent_buffer_windows_stay_inside_episodes():
     assert (np.diff(windows.actions, axis=1) == 1).all()  # consecutive steps
     assert windows.rewards.min() == -1.0  # clipped
     assert buffer.sample(4, buffer.capacity + 1, np.random.default_rng(0)) is None
+
+
+def test_random_play_records_real_ends_and_keeps_time_limits_apart_from_terminations():
+    """fill_with_random_play on MinAtar Breakout with a 12-step limit: both kinds of end occur; only terminations are
+    marked as such, and each episode's last next frame is the true last frame, not the reset's first."""
+    from sb3_dyna import make_minatar_env
+
+    env = make_minatar_env("MinAtar/Breakout-v1", seed=0, max_episode_steps=12)
+    spec = FrameSpec(env.observation_space, 1)
+    buffer = RecentRealBuffer(600, spec, 1)
+    buffer.fill_with_random_play(env, 600, np.random.default_rng(0))
+    episode_ids = buffer.episode_ids[:, 0]
+    last = np.append(episode_ids[1:] != episode_ids[:-1], False)  # the last row of every complete episode
+    _, first, lengths = np.unique(episode_ids, return_index=True, return_counts=True)
+    truncated = np.zeros_like(last)
+    truncated[(first + lengths - 1)[lengths == 12]] = True  # the limit cut these after 12 steps
+    truncated &= last
+    assert truncated.sum() > 0 and (last & ~truncated).sum() > 0
+    np.testing.assert_array_equal(buffer.terminations[:, 0][last], ~truncated[last])
+    assert not buffer.terminations[:, 0][~last][:-1].any()
+    # a true last frame differs from the next episode's first (the ball restarts at the top)
+    assert (buffer.next_frames[:, 0][last] != buffer.obs[1:, 0][last[:-1]]).any(axis=(1, 2, 3)).mean() > 0.9
