@@ -4,7 +4,7 @@ model's first wrong step). Each schedule trains the MinAtar model on the same ra
 5-step windows it is rolled out along the real actions as planning rolls it (``DynamicsTrainer.rollout_pairs``), and
 the share of rollouts still exactly right at each depth is reported: what a perfect validator would keep.
 
-    python benchmarks/model_depth.py [--game Breakout] [--schedules paper,lr_1e-4,one_step]
+    python benchmarks/model_depth.py [--game Breakout] [--schedules paper_rates,lr_1e-4,one_step]
 Writes benchmarks/results/model_depth_<game>.json and .md.
 """
 
@@ -23,9 +23,10 @@ from sb3_dyna.env_model import EnvironmentModel
 from sb3_dyna.trainer import DynamicsTrainer
 
 RESULTS = Path(__file__).resolve().parent / "results"
-# name -> stages of (updates, batch size, horizon, learning rate); 4,000 updates each
+# name -> stages of (updates, batch size, horizon, learning rate); 4,000 updates each. DynaDQN's curriculum
+# switches after 3,000 and 6,000 updates (about 9,900 in a 100k-step run); these stages are shortened to fit a screen
 SCHEDULES = {
-    "paper": [(2000, 32, 1, 1e-4), (1000, 32, 3, 1e-5), (1000, 8, 5, 1e-5)],  # DynaDQN's default curriculum
+    "paper_rates": [(2000, 32, 1, 1e-4), (1000, 32, 3, 1e-5), (1000, 8, 5, 1e-5)],  # the default stages' batches and rates
     "lr_1e-4": [(2000, 32, 1, 1e-4), (1000, 32, 3, 1e-4), (1000, 8, 5, 1e-4)],  # the first stage's rate throughout
     "one_step": [(4000, 32, 1, 1e-4)],  # no multi-step stage
 }

@@ -52,8 +52,8 @@ Q-update per 4 imagined transitions), at 100k steps beside the measuring stick's
   dvs_x4_term02          dvs_x4_fixed with the termination threshold at 0.2
   dvs_x4_termw           dvs_x4_fixed with terminal transitions weighted 10x in the termination head's loss
   dvs_x4_sure            dvs_x4_termw, rollouts stopped before a step whose reward or termination the model is unsure of
-  dvs_x4_sure_lr4        dvs_x4_sure with the model's learning rate 1e-4 at every curriculum stage (paper: 1e-5 after the first)
                          (model_outcome_margin=0.2)
+  dvs_x4_sure_lr4        dvs_x4_sure with the model's learning rate 1e-4 at every curriculum stage (paper: 1e-5 after the first)
   dyna_truth_x4          the learned model with ground-truth acceptance at that budget (no validator)
   dyna_truth_x4_transition  the learned model (termination head weighted 10x, rounded rewards) with ground-truth
                          acceptance of the whole transition: every injected row equals the real one
@@ -139,8 +139,7 @@ STRONG_SWITCHES = {
     "dvs_x4_termw": {**DVS_X4_FIXED, "model_termination_weight": 10.0},
     "dyna_truth_x4": {"ground_truth_acceptance": True, "use_validator": False, **X4_BUDGET},
     "dvs_x4_sure": {**DVS_X4_FIXED, "model_termination_weight": 10.0, "model_outcome_margin": 0.2},
-    # the model's later curriculum stages at the first stage's learning rate: offline (benchmarks/model_depth.py) the
-    # paper's 1e-5 left rollouts exact for fewer steps
+    # the model's later curriculum stages at the first stage's learning rate (screened offline: benchmarks/model_depth.py)
     "dvs_x4_sure_lr4": {**DVS_X4_FIXED, "model_termination_weight": 10.0, "model_outcome_margin": 0.2, "model_learning_rate": 1e-4},
     # every injected row equal to the real one (frame, reward, termination): what learned-model rows can buy
     "dyna_truth_x4_transition": {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
