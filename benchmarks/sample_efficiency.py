@@ -111,6 +111,7 @@ UPDATE_MATCHED = {"dqn_sa_updates": "dyna_validator", "dqn_strong_updates": "dyn
 X4_BUDGET = {"planning_freq": 250, "imagined_train_freq": 4}  # dyna_emulator_x4's: 4x the imagined data, same updates
 DVS_X4 = {"ground_truth_metrics": True, **X4_BUDGET}
 DVS_X4_FIXED = {**DVS_X4, "validator_acceptance": "calibrated", "model_predict_termination": True, "model_round_reward": True}
+DVS_X4_SURE = {**DVS_X4_FIXED, "model_termination_weight": 10.0, "model_outcome_margin": 0.2}
 STRONG_SWITCHES = {
     "dqn_strong": {"planning_horizon": 0},
     "dqn_strong_updates": {"planning_horizon": 0},
@@ -138,9 +139,9 @@ STRONG_SWITCHES = {
     "dvs_x4_term02": {**DVS_X4_FIXED, "model_termination_threshold": 0.2},
     "dvs_x4_termw": {**DVS_X4_FIXED, "model_termination_weight": 10.0},
     "dyna_truth_x4": {"ground_truth_acceptance": True, "use_validator": False, **X4_BUDGET},
-    "dvs_x4_sure": {**DVS_X4_FIXED, "model_termination_weight": 10.0, "model_outcome_margin": 0.2},
+    "dvs_x4_sure": {**DVS_X4_SURE},
     # the model's later curriculum stages at the first stage's learning rate (screened offline: benchmarks/model_depth.py)
-    "dvs_x4_sure_lr4": {**DVS_X4_FIXED, "model_termination_weight": 10.0, "model_outcome_margin": 0.2, "model_learning_rate": 1e-4},
+    "dvs_x4_sure_lr4": {**DVS_X4_SURE, "model_learning_rate": 1e-4},
     # every injected row equal to the real one (frame, reward, termination): what learned-model rows can buy
     "dyna_truth_x4_transition": {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
                                  "model_round_reward": True, "model_termination_weight": 10.0, **X4_BUDGET},

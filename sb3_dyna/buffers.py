@@ -324,7 +324,6 @@ class RecentRealBuffer:
         self._step += 1
         self.pos = (p + 1) % self.capacity
 
-
     def fill_with_random_play(self, env, steps: int, rng: np.random.Generator) -> None:
         """
         Record ``steps`` vectorised steps of uniformly random actions in ``env`` (a VecEnv), as DynaDQN records real
@@ -341,6 +340,7 @@ class RecentRealBuffer:
             truncated = np.array([info.get("TimeLimit.truncated", False) for info in infos], dtype=bool)
             self.add(obs, real_next, actions, rewards, dones, terminations=dones & ~truncated)  # add() clips the rewards
             obs = next_obs
+
     def valid_starts(self, length: int, subset: str = "all") -> tuple[np.ndarray, np.ndarray]:
         """
         Rows and envs from which ``length`` consecutive transitions of one episode are stored.

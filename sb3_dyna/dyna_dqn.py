@@ -520,12 +520,12 @@ class DynaDQN(DQN):
             f"model_curriculum_switch={self.model_curriculum_switch!r} must hold {len(self.model_curriculum) - 1} "
             "increasing update counts, one per stage after the first of model_curriculum",
         )
-        rates = self._per_stage(self.model_learning_rate, float)
+        rates = self._per_stage(self.model_learning_rate)
         require(
             len(rates) == len(self.model_curriculum) and all(rate > 0 for rate in rates),
             f"model_learning_rate={self.model_learning_rate!r} must be a positive float or one per model_curriculum stage",
         )
-        sizes = self.model_batch_size if isinstance(self.model_batch_size, (list, tuple)) else (self.model_batch_size,) * len(self.model_curriculum)
+        sizes = self._per_stage(self.model_batch_size)
         require(
             len(sizes) == len(self.model_curriculum) and all(is_int(size) and size >= 1 for size in sizes),
             f"model_batch_size={self.model_batch_size!r} must be an integer >= 1 or one per model_curriculum stage, e.g. (32, 32, 8)",
@@ -582,11 +582,11 @@ class DynaDQN(DQN):
             values["exploration_initial_eps"], values["exploration_final_eps"], values["optimize_memory_usage"], values["n_steps"], None
         )
 
-    def _per_stage(self, value: Any, kind: type) -> tuple:
+    def _per_stage(self, value: Any) -> tuple:
         """A setting given once for all curriculum stages or once per stage, as one value per stage."""
         if isinstance(value, Sequence) and not isinstance(value, str):
-            return tuple(kind(item) for item in value)
-        return (kind(value),) * len(self.model_curriculum)
+            return tuple(value)
+        return (value,) * len(self.model_curriculum)
 
     def _setup_model(self) -> None:
         super()._setup_model()
@@ -617,7 +617,7 @@ class DynaDQN(DQN):
                 spec, n_actions, arch, self.model_predict_delta, self.model_predict_termination, self.model_round_reward,
                 self.model_termination_threshold, self.model_termination_weight, self.model_outcome_margin,
             ).to(self.device)
-            self.env_model_optimizer = self._adam(self.env_model, lr=self._per_stage(self.model_learning_rate, float)[0])
+            self.env_model_optimizer = self._adam(self.env_model, lr=float(self._per_stage(self.model_learning_rate)[0]))
             if self.use_validator:
                 self.validator = Validator(spec, n_actions, arch).to(self.device)
                 self.validator_optimizer = self._adam(self.validator, lr=self.validator_learning_rate, betas=(0.5, 0.999))  # DCGAN
@@ -738,9 +738,9 @@ class DynaDQN(DQN):
         horizon = self.model_curriculum[stage]
         calibrated = self.validator_acceptance == "calibrated"
         subset = "train" if calibrated else "all"  # the held-out rows stay unseen by D, to which G lends its batches
-        batch_size = self._per_stage(self.model_batch_size, int)[stage]
+        batch_size = int(self._per_stage(self.model_batch_size)[stage])
         model_stats = self.trainer.train_model(
-            self.model_gradient_steps, batch_size, horizon, self._per_stage(self.model_learning_rate, float)[stage], self._dyna_rng,
+            self.model_gradient_steps, batch_size, horizon, float(self._per_stage(self.model_learning_rate)[stage]), self._dyna_rng,
             subset=subset,
             keep_predictions=self.validator is not None and self.validator_horizon == 1 and self.validator_batch_size == batch_size,
         )  # fmt: skip
