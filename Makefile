@@ -43,6 +43,8 @@ bench: install
 	$(PY) benchmarks/profile_step.py --protocol strong --stage 3
 	$(PY) benchmarks/model_size.py
 	$(PY) benchmarks/model_depth.py
+	for g in SpaceInvaders Asterix Seaquest Freeway; do $(PY) benchmarks/model_depth.py --game $$g --schedules one_step || exit 1; done
+	$(PY) benchmarks/model_depth.py --game Freeway --schedules one_step --frame-stack 4
 	$(PY) benchmarks/profile_step.py --env PongNoFrameskip-v4
 	$(PY) benchmarks/sample_efficiency.py
 	$(PY) benchmarks/sample_efficiency.py --games Breakout Freeway SpaceInvaders --methods dyna_validator_t05

@@ -4,8 +4,8 @@ model's first wrong step). Each schedule trains the MinAtar model on the same ra
 5-step windows it is rolled out along the real actions as planning rolls it (``DynamicsTrainer.rollout_pairs``), and
 the share of rollouts still exactly right at each depth is reported: what a perfect validator would keep.
 
-    python benchmarks/model_depth.py [--game Breakout] [--schedules paper_rates,lr_1e-4,one_step]
-Writes benchmarks/results/model_depth_<game>.json and .md.
+    python benchmarks/model_depth.py [--game Breakout] [--schedules paper_rates,lr_1e-4,one_step] [--frame-stack 4]
+Writes benchmarks/results/model_depth_<game>[_stack<n>].json and .md.
 """
 
 import argparse
@@ -36,9 +36,10 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--game", default="Breakout")
     parser.add_argument("--schedules", default=",".join(SCHEDULES))
+    parser.add_argument("--frame-stack", type=int, default=1, help="frames the model sees (MinAtar's own: 1)")
     args = parser.parse_args()
     th.set_num_threads(1)
-    env, spec, train, held_out = random_play(f"MinAtar/{args.game}-v1", 10_000, 3000)
+    env, spec, train, held_out = random_play(f"MinAtar/{args.game}-v1", 10_000, 3000, frame_stack=args.frame_stack)
     windows = held_out.sample(1000, 5, np.random.default_rng(1))
     rows = []
     for name in args.schedules.split(","):
@@ -48,20 +49,28 @@ def main() -> None:
         update_rng, start = np.random.default_rng(0), time.perf_counter()
         for updates, batch_size, horizon, lr in SCHEDULES[name]:
             trainer.train_model(updates, batch_size, horizon, lr, update_rng)
-        is_fake = trainer.rollout_pairs(trainer._tensors(windows))[5].view(5, -1)  # depth-major: (depth, rollout)
+        w = trainer._tensors(windows)
+        is_fake = trainer.rollout_pairs(w)[5].view(5, -1)  # depth-major: (depth, rollout)
         exact = (~is_fake).float().mean(1).tolist()
+        with th.no_grad():  # how far from exact the first step is: wrong cells, against copying the last frame
+            first = model.imagine_step(w.obs, w.reward_history, w.actions[:, 0]).frame
+        true = w.next_frames[:, 0]
+        wrong = (first != true).flatten(1).sum(1).float().mean().item()
+        copy_wrong = (spec.newest(w.obs) != true).flatten(1).sum(1).float().mean().item()
         rows.append({"schedule": name, "stages": SCHEDULES[name], "exact_through_depth": [round(x, 3) for x in exact],
-                     "exact_rows_per_5_step_rollout": round(sum(exact), 2), "seconds": round(time.perf_counter() - start)})  # fmt: skip
+                     "exact_rows_per_5_step_rollout": round(sum(exact), 2), "wrong_cells_depth_1": round(wrong, 2),
+                     "copy_last_wrong_cells": round(copy_wrong, 2), "seconds": round(time.perf_counter() - start)})  # fmt: skip
         print(rows[-1], flush=True)
-    result = {"game": args.game, "train_transitions": 10_000, "held_out_windows": 1000, "rows": rows,
+    name = args.game + (f"_stack{args.frame_stack}" if args.frame_stack > 1 else "")
+    result = {"game": args.game, "frame_stack": args.frame_stack, "train_transitions": 10_000, "held_out_windows": 1000, "rows": rows,
               "machine": describe_machine(), "commit": commit(), "command": " ".join(["python", *sys.argv])}  # fmt: skip
-    (RESULTS / f"model_depth_{args.game}.json").write_text(json.dumps(result, indent=2))
-    lines = [f"# How deep the MinAtar {args.game} model stays exactly right, by training schedule (random play, 4,000 updates)", "",
+    (RESULTS / f"model_depth_{name}.json").write_text(json.dumps(result, indent=2))
+    lines = [f"# How deep the MinAtar {args.game} model ({args.frame_stack} frame(s) per observation) stays exactly right, by training schedule (random play, 4,000 updates)", "",
              f"Command: `{result['command']}` (one torch thread)", "",
-             "| schedule: (updates, batch, K, lr) per stage | exact through depth 1 | 2 | 3 | 4 | 5 | exact rows per 5-step rollout |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
-    lines += [f"| {r['schedule']}: {r['stages']} | " + " | ".join(f"{x:.1%}" for x in r["exact_through_depth"]) + f" | {r['exact_rows_per_5_step_rollout']} |" for r in rows]
-    (RESULTS / f"model_depth_{args.game}.md").write_text("\n".join(lines) + "\n")
+             "| schedule: (updates, batch, K, lr) per stage | exact through depth 1 | 2 | 3 | 4 | 5 | exact rows per 5-step rollout | wrong cells per frame at depth 1 (copy-last frame) |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines += [f"| {r['schedule']}: {r['stages']} | " + " | ".join(f"{x:.1%}" for x in r["exact_through_depth"]) + f" | {r['exact_rows_per_5_step_rollout']} | {r['wrong_cells_depth_1']} ({r['copy_last_wrong_cells']}) |" for r in rows]
+    (RESULTS / f"model_depth_{name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

@@ -3,7 +3,7 @@
 from typing import NamedTuple
 
 import numpy as np
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecFrameStack
 
 from sb3_dyna import make_minatar_env
 from sb3_dyna.buffers import RecentRealBuffer
@@ -17,10 +17,15 @@ class RandomPlay(NamedTuple):
     held_out: RecentRealBuffer
 
 
-def random_play(env_id: str, n_train: int, n_held_out: int, seed: int = 0) -> RandomPlay:
-    """``n_train`` then ``n_held_out`` random-action steps of ``env_id`` (no time limit), recorded as DynaDQN records them."""
+def random_play(env_id: str, n_train: int, n_held_out: int, seed: int = 0, frame_stack: int = 1) -> RandomPlay:
+    """
+    ``n_train`` then ``n_held_out`` random-action steps of ``env_id`` (no time limit), recorded as DynaDQN records
+    them; ``frame_stack > 1`` stacks that many frames on the channel axis, as a zoo entry's ``frame_stack`` does.
+    """
     env = make_minatar_env(env_id, seed=seed, max_episode_steps=None)
-    spec = FrameSpec(env.observation_space, 1)
+    if frame_stack > 1:
+        env = VecFrameStack(env, frame_stack, channels_order="first")
+    spec = FrameSpec(env.observation_space, frame_stack)
     rng = np.random.default_rng(seed)
     train, held_out = RecentRealBuffer(n_train, spec, 1), RecentRealBuffer(n_held_out, spec, 1)
     train.fill_with_random_play(env, n_train, rng)

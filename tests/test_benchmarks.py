@@ -4,6 +4,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
@@ -221,3 +222,19 @@ def test_diagnosis_reads_a_saved_runs_q_values_and_termination_head(tmp_path, mo
     recalls = [result["termination_head"][str(t)]["recall"] for t in diagnose_run.THRESHOLDS]
     alarms = [result["termination_head"][str(t)]["false_alarm_rate"] for t in diagnose_run.THRESHOLDS]
     assert np.all(np.diff(recalls) >= 0) and np.all(np.diff(alarms) >= 0)  # THRESHOLDS fall
+
+
+def test_random_play_with_a_frame_history_records_the_same_game_stacked_on_the_channel_axis():
+    """random_play(frame_stack=4) plays the same seeded game as frame_stack=1: its observations are the last four
+    frames on the channel axis, newest last, zero-padded at each episode's start as VecFrameStack pads them, and
+    its next frames are the unstacked run's."""
+    random_play = pytest.importorskip("random_play").random_play
+    single, stacked = random_play("MinAtar/Breakout-v1", 300, 10), random_play("MinAtar/Breakout-v1", 300, 10, frame_stack=4)
+    channels = single.spec.frame_size
+    assert stacked.spec.obs_shape == (4 * channels, 10, 10) and stacked.spec.frame_shape == single.spec.frame_shape
+    frames, history, episodes = single.train.obs[:, 0], stacked.train.obs[:, 0], single.train.episode_ids[:, 0]
+    assert (history[:, -channels:] == frames).all() and (stacked.train.next_frames == single.train.next_frames).all()
+    same_episode = np.flatnonzero(episodes[3:] == episodes[:-3]) + 3
+    assert len(same_episode) > 200 and (history[same_episode, :channels] == frames[same_episode - 3]).all()
+    starts = np.flatnonzero(np.r_[True, episodes[1:] != episodes[:-1]])
+    assert len(starts) > 1 and not history[starts, : 3 * channels].any()
