@@ -9,8 +9,10 @@ Agarwal et al. 2021): interquartile mean of normalised final returns with strati
 and the probability of improvement of Dyna-Validator (and of each ablation, `dyna_validator_*`) over each
 baseline. Normalisation: (return - random) / (final return of dqn_sa - random), the random score measured
 here over 100 episodes. With `--protocol strong` the normaliser is dqn_strong, every planning method (`dyna_*`)
-is compared with every other method, and the table gives the fraction of the ceiling's gain over dqn_strong
-(dyna_emulator's IQM minus 1) that each rung keeps.
+is compared with every other method, and the tables give the fraction of the ceiling's gain over dqn_strong
+(the ceiling's IQM minus 1) that each rung keeps, per planning budget: `dyna_emulator` is the ceiling of the
+methods at the protocol's budget, `dyna_emulator_x4` that of the methods at four times the imagined data (`_x4`
+in their names).
 A game enters the aggregate only where dqn_sa learned: its mean final return beats random play by at least
 LEARNED_MARGIN points. Elsewhere the denominator is near zero and a normalised score means nothing
 (MinAtar Seaquest at 100k steps: dqn_sa 0.1, random 0.1).
@@ -34,7 +36,8 @@ PROTOCOLS = {
     "paper": ("sample_efficiency", "dqn_sa", "dyna_validator", "dyna_validator"),
     "strong": ("strong_minatar", "dqn_strong", "dqn_strong", "dyna_"),
 }
-CEILING = "dyna_emulator"
+# ceiling -> does a method plan at its budget (its rungs and controls)
+CEILINGS = {"dyna_emulator": lambda method: "_x4" not in method, "dyna_emulator_x4": lambda method: "_x4" in method}
 # below this gain over the strong DQN (return points) the ceiling gained nothing a share could be a fraction of
 MIN_CEILING_GAIN = 0.1
 
@@ -120,30 +123,32 @@ def main() -> None:
         lines.append(f"| {game} | " + " | ".join(cells) + " |")
     summary = {"games": games, "methods": methods, "final": final, "area": area}
     if args.protocol == "strong":
-        # per game, on the seeds where both ran: the ceiling's gain over the strong DQN and the share each rung keeps
-        rows = []
-        for game in games:
-            for measure, values in (("final", final[game]), ("area", area[game])):
-                if not (values.get(normaliser) and values.get(CEILING)):
-                    continue
-                seeds = sorted(set(values[normaliser]) & set(values[CEILING]))
-                base = float(np.mean([values[normaliser][s] for s in seeds]))
-                gain = float(np.mean([values[CEILING][s] for s in seeds])) - base
-                kept = []
-                for m in methods:
-                    common = sorted(set(values.get(m, {})) & set(seeds))
-                    if m in (normaliser, CEILING) or not common:
+        # per game, on the seeds where both ran: each ceiling's gain over the strong DQN and the share each of its
+        # budget's rungs keeps
+        for ceiling, at_budget in CEILINGS.items():
+            rows = []
+            for game in games:
+                for measure, values in (("final", final[game]), ("area", area[game])):
+                    if not (values.get(normaliser) and values.get(ceiling)):
                         continue
-                    rung_gain = float(np.mean([values[m][s] - values[normaliser][s] for s in common]))
-                    # the share of the ceiling's gain on the same seeds, where the ceiling clearly gained at all
-                    ceiling_gain = float(np.mean([values[CEILING][s] - values[normaliser][s] for s in common]))
-                    share = f" ({rung_gain / ceiling_gain:.2f} of the ceiling's {ceiling_gain:+.2f})" if ceiling_gain >= MIN_CEILING_GAIN else ""
-                    kept.append(f"{m} {rung_gain:+.2f}{share} [seeds {common}]")
-                rows.append(f"| {game} | {measure} | {seeds} | {base:.2f} | {gain:+.2f} | " + ("; ".join(kept) or "–") + " |")
-        if rows:
-            lines += ["", f"Per game, on the seeds both ran: {normaliser}'s return, the ceiling's ({CEILING}) gain over it, and each "
-                      "other method's gain over it on its own common seeds (final return, and the mean over the curve):", "",
-                      f"| game | measure | seeds | {normaliser} | ceiling gain | gain of the others |", "|---|---|---|---|---|---|", *rows]  # fmt: skip
+                    seeds = sorted(set(values[normaliser]) & set(values[ceiling]))
+                    base = float(np.mean([values[normaliser][s] for s in seeds]))
+                    gain = float(np.mean([values[ceiling][s] for s in seeds])) - base
+                    kept = []
+                    for m in methods:
+                        common = sorted(set(values.get(m, {})) & set(seeds))
+                        if m in (normaliser, ceiling) or not at_budget(m) or not common:
+                            continue
+                        rung_gain = float(np.mean([values[m][s] - values[normaliser][s] for s in common]))
+                        # the share of the ceiling's gain on the same seeds, where the ceiling clearly gained at all
+                        ceiling_gain = float(np.mean([values[ceiling][s] - values[normaliser][s] for s in common]))
+                        share = f" ({rung_gain / ceiling_gain:.2f} of the ceiling's {ceiling_gain:+.2f})" if ceiling_gain >= MIN_CEILING_GAIN else ""
+                        kept.append(f"{m} {rung_gain:+.2f}{share} [seeds {common}]")
+                    rows.append(f"| {game} | {measure} | {seeds} | {base:.2f} | {gain:+.2f} | " + ("; ".join(kept) or "–") + " |")
+            if rows:
+                lines += ["", f"Per game, on the seeds both ran: {normaliser}'s return, the ceiling's ({ceiling}) gain over it, and each "
+                          "method at its budget's gain over it on its own common seeds (final return, and the mean over the curve):", "",
+                          f"| game | measure | seeds | {normaliser} | ceiling gain | gain of the others |", "|---|---|---|---|---|---|", *rows]  # fmt: skip
 
     # rliable aggregates over the games where both the normaliser (dqn_sa) and the required method (dyna_validator)
     # finished and the normaliser learned; each method with the seeds it has on every one of them (run counts may
@@ -175,18 +180,21 @@ def main() -> None:
         # with one seed per game the stratified bootstrap has nothing to resample: no interval is shown
         ci = {m: f"[{iqm_ci[m][0, 0]:.3f}, {iqm_ci[m][1, 0]:.3f}]" if len(seeds[m]) > 1 else "(1 seed: no interval)" for m in methods_with_runs}
         lines += [f"| {m} | {iqm[m][0]:.3f} {ci[m]} |" for m in methods_with_runs]
-        if args.protocol == "strong" and CEILING in iqm:
+        for ceiling, at_budget in CEILINGS.items():
+            if args.protocol != "strong" or ceiling not in iqm:
+                continue
             # the ceiling's gain over the strong DQN (normalised: IQM - 1) and the share of it each rung keeps
-            gain = float(iqm[CEILING][0]) - 1.0
-            lines += ["", f"Gain of the ceiling ({CEILING}) over {normaliser}: IQM {gain:+.3f}."]
-            summary["ceiling_gain"] = gain
-            if gain > 0:
-                lines += ["", "| method | fraction of the ceiling's gain kept |", "|---|---|"]
-                kept = {m: (float(iqm[m][0]) - 1.0) / gain for m in methods_with_runs if m not in (normaliser, CEILING)}
-                lines += [f"| {m} | {fraction:.2f} |" for m, fraction in kept.items()]
-                summary["gain_kept"] = kept
-            else:
+            gain = float(iqm[ceiling][0]) - 1.0
+            lines += ["", f"Gain of the ceiling ({ceiling}) over {normaliser}: IQM {gain:+.3f}."]
+            kept = {m: (float(iqm[m][0]) - 1.0) / gain for m in methods_with_runs if m not in (normaliser, ceiling) and at_budget(m)} if gain > 0 else {}
+            if gain <= 0:
                 lines += ["The ceiling did not beat the strong DQN: there is no gain for the rungs to keep."]
+            elif kept:
+                lines += ["", "| method | fraction of the ceiling's gain kept |", "|---|---|"]
+                lines += [f"| {m} | {fraction:.2f} |" for m, fraction in kept.items()]
+            summary.setdefault("ceilings", {})[ceiling] = {"gain": gain, "gain_kept": kept}
+            if ceiling == "dyna_emulator":  # the protocol's own budget, read by name since the first grid
+                summary["ceiling_gain"], summary["gain_kept"] = gain, kept
         if poi:
             lines += ["", "| comparison | probability of improvement [95% CI] |", "|---|---|"]
             for key in poi:  # rliable returns a scalar estimate and a (2,) interval per pair

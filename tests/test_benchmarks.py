@@ -1,5 +1,6 @@
 """The benchmark aggregation: what the published tables say must follow from the per-run result files."""
 
+import functools
 import json
 import sys
 from pathlib import Path
@@ -115,12 +116,15 @@ def test_grid_names_the_accepted_methods_for_an_unknown_one(monkeypatch, capsys)
 def test_strong_protocol_normalises_by_the_strong_dqn_and_reports_the_ceiling_gain_kept(tmp_path, monkeypatch):
     """dqn_strong is the normaliser; each rung's kept fraction is (IQM - 1) / (ceiling IQM - 1)."""
     monkeypatch.setattr(aggregate, "random_score", lambda game: 0.0)
+    monkeypatch.setattr(aggregate, "bootstrap", functools.partial(aggregate.bootstrap, reps=200))  # estimates only are checked
     for seed in range(4):
         for game, dqn in (("Breakout", 4.0), ("Freeway", 20.0)):
             write_run(tmp_path, game, "dqn_strong", seed, dqn)  # normalised 1
             write_run(tmp_path, game, "dyna_emulator", seed, 2.0 * dqn)  # the ceiling: normalised 2, gain 1
             write_run(tmp_path, game, "dyna_truth", seed, 1.5 * dqn)  # keeps half the gain
             write_run(tmp_path, game, "dyna_validator_strong", seed, 0.75 * dqn)  # loses a quarter: -0.25 of the gain
+            write_run(tmp_path, game, "dyna_emulator_x4", seed, 3.0 * dqn)  # the ceiling at 4x the imagined data: gain 2
+            write_run(tmp_path, game, "dvs_x4_sure", seed, 2.5 * dqn)  # keeps 0.75 of that ceiling's gain
     # a game where the ceiling gained nothing (and the DQN learned too little to enter the aggregate): no share
     for method, value in (("dqn_strong", 0.5), ("dyna_emulator", 0.5), ("dyna_truth", 1.5)):
         write_run(tmp_path, "Asterix", method, 0, value)
@@ -136,6 +140,10 @@ def test_strong_protocol_normalises_by_the_strong_dqn_and_reports_the_ceiling_ga
     assert "| Breakout | final | [0, 1, 2, 3] | 4.00 | +4.00 | dyna_truth +2.00 (0.50 of the ceiling's +4.00) [seeds [0, 1, 2, 3]]" in table
     assert "| Breakout | area | [0, 1, 2, 3] | 3.00 | +3.00 | dyna_truth +1.50 (0.50 of the ceiling's +3.00)" in table
     assert "| dyna_emulator vs dqn_strong | 1.00" in table and "| dyna_truth vs dyna_validator_strong | 1.00" in table
+    # each rung is measured against the ceiling of its own planning budget, and only there
+    x4 = summary["ceilings"]["dyna_emulator_x4"]
+    assert x4["gain"] == pytest.approx(2.0) and x4["gain_kept"] == pytest.approx({"dvs_x4_sure": 0.75})
+    assert "| Breakout | final | [0, 1, 2, 3] | 4.00 | +8.00 | dvs_x4_sure +6.00 (0.75 of the ceiling's +8.00) [seeds [0, 1, 2, 3]] |" in table
 
 
 def test_tuning_study_starts_from_the_protocol_resumes_and_adopts_only_what_fresh_seeds_confirm(tmp_path, monkeypatch):
