@@ -123,6 +123,9 @@ STRONG_SWITCHES = {
     "dyna_validator_strong": {"ground_truth_metrics": True},
     "dyna_emulator_x4": {"planning_model": "emulator", **X4_BUDGET},
     "dyna_emulator_u4": {"planning_model": "emulator", "planning_freq": 250},
+    # the ceiling's imagined volume in rollouts as short as the learned model's exact ones (about 2 steps): does
+    # the gain need deep rollouts, or only the volume?
+    "dyna_emulator_x4_k2": {"planning_model": "emulator", **X4_BUDGET, "planning_horizon": 2, "n_rollouts": 500},
     "dvs_termination": {"ground_truth_metrics": True, "model_predict_termination": True, "model_round_reward": True},
     "dvs_calibrated": {"ground_truth_metrics": True, "validator_acceptance": "calibrated"},
     "dvs_mean_fake": {"ground_truth_metrics": True, "validator_fake_term": "mean"},
