@@ -145,6 +145,8 @@ STRONG_SWITCHES = {
     "dvs_x4_sure": {**DVS_X4_SURE},
     # the model's later curriculum stages at the first stage's learning rate (screened offline: benchmarks/model_depth.py)
     "dvs_x4_sure_lr4": {**DVS_X4_SURE, "model_learning_rate": 1e-4},
+    # that in dyna_emulator_x4_k2's shape: 500 rollouts of at most 2 steps per round, where the model is most often right
+    "dvs_x4_sure_lr4_k2": {**DVS_X4_SURE, "model_learning_rate": 1e-4, "planning_horizon": 2, "n_rollouts": 500},
     # every injected row equal to the real one (frame, reward, termination): what learned-model rows can buy
     "dyna_truth_x4_transition": {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
                                  "model_round_reward": True, "model_termination_weight": 10.0, **X4_BUDGET},
