@@ -50,11 +50,10 @@ def main() -> None:
         for updates, batch_size, horizon, lr in SCHEDULES[name]:
             trainer.train_model(updates, batch_size, horizon, lr, update_rng)
         w = trainer._tensors(windows)
-        is_fake = trainer.rollout_pairs(w)[5].view(5, -1)  # depth-major: (depth, rollout)
-        exact = (~is_fake).float().mean(1).tolist()
-        with th.no_grad():  # how far from exact the first step is: wrong cells, against copying the last frame
-            first = model.imagine_step(w.obs, w.reward_history, w.actions[:, 0]).frame
-        true = w.next_frames[:, 0]
+        _, real_frames, _, imagined_frames, _, is_fake = trainer.rollout_pairs(w)  # depth-major: depth 1's rows first
+        exact = (~is_fake.view(5, -1)).float().mean(1).tolist()
+        # how far from exact the first step is: wrong cells, against copying the last frame
+        first, true = imagined_frames[: len(w.obs)], real_frames[: len(w.obs)]
         wrong = (first != true).flatten(1).sum(1).float().mean().item()
         copy_wrong = (spec.newest(w.obs) != true).flatten(1).sum(1).float().mean().item()
         rows.append({"schedule": name, "stages": SCHEDULES[name], "exact_through_depth": [round(x, 3) for x in exact],

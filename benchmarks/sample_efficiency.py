@@ -112,6 +112,7 @@ X4_BUDGET = {"planning_freq": 250, "imagined_train_freq": 4}  # dyna_emulator_x4
 DVS_X4 = {"ground_truth_metrics": True, **X4_BUDGET}
 DVS_X4_FIXED = {**DVS_X4, "validator_acceptance": "calibrated", "model_predict_termination": True, "model_round_reward": True}
 DVS_X4_SURE = {**DVS_X4_FIXED, "model_termination_weight": 10.0, "model_outcome_margin": 0.2}
+SHALLOW_X4 = {**X4_BUDGET, "planning_horizon": 2, "n_rollouts": 500}  # the x4 imagined volume in 2-step rollouts
 STRONG_SWITCHES = {
     "dqn_strong": {"planning_horizon": 0},
     "dqn_strong_updates": {"planning_horizon": 0},
@@ -125,7 +126,7 @@ STRONG_SWITCHES = {
     "dyna_emulator_u4": {"planning_model": "emulator", "planning_freq": 250},
     # the ceiling's imagined volume in rollouts as short as the learned model's exact ones (about 2 steps): does
     # the gain need deep rollouts, or only the volume?
-    "dyna_emulator_x4_k2": {"planning_model": "emulator", **X4_BUDGET, "planning_horizon": 2, "n_rollouts": 500},
+    "dyna_emulator_x4_k2": {"planning_model": "emulator", **SHALLOW_X4},
     "dvs_termination": {"ground_truth_metrics": True, "model_predict_termination": True, "model_round_reward": True},
     "dvs_calibrated": {"ground_truth_metrics": True, "validator_acceptance": "calibrated"},
     "dvs_mean_fake": {"ground_truth_metrics": True, "validator_fake_term": "mean"},
@@ -146,7 +147,7 @@ STRONG_SWITCHES = {
     # the model's later curriculum stages at the first stage's learning rate (screened offline: benchmarks/model_depth.py)
     "dvs_x4_sure_lr4": {**DVS_X4_SURE, "model_learning_rate": 1e-4},
     # that in dyna_emulator_x4_k2's shape: 500 rollouts of at most 2 steps per round, where the model is most often right
-    "dvs_x4_sure_lr4_k2": {**DVS_X4_SURE, "model_learning_rate": 1e-4, "planning_horizon": 2, "n_rollouts": 500},
+    "dvs_x4_sure_lr4_k2": {**DVS_X4_SURE, "model_learning_rate": 1e-4, **SHALLOW_X4},
     # every injected row equal to the real one (frame, reward, termination): what learned-model rows can buy
     "dyna_truth_x4_transition": {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
                                  "model_round_reward": True, "model_termination_weight": 10.0, **X4_BUDGET},
