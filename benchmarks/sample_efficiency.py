@@ -57,6 +57,9 @@ Q-update per 4 imagined transitions), at 100k steps beside the measuring stick's
   dyna_truth_x4          the learned model with ground-truth acceptance at that budget (no validator)
   dyna_truth_x4_transition  the learned model (termination head weighted 10x, rounded rewards) with ground-truth
                          acceptance of the whole transition: every injected row equals the real one
+  dvs_x4_sure_lr4_k2     dvs_x4_sure_lr4 in dyna_emulator_x4_k2's shape: 500 rollouts of at most 2 steps per round
+  dvs_x4_sure_lr4_k2_q50 that with half of held-out real frames rejected by the calibrated rule (validator_real_quantile=0.5)
+  dyna_truth_x4_transition_k2  dvs_x4_sure_lr4_k2's model and rollouts, whole transitions accepted by ground truth
 
 Settings of the paper protocol come from the game's entry of zoo_configs/dyna_dqn.yml (`minatar` or `atari` anchors; the Atari one
 uses data-efficient settings: learning starts 1.6k, target update 2k, train_freq 4). Every run writes its own JSON result
@@ -148,9 +151,15 @@ STRONG_SWITCHES = {
     "dvs_x4_sure_lr4": {**DVS_X4_SURE, "model_learning_rate": 1e-4},
     # that in dyna_emulator_x4_k2's shape: 500 rollouts of at most 2 steps per round, where the model is most often right
     "dvs_x4_sure_lr4_k2": {**DVS_X4_SURE, "model_learning_rate": 1e-4, **SHALLOW_X4},
+    # that with a stricter calibrated rule (half of held-out real frames rejected, not a tenth): precision or volume?
+    "dvs_x4_sure_lr4_k2_q50": {**DVS_X4_SURE, "model_learning_rate": 1e-4, **SHALLOW_X4, "validator_real_quantile": 0.5},
     # every injected row equal to the real one (frame, reward, termination): what learned-model rows can buy
     "dyna_truth_x4_transition": {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
                                  "model_round_reward": True, "model_termination_weight": 10.0, **X4_BUDGET},
+    # dvs_x4_sure_lr4_k2's model and rollouts with a perfect validator of whole transitions: what D could buy there
+    "dyna_truth_x4_transition_k2": {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
+                                    "model_round_reward": True, "model_termination_weight": 10.0, "model_outcome_margin": 0.2,
+                                    "model_learning_rate": 1e-4, **SHALLOW_X4},
 }
 SWITCHES = {
     "dqn_eps": {"planning_horizon": 0, "exploration_strategy": "linear", "exploration_initial_eps": 0.3, "exploration_final_eps": 0.3},
