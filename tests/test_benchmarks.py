@@ -30,6 +30,10 @@ def test_aggregate_normalises_by_dqn_and_ranks_a_better_method(tmp_path, monkeyp
     write_run(tmp_path, "Asterix", "dyna_validator", 0, 3.0)  # no dqn_sa there: no normaliser, left out of the aggregate
     write_run(tmp_path, "Seaquest", "dqn_sa", 0, 1.5)  # DQN did not learn (0.5 above random): normalising by it
     write_run(tmp_path, "Seaquest", "dyna_validator", 0, 9.0)  # would turn 8 points into 16 DQNs, so it is left out
+    write_run(tmp_path, "Breakout", "rollout_dyna", 0, 99.0)  # still running: counted as started, its curve not used
+    unfinished = tmp_path / "Breakout__rollout_dyna__s0.json"
+    unfinished.write_text(json.dumps({**json.loads(unfinished.read_text()), "finished": False}))
+    (tmp_path / "diagnosis.json").write_text(json.dumps({"runs": []}))  # another benchmark's file in the folder: no run
     monkeypatch.setattr(sys, "argv", ["aggregate.py", "--results", str(tmp_path)])
     aggregate.main()
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -39,6 +43,8 @@ def test_aggregate_normalises_by_dqn_and_ranks_a_better_method(tmp_path, monkeyp
     scores = sorted((2 * d + s - 1) / d for d in (5.0, 21.0) for s in range(3))
     assert summary["iqm"]["dyna_validator"] == pytest.approx(sum(scores[1:-1]) / 4)
     table = (tmp_path / "summary.md").read_text()
+    assert "(23 finished runs of 24 started)" in table.splitlines()[0]
+    assert "rollout_dyna" not in summary["final"]["Breakout"]
     assert "Aggregate over 2 game(s) ['Breakout', 'Freeway']" in table
     assert summary["left_out"] == ["Seaquest"] and "Seaquest (dqn_sa 1.50, random 1.00)" in table
     assert "| dyna_validator vs dqn_sa | 1.00" in table  # every Dyna-Validator run beats every DQN run
