@@ -81,8 +81,8 @@ def main() -> None:
     args = parser.parse_args()
     default_folder, normaliser, required, compared = PROTOCOLS[args.protocol]
     folder = Path(args.results or HERE / "results" / default_folder)
-    # per-run result files only: the folder also holds summary.json and, for the strong grid, diagnosis.json
-    runs = [r for r in (json.loads(p.read_text()) for p in sorted(folder.glob("*.json")) if not p.name.startswith("summary")) if "method" in r]
+    # per-run result files only (they name their method): the folder also holds summary.json and diagnosis.json
+    runs = [r for r in (json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))) if "method" in r]
     finished = [r for r in runs if r.get("finished")]
     final = defaultdict(dict)  # game -> method -> seed -> final return
     for r in finished:

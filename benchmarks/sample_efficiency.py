@@ -116,6 +116,8 @@ DVS_X4 = {"ground_truth_metrics": True, **X4_BUDGET}
 DVS_X4_FIXED = {**DVS_X4, "validator_acceptance": "calibrated", "model_predict_termination": True, "model_round_reward": True}
 DVS_X4_SURE = {**DVS_X4_FIXED, "model_termination_weight": 10.0, "model_outcome_margin": 0.2}
 SHALLOW_X4 = {**X4_BUDGET, "planning_horizon": 2, "n_rollouts": 500}  # the x4 imagined volume in 2-step rollouts
+DVS_X4_SURE_LR4 = {**DVS_X4_SURE, "model_learning_rate": 1e-4}
+DVS_X4_SURE_LR4_K2 = {**DVS_X4_SURE_LR4, **SHALLOW_X4}
 STRONG_SWITCHES = {
     "dqn_strong": {"planning_horizon": 0},
     "dqn_strong_updates": {"planning_horizon": 0},
@@ -148,11 +150,11 @@ STRONG_SWITCHES = {
     "dyna_truth_x4": {"ground_truth_acceptance": True, "use_validator": False, **X4_BUDGET},
     "dvs_x4_sure": {**DVS_X4_SURE},
     # the model's later curriculum stages at the first stage's learning rate (screened offline: benchmarks/model_depth.py)
-    "dvs_x4_sure_lr4": {**DVS_X4_SURE, "model_learning_rate": 1e-4},
+    "dvs_x4_sure_lr4": {**DVS_X4_SURE_LR4},
     # that in dyna_emulator_x4_k2's shape: 500 rollouts of at most 2 steps per round, where the model is most often right
-    "dvs_x4_sure_lr4_k2": {**DVS_X4_SURE, "model_learning_rate": 1e-4, **SHALLOW_X4},
+    "dvs_x4_sure_lr4_k2": {**DVS_X4_SURE_LR4_K2},
     # that with a stricter calibrated rule (half of held-out real frames rejected, not a tenth): precision or volume?
-    "dvs_x4_sure_lr4_k2_q50": {**DVS_X4_SURE, "model_learning_rate": 1e-4, **SHALLOW_X4, "validator_real_quantile": 0.5},
+    "dvs_x4_sure_lr4_k2_q50": {**DVS_X4_SURE_LR4_K2, "validator_real_quantile": 0.5},
     # every injected row equal to the real one (frame, reward, termination): what learned-model rows can buy
     "dyna_truth_x4_transition": {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
                                  "model_round_reward": True, "model_termination_weight": 10.0, **X4_BUDGET},
