@@ -33,6 +33,9 @@ Controls and budget ablations of the ceiling (not in the default list):
   dyna_emulator_x4       four times the imagined transitions (planning every 250 real steps), the same extra
                          Q-updates (one per 4 imagined transitions): more imagined data, not more compute
   dyna_emulator_u4       four times the imagined transitions and four times the extra Q-updates
+  dyna_emulator_x1_k2    dyna_emulator_x4_k2's 2-step, 500-rollout shape planning every 1,000 steps: a quarter of its
+                         imagined volume, about the exact rows dyna_truth_x4_transition_k2 kept (92-100k) at its
+                         Q-update count; do the learned model's exact rows buy less than as many rows of the emulator?
 Screening ablations of dyna_validator_strong (issue "make imagined experience pay"), one change each, precision/recall
 logged; screened at 50k steps beside dqn_strong and dyna_validator_strong at the same budget (epsilon anneals over the
 budget, so 100k runs are no reference), in a folder of their own:
@@ -132,6 +135,8 @@ STRONG_SWITCHES = {
     # the ceiling's imagined volume in rollouts as short as the learned model's exact ones (about 2 steps): does
     # the gain need deep rollouts, or only the volume?
     "dyna_emulator_x4_k2": {"planning_model": "emulator", **SHALLOW_X4},
+    # that shape at a quarter of the volume, as many rows as the learned model got right in it: volume or which rows?
+    "dyna_emulator_x1_k2": {"planning_model": "emulator", **SHALLOW_X4, "planning_freq": 1000},
     "dvs_termination": {"ground_truth_metrics": True, "model_predict_termination": True, "model_round_reward": True},
     "dvs_calibrated": {"ground_truth_metrics": True, "validator_acceptance": "calibrated"},
     "dvs_mean_fake": {"ground_truth_metrics": True, "validator_fake_term": "mean"},

@@ -5,6 +5,8 @@ budget for the strong DQN baseline and for Dyna-Validator, so that neither side 
     python benchmarks/tune.py --method dqn_strong               # the baseline: learning rate, target update, epsilon decay
     python benchmarks/tune.py --method dyna_validator_strong    # the same budget for Dyna-Validator: K, T, planning frequency
     python benchmarks/tune.py --method dqn_strong --confirm 1 2 # the best trial and the defaults again on seeds 1 and 2
+    python benchmarks/tune.py --method dvs_x4_sure_lr4 --game SpaceInvaders
+                                  # the learned model at the ceiling's working point: K, the calibrated rule's quantile, planning frequency
 
 The budget: `--trials` trials (default 8) of `--steps` real steps (default 50k) on `--game` (default Breakout),
 every trial on the same seed (common random numbers: trials differ by their settings only). Trial 0 is the
@@ -22,6 +24,7 @@ and `.md`, lists every trial.
 """
 
 import argparse
+import inspect
 import json
 import sys
 import time
@@ -56,15 +59,35 @@ def dyna_validator_space(trial: optuna.Trial) -> dict:
     }
 
 
+def dvs_x4_space(trial: optuna.Trial) -> dict:
+    """
+    The knobs of the learned model at the ceiling's working point (dvs_x4_sure_lr4): the horizon K, the share of
+    held-out real frames the calibrated rule rejects, how often it plans (each round's imagined volume is fixed,
+    so this sets the imagined-to-real ratio). Every range holds the method's value (K 10, quantile 0.1, every 250).
+    """
+    return {
+        "planning_horizon": trial.suggest_categorical("planning_horizon", [1, 2, 5, 10]),
+        "validator_real_quantile": trial.suggest_float("validator_real_quantile", 0.02, 0.5, log=True),
+        "planning_freq": trial.suggest_categorical("planning_freq", [125, 250, 500, 1000]),
+    }
+
+
 # method -> (search space, the names of its settings; trial 0 takes their values from the protocol's config)
 SPACES = {
     "dqn_strong": (dqn_space, ["learning_rate", "target_update_interval", "exploration_fraction"]),
     "dyna_validator_strong": (dyna_validator_space, ["planning_horizon", "validator_threshold", "planning_freq"]),
+    "dvs_x4_sure_lr4": (dvs_x4_space, ["planning_horizon", "validator_real_quantile", "planning_freq"]),
 }
 
 
 def settings_of(game: str, method: str, suite: str) -> dict:
     return method_settings(SUITES[suite][1].format(game), method)
+
+
+def protocol_values(game: str, method: str, suite: str, names: list[str]) -> dict:
+    """The method's own values of the searched settings: its grid settings, else DynaDQN's defaults (trial 0)."""
+    settings, signature = settings_of(game, method, suite), inspect.signature(DynaDQN.__init__).parameters
+    return {name: settings[name] if name in settings else signature[name].default for name in names}
 
 
 def train_and_score(game: str, method: str, suite: str, seed: int, steps: int, eval_every: int, params: dict, path: Path, extra: dict) -> float:
@@ -171,8 +194,7 @@ def main() -> None:
     study = load_study(args.game, args.method, out, args.seed)
     queued = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.WAITING)
     if not any(is_defaults(t) for t in study.get_trials(states=queued)):  # first sitting, or its defaults run failed
-        defaults = settings_of(args.game, args.method, args.suite)
-        study.enqueue_trial({name: defaults[name] for name in names}, user_attrs={"defaults": True})
+        study.enqueue_trial(protocol_values(args.game, args.method, args.suite, names), user_attrs={"defaults": True})
 
     def objective(trial: optuna.Trial) -> float:
         params = space(trial)

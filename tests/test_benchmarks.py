@@ -252,3 +252,12 @@ def test_random_play_with_a_frame_history_records_the_same_game_stacked_on_the_c
     assert len(same_episode) > 200 and (history[same_episode, :channels] == frames[same_episode - 3]).all()
     starts = np.flatnonzero(np.r_[True, episodes[1:] != episodes[:-1]])
     assert len(starts) > 1 and not history[starts, : 3 * channels].any()
+
+
+def test_tuning_trial_zero_takes_unset_settings_from_dynadqn_defaults():
+    # dvs_x4_sure_lr4 sets K (the YAML's 10) and the planning frequency (250) but leaves the calibrated rule's quantile
+    # at DynaDQN's default: trial 0 must run exactly what the grid method runs
+    tune = pytest.importorskip("tune")
+    names = tune.SPACES["dvs_x4_sure_lr4"][1]
+    values = tune.protocol_values("SpaceInvaders", "dvs_x4_sure_lr4", "minatar", names)
+    assert values == {"planning_horizon": 10, "validator_real_quantile": 0.1, "planning_freq": 250}
