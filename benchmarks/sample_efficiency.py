@@ -63,6 +63,9 @@ Q-update per 4 imagined transitions), at 100k steps beside the measuring stick's
   dvs_x4_sure_lr4_k2     dvs_x4_sure_lr4 in dyna_emulator_x4_k2's shape: 500 rollouts of at most 2 steps per round
   dvs_x4_sure_lr4_k2_q50 that with half of held-out real frames rejected by the calibrated rule (validator_real_quantile=0.5)
   dyna_truth_x4_transition_k2  dvs_x4_sure_lr4_k2's model and rollouts, whole transitions accepted by ground truth
+  *_rfa                  dyna_emulator_x4_k2, dvs_x4_sure_lr4_k2 and dyna_truth_x4_transition_k2 with a uniformly random
+                         first action in every rollout (planning_random_first_action): a rollout that starts with the
+                         action the agent took from that state repeats a real row the buffer holds
 
 Settings of the paper protocol come from the game's entry of zoo_configs/dyna_dqn.yml (`minatar` or `atari` anchors; the Atari one
 uses data-efficient settings: learning starts 1.6k, target update 2k, train_freq 4). Every run writes its own JSON result
@@ -119,8 +122,12 @@ DVS_X4 = {"ground_truth_metrics": True, **X4_BUDGET}
 DVS_X4_FIXED = {**DVS_X4, "validator_acceptance": "calibrated", "model_predict_termination": True, "model_round_reward": True}
 DVS_X4_SURE = {**DVS_X4_FIXED, "model_termination_weight": 10.0, "model_outcome_margin": 0.2}
 SHALLOW_X4 = {**X4_BUDGET, "planning_horizon": 2, "n_rollouts": 500}  # the x4 imagined volume in 2-step rollouts
+COUNTERFACTUAL = {"planning_random_first_action": True}
 DVS_X4_SURE_LR4 = {**DVS_X4_SURE, "model_learning_rate": 1e-4}
 DVS_X4_SURE_LR4_K2 = {**DVS_X4_SURE_LR4, **SHALLOW_X4}
+TRUTH_X4_TRANSITION_K2 = {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
+                          "model_round_reward": True, "model_termination_weight": 10.0, "model_outcome_margin": 0.2,
+                          "model_learning_rate": 1e-4, **SHALLOW_X4}
 STRONG_SWITCHES = {
     "dqn_strong": {"planning_horizon": 0},
     "dqn_strong_updates": {"planning_horizon": 0},
@@ -164,9 +171,11 @@ STRONG_SWITCHES = {
     "dyna_truth_x4_transition": {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
                                  "model_round_reward": True, "model_termination_weight": 10.0, **X4_BUDGET},
     # dvs_x4_sure_lr4_k2's model and rollouts with a perfect validator of whole transitions: what D could buy there
-    "dyna_truth_x4_transition_k2": {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
-                                    "model_round_reward": True, "model_termination_weight": 10.0, "model_outcome_margin": 0.2,
-                                    "model_learning_rate": 1e-4, **SHALLOW_X4},
+    "dyna_truth_x4_transition_k2": {**TRUTH_X4_TRANSITION_K2},
+    # the three rungs of the 2-step shape, each rollout's first action a counterfactual of the one the agent took
+    "dyna_emulator_x4_k2_rfa": {"planning_model": "emulator", **SHALLOW_X4, **COUNTERFACTUAL},
+    "dvs_x4_sure_lr4_k2_rfa": {**DVS_X4_SURE_LR4_K2, **COUNTERFACTUAL},
+    "dyna_truth_x4_transition_k2_rfa": {**TRUTH_X4_TRANSITION_K2, **COUNTERFACTUAL},
 }
 SWITCHES = {
     "dqn_eps": {"planning_horizon": 0, "exploration_strategy": "linear", "exploration_initial_eps": 0.3, "exploration_final_eps": 0.3},
