@@ -63,6 +63,8 @@ Q-update per 4 imagined transitions), at 100k steps beside the measuring stick's
   dvs_x4_sure_lr4_k2     dvs_x4_sure_lr4 in dyna_emulator_x4_k2's shape: 500 rollouts of at most 2 steps per round
   dvs_x4_sure_lr4_k2_q50 that with half of held-out real frames rejected by the calibrated rule (validator_real_quantile=0.5)
   dyna_truth_x4_transition_k2  dvs_x4_sure_lr4_k2's model and rollouts, whole transitions accepted by ground truth
+  dyna_truth_x4_transition_k2_m2000  that with 2,000 rollouts per round instead of 500: about as many exact rows as
+                         dyna_emulator_x4_k2 injects (395k) at about its Q-updates; planning is cheap beside model training
   *_rfa                  dyna_emulator_x4_k2, dvs_x4_sure_lr4_k2 and dyna_truth_x4_transition_k2 with a uniformly random
                          first action in every rollout (planning_random_first_action): a rollout that starts with the
                          action the agent took from that state repeats a real row the buffer holds
@@ -172,6 +174,8 @@ STRONG_SWITCHES = {
                                  "model_round_reward": True, "model_termination_weight": 10.0, **X4_BUDGET},
     # dvs_x4_sure_lr4_k2's model and rollouts with a perfect validator of whole transitions: what D could buy there
     "dyna_truth_x4_transition_k2": {**TRUTH_X4_TRANSITION_K2},
+    # four times the rollouts: as many exact learned-model rows as the ceiling's emulator rows, the same extra updates
+    "dyna_truth_x4_transition_k2_m2000": {**TRUTH_X4_TRANSITION_K2, "n_rollouts": 2000},
     # the three rungs of the 2-step shape, each rollout's first action a counterfactual of the one the agent took
     "dyna_emulator_x4_k2_rfa": {"planning_model": "emulator", **SHALLOW_X4, **COUNTERFACTUAL},
     "dvs_x4_sure_lr4_k2_rfa": {**DVS_X4_SURE_LR4_K2, **COUNTERFACTUAL},
@@ -272,6 +276,9 @@ def run(game, method, seed, args) -> None:
                   imagined=int(getattr(model, "_n_imagined", 0)), model_updates=int(getattr(model, "_n_model_updates", 0)))  # fmt: skip
     if model.planning_enabled and model.ground_truth_metrics:
         record["validator_truth"] = finite_or_none(model.validator_truth_totals)
+    if model.planning_enabled:
+        repeats = model.first_action_repeat_fraction
+        record["first_action_repeat_fraction"] = None if repeats != repeats else repeats  # NaN: it never planned
     if model.planning_enabled and model.needs_emulator:
         record["snapshot_bytes_per_recent_transition"] = model.recent_buffer.snapshot_bytes() / max(len(model.recent_buffer), 1)
     # kept (git-ignored) so that pictures and model-quality checks of a grid agent need no retraining

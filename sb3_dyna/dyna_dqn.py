@@ -379,6 +379,7 @@ class DynaDQN(DQN):
         self._warned_reward_scale = False
         self._dyna_rng = np.random.default_rng(seed)
         self._truth_totals = {field.name: 0 for field in dataclasses.fields(GroundTruthCounts)}
+        self._first_action_totals = {"rollouts": 0, "repeats": 0}  # rollouts begun with the action the agent took there
         if self.planning_enabled and _init_setup_model:
             # checked now, before any training: the frame layout and the model preset fit the observations,
             # and an emulator exists where one is asked for
@@ -832,6 +833,11 @@ class DynaDQN(DQN):
         self._n_imagined += inserted
         self._owe_extra_updates(inserted)
         self.logger.record("dyna/planning_exploration_rate", epsilon)
+        # a rollout that begins with the action the agent took from that state starts by repeating a real row
+        repeats = int((imagined.first_actions == start.actions[:, 0]).sum())
+        self._first_action_totals["rollouts"] += len(imagined.first_actions)
+        self._first_action_totals["repeats"] += repeats
+        self.logger.record("dyna/first_action_repeats", repeats / max(len(imagined.first_actions), 1))
         self.logger.record("dyna/planning_horizon", self.planner.horizon)
         if self.adaptive_horizon:
             depth = imagined.rollout_lengths.copy()
@@ -878,6 +884,14 @@ class DynaDQN(DQN):
                              ("injected_false_terminal_fraction", "injected_false_terminal")):  # fmt: skip
             totals[share] = totals.get(count, 0) / injected if injected else float("nan")
         return totals
+
+    @property
+    def first_action_repeat_fraction(self) -> float:
+        """Over all planning rounds so far: the share of rollouts whose first action is the one the agent took from
+        that start state (NaN before the first round). Their first step, if accepted, repeats a real transition
+        (exactly, in a deterministic environment); ``planning_random_first_action`` lowers the share to about 1/|A|."""
+        totals = self._first_action_totals
+        return totals["repeats"] / totals["rollouts"] if totals["rollouts"] else float("nan")
 
     def _owe_extra_updates(self, inserted: int) -> None:
         """Credit ``inserted`` imagined transitions: one extra Q-update per ``imagined_train_freq`` of them."""

@@ -31,6 +31,7 @@ class ImaginedTransitions:
     scores: np.ndarray  # (N,), validator probability of each accepted frame (1.0 without validator)
     model_steps: int  # model predictions actually computed (<= m * K)
     horizon: int  # K
+    first_actions: np.ndarray | None = None  # (m,), the first action of every rollout, accepted or not
     truth: "GroundTruthCounts | None" = None  # with an emulator in lockstep beside the learned model
 
     @property
@@ -174,8 +175,10 @@ class Planner:
             random_actions = th.as_tensor(rng.integers(0, self.n_actions, size=n_alive), device=device)
             sticky = th.as_tensor(rng.random(n_alive) < self.sticky_action_prob, device=device)
             actions = th.where(sticky, previous, th.where(explore, random_actions, greedy))
-            if k == 0 and self.random_first_action:
-                actions = random_actions
+            if k == 0:
+                if self.random_first_action:
+                    actions = random_actions
+                first_actions = actions
 
             if games is not None:  # the emulator steps the same rollouts with the same actions (host side)
                 alive_list = alive.cpu().tolist()
@@ -237,5 +240,6 @@ class Planner:
             scores=scores,
             model_steps=model_steps,
             horizon=self.horizon,
+            first_actions=first_actions.cpu().numpy(),
             truth=truth,
         )

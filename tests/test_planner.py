@@ -171,3 +171,24 @@ def test_planning_epsilon_has_a_floor(memory_logger):
     model.learn(300, log_interval=1)
     assert rates and all(rate == 0.4 for rate in rates)  # max(live 0.05, floor 0.4)
     assert "dyna/planning_exploration_rate" in logged_columns(memory_logger)[0]
+
+
+@pytest.mark.parametrize("counterfactual", [False, True])
+def test_first_action_repeats_count_rollouts_that_begin_as_the_agent_did(counterfactual):
+    from sb3_dyna import DynaDQN
+    from tests.conftest import FAST_DYNA
+
+    # greedy acting on a Q-network that never trains (no gradient steps), greedy planning without sticky
+    # actions: every rollout begins with the action the agent took from its start state, unless it is a counterfactual
+    settings = {**FAST_DYNA, "learning_starts": 0, "gradient_steps": 0, "exploration_strategy": "linear",
+                "exploration_initial_eps": 0.0, "exploration_final_eps": 0.0, "sticky_action_prob": 0.0,
+                "n_rollouts": 64, "planning_random_first_action": counterfactual}  # fmt: skip
+    model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, **settings)
+    assert np.isnan(model.first_action_repeat_fraction)
+    model.learn(400)
+    rollouts = model._first_action_totals["rollouts"]
+    assert rollouts == 64 * 7  # planning at steps 100, 150, ..., 400
+    if counterfactual:
+        assert abs(model.first_action_repeat_fraction - 0.5) < 0.08  # uniform over CartPole's 2 actions
+    else:
+        assert model.first_action_repeat_fraction == 1.0
