@@ -168,6 +168,13 @@ class DynaDQN(DQN):
         unsure of: a clipped reward farther than this from -1, 0 and 1, or (with the termination head) a
         termination probability farther than this from 0 and 1. The validator judges frames only; this is the
         check of the rest of the row. None: every outcome is accepted (the paper)
+    :param model_outcome_head: where the model reads the reward and the termination from. ``"bottleneck"``: heads on
+        its hidden vector (Oh et al., Leibfried et al.; the paper). ``"frames"``: a small network of the stack, the
+        next frame and the action, trained on real next frames and applied to the predicted one, the reward as a
+        class of -1, 0, 1: an exact frame then comes with its outcome (on MinAtar SpaceInvaders the bottleneck head
+        gave the +1 of 1.4% of the frames where an alien is shot, although the model drew 65% of them exactly)
+    :param model_outcome_learning_rate: the learning rate of that network (``"frames"``), apart from the model's
+        curriculum: at the model's 1e-4 it learnt SpaceInvaders' rewards in 4,000 updates from one seed and not from another
     :param model_learning_starts: real steps collected before the model and validator start training
     :param model_train_freq: train the model and the validator every ``model_train_freq`` real steps
     :param model_gradient_steps: model updates per training round
@@ -256,6 +263,8 @@ class DynaDQN(DQN):
         model_termination_threshold: float = 0.5,
         model_termination_weight: float = 1.0,
         model_outcome_margin: float | None = None,
+        model_outcome_head: str = "bottleneck",
+        model_outcome_learning_rate: float = 1e-3,
         model_learning_starts: int = 1000,
         model_train_freq: int = 250,
         model_gradient_steps: int = 25,
@@ -309,6 +318,8 @@ class DynaDQN(DQN):
         self.model_termination_threshold = model_termination_threshold
         self.model_termination_weight = model_termination_weight
         self.model_outcome_margin = model_outcome_margin
+        self.model_outcome_head = model_outcome_head
+        self.model_outcome_learning_rate = model_outcome_learning_rate
         self.model_learning_starts = model_learning_starts
         self.model_train_freq = model_train_freq
         self.model_gradient_steps = model_gradient_steps
@@ -509,6 +520,14 @@ class DynaDQN(DQN):
             self.model_outcome_margin is None or (isinstance(self.model_outcome_margin, (int, float)) and 0.0 < self.model_outcome_margin < 0.5),
             f"model_outcome_margin={self.model_outcome_margin!r} must be None (accept every outcome) or in (0, 0.5), e.g. 0.2",
         )
+        require(
+            self.model_outcome_head in ("bottleneck", "frames"),
+            f"model_outcome_head={self.model_outcome_head!r} must be 'bottleneck' (the paper's heads) or 'frames' (read from the transition's frames)",
+        )
+        require(
+            isinstance(self.model_outcome_learning_rate, (int, float)) and self.model_outcome_learning_rate > 0,
+            f"model_outcome_learning_rate={self.model_outcome_learning_rate!r} must be a number > 0, e.g. 1e-3",
+        )
         require(self.model_arch in ("auto", *MODEL_ARCHS), f"model_arch={self.model_arch!r} is unknown: use 'auto' or one of {sorted(MODEL_ARCHS)}")
         require(
             len(self.model_curriculum) >= 1 and all(is_int(k) and k >= 1 for k in self.model_curriculum),
@@ -617,6 +636,7 @@ class DynaDQN(DQN):
             self.env_model = EnvironmentModel(
                 spec, n_actions, arch, self.model_predict_delta, self.model_predict_termination, self.model_round_reward,
                 self.model_termination_threshold, self.model_termination_weight, self.model_outcome_margin,
+                self.model_outcome_head,
             ).to(self.device)
             self.env_model_optimizer = self._adam(self.env_model, lr=float(self._per_stage(self.model_learning_rate)[0]))
             if self.use_validator:
@@ -804,7 +824,14 @@ class DynaDQN(DQN):
         SB3's own optimizer, so the DQN of the switch stays SB3's DQN.
         """
         fused = True if self.device.type in ("cpu", "cuda") else None
-        return th.optim.Adam(network.parameters(), lr=lr, betas=betas, fused=fused)
+        outcome = getattr(network, "outcome", None)
+        if outcome is None:
+            return th.optim.Adam(network.parameters(), lr=lr, betas=betas, fused=fused)
+        # the model's TransitionOutcome learns at its own rate, in the optimizer's second group (the curriculum moves the first)
+        apart = {id(parameter) for parameter in outcome.parameters()}
+        groups = [{"params": [p for p in network.parameters() if id(p) not in apart]},
+                  {"params": list(outcome.parameters()), "lr": self.model_outcome_learning_rate}]  # fmt: skip
+        return th.optim.Adam(groups, lr=lr, betas=betas, fused=fused)
 
     def plan(self) -> ImaginedTransitions | None:
         """

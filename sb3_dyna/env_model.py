@@ -1,7 +1,9 @@
 """
 The action-conditional environment model of paper 2.1 (Oh et al. 2015, with the reward head of
 Leibfried et al. 2016), its architecture presets, and its K-step training loss (eq. 4). An optional termination
-head predicts whether the episode ends, so imagined rows can carry ``done`` as real rows do.
+head predicts whether the episode ends, so imagined rows can carry ``done`` as real rows do. With
+``outcome_head="frames"`` the reward and the termination are read from the transition's frames instead
+(``TransitionOutcome``: the stack, the next frame and the action), so an exact frame comes with its outcome.
 
 Data flow of one prediction::
 
@@ -122,7 +124,7 @@ class Prediction(NamedTuple):
     """The raw outputs of one forward pass of the model."""
 
     frame: th.Tensor  # the raw next-frame output (see ``FrameSpec.decode``)
-    reward: th.Tensor  # the predicted clipped reward, ``(B,)``
+    reward: th.Tensor | None  # the predicted clipped reward, ``(B,)``; None when ``TransitionOutcome`` predicts it
     termination: th.Tensor | None  # the logit of "this transition ends the episode", ``(B,)``; None without the head
 
 
@@ -147,6 +149,60 @@ class ModelLoss(NamedTuple):
     first_frame: th.Tensor  # the raw one-step prediction from the real stacks, detached (the validator's fakes)
 
 
+REWARD_CLASSES = 3  # clipped rewards -1, 0, 1
+
+
+class TransitionOutcome(nn.Module):
+    """
+    The reward class (-1, 0, 1) and the termination of a transition read from its frames: ``R(s, a, s')``, trained on
+    real next frames and applied to predicted ones. The bottleneck heads of Oh et al. see only the hidden vector h,
+    and with the skip connections the decoder draws where things are without it: on MinAtar SpaceInvaders the model
+    drew 65% of the frames where an alien is shot exactly, while its reward head, rounded, gave +1 on 1.4% of
+    them (scratch check of a 100k-step grid agent). What ends an episode or scores is visible in s and s'.
+
+    :param spec: the frame layout of the observations
+    :param n_actions: number of discrete actions
+    :param convs: the conv layers over the stack, the next frame and the action planes (images)
+    :param hidden: the width of the fc layer (vectors)
+    :param predict_termination: also predict the termination logit
+    """
+
+    def __init__(self, spec: FrameSpec, n_actions: int, convs: ConvSpec, hidden: int, predict_termination: bool) -> None:
+        super().__init__()
+        self.spec, self.n_actions, self.predict_termination = spec, n_actions, predict_termination
+        if spec.is_image:
+            channels, height, width = spec.obs_shape
+            self.encoder, _ = conv_encoder(channels + spec.frame_size + n_actions, convs, height, width)
+            features = 2 * convs[-1][0]  # max- and mean-pooled over the image: where it happens does not matter
+        else:
+            inputs = spec.float_frame_size * (spec.n_stack + 1) + n_actions
+            self.encoder = nn.Sequential(nn.Linear(inputs, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU())
+            features = hidden
+        self.head = nn.Linear(features, REWARD_CLASSES + int(predict_termination))
+
+    def forward(self, obs: th.Tensor, next_frame: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor | None]:
+        """
+        :param obs: float observations (``FrameSpec.to_float``)
+        :param next_frame: the float next frame (``FrameSpec.to_float`` of storage form)
+        :param actions: integer actions, ``(B,)``
+        :return: the reward-class logits ``(B, 3)`` and the termination logit ``(B,)`` (None without it)
+        """
+        one_hot = F.one_hot(actions.long(), self.n_actions).float()
+        if self.spec.is_image:
+            planes = one_hot[:, :, None, None].expand(-1, -1, *obs.shape[2:])
+            x = self.encoder(th.cat([obs, next_frame, planes], dim=1))
+            x = th.cat([x.amax(dim=(2, 3)), x.mean(dim=(2, 3))], dim=1)
+        else:
+            x = self.encoder(th.cat([obs.flatten(1), next_frame.flatten(1), one_hot], dim=1))
+        out = self.head(x)
+        return out[:, :REWARD_CLASSES], out[:, REWARD_CLASSES] if self.predict_termination else None
+
+
+def reward_classes(rewards: th.Tensor) -> th.Tensor:
+    """Clipped rewards as class indices 0, 1, 2 (for -1, 0, 1)."""
+    return rewards.clamp(-1.0, 1.0).round().long() + 1
+
+
 class EnvironmentModel(nn.Module):
     """
     Predicts the next frame and the (clipped) reward from a stack of frames, the reward history of the
@@ -167,10 +223,14 @@ class EnvironmentModel(nn.Module):
     :param termination_weight: the weight of terminal transitions in the head's cross-entropy (``pos_weight``):
         terminations are a few % of transitions, and fewer as the agent improves, so an unweighted head can learn
         "never"
-    :param outcome_margin: an imagined step is *sure* when its clipped reward lies within this of -1, 0 or 1 and
-        (with the termination head) its termination probability within this of 0 or 1; planning stops a rollout
-        before a step that is not (None: every step is sure). A frame validator never sees the outcome, and a row
-        that bootstraps through a real termination, or keeps a reward of 0.5, is wrong however right its frame is
+    :param outcome_margin: an imagined step is *sure* when its clipped reward lies within this of -1, 0 or 1 (with
+        ``outcome_head="frames"``: its reward class has a probability of at least 1 - margin) and (with the
+        termination head) its termination probability within this of 0 or 1; planning stops a rollout before a step
+        that is not (None: every step is sure). A frame validator never sees the outcome, and a row that bootstraps
+        through a real termination, or keeps a reward of 0.5, is wrong however right its frame is
+    :param outcome_head: ``"bottleneck"``: reward (and termination) heads on the hidden vector, as Oh et al. and
+        Leibfried et al.; ``"frames"``: a ``TransitionOutcome`` reads them from the stack, the predicted next frame and
+        the action, the reward as a class of -1, 0, 1 (imagined rewards then take those values)
     """
 
     def __init__(
@@ -184,8 +244,11 @@ class EnvironmentModel(nn.Module):
         termination_threshold: float = 0.5,
         termination_weight: float = 1.0,
         outcome_margin: float | None = None,
+        outcome_head: str = "bottleneck",
     ) -> None:
         super().__init__()
+        if outcome_head not in ("bottleneck", "frames"):
+            raise ValueError(f"model_outcome_head={outcome_head!r} must be 'bottleneck' or 'frames'")
         self.spec = spec
         self.predict_delta = predict_delta and spec.kind in ("pixels", "vector")
         self.round_reward = round_reward
@@ -211,8 +274,13 @@ class EnvironmentModel(nn.Module):
         self.state_factor = nn.Linear(preset.hidden, preset.factor)
         self.action_factor = nn.Linear(n_actions, preset.factor, bias=False)
         self.decoder_fc = nn.Sequential(nn.Linear(preset.factor, preset.hidden), nn.ReLU())
-        self.reward_head = nn.Linear(preset.hidden, 1)
-        self.termination_head = nn.Linear(preset.hidden, 1) if predict_termination else None
+        self.outcome = None
+        self.reward_head = self.termination_head = None
+        if outcome_head == "frames":
+            self.outcome = TransitionOutcome(spec, n_actions, preset.convs, preset.hidden, predict_termination)
+        else:
+            self.reward_head = nn.Linear(preset.hidden, 1)
+            self.termination_head = nn.Linear(preset.hidden, 1) if predict_termination else None
         if spec.is_image:
             self.decoder_in = nn.Sequential(nn.Linear(preset.hidden, flat), nn.ReLU())
             deconvs = []
@@ -242,7 +310,7 @@ class EnvironmentModel(nn.Module):
         hidden = self.encoder_fc(th.cat([features, reward_history], dim=1) if self.reward_history else features)
         one_hot = F.one_hot(actions.long(), self.n_actions).float()
         hidden = self.decoder_fc(self.state_factor(hidden) * self.action_factor(one_hot))
-        reward = self.reward_head(hidden).squeeze(1)
+        reward = None if self.reward_head is None else self.reward_head(hidden).squeeze(1)
         termination = None if self.termination_head is None else self.termination_head(hidden).squeeze(1)
         if self.spec.is_image:
             x = self.decoder_in(hidden).view(-1, *self._conv_out)
@@ -268,12 +336,20 @@ class EnvironmentModel(nn.Module):
         :param reward_history: their clipped reward histories, ``(B, n_stack - 1)``
         :param actions: integer actions, ``(B,)``
         """
-        raw, reward, termination = self(self.spec.to_float(state), reward_history, actions)
+        obs = self.spec.to_float(state)
+        raw, reward, termination = self(obs, reward_history, actions)
         frame = self.spec.decode(raw)
-        reward = reward.clamp(-1.0, 1.0)
         sure = th.ones_like(actions, dtype=th.bool)
+        if self.outcome is not None:  # the outcome of the frame the model drew, as the replay buffer will hold it
+            logits, termination = self.outcome(obs, self.spec.to_float(frame), actions)
+            probabilities = th.softmax(logits, dim=1)
+            confidence, classes = probabilities.max(dim=1)
+            reward = (classes - 1).to(obs.dtype)
+            if self.outcome_margin is not None:
+                sure = confidence >= 1.0 - self.outcome_margin
+        reward = reward.clamp(-1.0, 1.0)
         if self.outcome_margin is not None:
-            sure = (reward - reward.round()).abs() <= self.outcome_margin
+            sure &= (reward - reward.round()).abs() <= self.outcome_margin
             if termination is not None:
                 probability = th.sigmoid(termination)
                 sure &= th.minimum(probability, 1.0 - probability) <= self.outcome_margin
@@ -296,7 +372,8 @@ def multi_step_loss(
     The K-step objective of eq. (4), predictions fed back into the model:
     ``L_K = 1/(2K) sum_k ( ||f_hat_k - f_k||^2 + (r_hat_k - r_k)^2 )``, frame term clipped as ``max(loss, C)``.
     With a termination head, its binary cross-entropy joins each step's sum (not in the paper, whose model
-    predicts no terminations).
+    predicts no terminations). With a ``TransitionOutcome`` the reward term is the cross-entropy of the reward
+    class, and the outcome is learnt on the real stacks and real next frames of the window at every step.
 
     :param model: the environment model
     :param obs: start observations in storage form, ``(B, *obs_shape)``
@@ -314,12 +391,20 @@ def multi_step_loss(
     reward_loss = th.zeros((), device=obs.device)
     termination_loss = th.zeros((), device=obs.device)
     first_frame = None
+    real = x  # the real stack at step k, where TransitionOutcome learns (on real frames, not the fed-back ones)
     for k in range(horizon):
         raw, reward, termination = model(x, reward_history, actions[:, k])
         if k == 0:
             first_frame = raw.detach()
         frame_loss = frame_loss + spec.frame_loss(raw, next_frames[:, k]).mean()
-        reward_loss = reward_loss + F.mse_loss(reward, rewards[:, k])
+        if model.outcome is not None:
+            real_next = spec.to_float(next_frames[:, k])
+            logits, termination = model.outcome(real, real_next, actions[:, k])
+            reward_loss = reward_loss + F.cross_entropy(logits, reward_classes(rewards[:, k]))
+            reward = rewards[:, k]  # the reward history of the fed-back stack: the outcome is not part of the prediction
+            real = spec.shift(real, real_next)
+        else:
+            reward_loss = reward_loss + F.mse_loss(reward, rewards[:, k])
         if termination is not None:
             if terminations is None:
                 raise ValueError("a model with a termination head needs the terminations of its training windows")

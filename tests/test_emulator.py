@@ -30,6 +30,7 @@ class CopyLastFrame(th.nn.Module):
     """The copy-last-frame model: binary logits that reproduce the newest frame, reward 0."""
 
     imagine_step = EnvironmentModel.imagine_step  # the planner's interface to a model
+    outcome = None  # reward and termination come from forward()
     round_reward = False
     outcome_margin = None
 

@@ -17,6 +17,7 @@ class CountingModel(nn.Module):
     """Next frame = [id, step + 1] of the newest frame; reward = 0.1 * action."""
 
     imagine_step = EnvironmentModel.imagine_step  # the planner's interface to a model
+    outcome = None  # reward and termination come from forward()
     round_reward = False
     termination_logit = 0.0  # a step is terminal at p > 0.5
     outcome_margin = None
