@@ -42,6 +42,8 @@ from stable_baselines3.common.buffers import ReplayBuffer
         ({"model_termination_threshold": 1.0}, "model_termination_threshold=1.0 must be in"),
         ({"model_termination_weight": 0}, "model_termination_weight=0 must be a number > 0"),
         ({"model_outcome_margin": 0.7}, r"model_outcome_margin=0.7 must be None \(accept every outcome\) or in \(0, 0.5\)"),
+        ({"model_outcome_head": "pixels"}, r"model_outcome_head='pixels' must be 'bottleneck' \(the paper's heads\) or 'frames'"),
+        ({"model_outcome_learning_rate": 0}, "model_outcome_learning_rate=0 must be a number > 0"),
     ],
 )
 def test_bad_settings_raise_before_training(kwargs, match):

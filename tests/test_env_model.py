@@ -215,3 +215,37 @@ def test_termination_head_learns_real_terminations_and_reward_rounding_gives_rea
     assert scoring.sum() >= 20 and (rewards[scoring] == real[scoring]).mean() >= 0.5 and (rewards[~scoring] == 0).mean() >= 0.98
     plain = EnvironmentModel(spec, env.action_space.n, "small")
     assert not plain.imagine_step(th.as_tensor(windows.obs[:8]), th.zeros(8, 0), th.as_tensor(windows.actions[:8, 0])).terminated.any()
+
+
+def test_outcome_read_from_the_frames_gives_the_reward_of_a_right_frame():
+    """
+    MinAtar SpaceInvaders, random play: an alien shot scores +1 and vanishes from the next frame. After 1,000 1-step
+    updates both models draw about 70% of held-out next frames exactly, but the bottleneck head's rounded reward
+    never says +1 (measured: 0 of 103 scoring rows, both seeds tried), while the outcome read from the frames gets
+    88-89% of the scoring rows and 99-100% of those whose frame is exact: an exact imagined row then carries its reward.
+    """
+    from sb3_dyna import make_minatar_env
+
+    env = make_minatar_env("MinAtar/SpaceInvaders-v1", seed=0, max_episode_steps=None)
+    spec = FrameSpec(env.observation_space, 1)
+    rng = np.random.default_rng(0)
+    train, held_out = RecentRealBuffer(4000, spec, 1), RecentRealBuffer(1500, spec, 1)
+    train.fill_with_random_play(env, 4000, rng)
+    held_out.fill_with_random_play(env, 1500, rng)
+    windows = held_out.sample(1500, 1, np.random.default_rng(1), replace=False)
+    real, scoring = windows.rewards[:, 0], windows.rewards[:, 0] != 0
+    assert scoring.sum() >= 50
+    right = {}
+    for head in ("frames", "bottleneck"):
+        th.manual_seed(0)
+        model = EnvironmentModel(spec, env.action_space.n, "small", predict_termination=True, round_reward=True, outcome_head=head)
+        trainer = DynamicsTrainer(model, None, th.optim.Adam(model.parameters()), None, train, th.device("cpu"))
+        trainer.train_model(1000, 32, 1, 1e-3, np.random.default_rng(0))
+        with th.no_grad():
+            step = model.imagine_step(th.as_tensor(windows.obs), th.zeros(1500, 0), th.as_tensor(windows.actions[:, 0]))
+        rewards = step.reward.numpy()
+        exact = spec.frames_match(step.frame, th.as_tensor(windows.next_frames[:, 0])).numpy()
+        assert set(np.unique(rewards)) <= {-1.0, 0.0, 1.0} and exact.mean() >= 0.5, (head, exact.mean())
+        right[head] = ((rewards == real)[scoring].mean(), (rewards == real)[scoring & exact].mean(), (rewards == 0)[~scoring].mean())
+    assert right["frames"][0] >= 0.75 and right["frames"][1] >= 0.95 and right["frames"][2] >= 0.98, right
+    assert right["bottleneck"][0] <= 0.2, right  # the reason for the frames head
