@@ -236,6 +236,10 @@ def test_diagnosis_reads_a_saved_runs_q_values_and_termination_head(tmp_path, mo
     recalls = [result["termination_head"][str(t)]["recall"] for t in diagnose_run.THRESHOLDS]
     alarms = [result["termination_head"][str(t)]["false_alarm_rate"] for t in diagnose_run.THRESHOLDS]
     assert np.all(np.diff(recalls) >= 0) and np.all(np.diff(alarms) >= 0)  # THRESHOLDS fall
+    # the model's one-step predictions by the real outcome: every state counted once, an exact frame is needed for a right transition
+    by_outcome = result["one_step_by_outcome"]
+    assert sum(v["steps"] for v in by_outcome.values()) == 400 and by_outcome["terminal"]["steps"] == result["real_terminations"]
+    assert all(0 <= v["transition_right"] <= v["frame_exact"] <= 1 for v in by_outcome.values())
 
 
 def test_random_play_with_a_frame_history_records_the_same_game_stacked_on_the_channel_axis():
