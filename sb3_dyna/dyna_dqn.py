@@ -171,8 +171,8 @@ class DynaDQN(DQN):
     :param model_outcome_head: where the model reads the reward and the termination from. ``"bottleneck"``: heads on
         its hidden vector (Oh et al., Leibfried et al.; the paper). ``"frames"``: a small network of the stack, the
         next frame and the action, trained on real next frames and applied to the predicted one, the reward as a
-        class of -1, 0, 1: an exact frame then comes with its outcome (on MinAtar SpaceInvaders the bottleneck head
-        gave the +1 of 1.4% of the frames where an alien is shot, although the model drew 65% of them exactly)
+        class of -1, 0, 1: an exact frame then comes with its outcome (on MinAtar SpaceInvaders the bottleneck head got
+        0.7% of the scoring transitions right, although the model drew 58% of their frames exactly)
     :param model_outcome_learning_rate: the learning rate of that network (``"frames"``), apart from the model's
         curriculum: at the model's 1e-4 it learnt SpaceInvaders' rewards in 4,000 updates from one seed and not from another
     :param model_learning_starts: real steps collected before the model and validator start training

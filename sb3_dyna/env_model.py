@@ -156,9 +156,10 @@ class TransitionOutcome(nn.Module):
     """
     The reward class (-1, 0, 1) and the termination of a transition read from its frames: ``R(s, a, s')``, trained on
     real next frames and applied to predicted ones. The bottleneck heads of Oh et al. see only the hidden vector h,
-    and with the skip connections the decoder draws where things are without it: on MinAtar SpaceInvaders the model
-    drew 65% of the frames where an alien is shot exactly, while its reward head, rounded, gave +1 on 1.4% of
-    them (scratch check of a 100k-step grid agent). What ends an episode or scores is visible in s and s'.
+    and with the skip connections the decoder draws where things are without it: on MinAtar SpaceInvaders a 100k-step
+    grid agent's model drew 58% of the next frames of scoring steps exactly, while its whole transition, rounded
+    reward included, was right on 0.7% (results/strong_minatar/diagnosis_SpaceInvaders.md). What ends an episode or
+    scores is visible in s and s'.
 
     :param spec: the frame layout of the observations
     :param n_actions: number of discrete actions
@@ -342,14 +343,15 @@ class EnvironmentModel(nn.Module):
         sure = th.ones_like(actions, dtype=th.bool)
         if self.outcome is not None:  # the outcome of the frame the model drew, as the replay buffer will hold it
             logits, termination = self.outcome(obs, self.spec.to_float(frame), actions)
-            probabilities = th.softmax(logits, dim=1)
-            confidence, classes = probabilities.max(dim=1)
+            confidence, classes = th.softmax(logits, dim=1).max(dim=1)
             reward = (classes - 1).to(obs.dtype)
             if self.outcome_margin is not None:
                 sure = confidence >= 1.0 - self.outcome_margin
-        reward = reward.clamp(-1.0, 1.0)
+        else:
+            reward = reward.clamp(-1.0, 1.0)
+            if self.outcome_margin is not None:
+                sure = (reward - reward.round()).abs() <= self.outcome_margin
         if self.outcome_margin is not None:
-            sure &= (reward - reward.round()).abs() <= self.outcome_margin
             if termination is not None:
                 probability = th.sigmoid(termination)
                 sure &= th.minimum(probability, 1.0 - probability) <= self.outcome_margin

@@ -31,7 +31,7 @@ class ImaginedTransitions:
     scores: np.ndarray  # (N,), validator probability of each accepted frame (1.0 without validator)
     model_steps: int  # model predictions actually computed (<= m * K)
     horizon: int  # K
-    first_actions: np.ndarray | None = None  # (m,), the first action of every rollout, accepted or not
+    first_actions: np.ndarray  # (m,), the first action of every rollout, accepted or not
     truth: "GroundTruthCounts | None" = None  # with an emulator in lockstep beside the learned model
 
     @property

@@ -76,6 +76,7 @@ def test_restored_snapshot_replays_the_real_environment(game):
 
 def test_emulator_rollouts_replay_in_a_fresh_copy():
     """Planning with the emulator: every injected transition is what a fresh copy of its start state gives."""
+    th.manual_seed(0)  # the Q-network's initial weights pick the actions: not whatever an earlier test left in torch's generator
     env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
     emulator, record = play(env, 200, np.random.default_rng(1))
     spec = FrameSpec(env.observation_space)
