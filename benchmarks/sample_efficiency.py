@@ -65,8 +65,9 @@ Q-update per 4 imagined transitions), at 100k steps beside the measuring stick's
   dyna_truth_x4_transition_k2  dvs_x4_sure_lr4_k2's model and rollouts, whole transitions accepted by ground truth
   dyna_truth_x4_transition_k2_m2000  that with 2,000 rollouts per round instead of 500: about as many exact rows as
                          dyna_emulator_x4_k2 injects (395k) at about its Q-updates; planning is cheap beside model training
-  *_frames               dvs_x4_sure_lr4_k2 and dyna_truth_x4_transition_k2 with the reward and termination read from the
-                         transition's frames (model_outcome_head="frames"): the bottleneck head almost never gives a +1
+  *_frames               dvs_x4_sure_lr4 (K = 10), dvs_x4_sure_lr4_k2 and dyna_truth_x4_transition_k2 with the reward and
+                         termination read from the transition's frames (model_outcome_head="frames"): the bottleneck
+                         head almost never gives a +1
   *_rfa                  dyna_emulator_x4_k2, dvs_x4_sure_lr4_k2 and dyna_truth_x4_transition_k2 with a uniformly random
                          first action in every rollout (planning_random_first_action): a rollout that starts with the
                          action the agent took from that state repeats a real row the buffer holds
@@ -179,6 +180,7 @@ STRONG_SWITCHES = {
     # four times the rollouts: as many exact learned-model rows as the ceiling's emulator rows, the same extra updates
     "dyna_truth_x4_transition_k2_m2000": {**TRUTH_X4_TRANSITION_K2, "n_rollouts": 2000},
     # the outcome read from the frames, so that a right frame comes with its reward
+    "dvs_x4_sure_lr4_frames": {**DVS_X4_SURE_LR4, "model_outcome_head": "frames"},
     "dvs_x4_sure_lr4_k2_frames": {**DVS_X4_SURE_LR4_K2, "model_outcome_head": "frames"},
     "dyna_truth_x4_transition_k2_frames": {**TRUTH_X4_TRANSITION_K2, "model_outcome_head": "frames"},
     # the three rungs of the 2-step shape, each rollout's first action a counterfactual of the one the agent took
