@@ -68,6 +68,8 @@ Q-update per 4 imagined transitions), at 100k steps beside the measuring stick's
   *_frames               dvs_x4_sure_lr4 (K = 10), dvs_x4_sure_lr4_k2 and dyna_truth_x4_transition_k2 with the reward and
                          termination read from the transition's frames (model_outcome_head="frames"): the bottleneck
                          head almost never gives a +1
+  dyna_emulator_x4_quiet dyna_emulator_x4 with only the rows that neither score nor end an episode injected: do
+                         the ceiling's rewards and terminations carry its gain, or its quiet rows?
   *_rfa                  dyna_emulator_x4_k2, dvs_x4_sure_lr4_k2 and dyna_truth_x4_transition_k2 with a uniformly random
                          first action in every rollout (planning_random_first_action): a rollout that starts with the
                          action the agent took from that state repeats a real row the buffer holds
@@ -88,6 +90,7 @@ completed over several sittings. Runs can be split over processes with --shard I
 """
 
 import argparse
+import dataclasses
 from fractions import Fraction
 import json
 import os
@@ -187,7 +190,12 @@ STRONG_SWITCHES = {
     "dyna_emulator_x4_k2_rfa": {"planning_model": "emulator", **SHALLOW_X4, **COUNTERFACTUAL},
     "dvs_x4_sure_lr4_k2_rfa": {**DVS_X4_SURE_LR4_K2, **COUNTERFACTUAL},
     "dyna_truth_x4_transition_k2_rfa": {**TRUTH_X4_TRANSITION_K2, **COUNTERFACTUAL},
+    # which of the ceiling's rows carry its gain: only the emulator rows that neither score nor end an episode
+    # (what a model right only where nothing happens would give), at about the same volume
+    "dyna_emulator_x4_quiet": {"planning_model": "emulator", **X4_BUDGET, "inject_only_quiet_rows": True},
 }
+# switches of the benchmark, not settings of DynaDQN (taken out before the model is built)
+BENCHMARK_SWITCHES = ("inject_only_quiet_rows",)
 SWITCHES = {
     "dqn_eps": {"planning_horizon": 0, "exploration_strategy": "linear", "exploration_initial_eps": 0.3, "exploration_final_eps": 0.3},
     "dqn_sa": {"planning_horizon": 0},
@@ -213,6 +221,19 @@ def base_settings(env_id: str, protocol: str) -> dict:
 def method_settings(env_id: str, method: str) -> dict:
     """A method's DynaDQN settings on an env: its protocol's YAML entry, then the method's switches."""
     return {**base_settings(env_id, protocol_of(method)), **SWITCHES[method]}
+
+
+def inject_only_quiet_rows(model: DynaDQN) -> None:
+    """A diagnostic: planning keeps only the imagined rows with reward 0 that do not end the episode."""
+    rollout = model.planner.rollout
+
+    def quiet_rollout(*args, **kwargs):
+        imagined = rollout(*args, **kwargs)
+        keep = (imagined.rewards == 0) & ~imagined.dones.astype(bool)
+        rows = {name: getattr(imagined, name)[keep] for name in ("obs", "next_obs", "actions", "rewards", "dones", "rollouts", "scores")}
+        return dataclasses.replace(imagined, **rows)
+
+    model.planner.rollout = quiet_rollout
 
 
 def finite_or_none(totals: dict) -> dict:
@@ -276,7 +297,10 @@ def run(game, method, seed, args) -> None:
     # at the surface never ends an episode. Capping training too would need the whole grid rerun.
     train_kwargs = {"max_episode_steps": None} if args.suite == "minatar" else {}
     record["eval_max_episode_steps"] = MINATAR_MAX_EPISODE_STEPS if args.suite == "minatar" else None
-    model = DynaDQN(policy, make_env(env_id, seed=seed, **train_kwargs), seed=seed, **settings)
+    model_settings = {name: value for name, value in settings.items() if name not in BENCHMARK_SWITCHES}
+    model = DynaDQN(policy, make_env(env_id, seed=seed, **train_kwargs), seed=seed, **model_settings)
+    if settings.get("inject_only_quiet_rows"):
+        inject_only_quiet_rows(model)
     evaluation = Evaluate(make_env(env_id, seed=10_000 + seed), args.eval_every, args.eval_episodes, record, path)
     model.learn(args.steps, callback=evaluation)
     record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates),
@@ -286,6 +310,7 @@ def run(game, method, seed, args) -> None:
     if model.planning_enabled:
         repeats = model.first_action_repeat_fraction
         record["first_action_repeat_fraction"] = None if repeats != repeats else repeats  # NaN: it never planned
+        record["row_events"] = finite_or_none(model.row_event_fractions)
     if model.planning_enabled and model.needs_emulator:
         record["snapshot_bytes_per_recent_transition"] = model.recent_buffer.snapshot_bytes() / max(len(model.recent_buffer), 1)
     # kept (git-ignored) so that pictures and model-quality checks of a grid agent need no retraining

@@ -391,6 +391,8 @@ class DynaDQN(DQN):
         self._dyna_rng = np.random.default_rng(seed)
         self._truth_totals = {field.name: 0 for field in dataclasses.fields(GroundTruthCounts)}
         self._first_action_totals = {"rollouts": 0, "repeats": 0}  # rollouts begun with the action the agent took there
+        # what the injected rows carry beside the recent real rows they start from: rewards and terminations
+        self._row_event_totals = dict.fromkeys(("imagined", "imagined_rewarded", "imagined_terminal", "recent", "recent_rewarded", "recent_terminal"), 0)
         if self.planning_enabled and _init_setup_model:
             # checked now, before any training: the frame layout and the model preset fit the observations,
             # and an emulator exists where one is asked for
@@ -865,6 +867,7 @@ class DynaDQN(DQN):
         self._first_action_totals["rollouts"] += len(imagined.first_actions)
         self._first_action_totals["repeats"] += repeats
         self.logger.record("dyna/first_action_repeats", repeats / max(len(imagined.first_actions), 1))
+        self._count_row_events(imagined.rewards[finite], imagined.dones[finite])
         self.logger.record("dyna/planning_horizon", self.planner.horizon)
         if self.adaptive_horizon:
             depth = imagined.rollout_lengths.copy()
@@ -919,6 +922,32 @@ class DynaDQN(DQN):
         (exactly, in a deterministic environment); ``planning_random_first_action`` lowers the share to about 1/|A|."""
         totals = self._first_action_totals
         return totals["repeats"] / totals["rollouts"] if totals["rollouts"] else float("nan")
+
+    def _count_row_events(self, rewards: np.ndarray, dones: np.ndarray) -> None:
+        """Count the injected rows that score or end an episode, and the same among the recent real rows of this round."""
+        recent = self.recent_buffer
+        written = recent.steps >= 0
+        counts = {"imagined": len(rewards), "imagined_rewarded": int((rewards != 0).sum()), "imagined_terminal": int(dones.sum()),
+                  "recent": int(written.sum()), "recent_rewarded": int((recent.rewards[written] != 0).sum()),
+                  "recent_terminal": int(recent.terminations[written].sum())}  # fmt: skip
+        for key, count in counts.items():
+            self._row_event_totals[key] += count
+        for side in ("imagined", "recent"):
+            if counts[side]:
+                self.logger.record(f"dyna/{side}_rewarded_fraction", counts[f"{side}_rewarded"] / counts[side])
+                self.logger.record(f"dyna/{side}_terminal_fraction", counts[f"{side}_terminal"] / counts[side])
+
+    @property
+    def row_event_fractions(self) -> dict[str, float]:
+        """
+        Over all planning rounds so far: the shares of injected imagined rows with a non-zero reward and with
+        ``done``, and the same shares among the recent real rows planning started from (averaged over rounds). A
+        model that is right only where nothing happens feeds Q-learning fewer rewards and terminations than real
+        play holds (NaN before the first round).
+        """
+        totals = self._row_event_totals
+        return {f"{side}_{event}_fraction": totals[f"{side}_{event}"] / totals[side] if totals[side] else float("nan")
+                for side in ("imagined", "recent") for event in ("rewarded", "terminal")}  # fmt: skip
 
     def _owe_extra_updates(self, inserted: int) -> None:
         """Credit ``inserted`` imagined transitions: one extra Q-update per ``imagined_train_freq`` of them."""

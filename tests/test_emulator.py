@@ -1,5 +1,7 @@
 """The emulator (perfect model, ground truth) against MinAtar itself."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch as th
@@ -293,3 +295,30 @@ def test_ale_snapshot_replays_the_real_atari_environment(game):
                 break
     assert game == "Pong" or terminal_steps > 0  # Breakout loses lives within 300 random steps
     assert len(record[0][0]) < 16 * 1024
+
+
+def test_row_events_count_what_planning_injected_and_the_quiet_diagnostic_injects_no_event(memory_logger, monkeypatch):
+    """The shares of injected rows that score or end an episode are the ones in the imagined buffer; the grid's
+    quiet-rows diagnostic leaves none of them in, from the same start states and actions as the full run."""
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    sample_efficiency = pytest.importorskip("sample_efficiency")
+    settings = dict(planning_model="emulator", learning_starts=300, model_learning_starts=300, planning_freq=100, n_rollouts=64,
+                    planning_horizon=10, buffer_size=5000, recent_buffer_size=2000, seed=0)  # fmt: skip
+    counts = {}
+    for quiet in (False, True):
+        model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), **settings)
+        if quiet:
+            sample_efficiency.inject_only_quiet_rows(model)
+        model.set_logger(memory_logger)
+        model.learn(1000)
+        store = model.replay_buffer.imagined_store
+        assert 0 < len(store) < store.capacity  # nothing overwritten: the store holds every injected row
+        rewards, dones = store.rewards[: len(store)], store.dones[: len(store)]
+        fractions = model.row_event_fractions
+        assert fractions["imagined_rewarded_fraction"] == pytest.approx((rewards != 0).mean())
+        assert fractions["imagined_terminal_fraction"] == pytest.approx(dones.mean())
+        counts[quiet] = (int((rewards != 0).sum()), int(dones.sum()), len(store))
+        # the real rows planning started from score about as often as random play in Breakout does
+        assert 0.005 < fractions["recent_rewarded_fraction"] < 0.2 and fractions["recent_terminal_fraction"] > 0
+    assert counts[False][0] > 0 and counts[False][1] > 0  # the full ceiling injects scoring and terminal rows
+    assert counts[True][:2] == (0, 0) and counts[True][2] > 0
