@@ -65,6 +65,7 @@ Q-update per 4 imagined transitions), at 100k steps beside the measuring stick's
   dyna_truth_x4_transition_k2  dvs_x4_sure_lr4_k2's model and rollouts, whole transitions accepted by ground truth
   dyna_truth_x4_transition_k2_m2000  that with 2,000 rollouts per round instead of 500: about as many exact rows as
                          dyna_emulator_x4_k2 injects (395k) at about its Q-updates; planning is cheap beside model training
+  dvs_x4_sure_lr4_1step  dvs_x4_sure_lr4 with the model trained on 1-step predictions only (model_curriculum=(1,))
   *_frames               dvs_x4_sure_lr4 (K = 10), dvs_x4_sure_lr4_k2 and dyna_truth_x4_transition_k2 with the reward and
                          termination read from the transition's frames (model_outcome_head="frames"): the bottleneck
                          head almost never gives a +1
@@ -131,6 +132,7 @@ DVS_X4_FIXED = {**DVS_X4, "validator_acceptance": "calibrated", "model_predict_t
 DVS_X4_SURE = {**DVS_X4_FIXED, "model_termination_weight": 10.0, "model_outcome_margin": 0.2}
 SHALLOW_X4 = {**X4_BUDGET, "planning_horizon": 2, "n_rollouts": 500}  # the x4 imagined volume in 2-step rollouts
 COUNTERFACTUAL = {"planning_random_first_action": True}
+ONE_STEP_MODEL = {"model_curriculum": [1], "model_curriculum_switch": [], "model_batch_size": 32}
 DVS_X4_SURE_LR4 = {**DVS_X4_SURE, "model_learning_rate": 1e-4}
 DVS_X4_SURE_LR4_K2 = {**DVS_X4_SURE_LR4, **SHALLOW_X4}
 TRUTH_X4_TRANSITION_K2 = {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
@@ -182,6 +184,9 @@ STRONG_SWITCHES = {
     "dyna_truth_x4_transition_k2": {**TRUTH_X4_TRANSITION_K2},
     # four times the rollouts: as many exact learned-model rows as the ceiling's emulator rows, the same extra updates
     "dyna_truth_x4_transition_k2_m2000": {**TRUTH_X4_TRANSITION_K2, "n_rollouts": 2000},
+    # the model trained on 1-step predictions only (no 3- and 5-step stages): offline it stayed exact deeper
+    # (model_depth_Breakout.md, model_depth_SpaceInvaders.md), and its updates cost a fifth of a 5-step one's
+    "dvs_x4_sure_lr4_1step": {**DVS_X4_SURE_LR4, **ONE_STEP_MODEL},
     # the outcome read from the frames, so that a right frame comes with its reward
     "dvs_x4_sure_lr4_frames": {**DVS_X4_SURE_LR4, "model_outcome_head": "frames"},
     "dvs_x4_sure_lr4_k2_frames": {**DVS_X4_SURE_LR4_K2, "model_outcome_head": "frames"},

@@ -265,3 +265,17 @@ def test_tuning_trial_zero_takes_unset_settings_from_dynadqn_defaults():
     names = tune.SPACES["dvs_x4_sure_lr4"][1]
     values = tune.protocol_values("SpaceInvaders", "dvs_x4_sure_lr4", "minatar", names)
     assert values == {"planning_horizon": 10, "validator_real_quantile": 0.1, "planning_freq": 250}
+
+
+def test_every_grid_method_is_a_valid_dynadqn_configuration_on_every_game():
+    """A misspelt or out-of-range switch fails here, not half an hour into a grid run."""
+    sample_efficiency = pytest.importorskip("sample_efficiency")
+    from sb3_dyna import DynaDQN
+
+    for game in ("Breakout", "Freeway", "SpaceInvaders", "Asterix", "Seaquest"):
+        for method in sample_efficiency.SWITCHES:
+            settings = sample_efficiency.method_settings(f"MinAtar/{game}-v1", method)
+            DynaDQN.check_settings({k: v for k, v in settings.items() if k not in sample_efficiency.BENCHMARK_SWITCHES})
+    bad = {**sample_efficiency.SWITCHES["dvs_x4_sure_lr4_1step"], "model_curriculum_switch": [3000]}
+    with pytest.raises(ValueError, match="model_curriculum_switch"):
+        DynaDQN.check_settings(bad)
