@@ -71,6 +71,7 @@ Q-update per 4 imagined transitions), at 100k steps beside the measuring stick's
                          head almost never gives a +1
   dyna_emulator_x4_quiet dyna_emulator_x4 with only the rows that neither score nor end an episode injected: do
                          the ceiling's rewards and terminations carry its gain, or its quiet rows?
+  dyna_emulator_x4_events  the converse: only the rows that score or end an episode
   *_rfa                  dyna_emulator_x4_k2, dvs_x4_sure_lr4_k2 and dyna_truth_x4_transition_k2 with a uniformly random
                          first action in every rollout (planning_random_first_action): a rollout that starts with the
                          action the agent took from that state repeats a real row the buffer holds
@@ -197,10 +198,12 @@ STRONG_SWITCHES = {
     "dyna_truth_x4_transition_k2_rfa": {**TRUTH_X4_TRANSITION_K2, **COUNTERFACTUAL},
     # which of the ceiling's rows carry its gain: only the emulator rows that neither score nor end an episode
     # (what a model right only where nothing happens would give), at about the same volume
-    "dyna_emulator_x4_quiet": {"planning_model": "emulator", **X4_BUDGET, "inject_only_quiet_rows": True},
+    "dyna_emulator_x4_quiet": {"planning_model": "emulator", **X4_BUDGET, "inject_only": "quiet"},
+    # and the converse: only the rows that score or end an episode (about an eighth of them on SpaceInvaders)
+    "dyna_emulator_x4_events": {"planning_model": "emulator", **X4_BUDGET, "inject_only": "events"},
 }
 # switches of the benchmark, not settings of DynaDQN (taken out before the model is built)
-BENCHMARK_SWITCHES = ("inject_only_quiet_rows",)
+BENCHMARK_SWITCHES = ("inject_only",)
 SWITCHES = {
     "dqn_eps": {"planning_horizon": 0, "exploration_strategy": "linear", "exploration_initial_eps": 0.3, "exploration_final_eps": 0.3},
     "dqn_sa": {"planning_horizon": 0},
@@ -228,17 +231,22 @@ def method_settings(env_id: str, method: str) -> dict:
     return {**base_settings(env_id, protocol_of(method)), **SWITCHES[method]}
 
 
-def inject_only_quiet_rows(model: DynaDQN) -> None:
-    """A diagnostic: planning keeps only the imagined rows with reward 0 that do not end the episode."""
+def inject_only(model: DynaDQN, rows: str) -> None:
+    """
+    A diagnostic: planning keeps only some of its imagined rows.
+
+    :param rows: ``"quiet"``: those with reward 0 that do not end the episode; ``"events"``: the others
+    """
     rollout = model.planner.rollout
 
-    def quiet_rollout(*args, **kwargs):
+    def filtered_rollout(*args, **kwargs):
         imagined = rollout(*args, **kwargs)
-        keep = (imagined.rewards == 0) & ~imagined.dones.astype(bool)
-        rows = {name: getattr(imagined, name)[keep] for name in ("obs", "next_obs", "actions", "rewards", "dones", "rollouts", "scores")}
-        return dataclasses.replace(imagined, **rows)
+        quiet = (imagined.rewards == 0) & ~imagined.dones.astype(bool)
+        keep = quiet if rows == "quiet" else ~quiet
+        kept = {name: getattr(imagined, name)[keep] for name in ("obs", "next_obs", "actions", "rewards", "dones", "rollouts", "scores")}
+        return dataclasses.replace(imagined, **kept)
 
-    model.planner.rollout = quiet_rollout
+    model.planner.rollout = filtered_rollout
 
 
 def finite_or_none(totals: dict) -> dict:
@@ -304,8 +312,8 @@ def run(game, method, seed, args) -> None:
     record["eval_max_episode_steps"] = MINATAR_MAX_EPISODE_STEPS if args.suite == "minatar" else None
     model_settings = {name: value for name, value in settings.items() if name not in BENCHMARK_SWITCHES}
     model = DynaDQN(policy, make_env(env_id, seed=seed, **train_kwargs), seed=seed, **model_settings)
-    if settings.get("inject_only_quiet_rows"):
-        inject_only_quiet_rows(model)
+    if "inject_only" in settings:
+        inject_only(model, settings["inject_only"])
     evaluation = Evaluate(make_env(env_id, seed=10_000 + seed), args.eval_every, args.eval_episodes, record, path)
     model.learn(args.steps, callback=evaluation)
     record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates),

@@ -297,18 +297,18 @@ def test_ale_snapshot_replays_the_real_atari_environment(game):
     assert len(record[0][0]) < 16 * 1024
 
 
-def test_row_events_count_what_planning_injected_and_the_quiet_diagnostic_injects_no_event(memory_logger, monkeypatch):
+def test_row_events_count_what_planning_injected_and_the_grid_diagnostics_split_them(memory_logger, monkeypatch):
     """The shares of injected rows that score or end an episode are the ones in the imagined buffer; the grid's
-    quiet-rows diagnostic leaves none of them in, from the same start states and actions as the full run."""
+    quiet-rows diagnostic leaves none of them in, its events-only one nothing else."""
     monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "benchmarks"))
     sample_efficiency = pytest.importorskip("sample_efficiency")
     settings = dict(planning_model="emulator", learning_starts=300, model_learning_starts=300, planning_freq=100, n_rollouts=64,
                     planning_horizon=10, buffer_size=5000, recent_buffer_size=2000, seed=0)  # fmt: skip
     counts = {}
-    for quiet in (False, True):
+    for rows in ("all", "quiet", "events"):
         model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), **settings)
-        if quiet:
-            sample_efficiency.inject_only_quiet_rows(model)
+        if rows != "all":
+            sample_efficiency.inject_only(model, rows)
         model.set_logger(memory_logger)
         model.learn(1000)
         store = model.replay_buffer.imagined_store
@@ -317,8 +317,10 @@ def test_row_events_count_what_planning_injected_and_the_quiet_diagnostic_inject
         fractions = model.row_event_fractions
         assert fractions["imagined_rewarded_fraction"] == pytest.approx((rewards != 0).mean())
         assert fractions["imagined_terminal_fraction"] == pytest.approx(dones.mean())
-        counts[quiet] = (int((rewards != 0).sum()), int(dones.sum()), len(store))
+        counts[rows] = (int((rewards != 0).sum()), int(dones.sum()), len(store))
         # the real rows planning started from score about as often as random play in Breakout does
         assert 0.005 < fractions["recent_rewarded_fraction"] < 0.2 and fractions["recent_terminal_fraction"] > 0
-    assert counts[False][0] > 0 and counts[False][1] > 0  # the full ceiling injects scoring and terminal rows
-    assert counts[True][:2] == (0, 0) and counts[True][2] > 0
+    assert counts["all"][0] > 0 and counts["all"][1] > 0  # the full ceiling injects scoring and terminal rows
+    assert counts["quiet"][:2] == (0, 0) and counts["quiet"][2] > 0
+    scoring, ending, stored = counts["events"]
+    assert scoring > 0 and ending > 0 and stored <= scoring + ending  # every row scores or ends (or both)
