@@ -72,6 +72,8 @@ Q-update per 4 imagined transitions), at 100k steps beside the measuring stick's
   dyna_emulator_x4_quiet dyna_emulator_x4 with only the rows that neither score nor end an episode injected: do
                          the ceiling's rewards and terminations carry its gain, or its quiet rows?
   dyna_emulator_x4_events  the converse: only the rows that score or end an episode
+  dqn_strong_replay_events  its control: no imagination; each round 125 real rows that scored or ended an episode
+                         (about what dyna_emulator_x4_events injects on SpaceInvaders) copied again from the recent buffer
   *_rfa                  dyna_emulator_x4_k2, dvs_x4_sure_lr4_k2 and dyna_truth_x4_transition_k2 with a uniformly random
                          first action in every rollout (planning_random_first_action): a rollout that starts with the
                          action the agent took from that state repeats a real row the buffer holds
@@ -109,6 +111,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from machine import commit, describe_machine
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
 from sb3_dyna.envs import MINATAR_MAX_EPISODE_STEPS
+from sb3_dyna.planner import ImaginedTransitions
 from sb3_dyna.zoo import ZOO_KEYS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -201,9 +204,11 @@ STRONG_SWITCHES = {
     "dyna_emulator_x4_quiet": {"planning_model": "emulator", **X4_BUDGET, "inject_only": "quiet"},
     # and the converse: only the rows that score or end an episode (about an eighth of them on SpaceInvaders)
     "dyna_emulator_x4_events": {"planning_model": "emulator", **X4_BUDGET, "inject_only": "events"},
+    # its control: as many real scoring or ending rows per round copied again from the recent buffer
+    "dqn_strong_replay_events": {"planning_model": "emulator", **X4_BUDGET, "replay_real_events": 125},
 }
 # switches of the benchmark, not settings of DynaDQN (taken out before the model is built)
-BENCHMARK_SWITCHES = ("inject_only",)
+BENCHMARK_SWITCHES = ("inject_only", "replay_real_events")
 SWITCHES = {
     "dqn_eps": {"planning_horizon": 0, "exploration_strategy": "linear", "exploration_initial_eps": 0.3, "exploration_final_eps": 0.3},
     "dqn_sa": {"planning_horizon": 0},
@@ -247,6 +252,29 @@ def inject_only(model: DynaDQN, rows: str) -> None:
         return dataclasses.replace(imagined, **kept)
 
     model.planner.rollout = filtered_rollout
+
+
+def replay_real_events(model: DynaDQN, per_round: int) -> None:
+    """
+    A control for the events-only ceiling: each planning round, instead of imagining, copies ``per_round`` real rows
+    that scored or ended an episode, drawn with replacement from the recent buffer, into the imagined store (the same
+    extra Q-updates follow). Is the ceiling's gain new eventful experience, or more weight on the eventful rows
+    replay already holds?
+    """
+    recent = model.recent_buffer
+
+    def real_events(start_obs, *args, **kwargs):
+        rows, envs = np.nonzero((recent.steps >= 0) & ((recent.rewards != 0) | recent.terminations))
+        pick = model._dyna_rng.integers(0, len(rows), per_round if len(rows) else 0)
+        rows, envs = rows[pick], envs[pick]
+        obs = recent.obs[rows, envs]
+        next_obs = recent.spec.shift(th.as_tensor(obs), th.as_tensor(recent.next_frames[rows, envs])).numpy()
+        m = len(start_obs)
+        return ImaginedTransitions(obs=obs, next_obs=next_obs, actions=recent.actions[rows, envs], rewards=recent.rewards[rows, envs],
+                                   dones=recent.terminations[rows, envs], rollouts=np.arange(len(rows)) % m, rollout_lengths=np.zeros(m),
+                                   scores=np.ones(len(rows)), model_steps=len(rows), horizon=1, first_actions=np.full(m, -1))  # fmt: skip
+
+    model.planner.rollout = real_events
 
 
 def finite_or_none(totals: dict) -> dict:
@@ -314,6 +342,8 @@ def run(game, method, seed, args) -> None:
     model = DynaDQN(policy, make_env(env_id, seed=seed, **train_kwargs), seed=seed, **model_settings)
     if "inject_only" in settings:
         inject_only(model, settings["inject_only"])
+    if "replay_real_events" in settings:
+        replay_real_events(model, settings["replay_real_events"])
     evaluation = Evaluate(make_env(env_id, seed=10_000 + seed), args.eval_every, args.eval_episodes, record, path)
     model.learn(args.steps, callback=evaluation)
     record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates),

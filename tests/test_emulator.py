@@ -324,3 +324,21 @@ def test_row_events_count_what_planning_injected_and_the_grid_diagnostics_split_
     assert counts["quiet"][:2] == (0, 0) and counts["quiet"][2] > 0
     scoring, ending, stored = counts["events"]
     assert scoring > 0 and ending > 0 and stored <= scoring + ending  # every row scores or ends (or both)
+
+
+def test_the_replayed_real_events_control_copies_real_scoring_and_ending_rows(memory_logger, monkeypatch):
+    """The events ceiling's control injects only rows the agent lived: each copied row equals a recent real one."""
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    sample_efficiency = pytest.importorskip("sample_efficiency")
+    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), planning_model="emulator", learning_starts=300,
+                    model_learning_starts=300, planning_freq=100, buffer_size=5000, recent_buffer_size=2000, seed=0)  # fmt: skip
+    sample_efficiency.replay_real_events(model, 40)
+    model.set_logger(memory_logger)
+    model.learn(1000)
+    store, recent = model.replay_buffer.imagined_store, model.recent_buffer
+    assert len(store) == 40 * 8  # rounds at 300, 400, ..., 1000
+    rewards, dones = store.rewards[: len(store)], store.dones[: len(store)].astype(bool)
+    assert ((rewards != 0) | dones).all() and (rewards != 0).any() and dones.any()
+    real = {(o.tobytes(), int(a), float(r)) for o, a, r in zip(recent.obs[recent.steps >= 0], recent.actions[recent.steps >= 0], recent.rewards[recent.steps >= 0])}
+    copied = zip(store.observations[: len(store)], store.actions[: len(store), 0], rewards)
+    assert all((o.tobytes(), int(a), float(r)) in real for o, a, r in copied)
