@@ -72,6 +72,7 @@ Q-update per 4 imagined transitions), at 100k steps beside the measuring stick's
   dyna_emulator_x4_quiet dyna_emulator_x4 with only the rows that neither score nor end an episode injected: do
                          the ceiling's rewards and terminations carry its gain, or its quiet rows?
   dyna_emulator_x4_events  the converse: only the rows that score or end an episode
+  dyna_emulator_x4_event_rollouts  only the rollouts that score or end an episode somewhere, each one whole
   dqn_strong_replay_events  its control: no imagination; each round 125 real rows that scored or ended an episode
                          (about what dyna_emulator_x4_events injects on SpaceInvaders) copied again from the recent buffer
   *_rfa                  dyna_emulator_x4_k2, dvs_x4_sure_lr4_k2 and dyna_truth_x4_transition_k2 with a uniformly random
@@ -204,6 +205,8 @@ STRONG_SWITCHES = {
     "dyna_emulator_x4_quiet": {"planning_model": "emulator", **X4_BUDGET, "inject_only": "quiet"},
     # and the converse: only the rows that score or end an episode (about an eighth of them on SpaceInvaders)
     "dyna_emulator_x4_events": {"planning_model": "emulator", **X4_BUDGET, "inject_only": "events"},
+    # whole rollouts, but only those that score or end somewhere: the paths that lead to the events
+    "dyna_emulator_x4_event_rollouts": {"planning_model": "emulator", **X4_BUDGET, "inject_only": "event_rollouts"},
     # its control: as many real scoring or ending rows per round copied again from the recent buffer
     "dqn_strong_replay_events": {"planning_model": "emulator", **X4_BUDGET, "replay_real_events": 125},
 }
@@ -240,14 +243,15 @@ def inject_only(model: DynaDQN, rows: str) -> None:
     """
     A diagnostic: planning keeps only some of its imagined rows.
 
-    :param rows: ``"quiet"``: those with reward 0 that do not end the episode; ``"events"``: the others
+    :param rows: ``"quiet"``: those with reward 0 that do not end the episode; ``"events"``: the others;
+        ``"event_rollouts"``: every row of the rollouts that hold at least one of the others
     """
     rollout = model.planner.rollout
 
     def filtered_rollout(*args, **kwargs):
         imagined = rollout(*args, **kwargs)
         quiet = (imagined.rewards == 0) & ~imagined.dones.astype(bool)
-        keep = quiet if rows == "quiet" else ~quiet
+        keep = {"quiet": quiet, "events": ~quiet, "event_rollouts": np.isin(imagined.rollouts, imagined.rollouts[~quiet])}[rows]
         kept = {name: getattr(imagined, name)[keep] for name in ("obs", "next_obs", "actions", "rewards", "dones", "rollouts", "scores")}
         return dataclasses.replace(imagined, **kept)
 

@@ -1,6 +1,7 @@
 """The emulator (perfect model, ground truth) against MinAtar itself."""
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -342,3 +343,25 @@ def test_the_replayed_real_events_control_copies_real_scoring_and_ending_rows(me
     real = {(o.tobytes(), int(a), float(r)) for o, a, r in zip(recent.obs[recent.steps >= 0], recent.actions[recent.steps >= 0], recent.rewards[recent.steps >= 0])}
     copied = zip(store.observations[: len(store)], store.actions[: len(store), 0], rewards)
     assert all((o.tobytes(), int(a), float(r)) in real for o, a, r in copied)
+
+
+def test_the_grid_row_filters_keep_the_rows_they_name(monkeypatch):
+    """Three rollouts: one quiet, one that scores at its second step, one that ends at its first."""
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    sample_efficiency = pytest.importorskip("sample_efficiency")
+    from sb3_dyna.planner import ImaginedTransitions
+
+    rollouts = np.array([0, 0, 0, 1, 1, 1, 2])
+    rewards = np.array([0, 0, 0, 0, 1, 0, 0], dtype=np.float32)
+    dones = np.array([0, 0, 0, 0, 0, 0, 1], dtype=bool)
+    rows = np.arange(7)
+    imagined = ImaginedTransitions(obs=rows, next_obs=rows + 1, actions=rows, rewards=rewards, dones=dones, rollouts=rollouts,
+                                   rollout_lengths=np.array([3, 3, 1]), scores=np.ones(7), model_steps=7, horizon=3,
+                                   first_actions=np.zeros(3, dtype=int))  # fmt: skip
+
+    kept = {}
+    for kind in ("quiet", "events", "event_rollouts"):
+        model = SimpleNamespace(planner=SimpleNamespace(rollout=lambda *args, **kwargs: imagined))
+        sample_efficiency.inject_only(model, kind)
+        kept[kind] = model.planner.rollout().obs.tolist()
+    assert kept == {"quiet": [0, 1, 2, 3, 5], "events": [4, 6], "event_rollouts": [3, 4, 5, 6]}
