@@ -66,6 +66,7 @@ Q-update per 4 imagined transitions), at 100k steps beside the measuring stick's
   dyna_truth_x4_transition_k2_m2000  that with 2,000 rollouts per round instead of 500: about as many exact rows as
                          dyna_emulator_x4_k2 injects (395k) at about its Q-updates; planning is cheap beside model training
   dvs_x4_sure_lr4_1step  dvs_x4_sure_lr4 with the model trained on 1-step predictions only (model_curriculum=(1,))
+  dvs_x4_sure_lr4_1step_frames  that with model_outcome_head="frames"
   *_frames               dvs_x4_sure_lr4 (K = 10), dvs_x4_sure_lr4_k2 and dyna_truth_x4_transition_k2 with the reward and
                          termination read from the transition's frames (model_outcome_head="frames"): the bottleneck
                          head almost never gives a +1
@@ -192,6 +193,8 @@ STRONG_SWITCHES = {
     # the model trained on 1-step predictions only (no 3- and 5-step stages): offline it stayed exact deeper
     # (model_depth_Breakout.md, model_depth_SpaceInvaders.md), and its updates cost a fifth of a 5-step one's
     "dvs_x4_sure_lr4_1step": {**DVS_X4_SURE_LR4, **ONE_STEP_MODEL},
+    # that with the reward and termination read from the frames: its rows held no reward on SpaceInvaders
+    "dvs_x4_sure_lr4_1step_frames": {**DVS_X4_SURE_LR4, **ONE_STEP_MODEL, "model_outcome_head": "frames"},
     # the outcome read from the frames, so that a right frame comes with its reward
     "dvs_x4_sure_lr4_frames": {**DVS_X4_SURE_LR4, "model_outcome_head": "frames"},
     "dvs_x4_sure_lr4_k2_frames": {**DVS_X4_SURE_LR4_K2, "model_outcome_head": "frames"},
