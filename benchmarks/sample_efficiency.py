@@ -142,9 +142,11 @@ COUNTERFACTUAL = {"planning_random_first_action": True}
 ONE_STEP_MODEL = {"model_curriculum": [1], "model_curriculum_switch": [], "model_batch_size": 32}
 DVS_X4_SURE_LR4 = {**DVS_X4_SURE, "model_learning_rate": 1e-4}
 DVS_X4_SURE_LR4_K2 = {**DVS_X4_SURE_LR4, **SHALLOW_X4}
-TRUTH_X4_TRANSITION_K2 = {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
-                          "model_round_reward": True, "model_termination_weight": 10.0, "model_outcome_margin": 0.2,
-                          "model_learning_rate": 1e-4, **SHALLOW_X4}
+# dvs_x4_sure_lr4's model with every injected row checked against the emulator (frame, reward, termination)
+TRUTH_TRANSITION_SURE_LR4 = {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
+                             "model_round_reward": True, "model_termination_weight": 10.0, "model_outcome_margin": 0.2,
+                             "model_learning_rate": 1e-4}
+TRUTH_X4_TRANSITION_K2 = {**TRUTH_TRANSITION_SURE_LR4, **SHALLOW_X4}
 STRONG_SWITCHES = {
     "dqn_strong": {"planning_horizon": 0},
     "dqn_strong_updates": {"planning_horizon": 0},
@@ -197,8 +199,7 @@ STRONG_SWITCHES = {
     # that with the reward and termination read from the frames: its rows held no reward on SpaceInvaders
     "dvs_x4_sure_lr4_1step_frames": {**DVS_X4_SURE_LR4, **ONE_STEP_MODEL, "model_outcome_head": "frames"},
     # and its model and rollouts with every injected row checked against the emulator: exact learned rows that score
-    "dyna_truth_x4_transition_1step_frames": {**TRUTH_X4_TRANSITION_K2, **X4_BUDGET, "planning_horizon": 10, "n_rollouts": 100,
-                                              **ONE_STEP_MODEL, "model_outcome_head": "frames"},
+    "dyna_truth_x4_transition_1step_frames": {**TRUTH_TRANSITION_SURE_LR4, **X4_BUDGET, **ONE_STEP_MODEL, "model_outcome_head": "frames"},
     # the outcome read from the frames, so that a right frame comes with its reward
     "dvs_x4_sure_lr4_frames": {**DVS_X4_SURE_LR4, "model_outcome_head": "frames"},
     "dvs_x4_sure_lr4_k2_frames": {**DVS_X4_SURE_LR4_K2, "model_outcome_head": "frames"},

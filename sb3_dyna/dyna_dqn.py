@@ -640,10 +640,12 @@ class DynaDQN(DQN):
                 self.model_termination_threshold, self.model_termination_weight, self.model_outcome_margin,
                 self.model_outcome_head,
             ).to(self.device)
-            self.env_model_optimizer = self._adam(self.env_model, lr=float(self._per_stage(self.model_learning_rate)[0]))
+            self.env_model_optimizer = self._adam(
+                self.env_model.parameter_groups(self.model_outcome_learning_rate), lr=float(self._per_stage(self.model_learning_rate)[0])
+            )
             if self.use_validator:
                 self.validator = Validator(spec, n_actions, arch).to(self.device)
-                self.validator_optimizer = self._adam(self.validator, lr=self.validator_learning_rate, betas=(0.5, 0.999))  # DCGAN
+                self.validator_optimizer = self._adam(self.validator.parameters(), lr=self.validator_learning_rate, betas=(0.5, 0.999))  # DCGAN
             self.trainer = DynamicsTrainer(
                 self.env_model, self.validator, self.env_model_optimizer, self.validator_optimizer,
                 self.recent_buffer, self.device, self.max_grad_norm,
@@ -819,21 +821,16 @@ class DynaDQN(DQN):
         self._acceptance_threshold, self._round_horizon = self.validator_threshold, self.planning_horizon
         self._build_dynamics()
 
-    def _adam(self, network: th.nn.Module, lr: float, betas: tuple[float, float] = (0.9, 0.999)) -> th.optim.Adam:
+    def _adam(self, params, lr: float, betas: tuple[float, float] = (0.9, 0.999)) -> th.optim.Adam:
         """
         Adam for G or D with the fused kernel where torch has one (one pass over the parameters instead of a loop
         of small ops: on 2 CPU cores the MinAtar model's step took 3.4 ms instead of 21.9 ms). The Q-network keeps
         SB3's own optimizer, so the DQN of the switch stays SB3's DQN.
+
+        :param params: parameters or parameter groups, as ``th.optim.Adam`` takes them
         """
         fused = True if self.device.type in ("cpu", "cuda") else None
-        outcome = getattr(network, "outcome", None)
-        if outcome is None:
-            return th.optim.Adam(network.parameters(), lr=lr, betas=betas, fused=fused)
-        # the model's TransitionOutcome learns at its own rate, in the optimizer's second group (the curriculum moves the first)
-        apart = {id(parameter) for parameter in outcome.parameters()}
-        groups = [{"params": [p for p in network.parameters() if id(p) not in apart]},
-                  {"params": list(outcome.parameters()), "lr": self.model_outcome_learning_rate}]  # fmt: skip
-        return th.optim.Adam(groups, lr=lr, betas=betas, fused=fused)
+        return th.optim.Adam(params, lr=lr, betas=betas, fused=fused)
 
     def plan(self) -> ImaginedTransitions | None:
         """

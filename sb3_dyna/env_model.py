@@ -294,6 +294,17 @@ class EnvironmentModel(nn.Module):
         else:
             self.decoder_out = nn.Linear(preset.hidden, spec.float_frame_size)
 
+    def parameter_groups(self, outcome_learning_rate: float) -> list[dict]:
+        """
+        The optimizer's parameter groups: first the frame model's (the curriculum sets its learning rate, the
+        trainer moves ``param_groups[0]``), then a ``TransitionOutcome``'s at its own rate, when there is one.
+        """
+        if self.outcome is None:
+            return [{"params": list(self.parameters())}]
+        apart = {id(parameter) for parameter in self.outcome.parameters()}
+        return [{"params": [p for p in self.parameters() if id(p) not in apart]},
+                {"params": list(self.outcome.parameters()), "lr": outcome_learning_rate}]  # fmt: skip
+
     def forward(self, obs: th.Tensor, reward_history: th.Tensor, actions: th.Tensor) -> Prediction:
         """
         :param obs: float observations (``FrameSpec.to_float``), shape ``(B, *obs_shape)`` or ``(B, n)``

@@ -70,7 +70,8 @@ class DynamicsTrainer:
         :param keep_predictions: keep each batch's one-step predictions for the next ``train_validator``
         :return: mean losses, or None when the buffer holds no window of that length yet
         """
-        # the curriculum's rate (1e-4 for 1-step, 1e-5 after: paper) moves the frame model's group; a TransitionOutcome's keeps its own
+        # the curriculum's rate (1e-4 for 1-step, 1e-5 after: paper) moves the frame model's group
+        # (EnvironmentModel.parameter_groups); a TransitionOutcome's keeps its own
         self.model_optimizer.param_groups[0]["lr"] = learning_rate
         self.env_model.train()
         self._lent = []

@@ -249,3 +249,21 @@ def test_outcome_read_from_the_frames_gives_the_reward_of_a_right_frame():
         right[head] = ((rewards == real)[scoring].mean(), (rewards == real)[scoring & exact].mean(), (rewards == 0)[~scoring].mean())
     assert right["frames"][0] >= 0.75 and right["frames"][1] >= 0.95 and right["frames"][2] >= 0.98, right
     assert right["bottleneck"][0] <= 0.2, right  # the reason for the frames head
+
+
+def test_the_outcome_network_learns_at_its_own_rate_while_the_curriculum_moves_the_frame_model():
+    """DynaDQN's model optimizer: two groups that split the parameters; a training round at the curriculum's rate
+    changes the frame model's group only, and both groups' weights move."""
+    from sb3_dyna import DynaDQN, make_minatar_env
+
+    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), model_outcome_head="frames",
+                    model_outcome_learning_rate=1e-3, model_learning_rate=(1e-4, 1e-5, 1e-5), seed=0)  # fmt: skip
+    groups = model.env_model_optimizer.param_groups
+    outcome = {id(p) for p in model.env_model.outcome.parameters()}
+    assert [len(g["params"]) for g in groups] == [len(list(model.env_model.parameters())) - len(outcome), len(outcome)]
+    assert {id(p) for p in groups[1]["params"]} == outcome and [g["lr"] for g in groups] == [1e-4, 1e-3]
+    model.recent_buffer.fill_with_random_play(make_minatar_env("MinAtar/Breakout-v1", seed=1), 200, np.random.default_rng(0))
+    before = [[p.detach().clone() for p in g["params"]] for g in groups]
+    model.trainer.train_model(1, 8, 1, 1e-5, np.random.default_rng(0))
+    assert [g["lr"] for g in groups] == [1e-5, 1e-3]
+    assert all(any(not th.equal(a, p) for a, p in zip(old, g["params"])) for old, g in zip(before, groups))
