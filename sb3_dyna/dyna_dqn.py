@@ -183,8 +183,10 @@ class DynaDQN(DQN):
         cost of a 1-step one)
     :param model_curriculum: prediction horizons of the curriculum stages (paper: 1, then 3, then 5 steps)
     :param model_curriculum_switch: model updates after which each next stage starts (one fewer than stages).
-        The paper gives none; 3000 leaves the 1-step stage at 1e-4 long enough to learn moving objects (on MinAtar
-        Breakout the first exactly predicted next frames came after 1,000 updates at 1e-4, 77% after 2,000)
+        Paper: 125k 1-step updates (500k real steps) before the 3-step stage; the 3-step stage's length is not
+        given, 125k more are assumed. A run of up to about 1.2M real steps at the default ``model_train_freq`` and
+        ``model_gradient_steps`` thus trains 1-step predictions only, which on MinAtar stayed exact deeper than the
+        compressed curriculum (3,000, 6,000) the published grids ran (``benchmarks/results/model_depth_*.md``)
     :param model_learning_rate: the model's learning rate, one per stage or one for all (paper: 1e-4, then 1e-5)
     :param frame_loss_clip: C of the clipped frame loss ``max(loss, C)``, per pixel on the 0..255 scale (paper: 15)
     :param validator_gradient_steps: validator updates per training round
@@ -270,7 +272,7 @@ class DynaDQN(DQN):
         model_gradient_steps: int = 25,
         model_batch_size: int | Sequence[int] = (32, 32, 8),
         model_curriculum: Sequence[int] = (1, 3, 5),
-        model_curriculum_switch: Sequence[int] = (3000, 6000),
+        model_curriculum_switch: Sequence[int] = (125_000, 250_000),
         model_learning_rate: float | Sequence[float] = (1e-4, 1e-5, 1e-5),
         frame_loss_clip: float = 15.0,
         validator_gradient_steps: int = 25,

@@ -30,6 +30,9 @@ atari_strong:
   model_arch: nature
   model_learning_starts: 1600
   model_batch_size: 32
+  model_curriculum_switch: &id002
+  - 3000
+  - 6000
   recent_buffer_size: 10000
 PongNoFrameskip-v4:
   env_wrapper: *id001
@@ -60,6 +63,7 @@ PongNoFrameskip-v4:
   model_arch: nature
   model_learning_starts: 1600
   model_batch_size: 32
+  model_curriculum_switch: *id002
   recent_buffer_size: 10000
 SpaceInvadersNoFrameskip-v4:
   env_wrapper: *id001
@@ -90,6 +94,7 @@ SpaceInvadersNoFrameskip-v4:
   model_arch: nature
   model_learning_starts: 1600
   model_batch_size: 32
+  model_curriculum_switch: *id002
   recent_buffer_size: 10000
 MsPacmanNoFrameskip-v4:
   env_wrapper: *id001
@@ -120,6 +125,7 @@ MsPacmanNoFrameskip-v4:
   model_arch: nature
   model_learning_starts: 1600
   model_batch_size: 32
+  model_curriculum_switch: *id002
   recent_buffer_size: 10000
 QbertNoFrameskip-v4:
   env_wrapper: *id001
@@ -150,9 +156,10 @@ QbertNoFrameskip-v4:
   model_arch: nature
   model_learning_starts: 1600
   model_batch_size: 32
+  model_curriculum_switch: *id002
   recent_buffer_size: 10000
 minatar_strong:
-  env_wrapper: &id002
+  env_wrapper: &id003
   - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
@@ -181,9 +188,12 @@ minatar_strong:
   model_train_freq: 250
   model_gradient_steps: 25
   model_batch_size: 32
+  model_curriculum_switch: &id004
+  - 3000
+  - 6000
   recent_buffer_size: 10000
 MinAtar/Breakout-v1:
-  env_wrapper: *id002
+  env_wrapper: *id003
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -211,9 +221,10 @@ MinAtar/Breakout-v1:
   model_train_freq: 250
   model_gradient_steps: 25
   model_batch_size: 32
+  model_curriculum_switch: *id004
   recent_buffer_size: 10000
 MinAtar/Freeway-v1:
-  env_wrapper: *id002
+  env_wrapper: *id003
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -241,9 +252,10 @@ MinAtar/Freeway-v1:
   model_train_freq: 250
   model_gradient_steps: 25
   model_batch_size: 32
+  model_curriculum_switch: *id004
   recent_buffer_size: 10000
 MinAtar/Asterix-v1:
-  env_wrapper: *id002
+  env_wrapper: *id003
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -271,9 +283,10 @@ MinAtar/Asterix-v1:
   model_train_freq: 250
   model_gradient_steps: 25
   model_batch_size: 32
+  model_curriculum_switch: *id004
   recent_buffer_size: 10000
 MinAtar/SpaceInvaders-v1:
-  env_wrapper: *id002
+  env_wrapper: *id003
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -301,9 +314,10 @@ MinAtar/SpaceInvaders-v1:
   model_train_freq: 250
   model_gradient_steps: 25
   model_batch_size: 32
+  model_curriculum_switch: *id004
   recent_buffer_size: 10000
 MinAtar/Seaquest-v1:
-  env_wrapper: *id002
+  env_wrapper: *id003
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -331,4 +345,5 @@ MinAtar/Seaquest-v1:
   model_train_freq: 250
   model_gradient_steps: 25
   model_batch_size: 32
+  model_curriculum_switch: *id004
   recent_buffer_size: 10000

@@ -37,7 +37,7 @@ atari: &atari
   model_gradient_steps: 25
   model_batch_size: 32             # paper: 32, 32, then 8 at the 5-step stage (the class default); the published grid ran 32 throughout
   model_curriculum: [1, 3, 5]
-  model_curriculum_switch: [3000, 6000]  # paper: none given
+  model_curriculum_switch: [3000, 6000]  # as the published grid ran; the paper: 125k 1-step updates first (the class default)
   model_learning_rate: [!!float 1e-4, !!float 1e-5, !!float 1e-5]
   frame_loss_clip: 15.0
   recent_buffer_size: 10000

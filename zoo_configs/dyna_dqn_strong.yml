@@ -35,6 +35,7 @@ atari_strong: &atari_strong
   model_arch: nature
   model_learning_starts: 1600
   model_batch_size: 32             # paper: 32, 32, then 8 at the 5-step stage (the class default); the strong grid ran 32 throughout
+  model_curriculum_switch: [3000, 6000]  # as the strong grid ran; the paper (the class default): 125k 1-step updates first
   recent_buffer_size: 10000
 
 PongNoFrameskip-v4:
@@ -80,6 +81,7 @@ minatar_strong: &minatar_strong
   model_train_freq: 250
   model_gradient_steps: 25
   model_batch_size: 32             # paper: 32, 32, then 8 at the 5-step stage (the class default); the strong grid ran 32 throughout
+  model_curriculum_switch: [3000, 6000]  # as the strong grid ran; the paper (the class default): 125k 1-step updates first
   recent_buffer_size: 10000
 
 MinAtar/Breakout-v1:
