@@ -161,3 +161,56 @@ def test_an_env_reset_without_done_is_an_episode_end():
     np.random.seed(0)
     got = ours._get_samples(rows)
     assert th.equal(got.observations, expected.observations) and th.equal(got.next_observations, expected.next_observations)
+
+
+def test_imagined_transitions_never_change_a_real_row_and_survive_a_save_load_round_trip(tmp_path):
+    """
+    The planning variant on a real Atari stream with 2 envs: imagined transitions (more than the store keeps, so it
+    wraps) leave every real batch equal to SB3's ReplayBuffer's for the same rows; mixed batches carry them whole;
+    SB3's save_replay_buffer format (a pickle of the buffer) brings back real and imagined rows alike.
+    """
+    from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
+
+    from sb3_dyna.frame_buffer import FrameStackDynaReplayBuffer
+
+    space = spaces.Box(0, 255, (4, 84, 84), np.uint8)
+    sb3 = ReplayBuffer(300, space, spaces.Discrete(4), device="cpu", n_envs=2)
+    ours = FrameStackDynaReplayBuffer(300, space, spaces.Discrete(4), device="cpu", n_envs=2, n_stack=4,
+                                      imagined_buffer_size=50, imagined_batch_fraction=0.25)  # fmt: skip
+    atari_stream([sb3, ours], 330)
+    real_arrays = ("frames", "steps", "history", "ended", "actions", "rewards", "dones", "timeouts")
+    before = {name: getattr(ours, name).copy() for name in real_arrays}
+    n = 70  # transitions 20..69 stay; each one's pixels name it, its next stack is id + 100
+    ids = np.arange(n)
+    obs = np.broadcast_to((ids % 251).astype(np.uint8)[:, None, None, None], (n, 4, 84, 84)).copy()
+    assert ours.add_imagined(obs, obs + 100, ids % 4, np.ones(n, np.float32), ids % 7 == 0) == 50
+    for name in real_arrays:  # no real row touched
+        np.testing.assert_array_equal(getattr(ours, name), before[name], err_msg=name)
+    rows = np.arange(150)
+    np.random.seed(0)
+    expected = sb3._get_samples(rows)
+    np.random.seed(0)
+    got = ours._get_samples(rows)
+    for name in ("observations", "actions", "next_observations", "dones", "rewards"):
+        assert th.equal(getattr(got, name), getattr(expected, name)), name
+
+    def imagined_part(buffer, seed):
+        np.random.seed(seed)
+        batch = buffer.sample(64)
+        assert len(batch.observations) == 64
+        return [getattr(batch, name)[48:] for name in ("observations", "actions", "next_observations", "dones", "rewards")]
+
+    obs_i, actions_i, next_i, dones_i, rewards_i = imagined_part(ours, 1)  # round(0.25 * 64) = 16 imagined rows, last
+    id_of = obs_i[:, 0, 0, 0].long()
+    assert ((id_of >= 20) & (id_of < 70)).all()  # only the newest 50 are kept
+    assert (next_i[:, 0, 0, 0].long() == id_of + 100).all() and (actions_i[:, 0] == id_of % 4).all()
+    assert (dones_i[:, 0] == (id_of % 7 == 0).float()).all() and (rewards_i == 1).all()
+    save_to_pkl(tmp_path / "replay.pkl", ours)
+    loaded = load_from_pkl(tmp_path / "replay.pkl")
+    for a, b in zip(imagined_part(ours, 2), imagined_part(loaded, 2)):
+        assert th.equal(a, b)
+    np.random.seed(3)
+    a = ours._get_samples(rows)
+    np.random.seed(3)
+    b = loaded._get_samples(rows)
+    assert all(th.equal(x, y) for x, y in zip(a[:5], b[:5]))
