@@ -5,6 +5,7 @@ budget for the strong DQN baseline and for Dyna-Validator, so that neither side 
     python benchmarks/tune.py --method dqn_strong               # the baseline: learning rate, target update, epsilon decay
     python benchmarks/tune.py --method dyna_validator_strong    # the same budget for Dyna-Validator: K, T, planning frequency
     python benchmarks/tune.py --method dqn_strong --confirm 1 2 # the best trial and the defaults again on seeds 1 and 2
+    python benchmarks/tune.py --method M & python benchmarks/tune.py --method M --join   # both cores, one study
     python benchmarks/tune.py --method dvs_x4_sure_lr4 --game SpaceInvaders
                                   # the learned model at the ceiling's working point: K, the calibrated rule's quantile, planning frequency
 
@@ -77,6 +78,7 @@ SPACES = {
     "dqn_strong": (dqn_space, ["learning_rate", "target_update_interval", "exploration_fraction"]),
     "dyna_validator_strong": (dyna_validator_space, ["planning_horizon", "validator_threshold", "planning_freq"]),
     "dvs_x4_sure_lr4": (dvs_x4_space, ["planning_horizon", "validator_real_quantile", "planning_freq"]),
+    "dvs_x4_sure_lr4_1step": (dvs_x4_space, ["planning_horizon", "validator_real_quantile", "planning_freq"]),
 }
 
 
@@ -114,13 +116,16 @@ def train_and_score(game: str, method: str, suite: str, seed: int, steps: int, e
     return float(np.mean([point["mean"] for point in record["curve"]]))
 
 
-def load_study(game: str, method: str, out: Path, seed: int) -> optuna.Study:
+def load_study(game: str, method: str, out: Path, seed: int, join: bool = False) -> optuna.Study:
+    """
+    :param join: another process runs this study now: its running trials are its own, not left by an interruption
+    """
     storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(out / f"{game}__{method}.journal")))
     study = optuna.create_study(study_name=f"{game}__{method}", storage=storage, direction="maximize", load_if_exists=True)
-    for trial in study.get_trials(states=(optuna.trial.TrialState.RUNNING,)):  # left by an interrupted sitting
+    for trial in [] if join else study.get_trials(states=(optuna.trial.TrialState.RUNNING,)):  # left by an interrupted sitting
         study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
-    # seeded by the sitting: a resumed study draws new settings, not those of the trials it already ran
-    study.sampler = optuna.samplers.TPESampler(seed=seed + len(study.trials))
+    # seeded by the sitting (and worker): a resumed study draws new settings, not those of the trials it already ran
+    study.sampler = optuna.samplers.TPESampler(seed=seed + len(study.trials) + (1000 if join else 0))
     return study
 
 
@@ -183,6 +188,8 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, default=10_000)
     parser.add_argument("--confirm", nargs="*", type=int, default=None, metavar="SEED", help="rerun the best trial and the defaults on these seeds")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--join", action="store_true",
+                        help="a second worker on the same study (the same journal, one core each): start the first without it")
     parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args()
     if args.game not in SUITES[args.suite][0]:
@@ -191,9 +198,9 @@ def main() -> None:
     out = Path(args.out)
     (out / "trials").mkdir(parents=True, exist_ok=True)
     space, names = SPACES[args.method]
-    study = load_study(args.game, args.method, out, args.seed)
-    queued = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.WAITING)
-    if not any(is_defaults(t) for t in study.get_trials(states=queued)):  # first sitting, or its defaults run failed
+    study = load_study(args.game, args.method, out, args.seed, args.join)
+    queued = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.WAITING, optuna.trial.TrialState.RUNNING)
+    if not args.join and not any(is_defaults(t) for t in study.get_trials(states=queued)):  # first sitting, or its defaults run failed
         study.enqueue_trial(protocol_values(args.game, args.method, args.suite, names), user_attrs={"defaults": True})
 
     def objective(trial: optuna.Trial) -> float:
@@ -201,9 +208,11 @@ def main() -> None:
         path = out / "trials" / f"{args.game}__{args.method}__t{trial.number}.json"
         return train_and_score(args.game, args.method, args.suite, args.seed, args.steps, args.eval_every, params, path, {"trial": trial.number})
 
-    remaining = args.trials - len(study.get_trials(states=(optuna.trial.TrialState.COMPLETE,)))
-    if remaining > 0:
-        study.optimize(objective, n_trials=remaining, callbacks=[lambda s, _: summarise(s, args.game, args.method, args, out)])
+    # the budget counts every worker's trials, finished and running: each worker stops once it is spent
+    counted = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.RUNNING)
+    if len(study.get_trials(states=counted)) < args.trials:
+        budget = optuna.study.MaxTrialsCallback(args.trials, states=counted)
+        study.optimize(objective, callbacks=[lambda s, _: summarise(s, args.game, args.method, args, out), budget])
     summary = summarise(study, args.game, args.method, args, out)
     if args.confirm:
         (out / "confirm").mkdir(exist_ok=True)

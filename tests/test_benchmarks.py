@@ -214,6 +214,34 @@ def test_tuning_adopts_the_best_trial_only_if_fresh_seeds_confirm_it(tmp_path, m
         assert summary["confirm_gain"] == pytest.approx(sum(gains.values()) / 2) and summary["adopt"] is adopted
 
 
+def test_a_joining_tuning_worker_shares_the_budget_and_leaves_the_other_workers_trial_running(tmp_path, monkeypatch):
+    """Two workers on one study (one core each): the second (--join) counts the first's running trial toward the
+    budget, neither fails it nor queues the defaults again, and the two together run exactly --trials trials."""
+    tune = pytest.importorskip("tune")
+    import optuna
+
+    runs = []
+
+    def fake_run(game, method, suite, seed, steps, eval_every, params, path, extra):
+        runs.append(extra["trial"])
+        return float(len(runs))
+
+    monkeypatch.setattr(tune, "train_and_score", fake_run)
+    monkeypatch.setattr(sys, "argv", ["tune.py", "--method", "dqn_strong", "--trials", "0", "--out", str(tmp_path)])
+    tune.main()  # the first worker queues the defaults ...
+    storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(tmp_path / "Breakout__dqn_strong.journal")))
+    first = optuna.load_study(study_name="Breakout__dqn_strong", storage=storage)
+    running = first.ask()  # ... and is running them
+    monkeypatch.setattr(sys, "argv", ["tune.py", "--method", "dqn_strong", "--trials", "3", "--out", str(tmp_path), "--join"])
+    tune.main()
+    assert len(runs) == 2 and running.number not in runs  # the budget of 3 less the other worker's trial
+    states = {t.number: t.state for t in first.get_trials()}
+    assert states[running.number] == optuna.trial.TrialState.RUNNING
+    assert sum(t.user_attrs.get("defaults", False) for t in first.get_trials()) == 1
+    first.tell(running, 0.5)
+    assert len(first.get_trials(states=(optuna.trial.TrialState.COMPLETE,))) == 3
+
+
 def test_diagnosis_reads_a_saved_runs_q_values_and_termination_head(tmp_path, monkeypatch):
     """diagnose_run.py on a saved run with a termination head: its Q statistics bound the Q-values of the first
     state it sees, and per threshold a recall and a false-alarm rate that only grow as the threshold falls."""
