@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 
-from machine import describe_machine
+from machine import commit, describe_machine
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
 from sb3_dyna.trainer import DynamicsTrainer
 
@@ -64,12 +64,21 @@ def main() -> None:
 
     # the stage from the first model update: every earlier switch at 0 updates, every later one never reached
     switches = tuple(0 if index < args.stage - 1 else 10**9 for index in range(2))
+    dqn_settings = {**common, "planning_horizon": 0}
+    dyna_settings = {"model_learning_starts": 1000, **common, "model_curriculum_switch": switches}
+    # The process's one-time costs (kernel setup, lazy imports, allocator growth) fall on whichever run comes first:
+    # 5k MinAtar steps of DQN took 16.8 s as a process's first run and 10.9 s as its next, so a first, timed DQN run
+    # made DynaDQN look cheaper than it is. Both methods run untimed first, through Q-, model and validator
+    # updates and a planning round.
+    warmup_steps = min(args.steps, common["learning_starts"] + 1000)
+    DynaDQN(policy, make(), **dqn_settings).learn(warmup_steps)
+    DynaDQN(policy, make(), **dyna_settings).learn(warmup_steps)
     start = time.perf_counter()
-    DynaDQN(policy, make(), **{**common, "planning_horizon": 0}).learn(args.steps)
+    DynaDQN(policy, make(), **dqn_settings).learn(args.steps)
     dqn_seconds = time.perf_counter() - start
 
     timer = Timer()
-    model = DynaDQN(policy, make(), **{"model_learning_starts": 1000, **common, "model_curriculum_switch": switches})
+    model = DynaDQN(policy, make(), **dyna_settings)
     timer.wrap(DynamicsTrainer, "train_model", "model training")
     timer.wrap(DynamicsTrainer, "train_validator", "validator training")
     timer.wrap(model, "plan", "planning")
@@ -82,8 +91,8 @@ def main() -> None:
     result = {
         "env": args.env, "steps": args.steps, "curriculum_stage": args.stage, "model_curriculum_k": model.model_curriculum[args.stage - 1], "dqn_seconds": round(dqn_seconds, 1), "dyna_seconds": round(dyna_seconds, 1),
         "dyna_over_dqn_per_real_step": round(dyna_seconds / dqn_seconds, 2), "dyna_time_shares": shares,
-        "imagined": model._n_imagined, "model_updates": model._n_model_updates,
-        "machine": describe_machine(),
+        "imagined": model._n_imagined, "model_updates": model._n_model_updates, "warmup_steps": warmup_steps,
+        "machine": describe_machine(), "commit": commit(),
         "command": " ".join(["python", *sys.argv]),
     }  # fmt: skip
     name = args.env.replace("/", "-") + ("_strong" if args.protocol == "strong" else "") + (f"_stage{args.stage}" if args.stage > 1 else "")
@@ -91,7 +100,8 @@ def main() -> None:
     (RESULTS / f"profile_{name}.json").write_text(json.dumps(result, indent=2))
     lines = [f"# Wall-clock per real step on {args.env}, {args.steps} steps, {args.protocol} settings, model curriculum stage {args.stage} "
              f"({result['model_curriculum_k']}-step predictions)", "", f"Command: `{result['command']}`", "",
-             f"DQN {result['dqn_seconds']} s, DynaDQN {result['dyna_seconds']} s: ratio {result['dyna_over_dqn_per_real_step']}", "",
+             f"DQN {result['dqn_seconds']} s, DynaDQN {result['dyna_seconds']} s: ratio {result['dyna_over_dqn_per_real_step']} "
+             f"(each after an untimed {warmup_steps:,}-step warm-up run in the same process)", "",
              "| part of DynaDQN's time | share |", "|---|---|"] + [f"| {k} | {v:.1%} |" for k, v in shares.items()]  # fmt: skip
     (RESULTS / f"profile_{name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
