@@ -145,11 +145,11 @@ class DynamicsTrainer:
                 with th.no_grad():
                     raw = self.env_model(spec.to_float(w.obs), w.reward_history, w.actions[:, 0]).frame
                 context, real, fake, action = self._one_step_pairs(w, raw)
-            loss, real_logits, fake_logits = validator_loss(self.validator, context, real, fake, action, fake_term, fake_context, is_fake)
+            loss, real_logits, fake_logits, fake_mask = validator_loss(self.validator, context, real, fake, action, fake_term, fake_context, is_fake)
             if self._step(self.validator_optimizer, loss, self.validator):
                 real_hits = (th.sigmoid(real_logits) > threshold).float().mean()
-                fake_hits = (th.sigmoid(fake_logits) <= threshold).float().sum()
-                sums += th.stack([loss.detach(), real_hits, fake_hits, th.tensor(float(len(fake_logits)), device=self.device)])
+                fake_hits = ((th.sigmoid(fake_logits) <= threshold).float() * fake_mask).sum()
+                sums += th.stack([loss.detach(), real_hits, fake_hits, fake_mask.sum()])
                 taken += 1
         loss_sum, real_sum, fake_hits, fakes = sums.tolist()
         return {

@@ -72,7 +72,7 @@ def validator_loss(
     fake_term: str = "per_fake",
     fake_context: th.Tensor | None = None,
     is_fake: th.Tensor | None = None,
-) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
     """
     The conditioned GAN objective of eq. (6), as a loss to minimise:
     ``-1/m sum [ log D(f_5 | f_2..4, a) + log(1 - D(G(f_1..4, a) | f_2..4, a)) ]``.
@@ -95,7 +95,8 @@ def validator_loss(
     :param fake_context: the frames the fakes are conditioned on, when they are not the real ones (a prediction
         deep in a rollout, in its imagined context, as planning asks D about it); default ``context``
     :param is_fake: which fakes count as fake (default: those that differ from the real frame)
-    :return: the loss, and the real and fake logits (detached) for accuracy metrics
+    :return: the loss, the real and fake logits (detached) for accuracy metrics, and which fakes count as fake
+        (1.0 / 0.0: a mask rather than a selection, so no step waits for the device to count them)
     """
     real_logits = validator(context, real_frames, actions)
     fake_logits = validator(context if fake_context is None else fake_context, fake_frames, actions)
@@ -106,4 +107,4 @@ def validator_loss(
     fake_terms = F.binary_cross_entropy_with_logits(fake_logits, th.zeros_like(fake_logits), reduction="none")
     normaliser = is_fake.sum().clamp(min=1.0) if fake_term == "per_fake" else float(len(fake_terms))
     fake = (fake_terms * is_fake).sum() / normaliser
-    return real_term + fake, real_logits.detach(), fake_logits.detach()[is_fake.bool()]
+    return real_term + fake, real_logits.detach(), fake_logits.detach(), is_fake

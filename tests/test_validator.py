@@ -42,7 +42,7 @@ def test_validator_separates_real_from_wrong_next_frames():
     for _ in range(600):
         idx = rng.integers(0, len(obs), 64)
         context = spec.context(th.as_tensor(obs[idx]))
-        loss, _, _ = validator_loss(validator, context, th.as_tensor(real[idx]), th.as_tensor(corrupt(real[idx], rng)), th.as_tensor(actions[idx]))
+        loss, *_ = validator_loss(validator, context, th.as_tensor(real[idx]), th.as_tensor(corrupt(real[idx], rng)), th.as_tensor(actions[idx]))
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
@@ -63,8 +63,8 @@ def test_identical_prediction_is_not_a_fake():
     frames = th.randint(0, 2, (6, 2, 5, 5), dtype=th.uint8)
     fakes = frames.clone()
     fakes[:3] = 1 - fakes[:3]  # only the first three differ from the truth
-    _, real_logits, fake_logits = validator_loss(validator, frames, frames, fakes, th.zeros(6, dtype=th.long))
-    assert len(real_logits) == 6 and len(fake_logits) == 3
+    _, real_logits, fake_logits, is_fake = validator_loss(validator, frames, frames, fakes, th.zeros(6, dtype=th.long))
+    assert len(real_logits) == len(fake_logits) == 6 and is_fake.tolist() == [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]
 
 
 def test_fake_term_averages_over_wrong_predictions_or_the_whole_batch():
