@@ -67,6 +67,8 @@ Q-update per 4 imagined transitions), at 100k steps beside the measuring stick's
                          dyna_emulator_x4_k2 injects (395k) at about its Q-updates; planning is cheap beside model training
   dvs_x4_sure_lr4_1step  dvs_x4_sure_lr4 with the model trained on 1-step predictions only (model_curriculum=(1,))
   dvs_x4_sure_lr4_1step_frames  that with model_outcome_head="frames"
+  dvs_x4_sure_lr4_1step_g10  dvs_x4_sure_lr4_1step with 10 model and 10 validator updates per round instead of 25:
+                         model training is most of DynaDQN's cost; does the model need all of it?
   dyna_truth_x4_transition_1step_frames  its model (K = 10), every injected row checked against the emulator
   *_frames               dvs_x4_sure_lr4 (K = 10), dvs_x4_sure_lr4_k2 and dyna_truth_x4_transition_k2 with the reward and
                          termination read from the transition's frames (model_outcome_head="frames"): the bottleneck
@@ -198,6 +200,8 @@ STRONG_SWITCHES = {
     "dvs_x4_sure_lr4_1step": {**DVS_X4_SURE_LR4, **ONE_STEP_MODEL},
     # that with the reward and termination read from the frames: its rows held no reward on SpaceInvaders
     "dvs_x4_sure_lr4_1step_frames": {**DVS_X4_SURE_LR4, **ONE_STEP_MODEL, "model_outcome_head": "frames"},
+    # that with 40% of the model and validator updates: at the defaults they cost more than all of DQN
+    "dvs_x4_sure_lr4_1step_g10": {**DVS_X4_SURE_LR4, **ONE_STEP_MODEL, "model_gradient_steps": 10, "validator_gradient_steps": 10},
     # and its model and rollouts with every injected row checked against the emulator: exact learned rows that score
     "dyna_truth_x4_transition_1step_frames": {**TRUTH_TRANSITION_SURE_LR4, **X4_BUDGET, **ONE_STEP_MODEL, "model_outcome_head": "frames"},
     # the outcome read from the frames, so that a right frame comes with its reward
