@@ -24,6 +24,8 @@ The strong protocol (`--protocol strong`, issue "the measuring stick"): every me
   dyna_truth             the learned model, each frame accepted while it equals the emulator's (ground truth;
                          no validator is trained)
   dyna_validator_strong  Dyna-Validator (learned model, learned validator), validator precision/recall logged
+  dyna_validator_tuned   Dyna-Validator tuned with the strong DQN's budget (results/tuning/Breakout__dvs_x4_sure_lr4_1step.md):
+                         dvs_x4_sure_lr4_1step with K = 5, the calibrated rule's quantile 0.186, planning every 250 steps
 Controls and budget ablations of the ceiling (not in the default list):
   dqn_strong_tuned       the strong DQN with the best settings of its tuning study (results/tuning/Breakout__dqn_strong.md:
                          lr 2.76e-4, target every 500, epsilon decayed over the first 10%); not adopted, since its fresh
@@ -200,6 +202,9 @@ STRONG_SWITCHES = {
     "dvs_x4_sure_lr4_1step": {**DVS_X4_SURE_LR4, **ONE_STEP_MODEL},
     # that with the reward and termination read from the frames: its rows held no reward on SpaceInvaders
     "dvs_x4_sure_lr4_1step_frames": {**DVS_X4_SURE_LR4, **ONE_STEP_MODEL, "model_outcome_head": "frames"},
+    # Dyna-Validator as tuned (results/tuning/Breakout__dvs_x4_sure_lr4_1step.md: 8 trials, the DQN study's budget;
+    # adopted, since the best trial beat the method's own settings on both fresh seeds): the settings of the final grid
+    "dyna_validator_tuned": {**DVS_X4_SURE_LR4, **ONE_STEP_MODEL, "planning_horizon": 5, "validator_real_quantile": 0.1858095438689481, "planning_freq": 250},
     # that with 40% of the model and validator updates: at the defaults they cost more than all of DQN
     "dvs_x4_sure_lr4_1step_g10": {**DVS_X4_SURE_LR4, **ONE_STEP_MODEL, "model_gradient_steps": 10, "validator_gradient_steps": 10},
     # and its model and rollouts with every injected row checked against the emulator: exact learned rows that score

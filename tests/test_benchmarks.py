@@ -295,6 +295,16 @@ def test_tuning_trial_zero_takes_unset_settings_from_dynadqn_defaults():
     assert values == {"planning_horizon": 10, "validator_real_quantile": 0.1, "planning_freq": 250}
 
 
+def test_the_tuned_grid_method_runs_the_adopted_trial_of_the_committed_study():
+    """dyna_validator_tuned is the tuned method's settings with the study's best trial over them, and the committed
+    study adopted that trial: editing one without the other fails here."""
+    sample_efficiency = pytest.importorskip("sample_efficiency")
+    tune = pytest.importorskip("tune")
+    study = json.loads((tune.RESULTS / "Breakout__dvs_x4_sure_lr4_1step.json").read_text())
+    assert study["finished"] and study["adopt"] is True and not study["best"]["defaults"]
+    assert sample_efficiency.SWITCHES["dyna_validator_tuned"] == {**sample_efficiency.SWITCHES["dvs_x4_sure_lr4_1step"], **study["best"]["params"]}
+
+
 def test_every_grid_method_is_a_valid_dynadqn_configuration_on_every_game():
     """A misspelt or out-of-range switch fails here, not half an hour into a grid run."""
     sample_efficiency = pytest.importorskip("sample_efficiency")
