@@ -145,6 +145,7 @@ SHALLOW_X4 = {**X4_BUDGET, "planning_horizon": 2, "n_rollouts": 500}  # the x4 i
 COUNTERFACTUAL = {"planning_random_first_action": True}
 ONE_STEP_MODEL = {"model_curriculum": [1], "model_curriculum_switch": [], "model_batch_size": 32}
 DVS_X4_SURE_LR4 = {**DVS_X4_SURE, "model_learning_rate": 1e-4}
+DVS_X4_SURE_LR4_1STEP = {**DVS_X4_SURE_LR4, **ONE_STEP_MODEL}  # that model trained on 1-step predictions only
 DVS_X4_SURE_LR4_K2 = {**DVS_X4_SURE_LR4, **SHALLOW_X4}
 # dvs_x4_sure_lr4's model with every injected row checked against the emulator (frame, reward, termination)
 TRUTH_TRANSITION_SURE_LR4 = {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
@@ -199,14 +200,14 @@ STRONG_SWITCHES = {
     "dyna_truth_x4_transition_k2_m2000": {**TRUTH_X4_TRANSITION_K2, "n_rollouts": 2000},
     # the model trained on 1-step predictions only (no 3- and 5-step stages): offline it stayed exact deeper
     # (model_depth_Breakout.md, model_depth_SpaceInvaders.md), and its updates cost a fifth of a 5-step one's
-    "dvs_x4_sure_lr4_1step": {**DVS_X4_SURE_LR4, **ONE_STEP_MODEL},
+    "dvs_x4_sure_lr4_1step": {**DVS_X4_SURE_LR4_1STEP},
     # that with the reward and termination read from the frames: its rows held no reward on SpaceInvaders
-    "dvs_x4_sure_lr4_1step_frames": {**DVS_X4_SURE_LR4, **ONE_STEP_MODEL, "model_outcome_head": "frames"},
+    "dvs_x4_sure_lr4_1step_frames": {**DVS_X4_SURE_LR4_1STEP, "model_outcome_head": "frames"},
     # Dyna-Validator as tuned (results/tuning/Breakout__dvs_x4_sure_lr4_1step.md: 8 trials, the DQN study's budget;
     # adopted, since the best trial beat the method's own settings on both fresh seeds): the settings of the final grid
-    "dyna_validator_tuned": {**DVS_X4_SURE_LR4, **ONE_STEP_MODEL, "planning_horizon": 5, "validator_real_quantile": 0.1858095438689481, "planning_freq": 250},
+    "dyna_validator_tuned": {**DVS_X4_SURE_LR4_1STEP, "planning_horizon": 5, "validator_real_quantile": 0.1858095438689481, "planning_freq": 250},
     # that with 40% of the model and validator updates: at the defaults they cost more than all of DQN
-    "dvs_x4_sure_lr4_1step_g10": {**DVS_X4_SURE_LR4, **ONE_STEP_MODEL, "model_gradient_steps": 10, "validator_gradient_steps": 10},
+    "dvs_x4_sure_lr4_1step_g10": {**DVS_X4_SURE_LR4_1STEP, "model_gradient_steps": 10, "validator_gradient_steps": 10},
     # and its model and rollouts with every injected row checked against the emulator: exact learned rows that score
     "dyna_truth_x4_transition_1step_frames": {**TRUTH_TRANSITION_SURE_LR4, **X4_BUDGET, **ONE_STEP_MODEL, "model_outcome_head": "frames"},
     # the outcome read from the frames, so that a right frame comes with its reward

@@ -199,7 +199,7 @@ def main() -> None:
     (out / "trials").mkdir(parents=True, exist_ok=True)
     space, names = SPACES[args.method]
     study = load_study(args.game, args.method, out, args.seed, args.join)
-    queued = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.WAITING, optuna.trial.TrialState.RUNNING)
+    queued = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.WAITING)
     if not args.join and not any(is_defaults(t) for t in study.get_trials(states=queued)):  # first sitting, or its defaults run failed
         study.enqueue_trial(protocol_values(args.game, args.method, args.suite, names), user_attrs={"defaults": True})
 
