@@ -35,6 +35,7 @@ from sb3_dyna import make_minatar_env
 
 HERE = Path(__file__).resolve().parent
 LEARNED_MARGIN = 1.0  # points above random play that the normaliser must reach on a game
+BOOTSTRAP_REPS = 2000  # resamples per interval in the published tables; tests pass fewer (--reps) to stay quick
 # protocol -> (default results folder, normaliser, method that must have run on a game, prefix of the compared methods)
 PROTOCOLS = {
     "paper": ("sample_efficiency", "dqn_sa", "dyna_validator", "dyna_validator"),
@@ -115,7 +116,7 @@ def random_score(game: str, episodes: int = 100) -> float:
     return float(np.mean(returns))
 
 
-def bootstrap(scores: dict, statistic, seed: int, reps: int = 2000) -> tuple[dict, dict]:
+def bootstrap(scores: dict, statistic, seed: int, reps: int = BOOTSTRAP_REPS) -> tuple[dict, dict]:
     """rliable's point and interval estimates, one key at a time from the same seed: rliable's StratifiedBootstrap
     draws its resamples from NumPy's global RNG (it ignores random_state), so seeding it per key makes each
     interval reproducible byte for byte and independent of which other methods are in the folder."""
@@ -127,8 +128,8 @@ def bootstrap(scores: dict, statistic, seed: int, reps: int = 2000) -> tuple[dic
     return points, intervals
 
 
-def interval(values: np.ndarray, seed: int) -> tuple[float, float, float]:
-    scores, cis = bootstrap({"x": values.reshape(-1, 1)}, lambda x: np.array([np.mean(x)]), seed)
+def interval(values: np.ndarray, seed: int, reps: int = BOOTSTRAP_REPS) -> tuple[float, float, float]:
+    scores, cis = bootstrap({"x": values.reshape(-1, 1)}, lambda x: np.array([np.mean(x)]), seed, reps)
     return float(scores["x"][0]), float(cis["x"][0, 0]), float(cis["x"][1, 0])
 
 
@@ -137,7 +138,10 @@ def main() -> None:
     parser.add_argument("--protocol", choices=sorted(PROTOCOLS), default="paper")
     parser.add_argument("--results", default=None, help="default: the protocol's folder under benchmarks/results")
     parser.add_argument("--bootstrap-seed", type=int, default=0)
+    parser.add_argument("--reps", type=int, default=BOOTSTRAP_REPS, help="bootstrap resamples per interval (the published tables: the default)")
     args = parser.parse_args()
+    if args.reps < 1:
+        parser.error(f"--reps {args.reps}: the number of bootstrap resamples must be a positive integer")
     default_folder, normaliser, required, compared = PROTOCOLS[args.protocol]
     folder = Path(args.results or HERE / "results" / default_folder)
     # per-run result files only (they name their method): the folder also holds summary.json and diagnosis.json
@@ -164,7 +168,7 @@ def main() -> None:
             elif len(values) == 1:
                 cells.append(f"{values[0]:.2f} (n=1)")
             else:
-                mean, low, high = interval(values, args.bootstrap_seed)
+                mean, low, high = interval(values, args.bootstrap_seed, args.reps)
                 cells.append(f"{mean:.2f} [{low:.2f}, {high:.2f}] (n={len(values)})")
         lines.append(f"| {game} | " + " | ".join(cells) + " |")
     lines += ["", "Imagined transitions injected / Q-updates / wall-clock seconds per run, mean over seeds:", "",
@@ -232,13 +236,13 @@ def main() -> None:
         normalised = {m: np.array([[(final[g][m][s] - randoms[g]) / (dqn_final[g] - randoms[g]) for g in agg_games]
                                    for s in method_seeds[m]]) for m in methods_with_runs}  # fmt: skip
         seeds = {m: method_seeds[m] for m in methods_with_runs}
-        iqm, iqm_ci = bootstrap(normalised, lambda x: np.array([metrics.aggregate_iqm(x)]), args.bootstrap_seed)
+        iqm, iqm_ci = bootstrap(normalised, lambda x: np.array([metrics.aggregate_iqm(x)]), args.bootstrap_seed, args.reps)
         # each compared method (paper: Dyna-Validator and its ablations such as dyna_validator_t05; strong: every
         # planning method) against every method it has not yet been compared with
         variants = [m for m in methods_with_runs if m.startswith(compared)]
         pairs = {f"{variant} vs {other}": (normalised[variant], normalised[other]) for i, variant in enumerate(variants)
                  for other in methods_with_runs if other not in variants[: i + 1]}  # fmt: skip
-        poi, poi_ci = bootstrap(pairs, metrics.probability_of_improvement, args.bootstrap_seed)
+        poi, poi_ci = bootstrap(pairs, metrics.probability_of_improvement, args.bootstrap_seed, args.reps)
         lines += ["", f"Aggregate over {len(agg_games)} game(s) {agg_games}, seeds per method {seeds}; random scores {randoms}.", "",
                   "| method | IQM of normalised return [95% stratified bootstrap] |", "|---|---|"]  # fmt: skip
         # with one seed per game the stratified bootstrap has nothing to resample: no interval is shown
@@ -298,7 +302,8 @@ def main() -> None:
         lines.append(f"\n![{game}](curve_{game}.png)")
     machine = finished[0]["machine"] if finished else {}
     lines += ["", f"Machine: {machine}", f"Command: `python benchmarks/sample_efficiency.py --protocol {args.protocol}` then "
-              f"`python benchmarks/aggregate.py --protocol {args.protocol} --bootstrap-seed {args.bootstrap_seed}`"]
+              f"`python benchmarks/aggregate.py --protocol {args.protocol} --bootstrap-seed {args.bootstrap_seed}"
+              + (f" --reps {args.reps}" if args.reps != BOOTSTRAP_REPS else "") + "`"]
     (folder / "summary.md").write_text("\n".join(lines) + "\n")
     (folder / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
     print("\n".join(lines))

@@ -1,6 +1,5 @@
 """The benchmark aggregation: what the published tables say must follow from the per-run result files."""
 
-import functools
 import json
 import sys
 from pathlib import Path
@@ -14,6 +13,7 @@ aggregate = pytest.importorskip("aggregate")
 
 PROTOCOL_BUDGET = {"planning_horizon": 10, "planning_freq": 1000, "imagined_train_freq": 1}
 X4_BUDGET = {"planning_horizon": 10, "planning_freq": 250, "imagined_train_freq": 4}
+QUICK_BOOTSTRAP = ["--reps", "200"]  # the tables' estimates do not depend on it; a tenth of the published resamples
 
 
 def write_run(folder: Path, game: str, method: str, seed: int, final: float, settings: dict | None = None) -> None:
@@ -40,7 +40,7 @@ def test_aggregate_normalises_by_dqn_and_ranks_a_better_method(tmp_path, monkeyp
     unfinished = tmp_path / "Breakout__rollout_dyna__s0.json"
     unfinished.write_text(json.dumps({**json.loads(unfinished.read_text()), "finished": False}))
     (tmp_path / "diagnosis.json").write_text(json.dumps({"runs": []}))  # another benchmark's file in the folder: no run
-    monkeypatch.setattr(sys, "argv", ["aggregate.py", "--results", str(tmp_path)])
+    monkeypatch.setattr(sys, "argv", ["aggregate.py", "--results", str(tmp_path), *QUICK_BOOTSTRAP])
     aggregate.main()
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["final"]["Breakout"]["dqn_sa"] == {"0": 5.0, "1": 6.0, "2": 7.0}
@@ -71,7 +71,7 @@ def test_aggregate_intervals_are_reproducible(tmp_path, monkeypatch):
                 write_run(tmp_path, game, method, seed, scale * (offset + seed**2))
 
     def aggregate_lines(bootstrap_seed):
-        monkeypatch.setattr(sys, "argv", ["aggregate.py", "--results", str(tmp_path), "--bootstrap-seed", str(bootstrap_seed)])
+        monkeypatch.setattr(sys, "argv", ["aggregate.py", "--results", str(tmp_path), "--bootstrap-seed", str(bootstrap_seed), *QUICK_BOOTSTRAP])
         aggregate.main()
         table = (tmp_path / "summary.md").read_text().splitlines()
         return [line for line in table if line.startswith(("| dqn_sa |", "| dyna_validator |", "| dyna_validator vs dqn_sa |"))]
@@ -125,10 +125,16 @@ def test_grid_names_the_accepted_methods_for_an_unknown_one(monkeypatch, capsys)
     assert [sample_efficiency.SWITCHES[f"dyna_validator_k{k}"] for k in (50, 100)] == [{"planning_horizon": 50}, {"planning_horizon": 100}]
 
 
+def test_aggregate_refuses_a_bootstrap_without_resamples(monkeypatch, capsys):
+    monkeypatch.setattr(sys, "argv", ["aggregate.py", "--reps", "0"])
+    with pytest.raises(SystemExit):
+        aggregate.main()
+    assert "--reps 0" in capsys.readouterr().err
+
+
 def test_strong_protocol_normalises_by_the_strong_dqn_and_reports_the_ceiling_gain_kept(tmp_path, monkeypatch):
     """dqn_strong is the normaliser; each rung's kept fraction is (IQM - 1) / (ceiling IQM - 1)."""
     monkeypatch.setattr(aggregate, "random_score", lambda game: 0.0)
-    monkeypatch.setattr(aggregate, "bootstrap", functools.partial(aggregate.bootstrap, reps=200))  # estimates only are checked
     for seed in range(4):
         for game, dqn in (("Breakout", 4.0), ("Freeway", 20.0)):
             write_run(tmp_path, game, "dqn_strong", seed, dqn)  # normalised 1
@@ -140,7 +146,7 @@ def test_strong_protocol_normalises_by_the_strong_dqn_and_reports_the_ceiling_ga
     # a game where the ceiling gained nothing (and the DQN learned too little to enter the aggregate): no share
     for method, value in (("dqn_strong", 0.5), ("dyna_emulator", 0.5), ("dyna_truth", 1.5)):
         write_run(tmp_path, "Asterix", method, 0, value)
-    monkeypatch.setattr(sys, "argv", ["aggregate.py", "--protocol", "strong", "--results", str(tmp_path)])
+    monkeypatch.setattr(sys, "argv", ["aggregate.py", "--protocol", "strong", "--results", str(tmp_path), *QUICK_BOOTSTRAP])
     aggregate.main()
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert "| Asterix | final | [0] | 0.50 | +0.00 | dyna_truth +1.00 [seeds [0]] |" in (tmp_path / "summary.md").read_text()
@@ -162,7 +168,6 @@ def test_final_grid_goal_reads_the_budget_from_settings_and_checks_each_target(t
     """dyna_validator_tuned plans at the x4 budget without "_x4" in its name; its control takes its budget; the
     published tables show the paper grid's Dyna-Validator beside them."""
     monkeypatch.setattr(aggregate, "random_score", lambda game: 0.0)
-    monkeypatch.setattr(aggregate, "bootstrap", functools.partial(aggregate.bootstrap, reps=200))
     monkeypatch.setattr(aggregate, "HERE", tmp_path)  # the published folders: results/strong_minatar, results/sample_efficiency
     strong, paper = tmp_path / "results" / "strong_minatar", tmp_path / "results" / "sample_efficiency"
     strong.mkdir(parents=True), paper.mkdir()
@@ -179,7 +184,7 @@ def test_final_grid_goal_reads_the_budget_from_settings_and_checks_each_target(t
             write_run(tmp_path, game, "dqn_strong_validator_tuned_updates", seed, 1.1 * dqn)
     for run in tmp_path.glob("*.json"):
         run.rename(strong / run.name)
-    monkeypatch.setattr(sys, "argv", ["aggregate.py", "--protocol", "strong"])
+    monkeypatch.setattr(sys, "argv", ["aggregate.py", "--protocol", "strong", *QUICK_BOOTSTRAP])
     aggregate.main()
     summary = json.loads((strong / "summary.json").read_text())
     assert summary["iqm"]["dyna_validator_paper"] == pytest.approx(0.5) and "dqn_sa" not in summary["methods"]
