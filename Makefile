@@ -2,6 +2,9 @@
 # make demo:    train DynaDQN on ALE Pong for a few CPU minutes, evaluate, save, draw imagined vs real frames
 # make test:    the test suite (under 15 minutes on 2 cores)
 PYTHON ?= python3
+# where torch comes from: pip's own configuration by default (here it finds the CPU wheel); on a machine where
+# PyPI would serve the multi-GB CUDA build, `make install TORCH_INDEX=https://download.pytorch.org/whl/cpu`
+TORCH_INDEX ?=
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
@@ -11,8 +14,8 @@ STAMP := $(VENV)/.installed
 $(STAMP): setup.cfg pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	# the CPU wheel: an unpinned torch would pull a multi-GB CUDA build
-	$(PY) -m pip install -q torch==2.13.0
+	# pinned: an unpinned torch would pull a multi-GB CUDA build
+	$(PY) -m pip install -q torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
 	$(PY) -m pip install -q -e ".[tests,bench]"
 	touch $(STAMP)
 
@@ -47,6 +50,7 @@ bench: install
 	for g in SpaceInvaders Asterix Seaquest Freeway; do $(PY) benchmarks/model_depth.py --game $$g --schedules one_step || exit 1; done
 	$(PY) benchmarks/model_depth.py --game Freeway --schedules one_step --frame-stack 4
 	$(PY) benchmarks/profile_step.py --env PongNoFrameskip-v4
+	$(PY) benchmarks/profile_step.py --env PongNoFrameskip-v4 --protocol strong
 	$(PY) benchmarks/sample_efficiency.py
 	$(PY) benchmarks/sample_efficiency.py --games Breakout Freeway SpaceInvaders --methods dyna_validator_t05
 	$(PY) benchmarks/aggregate.py
