@@ -30,6 +30,7 @@ import numpy as np
 from rliable import library as rly
 from rliable import metrics
 
+from machine import machines_line
 from sample_efficiency import UPDATE_MATCHED, X4_BUDGET
 from sb3_dyna import make_minatar_env
 
@@ -300,8 +301,7 @@ def main() -> None:
         fig.savefig(folder / f"curve_{game}.png", dpi=100)
         plt.close(fig)
         lines.append(f"\n![{game}](curve_{game}.png)")
-    machine = finished[0]["machine"] if finished else {}
-    lines += ["", f"Machine: {machine}", f"Command: `python benchmarks/sample_efficiency.py --protocol {args.protocol}` then "
+    lines += ["", f"Machines: {machines_line(finished)}", f"Command: `python benchmarks/sample_efficiency.py --protocol {args.protocol}` then "
               f"`python benchmarks/aggregate.py --protocol {args.protocol} --bootstrap-seed {args.bootstrap_seed}"
               + (f" --reps {args.reps}" if args.reps != BOOTSTRAP_REPS else "") + "`"]
     (folder / "summary.md").write_text("\n".join(lines) + "\n")

@@ -18,6 +18,8 @@ import argparse
 import json
 from pathlib import Path
 
+from machine import machines_line
+
 HERE = Path(__file__).resolve().parent
 PAPER_TABLE_1 = {  # game: (DQN, Dyna-DQN, Dyna-Validator), maximal scores over five runs
     "Pong": (17, 19, 20),
@@ -59,7 +61,7 @@ def main() -> None:
     lines += ["", "Sources: paper Table 1 = Zhang et al. 2023, maximal score over five runs, budget not stated;",
               "SimPLe = Kaiser et al. 2020 (ICLR), 100k steps; DER = van Hasselt et al. 2019 (NeurIPS), 100k steps."]  # fmt: skip
     if runs:
-        lines += ["", f"Machine: {runs[0]['machine']}", f"Command: `{runs[0]['command']}` then `python benchmarks/atari_table.py`"]
+        lines += ["", f"Machines: {machines_line(runs)}", f"Command: `{runs[0]['command']}` then `python benchmarks/atari_table.py`"]
     (folder / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -21,6 +21,17 @@ def describe_machine() -> dict:
             "python": platform.python_version()}  # fmt: skip
 
 
+def machines_line(runs: list[dict]) -> str:
+    """The machines a table's runs ran on, each with its run count (a grid can span sessions and machines)."""
+    counts: dict[str, int] = {}
+    for run in runs:
+        m = run.get("machine", {})
+        name = f"{m.get('cores')}-core {m.get('cpu')}" + (f" + {m['gpu']}" if m.get("gpu") else "")
+        name += f", torch {m.get('torch')} ({m.get('torch_threads')} thread{'s' if m.get('torch_threads') != 1 else ''})"
+        counts[name] = counts.get(name, 0) + 1
+    return "; ".join(f"{name}: {n} run{'s' if n != 1 else ''}" for name, n in sorted(counts.items(), key=lambda item: -item[1]))
+
+
 def commit() -> str:
     """Short commit of the checkout, marked ``+dirty`` when the package or the configs have uncommitted changes."""
     result = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)

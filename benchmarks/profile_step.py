@@ -16,9 +16,13 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+import torch as th
+from torch.utils.flop_counter import FlopCounterMode
 
 from machine import commit, describe_machine
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
+from sb3_dyna.env_model import multi_step_loss
 from sb3_dyna.trainer import DynamicsTrainer
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -41,6 +45,34 @@ class Timer:
                 self.seconds[label] = self.seconds.get(label, 0.0) + time.perf_counter() - start
 
         setattr(owner, name, timed)
+
+
+def model_update_compute(model: DynaDQN, stage: int, seconds_per_update: float) -> dict[str, float]:
+    """
+    How close the model's updates run to this core's speed: the floating-point work of one model gradient step
+    (forward and backward of eq. 4 at the stage's horizon and batch size, counted by ``FlopCounterMode``), the rate
+    the timed run reached, and a bare matmul's rate with the shape of the model's largest linear layer at that batch.
+    """
+    horizon, batch_size = model.model_curriculum[stage - 1], int(model._per_stage(model.model_batch_size)[stage - 1])
+    w = model.trainer._tensors(model.trainer.recent_buffer.sample(batch_size, horizon, np.random.default_rng(0)))
+    with FlopCounterMode(display=False) as counter:
+        multi_step_loss(model.env_model, w.obs, w.reward_history, w.actions, w.rewards, w.next_frames, w.terminations).loss.backward()
+    model.env_model.zero_grad()
+    gflop = counter.get_total_flops() / 1e9
+    largest = max((m for m in model.env_model.modules() if isinstance(m, th.nn.Linear)), key=lambda m: m.weight.numel())
+    a, b = th.randn(batch_size, largest.in_features), th.randn(largest.in_features, largest.out_features)
+    repeats = 200
+    for _ in range(20):
+        a @ b
+    start = time.perf_counter()
+    for _ in range(repeats):
+        a @ b
+    matmul_rate = 2 * a.numel() * largest.out_features * repeats / (time.perf_counter() - start) / 1e9
+    return {
+        "gflop_per_model_update": round(gflop, 3), "ms_per_model_update": round(seconds_per_update * 1e3, 1),
+        "model_gflop_per_s": round(gflop / seconds_per_update, 1), "bare_matmul_gflop_per_s": round(matmul_rate, 1),
+        "bare_matmul_shape": [batch_size, largest.in_features, largest.out_features],
+    }  # fmt: skip
 
 
 def main() -> None:
@@ -88,10 +120,11 @@ def main() -> None:
     dyna_seconds = time.perf_counter() - start
     shares = {label: round(seconds / dyna_seconds, 3) for label, seconds in timer.seconds.items()}
     shares["environment and the rest"] = round(1 - sum(shares.values()), 3)
+    compute = model_update_compute(model, args.stage, timer.seconds["model training"] / model._n_model_updates)
     result = {
         "env": args.env, "steps": args.steps, "curriculum_stage": args.stage, "model_curriculum_k": model.model_curriculum[args.stage - 1], "dqn_seconds": round(dqn_seconds, 1), "dyna_seconds": round(dyna_seconds, 1),
         "dyna_over_dqn_per_real_step": round(dyna_seconds / dqn_seconds, 2), "dyna_time_shares": shares,
-        "imagined": model._n_imagined, "model_updates": model._n_model_updates, "warmup_steps": warmup_steps,
+        "imagined": model._n_imagined, "model_updates": model._n_model_updates, "warmup_steps": warmup_steps, "model_update_compute": compute,
         "machine": describe_machine(), "commit": commit(),
         "command": " ".join(["python", *sys.argv]),
     }  # fmt: skip
@@ -102,7 +135,10 @@ def main() -> None:
              f"({result['model_curriculum_k']}-step predictions)", "", f"Command: `{result['command']}`", "",
              f"DQN {result['dqn_seconds']} s, DynaDQN {result['dyna_seconds']} s: ratio {result['dyna_over_dqn_per_real_step']} "
              f"(each after an untimed {warmup_steps:,}-step warm-up run in the same process)", "",
-             "| part of DynaDQN's time | share |", "|---|---|"] + [f"| {k} | {v:.1%} |" for k, v in shares.items()]  # fmt: skip
+             "| part of DynaDQN's time | share |", "|---|---|"] + [f"| {k} | {v:.1%} |" for k, v in shares.items()] + [
+             "", f"One model update: {compute['gflop_per_model_update']} GFLOP (forward and backward), {compute['ms_per_model_update']} ms in the "
+             f"timed run, {compute['model_gflop_per_s']} GFLOP/s; a bare {' x '.join(map(str, compute['bare_matmul_shape']))} matmul "
+             f"(the model's largest layer) runs at {compute['bare_matmul_gflop_per_s']} GFLOP/s here"]  # fmt: skip
     (RESULTS / f"profile_{name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -926,8 +926,10 @@ class DynaDQN(DQN):
         """Count the injected rows that score or end an episode, and the same among the recent real rows of this round."""
         recent = self.recent_buffer
         written = recent.steps >= 0
-        counts = {"imagined": len(rewards), "imagined_rewarded": int((rewards != 0).sum()), "imagined_terminal": int(dones.sum()),
-                  "recent": int(written.sum()), "recent_rewarded": int((recent.rewards[written] != 0).sum()),
+        # a row scores when its reward rounds to -1 or 1: clipped real rewards are exact, but un-rounded regression
+        # rewards (model_round_reward=False) are never exactly 0, and "!= 0" would count every imagined row
+        counts = {"imagined": len(rewards), "imagined_rewarded": int((np.abs(rewards) >= 0.5).sum()), "imagined_terminal": int(dones.sum()),
+                  "recent": int(written.sum()), "recent_rewarded": int((np.abs(recent.rewards[written]) >= 0.5).sum()),
                   "recent_terminal": int(recent.terminations[written].sum())}  # fmt: skip
         for key, count in counts.items():
             self._row_event_totals[key] += count
@@ -939,7 +941,7 @@ class DynaDQN(DQN):
     @property
     def row_event_fractions(self) -> dict[str, float]:
         """
-        Over all planning rounds so far: the shares of injected imagined rows with a non-zero reward and with
+        Over all planning rounds so far: the shares of injected imagined rows whose reward rounds to -1 or 1 and with
         ``done``, and the same shares among the recent real rows planning started from (averaged over rounds). A
         model that is right only where nothing happens feeds Q-learning fewer rewards and terminations than real
         play holds (NaN before the first round).

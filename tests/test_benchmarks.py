@@ -13,6 +13,7 @@ aggregate = pytest.importorskip("aggregate")
 
 PROTOCOL_BUDGET = {"planning_horizon": 10, "planning_freq": 1000, "imagined_train_freq": 1}
 X4_BUDGET = {"planning_horizon": 10, "planning_freq": 250, "imagined_train_freq": 4}
+TEST_MACHINE = {"cpu": "Test CPU", "cores": 2, "gpu": None, "torch": "2.13.0", "torch_threads": 1}
 QUICK_BOOTSTRAP = ["--reps", "200"]  # the tables' estimates do not depend on it; a tenth of the published resamples
 
 
@@ -20,7 +21,7 @@ def write_run(folder: Path, game: str, method: str, seed: int, final: float, set
     """A finished run; a planning method's settings default to the protocol's budget, a DQN's to no planning."""
     settings = settings or ({"planning_horizon": 0} if method.startswith("dqn") else PROTOCOL_BUDGET)
     record = {"game": game, "method": method, "seed": seed, "finished": True, "imagined": 0, "q_updates": 10, "wall_s": 1.0, "settings": settings,
-              "curve": [{"step": 50, "mean": final / 2}, {"step": 100, "mean": final}], "machine": {"cpu": "test"}}  # fmt: skip
+              "curve": [{"step": 50, "mean": final / 2}, {"step": 100, "mean": final}], "machine": dict(TEST_MACHINE)}  # fmt: skip
     (folder / f"{game}__{method}__s{seed}.json").write_text(json.dumps(record))
 
 
@@ -40,6 +41,8 @@ def test_aggregate_normalises_by_dqn_and_ranks_a_better_method(tmp_path, monkeyp
     unfinished = tmp_path / "Breakout__rollout_dyna__s0.json"
     unfinished.write_text(json.dumps({**json.loads(unfinished.read_text()), "finished": False}))
     (tmp_path / "diagnosis.json").write_text(json.dumps({"runs": []}))  # another benchmark's file in the folder: no run
+    elsewhere = tmp_path / "Asterix__dyna_validator__s0.json"  # a grid spans machines: this run had a GPU
+    elsewhere.write_text(json.dumps({**json.loads(elsewhere.read_text()), "machine": {**TEST_MACHINE, "cores": 16, "gpu": "Test GPU"}}))
     monkeypatch.setattr(sys, "argv", ["aggregate.py", "--results", str(tmp_path), *QUICK_BOOTSTRAP])
     aggregate.main()
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -50,6 +53,7 @@ def test_aggregate_normalises_by_dqn_and_ranks_a_better_method(tmp_path, monkeyp
     assert summary["iqm"]["dyna_validator"] == pytest.approx(sum(scores[1:-1]) / 4)
     table = (tmp_path / "summary.md").read_text()
     assert "(23 finished runs of 24 started)" in table.splitlines()[0]
+    assert "Machines: 2-core Test CPU, torch 2.13.0 (1 thread): 22 runs; 16-core Test CPU + Test GPU, torch 2.13.0 (1 thread): 1 run" in table
     assert "rollout_dyna" not in summary["final"]["Breakout"]
     assert "Aggregate over 2 game(s) ['Breakout', 'Freeway']" in table
     assert summary["left_out"] == ["Seaquest"] and "Seaquest (dqn_sa 1.50, random 1.00)" in table

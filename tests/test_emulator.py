@@ -327,6 +327,20 @@ def test_row_events_count_what_planning_injected_and_the_grid_diagnostics_split_
     assert scoring > 0 and ending > 0 and stored <= scoring + ending  # every row scores or ends (or both)
 
 
+def test_row_events_count_unrounded_imagined_rewards_by_what_they_round_to(memory_logger):
+    """With the paper's regression rewards (never exactly 0) a row scores when its reward rounds to -1 or 1: on
+    MinAtar Breakout, where real rows score about 3% of the time, a fresh model's rows are not all "rewarded"."""
+    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), use_validator=False, model_round_reward=False,
+                    learning_starts=200, model_learning_starts=200, model_train_freq=100, model_gradient_steps=5, planning_freq=100,
+                    n_rollouts=16, planning_horizon=3, buffer_size=2000, recent_buffer_size=500, seed=0)  # fmt: skip
+    model.set_logger(memory_logger)
+    model.learn(600)
+    rewards = model.replay_buffer.imagined_store.rewards[: len(model.replay_buffer.imagined_store)]
+    assert len(rewards) > 0 and np.all(rewards != 0)  # the regression's rewards: "!= 0" would count every row
+    fraction = model.row_event_fractions["imagined_rewarded_fraction"]
+    assert fraction == pytest.approx((np.abs(rewards) >= 0.5).mean()) and fraction < 0.5
+
+
 def test_the_replayed_real_events_control_copies_real_scoring_and_ending_rows(memory_logger, monkeypatch):
     """The events ceiling's control injects only rows the agent lived: each copied row equals a recent real one."""
     monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "benchmarks"))
