@@ -60,13 +60,17 @@ def model_update_compute(model: DynaDQN, stage: int, seconds_per_update: float) 
     model.env_model.zero_grad()
     gflop = counter.get_total_flops() / 1e9
     largest = max((m for m in model.env_model.modules() if isinstance(m, th.nn.Linear)), key=lambda m: m.weight.numel())
-    a, b = th.randn(batch_size, largest.in_features), th.randn(largest.in_features, largest.out_features)
+    a = th.randn(batch_size, largest.in_features, device=model.device)
+    b = th.randn(largest.in_features, largest.out_features, device=model.device)
+    sync = th.cuda.synchronize if model.device.type == "cuda" else (lambda: None)
     repeats = 200
     for _ in range(20):
         a @ b
+    sync()
     start = time.perf_counter()
     for _ in range(repeats):
         a @ b
+    sync()
     matmul_rate = 2 * a.numel() * largest.out_features * repeats / (time.perf_counter() - start) / 1e9
     return {
         "gflop_per_model_update": round(gflop, 3), "ms_per_model_update": round(seconds_per_update * 1e3, 1),
