@@ -124,7 +124,8 @@ def main() -> None:
     dyna_seconds = time.perf_counter() - start
     shares = {label: round(seconds / dyna_seconds, 3) for label, seconds in timer.seconds.items()}
     shares["environment and the rest"] = round(1 - sum(shares.values()), 3)
-    compute = model_update_compute(model, args.stage, timer.seconds["model training"] / model._n_model_updates)
+    # a run shorter than learning starts plus one model round trains no model: nothing to measure
+    compute = model_update_compute(model, args.stage, timer.seconds["model training"] / model._n_model_updates) if model._n_model_updates else None
     result = {
         "env": args.env, "steps": args.steps, "curriculum_stage": args.stage, "model_curriculum_k": model.model_curriculum[args.stage - 1], "dqn_seconds": round(dqn_seconds, 1), "dyna_seconds": round(dyna_seconds, 1),
         "dyna_over_dqn_per_real_step": round(dyna_seconds / dqn_seconds, 2), "dyna_time_shares": shares,
@@ -139,10 +140,10 @@ def main() -> None:
              f"({result['model_curriculum_k']}-step predictions)", "", f"Command: `{result['command']}`", "",
              f"DQN {result['dqn_seconds']} s, DynaDQN {result['dyna_seconds']} s: ratio {result['dyna_over_dqn_per_real_step']} "
              f"(each after an untimed {warmup_steps:,}-step warm-up run in the same process)", "",
-             "| part of DynaDQN's time | share |", "|---|---|"] + [f"| {k} | {v:.1%} |" for k, v in shares.items()] + [
+             "| part of DynaDQN's time | share |", "|---|---|"] + [f"| {k} | {v:.1%} |" for k, v in shares.items()] + ([
              "", f"One model update: {compute['gflop_per_model_update']} GFLOP (forward and backward), {compute['ms_per_model_update']} ms in the "
              f"timed run, {compute['model_gflop_per_s']} GFLOP/s; a bare {' x '.join(map(str, compute['bare_matmul_shape']))} matmul "
-             f"(the model's largest layer) runs at {compute['bare_matmul_gflop_per_s']} GFLOP/s here"]  # fmt: skip
+             f"(the model's largest layer) runs at {compute['bare_matmul_gflop_per_s']} GFLOP/s here"] if compute else [])  # fmt: skip
     (RESULTS / f"profile_{name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
