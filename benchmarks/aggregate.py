@@ -134,6 +134,12 @@ def interval(values: np.ndarray, seed: int, reps: int = BOOTSTRAP_REPS) -> tuple
     return float(scores["x"][0]), float(cis["x"][0, 0]), float(cis["x"][1, 0])
 
 
+def method_table(methods: list[str], games: list[str], cell) -> list[str]:
+    """A markdown table with a row per method and a column per game (a grid has many more methods than games)."""
+    return ["| method | " + " | ".join(games) + " |", "|---|" + "---|" * len(games),
+            *("| " + method + " | " + " | ".join(cell(game, method) for game in games) + " |" for method in methods)]  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--protocol", choices=sorted(PROTOCOLS), default="paper")
@@ -158,37 +164,34 @@ def main() -> None:
     methods = sorted({m for g in games for m in final[g]})
     title = "the strong DQN protocol" if args.protocol == "strong" else "the paper's settings"
     lines = [f"# Sample efficiency on MinAtar, {title} ({len(finished)} finished runs of {len(runs)} started)", "",
-             "Final greedy evaluation return, mean over seeds [95% bootstrap interval] (n = seeds).", "",
-             "| game | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]  # fmt: skip
-    for game in games:
-        cells = []
-        for method in methods:
-            values = np.array(list(final[game].get(method, {}).values()))
-            if len(values) == 0:
-                cells.append("–")
-            elif len(values) == 1:
-                cells.append(f"{values[0]:.2f} (n=1)")
-            else:
-                mean, low, high = interval(values, args.bootstrap_seed, args.reps)
-                cells.append(f"{mean:.2f} [{low:.2f}, {high:.2f}] (n={len(values)})")
-        lines.append(f"| {game} | " + " | ".join(cells) + " |")
-    lines += ["", "Imagined transitions injected / Q-updates / wall-clock seconds per run, mean over seeds:", "",
-              "| game | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]  # fmt: skip
-    for game in games:
-        cells = []
-        for method in methods:
-            group = [r for r in finished if r["game"] == game and r["method"] == method]
-            cells.append(" / ".join(f"{np.mean([r[key] for r in group]):.0f}" for key in ("imagined", "q_updates", "wall_s")) if group else "–")
-        lines.append(f"| {game} | " + " | ".join(cells) + " |")
+             "Final greedy evaluation return, mean over seeds [95% bootstrap interval] (n = seeds).", ""]
+
+    def final_cell(game: str, method: str) -> str:
+        values = np.array(list(final[game].get(method, {}).values()))
+        if len(values) == 0:
+            return "–"
+        if len(values) == 1:
+            return f"{values[0]:.2f} (n=1)"
+        mean, low, high = interval(values, args.bootstrap_seed, args.reps)
+        return f"{mean:.2f} [{low:.2f}, {high:.2f}] (n={len(values)})"
+
+    def cost_cell(game: str, method: str) -> str:
+        group = [r for r in finished if r["game"] == game and r["method"] == method]
+        return " / ".join(f"{np.mean([r[key] for r in group]):.0f}" for key in ("imagined", "q_updates", "wall_s")) if group else "–"
+
     # sample efficiency over the whole run: the mean of every evaluation (area under the learning curve)
     area = defaultdict(dict)  # game -> method -> seed -> mean evaluation return over the curve
     for r in finished:
         area[r["game"]].setdefault(r["method"], {})[r["seed"]] = float(np.mean([p["mean"] for p in r["curve"]]))
-    lines += ["", "Mean evaluation return over the whole curve (area under it, all evaluations weighted alike), mean over seeds:", "",
-              "| game | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]  # fmt: skip
-    for game in games:
-        cells = [f"{np.mean(list(area[game][m].values())):.2f} (n={len(area[game][m])})" if area[game].get(m) else "–" for m in methods]
-        lines.append(f"| {game} | " + " | ".join(cells) + " |")
+
+    def area_cell(game: str, method: str) -> str:
+        return f"{np.mean(list(area[game][method].values())):.2f} (n={len(area[game][method])})" if area[game].get(method) else "–"
+
+    lines += method_table(methods, games, final_cell)
+    lines += ["", "Imagined transitions injected / Q-updates / wall-clock seconds per run, mean over seeds:", ""]
+    lines += method_table(methods, games, cost_cell)
+    lines += ["", "Mean evaluation return over the whole curve (area under it, all evaluations weighted alike), mean over seeds:", ""]
+    lines += method_table(methods, games, area_cell)
     summary = {"games": games, "methods": methods, "final": final, "area": area}
     budget = planning_budget(finished)
     if args.protocol == "strong":

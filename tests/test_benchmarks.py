@@ -83,7 +83,8 @@ def test_aggregate_intervals_are_reproducible(tmp_path, monkeypatch):
     write_method("dqn_sa", 10.0)
     write_method("dyna_validator", 11.0)
     first, again, other_seed = aggregate_lines(0), aggregate_lines(0), aggregate_lines(1)
-    assert len(first) == 3 and first == again  # same seed: the same intervals, to the last digit
+    # each method's row of the three per-game tables and of the IQM table, and the one comparison
+    assert len(first) == 9 and first == again  # same seed: the same intervals, to the last digit
     assert first != other_seed  # the seed is what fixes them (a check that the comparison can fail)
     write_method("dqn_eps", 3.0)  # another method in the folder does not move the others' intervals
     assert aggregate_lines(0) == first
