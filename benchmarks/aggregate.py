@@ -49,6 +49,13 @@ CEILINGS = {"dyna_emulator": "protocol", "dyna_emulator_x4": "x4"}
 BESIDE = {"strong": [("sample_efficiency", "dyna_validator", "dyna_validator_paper")], "paper": []}
 # the final grid of the issue "make imagined experience pay": the method, its update-matched control, its ceiling
 GOAL = ("dyna_validator_tuned", "dqn_strong_validator_tuned_updates", "dyna_emulator_x4")
+# the methods each game's learning-curve figure shows (None: every method of the folder); the strong grid holds dozens
+# of screening ablations, and a figure of all of them shows none; --curve-methods picks others
+CURVE_METHODS = {
+    "strong": ("dqn_strong", "dqn_strong_updates", "dyna_emulator", "dyna_truth", "dyna_validator_strong",
+               "dyna_emulator_x4", "dyna_validator_tuned", "dqn_strong_validator_tuned_updates", "dyna_validator_paper"),
+    "paper": None,
+}
 # below this gain over the strong DQN (return points) the ceiling gained nothing a share could be a fraction of
 MIN_CEILING_GAIN = 0.1
 
@@ -146,6 +153,8 @@ def main() -> None:
     parser.add_argument("--results", default=None, help="default: the protocol's folder under benchmarks/results")
     parser.add_argument("--bootstrap-seed", type=int, default=0)
     parser.add_argument("--reps", type=int, default=BOOTSTRAP_REPS, help="bootstrap resamples per interval (the published tables: the default)")
+    parser.add_argument("--curve-methods", nargs="+", default=None, metavar="METHOD",
+                        help="the methods of the learning-curve figures (default: the protocol's CURVE_METHODS)")
     args = parser.parse_args()
     if args.reps < 1:
         parser.error(f"--reps {args.reps}: the number of bootstrap resamples must be a positive integer")
@@ -286,9 +295,13 @@ def main() -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    shown = args.curve_methods or CURVE_METHODS[args.protocol]
+    curve_methods = [m for m in methods if shown is None or m in shown]
+    if len(curve_methods) < len(methods):
+        lines += ["", f"The learning curves show {', '.join(curve_methods)} (`--curve-methods` shows others)."]
     for game in games:
-        fig, ax = plt.subplots(figsize=(6, 4))
-        for method in methods:
+        fig, ax = plt.subplots(figsize=(8, 4))
+        for method in curve_methods:
             curves = [r["curve"] for r in finished if r["game"] == game and r["method"] == method]
             if not curves:
                 continue
@@ -299,9 +312,9 @@ def main() -> None:
         ax.set_xlabel("real steps")
         ax.set_ylabel("greedy evaluation return")
         ax.set_title(f"MinAtar {game}, {title}")
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the axes, never over a curve
         fig.tight_layout()
-        fig.savefig(folder / f"curve_{game}.png", dpi=100)
+        fig.savefig(folder / f"curve_{game}.png", dpi=100, bbox_inches="tight")  # with the legend beside the axes
         plt.close(fig)
         lines.append(f"\n![{game}](curve_{game}.png)")
     lines += ["", f"Machines: {machines_line(finished)}", f"Command: `python benchmarks/sample_efficiency.py --protocol {args.protocol}` then "

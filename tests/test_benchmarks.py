@@ -63,7 +63,7 @@ def test_aggregate_normalises_by_dqn_and_ranks_a_better_method(tmp_path, monkeyp
     # an ablation is compared with every baseline and with Dyna-Validator, each pair once
     assert "| dyna_validator vs dyna_validator_t05 | 1.00" in table and "| dyna_validator_t05 vs dqn_sa | 0.00" in table
     assert "dyna_validator_t05 vs dyna_validator " not in table
-    assert (tmp_path / "curve_Asterix.png").exists()
+    assert (tmp_path / "curve_Asterix.png").exists() and "The learning curves show" not in table  # the paper grid's: every method
 
 
 def test_aggregate_intervals_are_reproducible(tmp_path, monkeypatch):
@@ -167,6 +167,8 @@ def test_strong_protocol_normalises_by_the_strong_dqn_and_reports_the_ceiling_ga
     x4 = summary["ceilings"]["dyna_emulator_x4"]
     assert x4["gain"] == pytest.approx(2.0) and x4["gain_kept"] == pytest.approx({"dvs_x4_sure": 0.75})
     assert "| Breakout | final | [0, 1, 2, 3] | 4.00 | +8.00 | dvs_x4_sure +6.00 (0.75 of the ceiling's +8.00) [seeds [0, 1, 2, 3]] |" in table
+    # the figures show the rungs, not the screening ablations (dvs_x4_sure), and say so
+    assert "The learning curves show dqn_strong, dyna_emulator, dyna_emulator_x4, dyna_truth, dyna_validator_strong (" in table
 
 
 def test_final_grid_goal_reads_the_budget_from_settings_and_checks_each_target(tmp_path, monkeypatch):
