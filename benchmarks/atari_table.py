@@ -4,7 +4,9 @@ Atari-100k table: our runs of `sample_efficiency.py --suite atari` beside the pu
     python benchmarks/atari_table.py [--results benchmarks/results/atari100k]
 
 Our columns: the last greedy evaluation (mean over its episodes, unclipped game score) and the best
-evaluation seen during the run, per method and seed, with the imagined transitions injected and the wall time.
+evaluation seen during the run, per method and seed, with the imagined transitions injected, the Q-updates, the
+validator's precision and recall against the emulator where the run logged them (`validator_truth`), and the wall
+time. `--results benchmarks/results/strong_atari100k` tables the strong protocol's runs.
 Published columns, quoted as printed (not re-run here):
   - Zhang et al. 2023 (the Dyna-Validator paper), Table 1: DQN, Dyna-DQN, Dyna-Validator. The paper reports
     the *maximal* score over five training runs, not a mean, and does not state the real-step budget of
@@ -35,6 +37,15 @@ def cell(value) -> str:
     return "–" if value is None else f"{value:g}"
 
 
+def truth_cell(run: dict) -> str:
+    """The validator's precision / recall against ground truth over the run, and the frames it judged."""
+    truth = run.get("validator_truth")
+    if not truth or not truth.get("judged"):
+        return "–"
+    rate = {key: "–" if truth[key] is None else f"{truth[key]:.2f}" for key in ("precision", "recall")}  # None: nothing accepted / right
+    return f"{rate['precision']} / {rate['recall']} ({truth['judged']:,} judged)"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--results", default=str(HERE / "results" / "atari100k"))
@@ -44,8 +55,10 @@ def main() -> None:
     lines = ["# Atari-100k: our runs beside the published figures", "",
              "Ours: one run per row, greedy evaluation, unclipped game score. `final` = last evaluation, `best` = best",
              "evaluation during the run; `unfinished` rows are runs still going or cut off (their last evaluation so far).", "",
-             "| game | method | seed | steps | final | best | imagined injected | Q-updates | wall s |",
-             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+             "Validator precision / recall: against the emulator's own next frames during the run (`ground_truth_metrics`;",
+             "a frame counts as right within the frame-loss tolerance), where the run measured it.", "",
+             "| game | method | seed | steps | final | best | imagined injected | Q-updates | validator precision / recall | wall s |",
+             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for run in runs:
         curve = run["curve"]
         if not curve:
@@ -53,7 +66,7 @@ def main() -> None:
         last = curve[-1]
         status = "" if run.get("finished") else " (unfinished)"
         lines.append(f"| {run['game']} | {run['method']} | {run['seed']} | {last['step']}{status} | {last['mean']:.1f} | "
-                     f"{max(p['mean'] for p in curve):.1f} | {last['imagined']} | {last['q_updates']} | {last['wall_s']:.0f} |")  # fmt: skip
+                     f"{max(p['mean'] for p in curve):.1f} | {last['imagined']} | {last['q_updates']} | {truth_cell(run)} | {last['wall_s']:.0f} |")  # fmt: skip
     lines += ["", "Published (quoted, not re-run):", "",
               "| game | paper DQN | paper Dyna-DQN | paper Dyna-Validator | SimPLe 100k | DER 100k |", "|---|---|---|---|---|---|"]  # fmt: skip
     for game, (dqn, dyna, validator) in PAPER_TABLE_1.items():

@@ -377,3 +377,21 @@ def test_every_grid_method_is_a_valid_dynadqn_configuration_on_every_game():
     bad = {**sample_efficiency.SWITCHES["dvs_x4_sure_lr4_1step"], "model_curriculum_switch": [3000]}
     with pytest.raises(ValueError, match="model_curriculum_switch"):
         DynaDQN.check_settings(bad)
+
+
+def test_atari_table_shows_the_validators_ground_truth_where_a_run_measured_it(tmp_path, monkeypatch):
+    atari_table = pytest.importorskip("atari_table")
+    write_run(tmp_path, "Pong", "dqn_strong", 0, -20.0)
+    write_run(tmp_path, "Pong", "dyna_validator_strong", 0, -19.0)
+    path = tmp_path / "Pong__dyna_validator_strong__s0.json"
+    truth = {"judged": 2000, "precision": 0.5, "recall": None}  # the model was never right: no recall to measure
+    record = json.loads(path.read_text())
+    path.write_text(json.dumps({**record, "command": "grid", "curve": [{**p, "imagined": 7, "q_updates": 9, "wall_s": 3.0} for p in record["curve"]], "validator_truth": truth}))
+    dqn = tmp_path / "Pong__dqn_strong__s0.json"
+    record = json.loads(dqn.read_text())
+    dqn.write_text(json.dumps({**record, "command": "grid", "curve": [{**p, "imagined": 0, "q_updates": 9, "wall_s": 2.0} for p in record["curve"]]}))
+    monkeypatch.setattr(sys, "argv", ["atari_table.py", "--results", str(tmp_path)])
+    atari_table.main()
+    table = (tmp_path / "summary.md").read_text()
+    assert "| Pong | dyna_validator_strong | 0 | 100 | -19.0 | -9.5 | 7 | 9 | 0.50 / – (2,000 judged) | 3 |" in table
+    assert "| Pong | dqn_strong | 0 | 100 | -20.0 | -10.0 | 0 | 9 | – | 2 |" in table
