@@ -395,3 +395,15 @@ def test_atari_table_shows_the_validators_ground_truth_where_a_run_measured_it(t
     table = (tmp_path / "summary.md").read_text()
     assert "| Pong | dyna_validator_strong | 0 | 100 | -19.0 | -9.5 | 7 | 9 | 0.50 / – (2,000 judged) | 3 |" in table
     assert "| Pong | dqn_strong | 0 | 100 | -20.0 | -10.0 | 0 | 9 | – | 2 |" in table
+
+
+def test_validator_truth_intervals_are_differences_of_the_running_totals():
+    validator_truth = pytest.importorskip("validator_truth")
+    totals = [None, (100, 0, 0, 0), (300, 40, 10, 8), (600, 140, 60, 38)]  # judged, correct, accepted, accepted_correct
+    curve = [{"step": 10_000 * (i + 1), **({"validator_truth": dict(zip(validator_truth.COUNTS, t))} if t else {})} for i, t in enumerate(totals)]
+    rows = validator_truth.intervals(curve)
+    assert [row["step"] for row in rows] == [20_000, 30_000, 40_000]  # an evaluation before planning logged nothing
+    assert rows[0]["exact"] == 0.0 and rows[0]["precision"] is None and rows[0]["recall"] is None  # nothing right, nothing accepted
+    # 30k: 200 judged, 40 right, 10 accepted of which 8 right; 40k: 300 judged, 100 right, 50 accepted, 30 right
+    assert (rows[1]["exact"], rows[1]["precision"], rows[1]["recall"]) == (0.2, 0.8, 0.2)
+    assert (rows[2]["judged"], rows[2]["exact"], rows[2]["precision"], rows[2]["recall"]) == (300, pytest.approx(1 / 3), 0.6, 0.3)
