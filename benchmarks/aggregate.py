@@ -171,6 +171,9 @@ def main() -> None:
         final[r["game"]].setdefault(r["method"], {})[r["seed"]] = r["curve"][-1]["mean"]
     games = sorted(final)
     methods = sorted({m for g in games for m in final[g]})
+    unknown = sorted(set(args.curve_methods or ()) - set(methods))
+    if unknown:
+        parser.error(f"--curve-methods {' '.join(unknown)}: no finished run of that method here; the methods are {', '.join(methods)}")
     title = "the strong DQN protocol" if args.protocol == "strong" else "the paper's settings"
     lines = [f"# Sample efficiency on MinAtar, {title} ({len(finished)} finished runs of {len(runs)} started)", "",
              "Final greedy evaluation return, mean over seeds [95% bootstrap interval] (n = seeds).", ""]

@@ -38,8 +38,9 @@ def cell(value) -> str:
 
 
 def truth_cell(run: dict) -> str:
-    """The validator's precision / recall against ground truth over the run, and the frames it judged."""
-    truth = run.get("validator_truth")
+    """The validator's precision / recall against ground truth over the run (so far, for a run still going), and the
+    frames it judged."""
+    truth = run.get("validator_truth") or (run["curve"][-1].get("validator_truth") if run["curve"] else None)  # still going: so far
     if not truth or not truth.get("judged"):
         return "–"
     rate = {key: "–" if truth[key] is None else f"{truth[key]:.2f}" for key in ("precision", "recall")}  # None: nothing accepted / right

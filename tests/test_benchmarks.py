@@ -137,6 +137,17 @@ def test_aggregate_refuses_a_bootstrap_without_resamples(monkeypatch, capsys):
     assert "--reps 0" in capsys.readouterr().err
 
 
+def test_aggregate_names_the_methods_when_a_curve_method_has_no_run(tmp_path, monkeypatch, capsys):
+    write_run(tmp_path, "Breakout", "dqn_strong", 0, 5.0)
+    write_run(tmp_path, "Breakout", "dyna_truth", 0, 5.0)
+    monkeypatch.setattr(sys, "argv", ["aggregate.py", "--results", str(tmp_path), "--curve-methods", "dyna_truth", "dyna_turth", *QUICK_BOOTSTRAP])
+    with pytest.raises(SystemExit):
+        aggregate.main()
+    error = capsys.readouterr().err
+    assert "--curve-methods dyna_turth" in error and "dqn_strong, dyna_truth" in error
+    assert not (tmp_path / "summary.md").exists()  # refused before anything was written
+
+
 def test_strong_protocol_normalises_by_the_strong_dqn_and_reports_the_ceiling_gain_kept(tmp_path, monkeypatch):
     """dqn_strong is the normaliser; each rung's kept fraction is (IQM - 1) / (ceiling IQM - 1)."""
     monkeypatch.setattr(aggregate, "random_score", lambda game: 0.0)
@@ -384,7 +395,7 @@ def test_atari_table_shows_the_validators_ground_truth_where_a_run_measured_it(t
     write_run(tmp_path, "Pong", "dqn_strong", 0, -20.0)
     write_run(tmp_path, "Pong", "dyna_validator_strong", 0, -19.0)
     path = tmp_path / "Pong__dyna_validator_strong__s0.json"
-    truth = {"judged": 2000, "precision": 0.5, "recall": None}  # the model was never right: no recall to measure
+    truth = {"judged": 2000, "precision": 0.5, "recall": 0.25}
     record = json.loads(path.read_text())
     path.write_text(json.dumps({**record, "command": "grid", "curve": [{**p, "imagined": 7, "q_updates": 9, "wall_s": 3.0} for p in record["curve"]], "validator_truth": truth}))
     dqn = tmp_path / "Pong__dqn_strong__s0.json"
@@ -393,8 +404,14 @@ def test_atari_table_shows_the_validators_ground_truth_where_a_run_measured_it(t
     monkeypatch.setattr(sys, "argv", ["atari_table.py", "--results", str(tmp_path)])
     atari_table.main()
     table = (tmp_path / "summary.md").read_text()
-    assert "| Pong | dyna_validator_strong | 0 | 100 | -19.0 | -9.5 | 7 | 9 | 0.50 / – (2,000 judged) | 3 |" in table
+    assert "| Pong | dyna_validator_strong | 0 | 100 | -19.0 | -9.5 | 7 | 9 | 0.50 / 0.25 (2,000 judged) | 3 |" in table
     assert "| Pong | dqn_strong | 0 | 100 | -20.0 | -10.0 | 0 | 9 | – | 2 |" in table
+    # a run still going (seed 1): its last evaluation's running totals; a model never right and nothing accepted: no rates
+    going = {**json.loads(path.read_text()), "seed": 1, "finished": False, "validator_truth": None}
+    going["curve"] = [{**p, "validator_truth": {"judged": 900, "precision": None, "recall": None}} for p in going["curve"]]
+    (tmp_path / "Pong__dyna_validator_strong__s1.json").write_text(json.dumps(going))
+    atari_table.main()
+    assert "| Pong | dyna_validator_strong | 1 | 100 (unfinished) | -19.0 | -9.5 | 7 | 9 | – / – (900 judged) | 3 |" in (tmp_path / "summary.md").read_text()
 
 
 def test_validator_truth_intervals_are_differences_of_the_running_totals():
@@ -403,7 +420,31 @@ def test_validator_truth_intervals_are_differences_of_the_running_totals():
     curve = [{"step": 10_000 * (i + 1), **({"validator_truth": dict(zip(validator_truth.COUNTS, t))} if t else {})} for i, t in enumerate(totals)]
     rows = validator_truth.intervals(curve)
     assert [row["step"] for row in rows] == [20_000, 30_000, 40_000]  # an evaluation before planning logged nothing
-    assert rows[0]["exact"] == 0.0 and rows[0]["precision"] is None and rows[0]["recall"] is None  # nothing right, nothing accepted
+    assert rows[0]["right"] == 0.0 and rows[0]["precision"] is None and rows[0]["recall"] is None  # nothing right, nothing accepted
     # 30k: 200 judged, 40 right, 10 accepted of which 8 right; 40k: 300 judged, 100 right, 50 accepted, 30 right
-    assert (rows[1]["exact"], rows[1]["precision"], rows[1]["recall"]) == (0.2, 0.8, 0.2)
-    assert (rows[2]["judged"], rows[2]["exact"], rows[2]["precision"], rows[2]["recall"]) == (300, pytest.approx(1 / 3), 0.6, 0.3)
+    assert (rows[1]["right"], rows[1]["precision"], rows[1]["recall"]) == (0.2, 0.8, 0.2)
+    assert (rows[2]["judged"], rows[2]["right"], rows[2]["precision"], rows[2]["recall"]) == (300, pytest.approx(1 / 3), 0.6, 0.3)
+    # a planning round after the last evaluation: the run's final totals add a last interval of its own
+    tail = validator_truth.intervals(curve, dict(zip(validator_truth.COUNTS, (700, 190, 70, 48))))
+    assert tail[:3] == rows and tail[3]["after_last_evaluation"] and (tail[3]["judged"], tail[3]["precision"]) == (100, 1.0)
+    assert validator_truth.intervals(curve, curve[-1]["validator_truth"]) == rows  # no round after it: nothing added
+
+
+def test_validator_truth_tables_finished_runs_with_their_counts(tmp_path, monkeypatch):
+    validator_truth = pytest.importorskip("validator_truth")
+    for seed, finished in ((0, True), (1, False)):
+        write_run(tmp_path, "Breakout", "dyna_validator_strong", seed, 5.0)
+        path = tmp_path / f"Breakout__dyna_validator_strong__s{seed}.json"
+        record = json.loads(path.read_text())
+        totals = [dict(zip(validator_truth.COUNTS, t)) for t in ((0, 0, 0, 0), (400, 100, 40, 30))]  # nothing judged by step 50
+        curve = [{**point, "step": step, "validator_truth": t} for point, step, t in zip(record["curve"], (50_000, 100_000), totals)]
+        run_totals = {**totals[-1], "precision": 0.75, "recall": 0.3}  # as DynaDQN.validator_truth_totals writes them
+        path.write_text(json.dumps({**record, "steps": 100_000, "finished": finished, "curve": curve, "validator_truth": run_totals}))
+    out = tmp_path / "truth"
+    monkeypatch.setattr(sys, "argv", ["validator_truth.py", "--results", str(tmp_path), "--out", str(out)])
+    validator_truth.main()
+    table = out.with_suffix(".md").read_text()
+    # right 100 / 400; precision 30 / 40; recall 30 / 100; wrong accepted (40 - 30) / (400 - 100)
+    assert "| Breakout | 0 | 100,000 | 400 | 0.25 | 0.75 | 0.30 | 0.03 | –50k – / –; –100k 0.75 (40) / 0.30 (100) |" in table
+    assert "| Breakout | 1 |" not in table and "(dyna_validator_strong, 1 runs)" in table  # the unfinished run is left out
+    assert out.with_suffix(".png").exists()
