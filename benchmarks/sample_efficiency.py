@@ -90,7 +90,10 @@ Q-update per 4 imagined transitions), at 100k steps beside the measuring stick's
 Settings of the paper protocol come from the game's entry of zoo_configs/dyna_dqn.yml (`minatar` or `atari` anchors; the Atari one
 uses data-efficient settings: learning starts 1.6k, target update 2k, train_freq 4). Every run writes its own JSON result
 (config, seed, evaluation curve, machine) as it goes; rerunning skips finished runs, so the grid can be
-completed over several sittings. Runs can be split over processes with --shard I/N.
+completed over several sittings. Each evaluation also checkpoints its run (model, replay and recent buffers, in the
+git-ignored checkpoints/ of the results folder); a run cut off goes on from its last evaluation when the grid is
+started again, on fresh environment episodes, and its result file lists each resumption (`resumed`). A run that was
+never cut off is the same as before. Runs can be split over processes with --shard I/N.
 
     python benchmarks/sample_efficiency.py                   # full grid: 5 games x 5 methods x 3 seeds x 100k steps
     python benchmarks/sample_efficiency.py --quick           # minutes: Breakout, 1 seed, 5k steps
@@ -107,6 +110,7 @@ import dataclasses
 from fractions import Fraction
 import json
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -314,13 +318,46 @@ def write_atomic(path: Path, data: dict) -> None:
     os.replace(temporary, path)
 
 
-class Evaluate(BaseCallback):
-    """Greedy evaluation every `every` real steps; the result file is rewritten after each."""
+RESUME_SEED_OFFSET = 100_000  # a resumed run's environments: seed + this x the resumption's number (evaluation: 10,000 + seed)
+CHECKPOINT_SLOTS = ("a", "b")  # a checkpoint is written into the slot the result file does not name, then named
 
-    def __init__(self, env, every, episodes, record, path):
+
+def save_checkpoint(model: DynaDQN, folder: Path) -> None:
+    """What a run needs to go on: the model (networks, optimisers, counters, generators), the replay buffer (imagined
+    rows included) and, with planning, the recent real-state buffer (emulator snapshots included)."""
+    if folder.exists():
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True)
+    model.save(folder / "model.zip")
+    model.save_replay_buffer(folder / "replay.pkl")
+    if model.planning_enabled:
+        model.save_recent_buffer(folder / "recent.pkl")
+
+
+def load_checkpoint(folder: Path, env, seed: int) -> DynaDQN:
+    """The model of ``save_checkpoint`` on a fresh ``env``, its generators reseeded with ``seed``."""
+    model = DynaDQN.load(folder / "model.zip", env=env)
+    model.load_replay_buffer(folder / "replay.pkl")
+    if (folder / "recent.pkl").exists():
+        model.load_recent_buffer(folder / "recent.pkl")
+    model.set_random_seed(seed)
+    return model
+
+
+class Evaluate(BaseCallback):
+    """
+    Greedy evaluation every `every` real steps; the result file is rewritten after each. With a checkpoint folder,
+    the run is checkpointed after each evaluation (``save_checkpoint``, at the next rollout's start) and the result
+    file names the checkpoint: a run cut off (a session's end, a crash) goes on from there when the grid is started
+    again.
+    """
+
+    def __init__(self, env, every, episodes, record, path, checkpoints: Path | None = None):
         super().__init__()
-        self.env, self.every, self.episodes, self.record, self.path = env, every, episodes, record, path
-        self.next_at = every
+        self.env, self.every, self.episodes, self.record, self.path, self.checkpoints = env, every, episodes, record, path, checkpoints
+        done = record["curve"][-1]["step"] if record["curve"] else 0
+        self.next_at = done + every
+        self.checkpoint_due = False
 
     def _on_step(self) -> bool:
         if self.num_timesteps >= self.next_at:
@@ -333,8 +370,21 @@ class Evaluate(BaseCallback):
                 point["validator_truth"] = finite_or_none(self.model.validator_truth_totals)  # precision/recall so far, vs the emulator
             self.record["curve"].append(point)
             write_atomic(self.path, self.record)
+            self.checkpoint_due = self.checkpoints is not None
             print(f"  {self.path.stem} step {self.num_timesteps}: return {np.mean(returns):.2f}", flush=True)
         return True
+
+    def _on_rollout_start(self) -> None:
+        # here, not at the evaluation: SB3 stores a step's transition after the callbacks of that step, and trains after
+        # the rollout; at the next rollout's start every step so far is stored and trained on
+        if not self.checkpoint_due:
+            return
+        self.checkpoint_due = False
+        previous = (self.record.get("checkpoint") or {}).get("slot")
+        slot = CHECKPOINT_SLOTS[1] if previous == CHECKPOINT_SLOTS[0] else CHECKPOINT_SLOTS[0]
+        save_checkpoint(self.model, self.checkpoints / slot)
+        self.record["checkpoint"] = {"slot": slot, "step": self.num_timesteps, "wall_s": round(time.time() - self.record["started"], 1)}
+        write_atomic(self.path, self.record)
 
 
 def run(game, method, seed, args) -> None:
@@ -342,7 +392,8 @@ def run(game, method, seed, args) -> None:
     out = Path(args.out or ROOT / "benchmarks" / "results" / (PROTOCOLS[protocol][2][args.suite] + ("_quick" if args.quick else "")))
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{game}__{method}__s{seed}.json"
-    if path.exists() and json.loads(path.read_text()).get("finished"):
+    previous = json.loads(path.read_text()) if path.exists() else None
+    if previous and previous.get("finished"):
         return
     _, env_pattern, policy, make_env = SUITES[args.suite]
     env_id = env_pattern.format(game)
@@ -356,22 +407,43 @@ def run(game, method, seed, args) -> None:
         target_updates = json.loads(reference.read_text())["q_updates"]
         per_step = Fraction(target_updates / max(args.steps - settings["learning_starts"], 1)).limit_denominator(16)
         settings["gradient_steps"], settings["train_freq"] = max(per_step.numerator, 1), per_step.denominator
-    print(f"run {path.stem}", flush=True)
-    record = {"suite": args.suite, "protocol": protocol, "env_id": env_id, "game": game, "method": method, "seed": seed, "steps": args.steps, "settings": settings, "machine": describe_machine(),
-              "command": " ".join(["python", *sys.argv]), "commit": commit(), "started": time.time(), "curve": [], "finished": False}  # fmt: skip
+    checkpoints = out / "checkpoints" / path.stem
+    # a run cut off goes on from its last checkpoint, if it ran with the same settings and budget
+    resume = (previous or {}).get("checkpoint")
+    if resume and not (previous["settings"] == json.loads(json.dumps(settings)) and previous["steps"] == args.steps
+                       and (checkpoints / resume["slot"] / "model.zip").exists()):  # fmt: skip
+        print(f"  {path.stem}: its checkpoint is of other settings or gone; starting again", flush=True)
+        resume = None
+    if resume:
+        record = previous
+        # each resumption: where, on which machine and commit; the wall clock counts the time that trained, not the gap
+        record.setdefault("resumed", []).append({"step": resume["step"], "machine": describe_machine(), "commit": commit(),
+                                                 "command": " ".join(["python", *sys.argv])})  # fmt: skip
+        record["curve"] = [point for point in record["curve"] if point["step"] <= resume["step"]]
+        record["started"] = time.time() - resume["wall_s"]
+        print(f"resume {path.stem} at step {resume['step']}", flush=True)
+    else:
+        record = {"suite": args.suite, "protocol": protocol, "env_id": env_id, "game": game, "method": method, "seed": seed, "steps": args.steps, "settings": settings, "machine": describe_machine(),
+                  "command": " ".join(["python", *sys.argv]), "commit": commit(), "started": time.time(), "curve": [], "finished": False}  # fmt: skip
+        print(f"run {path.stem}", flush=True)
     # The grid's protocol since its first run: training episodes as MinAtar defines them (no time limit), and
     # evaluation episodes cut at make_minatar_env's default limit, without which a greedy Seaquest agent resting
     # at the surface never ends an episode. Capping training too would need the whole grid rerun.
     train_kwargs = {"max_episode_steps": None} if args.suite == "minatar" else {}
     record["eval_max_episode_steps"] = MINATAR_MAX_EPISODE_STEPS if args.suite == "minatar" else None
     model_settings = {name: value for name, value in settings.items() if name not in BENCHMARK_SWITCHES}
-    model = DynaDQN(policy, make_env(env_id, seed=seed, **train_kwargs), seed=seed, **model_settings)
+    if resume:
+        # fresh episodes: the environment restarts (SB3 resets it in learn()), on a seed of its own per resumption
+        resumed_seed = seed + RESUME_SEED_OFFSET * len(record["resumed"])
+        model = load_checkpoint(checkpoints / resume["slot"], make_env(env_id, seed=resumed_seed, **train_kwargs), resumed_seed)
+    else:
+        model = DynaDQN(policy, make_env(env_id, seed=seed, **train_kwargs), seed=seed, **model_settings)
     if "inject_only" in settings:
         inject_only(model, settings["inject_only"])
     if "replay_real_events" in settings:
         replay_real_events(model, settings["replay_real_events"])
-    evaluation = Evaluate(make_env(env_id, seed=10_000 + seed), args.eval_every, args.eval_episodes, record, path)
-    model.learn(args.steps, callback=evaluation)
+    evaluation = Evaluate(make_env(env_id, seed=10_000 + seed), args.eval_every, args.eval_episodes, record, path, checkpoints)
+    model.learn(args.steps - model.num_timesteps, callback=evaluation, reset_num_timesteps=not resume)
     record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates),
                   imagined=int(getattr(model, "_n_imagined", 0)), model_updates=int(getattr(model, "_n_model_updates", 0)))  # fmt: skip
     if model.planning_enabled and model.ground_truth_metrics:
@@ -386,7 +458,9 @@ def run(game, method, seed, args) -> None:
     model_path = out / "models" / f"{path.stem}.zip"
     model.save(model_path)
     record["model_file"] = str(model_path.relative_to(out))
+    record.pop("checkpoint", None)
     write_atomic(path, record)
+    shutil.rmtree(checkpoints, ignore_errors=True)  # the run is done: its checkpoints are of no further use
 
 
 def main() -> None:

@@ -118,6 +118,45 @@ def test_grid_records_each_run_keeps_its_model_and_skips_finished_runs(tmp_path,
     assert path.read_bytes() == before
 
 
+def test_grid_goes_on_from_the_last_checkpoint_of_a_run_cut_off(tmp_path, monkeypatch):
+    sample_efficiency = pytest.importorskip("sample_efficiency")
+    argv = ["sample_efficiency.py", "--games", "Breakout", "--seeds", "0", "--steps", "600", "--eval-every", "200",
+            "--eval-episodes", "1", "--out", str(tmp_path), "--methods", "dyna_validator"]  # fmt: skip
+    monkeypatch.setattr(sys, "argv", argv)
+    monkeypatch.setattr(sample_efficiency.th, "set_num_threads", lambda n: None)  # leave the test process's threads alone
+
+    class CutOff(Exception):
+        pass
+
+    checkpoint = sample_efficiency.Evaluate._on_rollout_start
+
+    def cut_off_after_the_first_checkpoint(self):
+        checkpoint(self)
+        if self.record.get("checkpoint"):
+            raise CutOff  # the session ends right after the checkpoint that follows the evaluation at step 200
+
+    monkeypatch.setattr(sample_efficiency.Evaluate, "_on_rollout_start", cut_off_after_the_first_checkpoint)
+    with pytest.raises(CutOff):
+        sample_efficiency.main()
+    path = tmp_path / "Breakout__dyna_validator__s0.json"
+    cut = json.loads(path.read_text())
+    assert not cut["finished"] and cut["checkpoint"]["step"] == 200 and [p["step"] for p in cut["curve"]] == [200]
+
+    monkeypatch.setattr(sample_efficiency.Evaluate, "_on_rollout_start", checkpoint)
+    resumed_models = []
+    load = sample_efficiency.load_checkpoint
+    monkeypatch.setattr(sample_efficiency, "load_checkpoint", lambda *a: resumed_models.append(load(*a)) or resumed_models[-1])
+    sample_efficiency.main()
+    record = json.loads(path.read_text())
+    assert record["finished"] and [p["step"] for p in record["curve"]] == [200, 400, 600]
+    assert [r["step"] for r in record["resumed"]] == [200] and "checkpoint" not in record
+    (model,) = resumed_models
+    # the model went on from step 200 with both buffers: every one of the 600 real transitions is in each
+    assert model.num_timesteps == 600 and model.replay_buffer.size() == 600 and len(model.recent_buffer) == 600
+    assert record["curve"][0] == cut["curve"][0]  # the evaluation before the cut is kept as it was
+    assert not (tmp_path / "checkpoints" / path.stem).exists()  # a finished run leaves no checkpoint behind
+
+
 def test_grid_names_the_accepted_methods_for_an_unknown_one(monkeypatch, capsys):
     sample_efficiency = pytest.importorskip("sample_efficiency")
     monkeypatch.setattr(sys, "argv", ["sample_efficiency.py", "--methods", "dqn"])
