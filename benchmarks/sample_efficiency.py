@@ -90,9 +90,9 @@ Q-update per 4 imagined transitions), at 100k steps beside the measuring stick's
 Settings of the paper protocol come from the game's entry of zoo_configs/dyna_dqn.yml (`minatar` or `atari` anchors; the Atari one
 uses data-efficient settings: learning starts 1.6k, target update 2k, train_freq 4). Every run writes its own JSON result
 (config, seed, evaluation curve, machine) as it goes; rerunning skips finished runs, so the grid can be
-completed over several sittings. Each evaluation also checkpoints its run (model, replay and recent buffers, in the
-git-ignored checkpoints/ of the results folder); a run cut off goes on from its last evaluation when the grid is
-started again, on fresh environment episodes, and its result file lists each resumption (`resumed`). A run that was
+completed over several sittings. Every --checkpoint-every real steps (default: at each evaluation) a run is
+checkpointed (model, replay and recent buffers, in the git-ignored checkpoints/ of the results folder); a run cut off
+goes on from its last checkpoint when the grid is started again, on fresh environment episodes, and its result file lists each resumption (`resumed`). A run that was
 never cut off is the same as before. Runs can be split over processes with --shard I/N.
 
     python benchmarks/sample_efficiency.py                   # full grid: 5 games x 5 methods x 3 seeds x 100k steps
@@ -347,16 +347,18 @@ def load_checkpoint(folder: Path, env, seed: int) -> DynaDQN:
 class Evaluate(BaseCallback):
     """
     Greedy evaluation every `every` real steps; the result file is rewritten after each. With a checkpoint folder,
-    the run is checkpointed after each evaluation (``save_checkpoint``, at the next rollout's start) and the result
-    file names the checkpoint: a run cut off (a session's end, a crash) goes on from there when the grid is started
-    again.
+    the run is checkpointed every `checkpoint_every` real steps (``save_checkpoint``, at the next rollout's start) and
+    the result file names the checkpoint: a run cut off (a session's end, a crash) goes on from there when the grid is
+    started again.
     """
 
-    def __init__(self, env, every, episodes, record, path, checkpoints: Path | None = None):
+    def __init__(self, env, every, episodes, record, path, checkpoints: Path | None = None, checkpoint_every: int | None = None):
         super().__init__()
         self.env, self.every, self.episodes, self.record, self.path, self.checkpoints = env, every, episodes, record, path, checkpoints
-        done = record["curve"][-1]["step"] if record["curve"] else 0
-        self.next_at = done + every
+        self.checkpoint_every = checkpoint_every or every
+        done = (record.get("checkpoint") or {}).get("step", 0)  # a resumed run: where its checkpoint left it
+        self.next_at = (done // every + 1) * every
+        self.next_checkpoint_at = (done // self.checkpoint_every + 1) * self.checkpoint_every
         self.checkpoint_due = False
 
     def _on_step(self) -> bool:
@@ -370,8 +372,10 @@ class Evaluate(BaseCallback):
                 point["validator_truth"] = finite_or_none(self.model.validator_truth_totals)  # precision/recall so far, vs the emulator
             self.record["curve"].append(point)
             write_atomic(self.path, self.record)
-            self.checkpoint_due = self.checkpoints is not None
             print(f"  {self.path.stem} step {self.num_timesteps}: return {np.mean(returns):.2f}", flush=True)
+        if self.checkpoints is not None and self.num_timesteps >= self.next_checkpoint_at:
+            self.next_checkpoint_at += self.checkpoint_every
+            self.checkpoint_due = True
         return True
 
     def _on_rollout_start(self) -> None:
@@ -442,7 +446,7 @@ def run(game, method, seed, args) -> None:
         inject_only(model, settings["inject_only"])
     if "replay_real_events" in settings:
         replay_real_events(model, settings["replay_real_events"])
-    evaluation = Evaluate(make_env(env_id, seed=10_000 + seed), args.eval_every, args.eval_episodes, record, path, checkpoints)
+    evaluation = Evaluate(make_env(env_id, seed=10_000 + seed), args.eval_every, args.eval_episodes, record, path, checkpoints, args.checkpoint_every)
     model.learn(args.steps - model.num_timesteps, callback=evaluation, reset_num_timesteps=not resume)
     record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates),
                   imagined=int(getattr(model, "_n_imagined", 0)), model_updates=int(getattr(model, "_n_model_updates", 0)))  # fmt: skip
@@ -473,6 +477,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=100_000)
     parser.add_argument("--eval-every", type=int, default=10_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("--checkpoint-every", type=int, default=None, help="real steps between checkpoints (default: --eval-every)")
     parser.add_argument("--shard", default="0/1", help="I/N: run every N-th job starting at I")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--quick", action="store_true")

@@ -118,10 +118,13 @@ def test_grid_records_each_run_keeps_its_model_and_skips_finished_runs(tmp_path,
     assert path.read_bytes() == before
 
 
-def test_grid_goes_on_from_the_last_checkpoint_of_a_run_cut_off(tmp_path, monkeypatch):
+@pytest.mark.parametrize("checkpoint_every", [None, 100])  # at each evaluation (the default), and between them
+def test_grid_goes_on_from_the_last_checkpoint_of_a_run_cut_off(tmp_path, monkeypatch, checkpoint_every):
     sample_efficiency = pytest.importorskip("sample_efficiency")
     argv = ["sample_efficiency.py", "--games", "Breakout", "--seeds", "0", "--steps", "600", "--eval-every", "200",
             "--eval-episodes", "1", "--out", str(tmp_path), "--methods", "dyna_validator"]  # fmt: skip
+    argv += ["--checkpoint-every", str(checkpoint_every)] if checkpoint_every else []
+    cut_at = checkpoint_every or 200
     monkeypatch.setattr(sys, "argv", argv)
     monkeypatch.setattr(sample_efficiency.th, "set_num_threads", lambda n: None)  # leave the test process's threads alone
 
@@ -133,14 +136,14 @@ def test_grid_goes_on_from_the_last_checkpoint_of_a_run_cut_off(tmp_path, monkey
     def cut_off_after_the_first_checkpoint(self):
         checkpoint(self)
         if self.record.get("checkpoint"):
-            raise CutOff  # the session ends right after the checkpoint that follows the evaluation at step 200
+            raise CutOff  # the session ends right after the first checkpoint
 
     monkeypatch.setattr(sample_efficiency.Evaluate, "_on_rollout_start", cut_off_after_the_first_checkpoint)
     with pytest.raises(CutOff):
         sample_efficiency.main()
     path = tmp_path / "Breakout__dyna_validator__s0.json"
     cut = json.loads(path.read_text())
-    assert not cut["finished"] and cut["checkpoint"]["step"] == 200 and [p["step"] for p in cut["curve"]] == [200]
+    assert not cut["finished"] and cut["checkpoint"]["step"] == cut_at and [p["step"] for p in cut["curve"]] == [200][: cut_at // 200]
 
     monkeypatch.setattr(sample_efficiency.Evaluate, "_on_rollout_start", checkpoint)
     resumed_models = []
@@ -149,11 +152,11 @@ def test_grid_goes_on_from_the_last_checkpoint_of_a_run_cut_off(tmp_path, monkey
     sample_efficiency.main()
     record = json.loads(path.read_text())
     assert record["finished"] and [p["step"] for p in record["curve"]] == [200, 400, 600]
-    assert [r["step"] for r in record["resumed"]] == [200] and "checkpoint" not in record
+    assert [r["step"] for r in record["resumed"]] == [cut_at] and "checkpoint" not in record
     (model,) = resumed_models
-    # the model went on from step 200 with both buffers: every one of the 600 real transitions is in each
+    # the model went on from the checkpoint with both buffers: every one of the 600 real transitions is in each
     assert model.num_timesteps == 600 and model.replay_buffer.size() == 600 and len(model.recent_buffer) == 600
-    assert record["curve"][0] == cut["curve"][0]  # the evaluation before the cut is kept as it was
+    assert record["curve"][: len(cut["curve"])] == cut["curve"]  # the evaluations before the cut are kept as they were
     assert not (tmp_path / "checkpoints" / path.stem).exists()  # a finished run leaves no checkpoint behind
 
 
