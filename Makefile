@@ -60,7 +60,7 @@ bench: install
 	$(PY) benchmarks/aggregate.py --protocol strong
 	$(PY) benchmarks/sample_efficiency.py --suite atari --games Pong --methods dqn_sa dyna_validator --seeds 0 --eval-every 25000 --eval-episodes 5
 	$(PY) benchmarks/atari_table.py
-	$(PY) benchmarks/sample_efficiency.py --suite atari --protocol strong --games Pong --methods dqn_strong --seeds 0 --eval-every 25000 --eval-episodes 5
+	$(PY) benchmarks/sample_efficiency.py --suite atari --protocol strong --games Pong --methods dqn_strong --seeds 0 --eval-every 25000 --eval-episodes 5 --checkpoint-every 5000
 	$(PY) benchmarks/atari_table.py --results benchmarks/results/strong_atari100k
 	$(PY) benchmarks/sample_efficiency.py --suite atari --protocol strong --games Pong --methods dyna_validator_strong --seeds 0 --steps 30000 --eval-every 10000 --eval-episodes 3 --out benchmarks/results/pong_validator_truth
 	$(PY) benchmarks/validator_truth.py
