@@ -318,7 +318,7 @@ def write_atomic(path: Path, data: dict) -> None:
     os.replace(temporary, path)
 
 
-RESUME_SEED_OFFSET = 100_000  # a resumed run's environments: seed + this x the resumption's number (evaluation: 10,000 + seed)
+RESUME_SEED_OFFSET = 100_000  # a resumed run's environments: seed + this x the resumption's number (evaluation: 10,000 + that)
 CHECKPOINT_SLOTS = ("a", "b")  # a checkpoint is written into the slot the result file does not name, then named
 
 
@@ -332,13 +332,14 @@ def save_checkpoint(model: DynaDQN, folder: Path) -> None:
     model.save_replay_buffer(folder / "replay.pkl")
     if model.planning_enabled:
         model.save_recent_buffer(folder / "recent.pkl")
+    (folder / "complete").touch()  # last: a slot without it was cut off while being written
 
 
 def load_checkpoint(folder: Path, env, seed: int) -> DynaDQN:
     """The model of ``save_checkpoint`` on a fresh ``env``, its generators reseeded with ``seed``."""
     model = DynaDQN.load(folder / "model.zip", env=env)
     model.load_replay_buffer(folder / "replay.pkl")
-    if (folder / "recent.pkl").exists():
+    if model.planning_enabled:
         model.load_recent_buffer(folder / "recent.pkl")
     model.set_random_seed(seed)
     return model
@@ -386,7 +387,10 @@ class Evaluate(BaseCallback):
         self.checkpoint_due = False
         previous = (self.record.get("checkpoint") or {}).get("slot")
         slot = CHECKPOINT_SLOTS[1] if previous == CHECKPOINT_SLOTS[0] else CHECKPOINT_SLOTS[0]
+        began = time.time()
         save_checkpoint(self.model, self.checkpoints / slot)
+        # the wall clock of the curve includes the saves; their share is kept apart, to subtract where it matters
+        self.record["checkpoint_s"] = round(self.record.get("checkpoint_s", 0.0) + time.time() - began, 1)
         self.record["checkpoint"] = {"slot": slot, "step": self.num_timesteps, "wall_s": round(time.time() - self.record["started"], 1)}
         write_atomic(self.path, self.record)
 
@@ -415,7 +419,7 @@ def run(game, method, seed, args) -> None:
     # a run cut off goes on from its last checkpoint, if it ran with the same settings and budget
     resume = (previous or {}).get("checkpoint")
     if resume and not (previous["settings"] == json.loads(json.dumps(settings)) and previous["steps"] == args.steps
-                       and (checkpoints / resume["slot"] / "model.zip").exists()):  # fmt: skip
+                       and (checkpoints / resume["slot"] / "complete").exists()):  # fmt: skip
         print(f"  {path.stem}: its checkpoint is of other settings or gone; starting again", flush=True)
         resume = None
     if resume:
@@ -427,6 +431,7 @@ def run(game, method, seed, args) -> None:
         record["started"] = time.time() - resume["wall_s"]
         print(f"resume {path.stem} at step {resume['step']}", flush=True)
     else:
+        shutil.rmtree(checkpoints, ignore_errors=True)  # another run's, or a run's of other settings
         record = {"suite": args.suite, "protocol": protocol, "env_id": env_id, "game": game, "method": method, "seed": seed, "steps": args.steps, "settings": settings, "machine": describe_machine(),
                   "command": " ".join(["python", *sys.argv]), "commit": commit(), "started": time.time(), "curve": [], "finished": False}  # fmt: skip
         print(f"run {path.stem}", flush=True)
@@ -436,17 +441,17 @@ def run(game, method, seed, args) -> None:
     train_kwargs = {"max_episode_steps": None} if args.suite == "minatar" else {}
     record["eval_max_episode_steps"] = MINATAR_MAX_EPISODE_STEPS if args.suite == "minatar" else None
     model_settings = {name: value for name, value in settings.items() if name not in BENCHMARK_SWITCHES}
+    # fresh episodes after a resumption: the environments restart (SB3 resets them in learn()), on seeds of their own
+    offset = RESUME_SEED_OFFSET * len(record.get("resumed", []))
     if resume:
-        # fresh episodes: the environment restarts (SB3 resets it in learn()), on a seed of its own per resumption
-        resumed_seed = seed + RESUME_SEED_OFFSET * len(record["resumed"])
-        model = load_checkpoint(checkpoints / resume["slot"], make_env(env_id, seed=resumed_seed, **train_kwargs), resumed_seed)
+        model = load_checkpoint(checkpoints / resume["slot"], make_env(env_id, seed=seed + offset, **train_kwargs), seed + offset)
     else:
         model = DynaDQN(policy, make_env(env_id, seed=seed, **train_kwargs), seed=seed, **model_settings)
     if "inject_only" in settings:
         inject_only(model, settings["inject_only"])
     if "replay_real_events" in settings:
         replay_real_events(model, settings["replay_real_events"])
-    evaluation = Evaluate(make_env(env_id, seed=10_000 + seed), args.eval_every, args.eval_episodes, record, path, checkpoints, args.checkpoint_every)
+    evaluation = Evaluate(make_env(env_id, seed=10_000 + seed + offset), args.eval_every, args.eval_episodes, record, path, checkpoints, args.checkpoint_every)
     model.learn(args.steps - model.num_timesteps, callback=evaluation, reset_num_timesteps=not resume)
     record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates),
                   imagined=int(getattr(model, "_n_imagined", 0)), model_updates=int(getattr(model, "_n_model_updates", 0)))  # fmt: skip

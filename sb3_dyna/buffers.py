@@ -324,6 +324,16 @@ class RecentRealBuffer:
         self._step += 1
         self.pos = (p + 1) % self.capacity
 
+    def end_episodes(self) -> None:
+        """
+        The episodes being recorded end without a last transition: the environment was reset under them (SB3's
+        ``learn`` resets it when it starts afresh or after ``load``). The next rows start new episodes, so no training
+        window and no reward history runs from the cut episode into the new one.
+        """
+        self._episode += self.n_envs
+        self._history[:] = 0.0
+        self._previous[:] = 0
+
     def fill_with_random_play(self, env, steps: int, rng: np.random.Generator) -> None:
         """
         Record ``steps`` vectorised steps of uniformly random actions in ``env`` (a VecEnv), as DynaDQN records real

@@ -690,7 +690,10 @@ class DynaDQN(DQN):
             self._imagined_credit = self._pending_extra_updates = 0
             self._extra_updates_per_step = self._extra_update_budget = 0.0
             self._last_train_timestep = 0
+        env_reset = reset_num_timesteps or self._last_obs is None  # when SB3's _setup_learn resets the environment
         result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        if env_reset and self.planning_enabled:
+            self.recent_buffer.end_episodes()  # the recorded episodes were cut by the reset
         if self.needs_emulator:
             self.planner.emulator = emulator = make_emulator(self.env, self.emulator_class)  # type: ignore[arg-type]
             # the states that produced self._last_obs: the start states of the next real transitions

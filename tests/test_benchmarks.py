@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch as th
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
 aggregate = pytest.importorskip("aggregate")
@@ -127,6 +128,21 @@ def test_grid_goes_on_from_the_last_checkpoint_of_a_run_cut_off(tmp_path, monkey
     cut_at = checkpoint_every or 200
     monkeypatch.setattr(sys, "argv", argv)
     monkeypatch.setattr(sample_efficiency.th, "set_num_threads", lambda n: None)  # leave the test process's threads alone
+    # the MinAtar entry's settings, brought forward so that Q-learning, model training and planning run before the cut
+    settings = sample_efficiency.method_settings
+    early = {"learning_starts": 50, "model_learning_starts": 50, "model_train_freq": 50, "model_gradient_steps": 2,
+             "validator_gradient_steps": 2, "planning_freq": 50, "n_rollouts": 8, "planning_horizon": 3, "target_update_interval": 50}  # fmt: skip
+    monkeypatch.setattr(sample_efficiency, "method_settings", lambda env_id, method: {**settings(env_id, method), **early})
+
+    def state(model):
+        """What training holds besides the buffers: counters, and the Q-network's and the model's weights."""
+        counters = {name: getattr(model, name) for name in ("num_timesteps", "_n_updates", "_n_calls", "_n_imagined", "_n_model_updates", "_next_plan", "_next_model_update")}
+        weights = [w.detach().clone() for net in (model.q_net, model.q_net_target, model.env_model, model.validator) for w in net.state_dict().values()]
+        return counters, weights
+
+    saved_states = []
+    save = sample_efficiency.save_checkpoint
+    monkeypatch.setattr(sample_efficiency, "save_checkpoint", lambda model, folder: saved_states.append(state(model)) or save(model, folder))
 
     class CutOff(Exception):
         pass
@@ -147,15 +163,20 @@ def test_grid_goes_on_from_the_last_checkpoint_of_a_run_cut_off(tmp_path, monkey
 
     monkeypatch.setattr(sample_efficiency.Evaluate, "_on_rollout_start", checkpoint)
     resumed_models = []
+    loaded_states = []
     load = sample_efficiency.load_checkpoint
-    monkeypatch.setattr(sample_efficiency, "load_checkpoint", lambda *a: resumed_models.append(load(*a)) or resumed_models[-1])
+    monkeypatch.setattr(sample_efficiency, "load_checkpoint", lambda *a: resumed_models.append(load(*a)) or loaded_states.append(state(resumed_models[-1])) or resumed_models[-1])
     sample_efficiency.main()
+    (saved_counters, saved_weights), (loaded_counters, loaded_weights) = saved_states[0], loaded_states[0]
+    assert loaded_counters == saved_counters and saved_counters["_n_updates"] > 0 and saved_counters["_n_model_updates"] > 0
+    assert all(th.equal(a, b) for a, b in zip(saved_weights, loaded_weights))
     record = json.loads(path.read_text())
     assert record["finished"] and [p["step"] for p in record["curve"]] == [200, 400, 600]
     assert [r["step"] for r in record["resumed"]] == [cut_at] and "checkpoint" not in record
     (model,) = resumed_models
     # the model went on from the checkpoint with both buffers: every one of the 600 real transitions is in each
     assert model.num_timesteps == 600 and model.replay_buffer.size() == 600 and len(model.recent_buffer) == 600
+    assert model._n_updates > saved_counters["_n_updates"] and model._n_model_updates > saved_counters["_n_model_updates"]
     assert record["curve"][: len(cut["curve"])] == cut["curve"]  # the evaluations before the cut are kept as they were
     assert not (tmp_path / "checkpoints" / path.stem).exists()  # a finished run leaves no checkpoint behind
 

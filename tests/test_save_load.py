@@ -70,8 +70,13 @@ def test_continuation_matches_uninterrupted_run(tmp_path):
         np.testing.assert_array_equal(x, y)
     np.testing.assert_array_equal(loaded.recent_buffer.obs, model.recent_buffer.obs)
     assert loaded._next_plan == model._next_plan and loaded._next_model_update == model._next_model_update
+    cut_episode, first_row = model.recent_buffer._episode.copy(), model.recent_buffer.pos
     loaded.learn(300, reset_num_timesteps=False)
     assert loaded.num_timesteps == 600 and loaded._n_imagined > model._n_imagined
+    # learn() after load reset the environment: the first row recorded after it starts a new episode, so no model
+    # training window runs from the episode cut at the save into the one after the reset
+    assert (loaded.recent_buffer.episode_ids[first_row] != cut_episode).all()
+    assert loaded.recent_buffer.steps[first_row, 0] == model.recent_buffer._step
 
 
 def test_save_is_atomic(tmp_path, monkeypatch):
