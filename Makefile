@@ -1,6 +1,6 @@
 # make install: the virtual environment .venv with CPU torch and the package (editable) with its extras
 # make demo:    train DynaDQN on ALE Pong for a few CPU minutes, evaluate, save, draw imagined vs real frames
-# make test:    the test suite (under 15 minutes on 2 cores)
+# make test:    the test suite on TEST_WORKERS pytest-xdist workers, one torch thread each (under 15 minutes on 2 cores)
 PYTHON ?= python3
 # where torch comes from: pip's own configuration by default (here it finds the CPU wheel); on a machine where
 # PyPI would serve the multi-GB CUDA build, `make install TORCH_INDEX=https://download.pytorch.org/whl/cpu`
@@ -8,6 +8,7 @@ TORCH_INDEX ?=
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+TEST_WORKERS ?= 2
 
 .PHONY: install demo test test-fast bench-quick bench clean
 
@@ -25,10 +26,10 @@ demo: install
 	$(PY) examples/demo.py --timesteps $(or $(TIMESTEPS),10000) --out demo_output
 
 test: install
-	$(PY) -m pytest -q --timeout 900
+	$(PY) -m pytest -q --timeout 900 -n $(TEST_WORKERS) --dist worksteal
 
 test-fast: install
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -m "not slow" -n $(TEST_WORKERS) --dist worksteal
 
 bench-quick: install
 	$(PY) benchmarks/throughput.py --quick

@@ -1,5 +1,14 @@
+import os
+
 import pytest
+import torch as th
 from stable_baselines3.common.logger import configure
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # `make test` runs two pytest-xdist workers on two cores: one torch thread each (and in the processes the zoo
+    # tests start), or four threads would fight over two cores
+    os.environ["OMP_NUM_THREADS"] = "1"
+    th.set_num_threads(1)
 
 
 @pytest.fixture
