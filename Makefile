@@ -8,6 +8,7 @@ TORCH_INDEX ?=
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# TEST_WORKERS=0: one process at torch's default thread count, without xdist
 TEST_WORKERS ?= 2
 
 .PHONY: install demo test test-fast bench-quick bench clean
