@@ -10,6 +10,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 # TEST_WORKERS=0: one process at torch's default thread count, without xdist
 TEST_WORKERS ?= 2
+XDIST := -n $(TEST_WORKERS) --dist worksteal
 
 .PHONY: install demo test test-fast bench-quick bench clean
 
@@ -27,10 +28,10 @@ demo: install
 	$(PY) examples/demo.py --timesteps $(or $(TIMESTEPS),10000) --out demo_output
 
 test: install
-	$(PY) -m pytest -q --timeout 900 -n $(TEST_WORKERS) --dist worksteal
+	$(PY) -m pytest -q --timeout 900 $(XDIST)
 
 test-fast: install
-	$(PY) -m pytest -q -m "not slow" -n $(TEST_WORKERS) --dist worksteal
+	$(PY) -m pytest -q -m "not slow" $(XDIST)
 
 bench-quick: install
 	$(PY) benchmarks/throughput.py --quick
