@@ -511,3 +511,19 @@ def test_validator_truth_tables_finished_runs_with_their_counts(tmp_path, monkey
     assert "| Breakout | 0 | 100,000 | 400 | 0.25 | 0.75 | 0.30 | 0.03 | –50k – / –; –100k 0.75 (40) / 0.30 (100) |" in table
     assert "| Breakout | 1 |" not in table and "(dyna_validator_strong, 1 runs)" in table  # the unfinished run is left out
     assert out.with_suffix(".png").exists()
+
+
+def test_rung_table_shows_finished_runs_only(tmp_path, monkeypatch, capsys):
+    rung_table = pytest.importorskip("rung_table")
+    write_run(tmp_path, "Freeway", "dqn_strong", 1, 20.0)  # curve 10, 20: final 20.0, curve mean 15.00
+    write_run(tmp_path, "Freeway", "dyna_emulator", 1, 30.0)
+    unfinished = tmp_path / "Freeway__dyna_emulator__s1.json"
+    unfinished.write_text(json.dumps({**json.loads(unfinished.read_text()), "finished": False}))
+    write_run(tmp_path, "Freeway", "dyna_truth", 2, 40.0)  # another seed: not in seed 1's table
+    monkeypatch.setattr(sys, "argv", ["rung_table.py", "--seed", "1", "--results", str(tmp_path)])
+    rung_table.main()
+    freeway = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| Freeway"))
+    cells = [part.strip() for part in freeway.strip("|").split("|")][1:]
+    assert cells[rung_table.METHODS.index("dqn_strong")] == "20.0 (15.00), 0.0k / 0k"
+    assert cells[rung_table.METHODS.index("dyna_emulator")] == "–"
+    assert cells[rung_table.METHODS.index("dyna_truth")] == "–"
