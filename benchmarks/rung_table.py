@@ -11,7 +11,10 @@ import argparse
 import json
 from pathlib import Path
 
+from sample_efficiency import PROTOCOLS, result_path
+
 HERE = Path(__file__).resolve().parent
+# the results README's row order: the games where the strong DQN learns first (SUITES["minatar"] lists them otherwise)
 GAMES = ("Breakout", "Freeway", "SpaceInvaders", "Asterix", "Seaquest")
 METHODS = ("dqn_strong", "dqn_strong_updates", "dyna_emulator", "dyna_truth", "dyna_validator_strong", "dyna_emulator_x4")
 
@@ -30,13 +33,13 @@ def cell(path: Path) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seed", type=int, required=True)
-    parser.add_argument("--results", default=str(HERE / "results" / "strong_minatar"))
+    parser.add_argument("--results", default=str(HERE / "results" / PROTOCOLS["strong"][2]["minatar"]))
     args = parser.parse_args()
     results = Path(args.results)
     print(f"| seed {args.seed}: final (curve mean), imagined / Q-updates | " + " | ".join(f"`{m}`" for m in METHODS) + " |")
     print("|---|" + "---|" * len(METHODS))
     for game in GAMES:
-        cells = [cell(results / f"{game}__{method}__s{args.seed}.json") for method in METHODS]
+        cells = [cell(result_path(results, game, method, args.seed)) for method in METHODS]
         print(f"| {game} | " + " | ".join(cells) + " |")
 
 

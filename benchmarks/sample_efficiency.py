@@ -395,11 +395,16 @@ class Evaluate(BaseCallback):
         write_atomic(self.path, self.record)
 
 
+def result_path(folder: Path, game: str, method: str, seed: int) -> Path:
+    """Where a run's result file lives: one file per game, method and seed (the tables read it by this name)."""
+    return folder / f"{game}__{method}__s{seed}.json"
+
+
 def run(game, method, seed, args) -> None:
     protocol = protocol_of(method)
     out = Path(args.out or ROOT / "benchmarks" / "results" / (PROTOCOLS[protocol][2][args.suite] + ("_quick" if args.quick else "")))
     out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{game}__{method}__s{seed}.json"
+    path = result_path(out, game, method, seed)
     previous = json.loads(path.read_text()) if path.exists() else None
     if previous and previous.get("finished"):
         return
@@ -407,7 +412,7 @@ def run(game, method, seed, args) -> None:
     env_id = env_pattern.format(game)
     settings = method_settings(env_id, method)
     if method in UPDATE_MATCHED:
-        reference = out / f"{game}__{UPDATE_MATCHED[method]}__s{seed}.json"
+        reference = result_path(out, game, UPDATE_MATCHED[method], seed)
         if not reference.exists() or not json.loads(reference.read_text()).get("finished"):
             print(f"skip {path.stem}: needs {reference.name} first", flush=True)
             return
