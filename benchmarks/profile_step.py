@@ -2,9 +2,11 @@
 Wall-clock per real step, DynaDQN (default settings) against DQN, measured side by side in one process,
 and where DynaDQN's time goes: model training, validator training, planning, Q-learning (issue: evidence, section 2).
 
-    python benchmarks/profile_step.py [--env MinAtar/Breakout-v1] [--steps 5000] [--protocol strong] [--stage 3]
+    python benchmarks/profile_step.py [--env MinAtar/Breakout-v1] [--steps 5000] [--protocol strong] [--stage 3] [--threads 1]
 Writes benchmarks/results/profile_<env>.json and .md (``profile_<env>_strong.*`` at the strong protocol: both
 methods with zoo_configs/dyna_dqn_strong.yml's settings, learning and model learning from step 1000).
+Both methods run at torch's default thread count (one per core), or at ``--threads N`` (``_threads<N>`` in the names):
+the model's convolutions and 3,200 x 256 layers use a second core, DQN's small Q-updates hardly do.
 5k steps stay in the model curriculum's first stage (1-step predictions); ``--stage 2`` or ``3`` starts the model
 there (3- and 5-step predictions, at that stage's batch size), which is what later real steps of a long run cost
 (``_stage<N>`` in the file names).
@@ -85,7 +87,10 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--protocol", choices=("defaults", "strong"), default="defaults")
     parser.add_argument("--stage", type=int, choices=(1, 2, 3), default=1, help="the model curriculum stage to train at")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads for both methods (default: torch's, one per core)")
     args = parser.parse_args()
+    if args.threads is not None:
+        th.set_num_threads(args.threads)
     minatar = args.env.startswith("MinAtar/")
     make = (lambda: make_minatar_env(args.env, seed=0)) if minatar else (lambda: make_atari_vec_env(args.env, seed=0))
     policy = "MinAtarPolicy" if minatar else "CnnPolicy"
@@ -133,13 +138,14 @@ def main() -> None:
         "machine": describe_machine(), "commit": commit(),
         "command": " ".join(["python", *sys.argv]),
     }  # fmt: skip
-    name = args.env.replace("/", "-") + ("_strong" if args.protocol == "strong" else "") + (f"_stage{args.stage}" if args.stage > 1 else "")
+    name = args.env.replace("/", "-") + ("_strong" if args.protocol == "strong" else "") + (f"_stage{args.stage}" if args.stage > 1 else "") + (
+        f"_threads{args.threads}" if args.threads is not None else "")
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / f"profile_{name}.json").write_text(json.dumps(result, indent=2))
     lines = [f"# Wall-clock per real step on {args.env}, {args.steps} steps, {args.protocol} settings, model curriculum stage {args.stage} "
              f"({result['model_curriculum_k']}-step predictions)", "", f"Command: `{result['command']}`", "",
              f"DQN {result['dqn_seconds']} s, DynaDQN {result['dyna_seconds']} s: ratio {result['dyna_over_dqn_per_real_step']} "
-             f"(each after an untimed {warmup_steps:,}-step warm-up run in the same process)", "",
+             f"(each after an untimed {warmup_steps:,}-step warm-up run in the same process; {th.get_num_threads()} torch threads)", "",
              "| part of DynaDQN's time | share |", "|---|---|"] + [f"| {k} | {v:.1%} |" for k, v in shares.items()] + ([
              "", f"One model update: {compute['gflop_per_model_update']} GFLOP (forward and backward), {compute['ms_per_model_update']} ms in the "
              f"timed run, {compute['model_gflop_per_s']} GFLOP/s; a bare {' x '.join(map(str, compute['bare_matmul_shape']))} matmul "

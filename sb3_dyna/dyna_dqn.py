@@ -176,7 +176,11 @@ class DynaDQN(DQN):
     :param model_outcome_learning_rate: the learning rate of that network (``"frames"``), apart from the model's
         curriculum: at the model's 1e-4 it learnt SpaceInvaders' rewards in 4,000 updates from one seed and not from another
     :param model_learning_starts: real steps collected before the model and validator start training
-    :param model_train_freq: train the model and the validator every ``model_train_freq`` real steps
+    :param model_train_freq: train the model and the validator every ``model_train_freq`` real steps (not given in
+        the paper). The default 500 with the doubled learning rates below gives the progress per real step of a round
+        every 250 steps at the paper's rates (learning rate x updates) for half the updates: on MinAtar random play,
+        2,000 1-step updates at 2e-4 predicted as many held-out Breakout frames exactly as 4,000 at 1e-4
+        (``benchmarks/results/update_schedule.md``), and the model's updates are most of DynaDQN's cost there
     :param model_gradient_steps: model updates per training round
     :param model_batch_size: minibatch size of the model updates, one per curriculum stage or one for all
         (paper: 32 for the 1- and 3-step stages, 8 for the 5-step one, which also keeps a 5-step update near the
@@ -184,14 +188,16 @@ class DynaDQN(DQN):
     :param model_curriculum: prediction horizons of the curriculum stages (paper: 1, then 3, then 5 steps)
     :param model_curriculum_switch: model updates after which each next stage starts (one fewer than stages).
         Paper: 125k 1-step updates (500k real steps) before the 3-step stage; the 3-step stage's length is not
-        given, 125k more are assumed. A run of up to about 1.2M real steps at the default ``model_train_freq`` and
+        given, 125k more are assumed. A run of up to about 2.5M real steps at the default ``model_train_freq`` and
         ``model_gradient_steps`` thus trains 1-step predictions only, which on MinAtar stayed exact deeper than the
         compressed curriculum (3,000, 6,000) the published grids ran (``benchmarks/results/model_depth_*.md``)
-    :param model_learning_rate: the model's learning rate, one per stage or one for all (paper: 1e-4, then 1e-5)
+    :param model_learning_rate: the model's learning rate, one per stage or one for all (paper: 1e-4, then 1e-5;
+        the default doubles them, for half the paper's updates per real step: ``model_train_freq``)
     :param frame_loss_clip: C of the clipped frame loss ``max(loss, C)``, per pixel on the 0..255 scale (paper: 15)
     :param validator_gradient_steps: validator updates per training round
     :param validator_batch_size: minibatch size of the validator updates (m of eq. 6)
-    :param validator_learning_rate: the validator's learning rate (not given in the paper; DCGAN's 2e-4 with Adam betas (0.5, 0.999))
+    :param validator_learning_rate: the validator's learning rate (not given in the paper): twice DCGAN's 2e-4, with
+        its Adam betas (0.5, 0.999), for the validator's half as many rounds (``model_train_freq``)
     :param recent_buffer_size: real transitions kept for model training and start states (paper: 10,000)
     :param frame_stack: frames per observation; None reads ``n_stack`` from a ``VecFrameStack`` of ``env`` (else 1)
     :param exploration_strategy: ``"sa_greedy"`` (eq. 2) or ``"linear"`` (SB3's linear epsilon schedule)
@@ -268,16 +274,16 @@ class DynaDQN(DQN):
         model_outcome_head: str = "bottleneck",
         model_outcome_learning_rate: float = 1e-3,
         model_learning_starts: int = 1000,
-        model_train_freq: int = 250,
+        model_train_freq: int = 500,
         model_gradient_steps: int = 25,
         model_batch_size: int | Sequence[int] = (32, 32, 8),
         model_curriculum: Sequence[int] = (1, 3, 5),
         model_curriculum_switch: Sequence[int] = (125_000, 250_000),
-        model_learning_rate: float | Sequence[float] = (1e-4, 1e-5, 1e-5),
+        model_learning_rate: float | Sequence[float] = (2e-4, 2e-5, 2e-5),
         frame_loss_clip: float = 15.0,
         validator_gradient_steps: int = 25,
         validator_batch_size: int = 32,
-        validator_learning_rate: float = 2e-4,
+        validator_learning_rate: float = 4e-4,
         recent_buffer_size: int = 10_000,
         frame_stack: int | None = None,
         exploration_strategy: str = "sa_greedy",

@@ -43,6 +43,7 @@ atari:
   - 0.0001
   - 1.0e-05
   - 1.0e-05
+  validator_learning_rate: 0.0002
   frame_loss_clip: 15.0
   recent_buffer_size: 10000
 PongNoFrameskip-v4:
@@ -79,6 +80,7 @@ PongNoFrameskip-v4:
   model_curriculum: *id002
   model_curriculum_switch: *id003
   model_learning_rate: *id004
+  validator_learning_rate: 0.0002
   frame_loss_clip: 15.0
   recent_buffer_size: 10000
 SpaceInvadersNoFrameskip-v4:
@@ -115,6 +117,7 @@ SpaceInvadersNoFrameskip-v4:
   model_curriculum: *id002
   model_curriculum_switch: *id003
   model_learning_rate: *id004
+  validator_learning_rate: 0.0002
   frame_loss_clip: 15.0
   recent_buffer_size: 10000
 MsPacmanNoFrameskip-v4:
@@ -151,6 +154,7 @@ MsPacmanNoFrameskip-v4:
   model_curriculum: *id002
   model_curriculum_switch: *id003
   model_learning_rate: *id004
+  validator_learning_rate: 0.0002
   frame_loss_clip: 15.0
   recent_buffer_size: 10000
 QbertNoFrameskip-v4:
@@ -187,6 +191,7 @@ QbertNoFrameskip-v4:
   model_curriculum: *id002
   model_curriculum_switch: *id003
   model_learning_rate: *id004
+  validator_learning_rate: 0.0002
   frame_loss_clip: 15.0
   recent_buffer_size: 10000
 minatar:
@@ -218,6 +223,11 @@ minatar:
   model_train_freq: 250
   model_gradient_steps: 25
   model_batch_size: 32
+  model_learning_rate: &id006
+  - 0.0001
+  - 1.0e-05
+  - 1.0e-05
+  validator_learning_rate: 0.0002
   recent_buffer_size: 10000
 MinAtar/Breakout-v1:
   env_wrapper: *id005
@@ -247,6 +257,8 @@ MinAtar/Breakout-v1:
   model_train_freq: 250
   model_gradient_steps: 25
   model_batch_size: 32
+  model_learning_rate: *id006
+  validator_learning_rate: 0.0002
   recent_buffer_size: 10000
 MinAtar/Freeway-v1:
   env_wrapper: *id005
@@ -276,6 +288,8 @@ MinAtar/Freeway-v1:
   model_train_freq: 250
   model_gradient_steps: 25
   model_batch_size: 32
+  model_learning_rate: *id006
+  validator_learning_rate: 0.0002
   recent_buffer_size: 10000
 MinAtar/Asterix-v1:
   env_wrapper: *id005
@@ -305,6 +319,8 @@ MinAtar/Asterix-v1:
   model_train_freq: 250
   model_gradient_steps: 25
   model_batch_size: 32
+  model_learning_rate: *id006
+  validator_learning_rate: 0.0002
   recent_buffer_size: 10000
 MinAtar/SpaceInvaders-v1:
   env_wrapper: *id005
@@ -334,6 +350,8 @@ MinAtar/SpaceInvaders-v1:
   model_train_freq: 250
   model_gradient_steps: 25
   model_batch_size: 32
+  model_learning_rate: *id006
+  validator_learning_rate: 0.0002
   recent_buffer_size: 10000
 MinAtar/Seaquest-v1:
   env_wrapper: *id005
@@ -363,4 +381,6 @@ MinAtar/Seaquest-v1:
   model_train_freq: 250
   model_gradient_steps: 25
   model_batch_size: 32
+  model_learning_rate: *id006
+  validator_learning_rate: 0.0002
   recent_buffer_size: 10000

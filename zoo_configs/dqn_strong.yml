@@ -29,8 +29,15 @@ atari_strong:
   imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
+  model_train_freq: 250
+  model_gradient_steps: 25
+  model_learning_rate: &id002
+  - 0.0001
+  - 1.0e-05
+  - 1.0e-05
+  validator_learning_rate: 0.0002
   model_batch_size: 32
-  model_curriculum_switch: &id002
+  model_curriculum_switch: &id003
   - 3000
   - 6000
   recent_buffer_size: 10000
@@ -62,8 +69,12 @@ PongNoFrameskip-v4:
   imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
+  model_train_freq: 250
+  model_gradient_steps: 25
+  model_learning_rate: *id002
+  validator_learning_rate: 0.0002
   model_batch_size: 32
-  model_curriculum_switch: *id002
+  model_curriculum_switch: *id003
   recent_buffer_size: 10000
 SpaceInvadersNoFrameskip-v4:
   env_wrapper: *id001
@@ -93,8 +104,12 @@ SpaceInvadersNoFrameskip-v4:
   imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
+  model_train_freq: 250
+  model_gradient_steps: 25
+  model_learning_rate: *id002
+  validator_learning_rate: 0.0002
   model_batch_size: 32
-  model_curriculum_switch: *id002
+  model_curriculum_switch: *id003
   recent_buffer_size: 10000
 MsPacmanNoFrameskip-v4:
   env_wrapper: *id001
@@ -124,8 +139,12 @@ MsPacmanNoFrameskip-v4:
   imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
+  model_train_freq: 250
+  model_gradient_steps: 25
+  model_learning_rate: *id002
+  validator_learning_rate: 0.0002
   model_batch_size: 32
-  model_curriculum_switch: *id002
+  model_curriculum_switch: *id003
   recent_buffer_size: 10000
 QbertNoFrameskip-v4:
   env_wrapper: *id001
@@ -155,11 +174,15 @@ QbertNoFrameskip-v4:
   imagined_buffer_size: null
   model_arch: nature
   model_learning_starts: 1600
+  model_train_freq: 250
+  model_gradient_steps: 25
+  model_learning_rate: *id002
+  validator_learning_rate: 0.0002
   model_batch_size: 32
-  model_curriculum_switch: *id002
+  model_curriculum_switch: *id003
   recent_buffer_size: 10000
 minatar_strong:
-  env_wrapper: &id003
+  env_wrapper: &id004
   - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
@@ -187,13 +210,18 @@ minatar_strong:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_learning_rate: &id005
+  - 0.0001
+  - 1.0e-05
+  - 1.0e-05
+  validator_learning_rate: 0.0002
   model_batch_size: 32
-  model_curriculum_switch: &id004
+  model_curriculum_switch: &id006
   - 3000
   - 6000
   recent_buffer_size: 10000
 MinAtar/Breakout-v1:
-  env_wrapper: *id003
+  env_wrapper: *id004
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -220,11 +248,13 @@ MinAtar/Breakout-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_learning_rate: *id005
+  validator_learning_rate: 0.0002
   model_batch_size: 32
-  model_curriculum_switch: *id004
+  model_curriculum_switch: *id006
   recent_buffer_size: 10000
 MinAtar/Freeway-v1:
-  env_wrapper: *id003
+  env_wrapper: *id004
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -251,11 +281,13 @@ MinAtar/Freeway-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_learning_rate: *id005
+  validator_learning_rate: 0.0002
   model_batch_size: 32
-  model_curriculum_switch: *id004
+  model_curriculum_switch: *id006
   recent_buffer_size: 10000
 MinAtar/Asterix-v1:
-  env_wrapper: *id003
+  env_wrapper: *id004
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -282,11 +314,13 @@ MinAtar/Asterix-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_learning_rate: *id005
+  validator_learning_rate: 0.0002
   model_batch_size: 32
-  model_curriculum_switch: *id004
+  model_curriculum_switch: *id006
   recent_buffer_size: 10000
 MinAtar/SpaceInvaders-v1:
-  env_wrapper: *id003
+  env_wrapper: *id004
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -313,11 +347,13 @@ MinAtar/SpaceInvaders-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_learning_rate: *id005
+  validator_learning_rate: 0.0002
   model_batch_size: 32
-  model_curriculum_switch: *id004
+  model_curriculum_switch: *id006
   recent_buffer_size: 10000
 MinAtar/Seaquest-v1:
-  env_wrapper: *id003
+  env_wrapper: *id004
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -344,6 +380,8 @@ MinAtar/Seaquest-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_learning_rate: *id005
+  validator_learning_rate: 0.0002
   model_batch_size: 32
-  model_curriculum_switch: *id004
+  model_curriculum_switch: *id006
   recent_buffer_size: 10000

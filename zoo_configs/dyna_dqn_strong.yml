@@ -34,6 +34,11 @@ atari_strong: &atari_strong
   imagined_buffer_size: null      # imagined rows share the replay buffer, as these grids ran (the class default keeps them apart)
   model_arch: nature
   model_learning_starts: 1600
+  # the schedule these grids ran; the class default trains every 500 steps at twice these rates (same progress per real step)
+  model_train_freq: 250
+  model_gradient_steps: 25
+  model_learning_rate: [!!float 1e-4, !!float 1e-5, !!float 1e-5]
+  validator_learning_rate: !!float 2e-4
   model_batch_size: 32             # paper: 32, 32, then 8 at the 5-step stage (the class default); the strong grid ran 32 throughout
   model_curriculum_switch: [3000, 6000]  # as the strong grid ran; the paper (the class default): 125k 1-step updates first
   recent_buffer_size: 10000
@@ -78,8 +83,11 @@ minatar_strong: &minatar_strong
   imagined_buffer_size: null
   model_arch: small
   model_learning_starts: 1000
+  # the schedule these grids ran; the class default trains every 500 steps at twice these rates (same progress per real step)
   model_train_freq: 250
   model_gradient_steps: 25
+  model_learning_rate: [!!float 1e-4, !!float 1e-5, !!float 1e-5]
+  validator_learning_rate: !!float 2e-4
   model_batch_size: 32             # paper: 32, 32, then 8 at the 5-step stage (the class default); the strong grid ran 32 throughout
   model_curriculum_switch: [3000, 6000]  # as the strong grid ran; the paper (the class default): 125k 1-step updates first
   recent_buffer_size: 10000

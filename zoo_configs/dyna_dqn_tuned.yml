@@ -29,6 +29,8 @@ MinAtar/Breakout-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_learning_rate: 0.0001
+  validator_learning_rate: 0.0002
   model_batch_size: 32
   model_curriculum_switch: &id002 []
   recent_buffer_size: 10000
@@ -37,7 +39,6 @@ MinAtar/Breakout-v1:
   model_round_reward: true
   model_termination_weight: 10.0
   model_outcome_margin: 0.2
-  model_learning_rate: 0.0001
   model_curriculum: &id003
   - 1
   validator_real_quantile: 0.1858095438689481
@@ -69,6 +70,8 @@ MinAtar/Freeway-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_learning_rate: 0.0001
+  validator_learning_rate: 0.0002
   model_batch_size: 32
   model_curriculum_switch: *id002
   recent_buffer_size: 10000
@@ -77,7 +80,6 @@ MinAtar/Freeway-v1:
   model_round_reward: true
   model_termination_weight: 10.0
   model_outcome_margin: 0.2
-  model_learning_rate: 0.0001
   model_curriculum: *id003
   validator_real_quantile: 0.1858095438689481
 MinAtar/Asterix-v1:
@@ -108,6 +110,8 @@ MinAtar/Asterix-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_learning_rate: 0.0001
+  validator_learning_rate: 0.0002
   model_batch_size: 32
   model_curriculum_switch: *id002
   recent_buffer_size: 10000
@@ -116,7 +120,6 @@ MinAtar/Asterix-v1:
   model_round_reward: true
   model_termination_weight: 10.0
   model_outcome_margin: 0.2
-  model_learning_rate: 0.0001
   model_curriculum: *id003
   validator_real_quantile: 0.1858095438689481
 MinAtar/SpaceInvaders-v1:
@@ -147,6 +150,8 @@ MinAtar/SpaceInvaders-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_learning_rate: 0.0001
+  validator_learning_rate: 0.0002
   model_batch_size: 32
   model_curriculum_switch: *id002
   recent_buffer_size: 10000
@@ -155,7 +160,6 @@ MinAtar/SpaceInvaders-v1:
   model_round_reward: true
   model_termination_weight: 10.0
   model_outcome_margin: 0.2
-  model_learning_rate: 0.0001
   model_curriculum: *id003
   validator_real_quantile: 0.1858095438689481
 MinAtar/Seaquest-v1:
@@ -186,6 +190,8 @@ MinAtar/Seaquest-v1:
   model_learning_starts: 1000
   model_train_freq: 250
   model_gradient_steps: 25
+  model_learning_rate: 0.0001
+  validator_learning_rate: 0.0002
   model_batch_size: 32
   model_curriculum_switch: *id002
   recent_buffer_size: 10000
@@ -194,6 +200,5 @@ MinAtar/Seaquest-v1:
   model_round_reward: true
   model_termination_weight: 10.0
   model_outcome_margin: 0.2
-  model_learning_rate: 0.0001
   model_curriculum: *id003
   validator_real_quantile: 0.1858095438689481
