@@ -3,6 +3,7 @@
 import os
 import platform
 import subprocess
+import sys
 from pathlib import Path
 
 import psutil
@@ -10,6 +11,10 @@ import stable_baselines3
 import torch as th
 
 ROOT = Path(__file__).resolve().parent.parent
+# Benchmarks run the package of the checkout they sit in. The editable install resolves `import sb3_dyna` to the
+# checkout it was installed from, so a run started in a git worktree sharing that venv ran the main checkout's code
+# (with its uncommitted edits) under the worktree's commit. Every benchmark imports this module before sb3_dyna.
+sys.path.insert(0, str(ROOT))
 
 
 def describe_machine() -> dict:
@@ -34,6 +39,9 @@ def machines_line(runs: list[dict]) -> str:
 
 def commit() -> str:
     """Short commit of the checkout, marked ``+dirty`` when the package or the configs have uncommitted changes."""
+    package = sys.modules.get("sb3_dyna")
+    if package is not None and Path(package.__file__).resolve().parent.parent != ROOT:
+        raise RuntimeError(f"sb3_dyna was imported from {package.__file__}, not from this checkout ({ROOT}): the commit would be wrong")
     result = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
     dirty = subprocess.run(["git", "status", "--porcelain", "sb3_dyna", "zoo_configs"], cwd=ROOT, capture_output=True, text=True).stdout
     return result.stdout.strip() + ("+dirty" if dirty.strip() else "")

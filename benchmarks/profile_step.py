@@ -2,7 +2,7 @@
 Wall-clock per real step, DynaDQN (default settings) against DQN, measured side by side in one process,
 and where DynaDQN's time goes: model training, validator training, planning, Q-learning (issue: evidence, section 2).
 
-    python benchmarks/profile_step.py [--env MinAtar/Breakout-v1] [--steps 5000] [--protocol strong] [--stage 3] [--threads 1]
+    python benchmarks/profile_step.py [--env MinAtar/Breakout-v1] [--steps 5000] [--protocol strong] [--stage 3] [--threads 1] [--repeats 3]
 Writes benchmarks/results/profile_<env>.json and .md (``profile_<env>_strong.*`` at the strong protocol: both
 methods with zoo_configs/dyna_dqn_strong.yml's settings, learning and model learning from step 1000).
 Both methods run at torch's default thread count (one per core), or at ``--threads N`` (``_threads<N>`` in the names):
@@ -31,10 +31,11 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 
 class Timer:
-    """Accumulates the seconds spent in wrapped methods."""
+    """Accumulates the seconds spent in wrapped methods while ``active`` (the DynaDQN runs, not the DQN ones)."""
 
     def __init__(self):
         self.seconds: dict[str, float] = {}
+        self.active = False
 
     def wrap(self, owner, name: str, label: str) -> None:
         original = getattr(owner, name)
@@ -44,7 +45,8 @@ class Timer:
             try:
                 return original(*args, **kwargs)
             finally:
-                self.seconds[label] = self.seconds.get(label, 0.0) + time.perf_counter() - start
+                if self.active:
+                    self.seconds[label] = self.seconds.get(label, 0.0) + time.perf_counter() - start
 
         setattr(owner, name, timed)
 
@@ -87,6 +89,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--protocol", choices=("defaults", "strong"), default="defaults")
     parser.add_argument("--stage", type=int, choices=(1, 2, 3), default=1, help="the model curriculum stage to train at")
+    parser.add_argument("--repeats", type=int, default=3, help="timed runs of each method, alternating (the ratio is of medians)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads for both methods (default: torch's, one per core)")
     args = parser.parse_args()
     if args.threads is not None:
@@ -114,25 +117,33 @@ def main() -> None:
     warmup_steps = min(args.steps, common["learning_starts"] + 1000)
     DynaDQN(policy, make(), **dqn_settings).learn(warmup_steps)
     DynaDQN(policy, make(), **dyna_settings).learn(warmup_steps)
-    start = time.perf_counter()
-    DynaDQN(policy, make(), **dqn_settings).learn(args.steps)
-    dqn_seconds = time.perf_counter() - start
-
     timer = Timer()
-    model = DynaDQN(policy, make(), **dyna_settings)
     timer.wrap(DynamicsTrainer, "train_model", "model training")
     timer.wrap(DynamicsTrainer, "train_validator", "validator training")
-    timer.wrap(model, "plan", "planning")
     timer.wrap(DynaDQN.__mro__[1], "train", "Q-learning")
-    start = time.perf_counter()
-    model.learn(args.steps)
-    dyna_seconds = time.perf_counter() - start
-    shares = {label: round(seconds / dyna_seconds, 3) for label, seconds in timer.seconds.items()}
+    # Timings of one run on this machine vary by a fifth (5k DQN steps: 4.4 and 5.5 s in two processes, both alone):
+    # the methods alternate, and the ratio is of their medians
+    dqn_runs, dyna_runs = [], []
+    for _ in range(args.repeats):
+        start = time.perf_counter()
+        DynaDQN(policy, make(), **dqn_settings).learn(args.steps)
+        dqn_runs.append(time.perf_counter() - start)
+        model = DynaDQN(policy, make(), **dyna_settings)
+        timer.wrap(model, "plan", "planning")
+        timer.active = True
+        start = time.perf_counter()
+        model.learn(args.steps)
+        dyna_runs.append(time.perf_counter() - start)
+        timer.active = False
+    dqn_seconds, dyna_seconds = float(np.median(dqn_runs)), float(np.median(dyna_runs))
+    shares = {label: round(seconds / sum(dyna_runs), 3) for label, seconds in timer.seconds.items()}
     shares["environment and the rest"] = round(1 - sum(shares.values()), 3)
     # a run shorter than learning starts plus one model round trains no model: nothing to measure
-    compute = model_update_compute(model, args.stage, timer.seconds["model training"] / model._n_model_updates) if model._n_model_updates else None
+    model_updates = model._n_model_updates * args.repeats
+    compute = model_update_compute(model, args.stage, timer.seconds["model training"] / model_updates) if model_updates else None
     result = {
         "env": args.env, "steps": args.steps, "curriculum_stage": args.stage, "model_curriculum_k": model.model_curriculum[args.stage - 1], "dqn_seconds": round(dqn_seconds, 1), "dyna_seconds": round(dyna_seconds, 1),
+        "dqn_runs_seconds": [round(t, 1) for t in dqn_runs], "dyna_runs_seconds": [round(t, 1) for t in dyna_runs],
         "dyna_over_dqn_per_real_step": round(dyna_seconds / dqn_seconds, 2), "dyna_time_shares": shares,
         "imagined": model._n_imagined, "model_updates": model._n_model_updates, "warmup_steps": warmup_steps, "model_update_compute": compute,
         "machine": describe_machine(), "commit": commit(),
@@ -145,7 +156,8 @@ def main() -> None:
     lines = [f"# Wall-clock per real step on {args.env}, {args.steps} steps, {args.protocol} settings, model curriculum stage {args.stage} "
              f"({result['model_curriculum_k']}-step predictions)", "", f"Command: `{result['command']}`", "",
              f"DQN {result['dqn_seconds']} s, DynaDQN {result['dyna_seconds']} s: ratio {result['dyna_over_dqn_per_real_step']} "
-             f"(each after an untimed {warmup_steps:,}-step warm-up run in the same process; {th.get_num_threads()} torch threads)", "",
+             f"(medians of {args.repeats} alternating runs each, {result['dqn_runs_seconds']} and {result['dyna_runs_seconds']} s, after an untimed "
+             f"{warmup_steps:,}-step warm-up run of each in the same process; {th.get_num_threads()} torch threads)", "",
              "| part of DynaDQN's time | share |", "|---|---|"] + [f"| {k} | {v:.1%} |" for k, v in shares.items()] + ([
              "", f"One model update: {compute['gflop_per_model_update']} GFLOP (forward and backward), {compute['ms_per_model_update']} ms in the "
              f"timed run, {compute['model_gflop_per_s']} GFLOP/s; a bare {' x '.join(map(str, compute['bare_matmul_shape']))} matmul "

@@ -527,3 +527,23 @@ def test_rung_table_shows_finished_runs_only(tmp_path, monkeypatch, capsys):
     assert cells[rung_table.METHODS.index("dqn_strong")] == "20.0 (15.00), 0.0k / 0k"
     assert cells[rung_table.METHODS.index("dyna_emulator")] == "–"
     assert cells[rung_table.METHODS.index("dyna_truth")] == "–"
+
+
+def test_a_benchmark_runs_the_package_of_its_own_checkout(tmp_path):
+    """A benchmark started in another checkout (a git worktree sharing this venv) must import that checkout's
+    sb3_dyna, not the one the editable install points at, and refuse to record a commit for code it did not run."""
+    import shutil
+    import subprocess
+
+    checkout = tmp_path / "checkout"
+    (checkout / "benchmarks").mkdir(parents=True)
+    shutil.copy(Path(__file__).resolve().parent.parent / "benchmarks" / "machine.py", checkout / "benchmarks")
+    (checkout / "sb3_dyna").mkdir()
+    (checkout / "sb3_dyna" / "__init__.py").write_text("WHICH = 'the other checkout'\n")
+    run = lambda code: subprocess.run([sys.executable, "-c", f"import sys; sys.path.insert(0, {str(checkout / 'benchmarks')!r}); {code}"],
+                                      capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    imported = run("import machine, sb3_dyna; print(sb3_dyna.WHICH)")
+    assert imported.stdout.strip() == "the other checkout", imported.stderr
+    # sb3_dyna imported before machine: from the editable install, so commit() must not vouch for it
+    refused = run("import sb3_dyna, machine; machine.commit()")
+    assert refused.returncode != 0 and "not from this checkout" in refused.stderr
