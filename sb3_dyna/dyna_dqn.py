@@ -179,8 +179,9 @@ class DynaDQN(DQN):
     :param model_train_freq: train the model and the validator every ``model_train_freq`` real steps (not given in
         the paper). The default 500 with the doubled learning rates below gives the progress per real step of a round
         every 250 steps at the paper's rates (learning rate x updates) for half the updates: on MinAtar random play,
-        2,000 1-step updates at 2e-4 predicted as many held-out Breakout frames exactly as 4,000 at 1e-4
-        (``benchmarks/results/update_schedule.md``), and the model's updates are most of DynaDQN's cost there
+        2,000 1-step updates at 2e-4 predicted as many held-out Breakout frames exactly as 4,000 at 1e-4 (87.9%
+        against 88.3%; 67.1% against 72.2% after half as many; on SpaceInvaders more, both times:
+        ``benchmarks/results/update_schedule.md``), and the model's updates are most of DynaDQN's cost there
     :param model_gradient_steps: model updates per training round
     :param model_batch_size: minibatch size of the model updates, one per curriculum stage or one for all
         (paper: 32 for the 1- and 3-step stages, 8 for the 5-step one, which also keeps a 5-step update near the
@@ -192,7 +193,7 @@ class DynaDQN(DQN):
         ``model_gradient_steps`` thus trains 1-step predictions only, which on MinAtar stayed exact deeper than the
         compressed curriculum (3,000, 6,000) the published grids ran (``benchmarks/results/model_depth_*.md``)
     :param model_learning_rate: the model's learning rate, one per stage or one for all (paper: 1e-4, then 1e-5;
-        the default doubles them, for half the paper's updates per real step: ``model_train_freq``)
+        the default doubles them, for half the updates of 250-step rounds: ``model_train_freq``)
     :param frame_loss_clip: C of the clipped frame loss ``max(loss, C)``, per pixel on the 0..255 scale (paper: 15)
     :param validator_gradient_steps: validator updates per training round
     :param validator_batch_size: minibatch size of the validator updates (m of eq. 6)
