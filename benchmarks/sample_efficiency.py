@@ -217,8 +217,7 @@ STRONG_SWITCHES = {
     # that with 40% of the model and validator updates: at the defaults they cost more than all of DQN
     "dvs_x4_sure_lr4_1step_g10": {**DVS_X4_SURE_LR4_1STEP, "model_gradient_steps": 10, "validator_gradient_steps": 10},
     # that with half the model and validator updates (a round every 500 real steps, not 250) at twice their learning
-    # rates: offline, 1,000 1-step updates at 2e-4 predicted as many held-out frames exactly as 2,000 at 1e-4
-    # (71.2 / 68.3% against 72.5 / 74.1%, two seeds; 89.3% against 90.1% at 2,000 against 4,000). The cheaper default?
+    # rates, the class defaults' schedule since (offline: results/update_schedule.md)
     "dvs_x4_sure_lr4_1step_half": {**DVS_X4_SURE_LR4_1STEP, "model_train_freq": 500, "model_learning_rate": 2e-4, "validator_learning_rate": 4e-4},
     # and its model and rollouts with every injected row checked against the emulator: exact learned rows that score
     "dyna_truth_x4_transition_1step_frames": {**TRUTH_TRANSITION_SURE_LR4, **X4_BUDGET, **ONE_STEP_MODEL, "model_outcome_head": "frames"},
