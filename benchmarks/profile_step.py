@@ -92,6 +92,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="timed runs of each method, alternating (the ratio is of medians)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads for both methods (default: torch's, one per core)")
     args = parser.parse_args()
+    if args.repeats < 1 or (args.threads is not None and args.threads < 1):
+        parser.error(f"--repeats ({args.repeats}) and --threads ({args.threads}) must be at least 1")
     if args.threads is not None:
         th.set_num_threads(args.threads)
     minatar = args.env.startswith("MinAtar/")
