@@ -18,9 +18,7 @@ import numpy as np
 import torch as th
 
 from machine import commit, describe_machine
-from random_play import random_play
-from sb3_dyna.env_model import EnvironmentModel
-from sb3_dyna.trainer import DynamicsTrainer
+from random_play import fresh_trainer, random_play
 
 RESULTS = Path(__file__).resolve().parent / "results"
 # name -> stages of (updates, batch size, horizon, learning rate); 4,000 updates unless named otherwise. The zoo
@@ -43,13 +41,12 @@ def main() -> None:
     parser.add_argument("--tag", default="", help="suffix of the result files, so a screen of other schedules keeps the earlier table")
     args = parser.parse_args()
     th.set_num_threads(1)
-    env, spec, train, held_out = random_play(f"MinAtar/{args.game}-v1", 10_000, 3000, frame_stack=args.frame_stack)
-    windows = held_out.sample(1000, 5, np.random.default_rng(1))
+    play = random_play(f"MinAtar/{args.game}-v1", 10_000, 3000, frame_stack=args.frame_stack)
+    spec = play.spec
+    windows = play.held_out.sample(1000, 5, np.random.default_rng(1))
     rows = []
     for name in args.schedules.split(","):
-        th.manual_seed(0)
-        model = EnvironmentModel(spec, env.action_space.n, "small", predict_termination=True)
-        trainer = DynamicsTrainer(model, None, th.optim.Adam(model.parameters(), fused=True), None, train, th.device("cpu"))
+        trainer = fresh_trainer(play, "small")
         update_rng, start = np.random.default_rng(0), time.perf_counter()
         for updates, batch_size, horizon, lr in SCHEDULES[name]:
             trainer.train_model(updates, batch_size, horizon, lr, update_rng)

@@ -18,8 +18,8 @@ import numpy as np
 import torch as th
 
 from machine import commit, describe_machine
-from random_play import random_play
-from sb3_dyna.env_model import MODEL_ARCHS, EnvironmentModel, ModelArch
+from random_play import fresh_trainer, held_out_exact, random_play
+from sb3_dyna.env_model import MODEL_ARCHS, ModelArch
 from sb3_dyna.trainer import DynamicsTrainer
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -48,20 +48,17 @@ def main() -> None:
     parser.add_argument("--tag", default="", help="suffix of the result files' names")
     args = parser.parse_args()
     th.set_num_threads(1)
-    env, spec, train, held_out = random_play(args.env, 8000, 2000)
-    windows = held_out.sample(2000, 1, np.random.default_rng(1))
+    play = random_play(args.env, 8000, 2000)
+    windows = play.held_out.sample(2000, 1, np.random.default_rng(1))
     rows = []
     for name in args.variants:
         preset, description = VARIANTS[name]
         MODEL_ARCHS[f"screen_{name}"] = preset
-        th.manual_seed(0)
-        model = EnvironmentModel(spec, env.action_space.n, f"screen_{name}", predict_termination=True)
-        trainer = DynamicsTrainer(model, None, th.optim.Adam(model.parameters(), fused=True), None, train, th.device("cpu"))
+        trainer = fresh_trainer(play, f"screen_{name}")
+        model = trainer.env_model
         update_rng = np.random.default_rng(0)
         one_step = ms_per_update(trainer, args.updates, 32, 1, 1e-4, update_rng)
-        with th.no_grad():
-            step = model.imagine_step(th.as_tensor(windows.obs), th.zeros(len(windows.obs), 0), th.as_tensor(windows.actions[:, 0]))
-        exact = float(spec.frames_match(step.frame, th.as_tensor(windows.next_frames[:, 0])).float().mean())
+        exact = held_out_exact(model, windows)
         five_32 = ms_per_update(trainer, 100, 32, 5, 1e-5, update_rng)
         five_8 = ms_per_update(trainer, 100, 8, 5, 1e-5, update_rng)
         rows.append({"variant": name, "what": description, "parameters": sum(p.numel() for p in model.parameters()),

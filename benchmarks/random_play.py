@@ -3,11 +3,14 @@
 from typing import NamedTuple
 
 import numpy as np
+import torch as th
 from stable_baselines3.common.vec_env import VecEnv, VecFrameStack
 
 from sb3_dyna import make_minatar_env
 from sb3_dyna.buffers import RecentRealBuffer
+from sb3_dyna.env_model import EnvironmentModel
 from sb3_dyna.frames import FrameSpec
+from sb3_dyna.trainer import DynamicsTrainer
 
 
 class RandomPlay(NamedTuple):
@@ -31,3 +34,18 @@ def random_play(env_id: str, n_train: int, n_held_out: int, seed: int = 0, frame
     train.fill_with_random_play(env, n_train, rng)
     held_out.fill_with_random_play(env, n_held_out, rng)
     return RandomPlay(env, spec, train, held_out)
+
+
+def fresh_trainer(play: RandomPlay, arch: str, seed: int = 0) -> DynamicsTrainer:
+    """A new environment model of preset ``arch`` (with the termination head), initialised from ``seed``, and its
+    trainer on ``play.train``: fused Adam, no validator, on the CPU."""
+    th.manual_seed(seed)
+    model = EnvironmentModel(play.spec, play.env.action_space.n, arch, predict_termination=True)
+    return DynamicsTrainer(model, None, th.optim.Adam(model.parameters(), fused=True), None, play.train, th.device("cpu"))
+
+
+@th.no_grad()
+def held_out_exact(model: EnvironmentModel, windows) -> float:
+    """The share of 1-step windows (``RecentRealBuffer.sample(n, 1, ...)``) whose next frame the model draws exactly."""
+    step = model.imagine_step(th.as_tensor(windows.obs), th.zeros(len(windows.obs), 0), th.as_tensor(windows.actions[:, 0]))
+    return float(model.spec.frames_match(step.frame, th.as_tensor(windows.next_frames[:, 0])).float().mean())

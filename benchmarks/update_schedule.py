@@ -19,9 +19,7 @@ import numpy as np
 import torch as th
 
 from machine import commit, describe_machine
-from random_play import random_play
-from sb3_dyna.env_model import EnvironmentModel
-from sb3_dyna.trainer import DynamicsTrainer
+from random_play import fresh_trainer, held_out_exact, random_play
 
 RESULTS = Path(__file__).resolve().parent / "results"
 SCHEDULES = ("2000@1e-4", "1000@2e-4", "667@3e-4", "500@4e-4", "4000@1e-4", "2000@2e-4", "1333@3e-4", "1000@4e-4")
@@ -32,16 +30,11 @@ def parse_schedule(text: str) -> tuple[int, float]:
     return int(updates), float(rate)
 
 
-def exact_after(play, updates: int, learning_rate: float, seed: int) -> float:
-    """Train a fresh model ``updates`` 1-step updates at batch 32 and return its held-out exact share."""
-    th.manual_seed(seed)
-    model = EnvironmentModel(play.spec, play.env.action_space.n, "small", predict_termination=True)
-    trainer = DynamicsTrainer(model, None, th.optim.Adam(model.parameters(), fused=True), None, play.train, th.device("cpu"))
+def exact_after(play, windows, updates: int, learning_rate: float, seed: int) -> float:
+    """Train a fresh model ``updates`` 1-step updates at batch 32 and return its exact share of ``windows``."""
+    trainer = fresh_trainer(play, "small", seed)
     trainer.train_model(updates, 32, 1, learning_rate, np.random.default_rng(seed))
-    windows = play.held_out.sample(2000, 1, np.random.default_rng(10_000))
-    with th.no_grad():
-        step = model.imagine_step(th.as_tensor(windows.obs), th.zeros(len(windows.obs), 0), th.as_tensor(windows.actions[:, 0]))
-    return float(play.spec.frames_match(step.frame, th.as_tensor(windows.next_frames[:, 0])).float().mean())
+    return held_out_exact(trainer.env_model, windows)
 
 
 def main() -> None:
@@ -55,9 +48,10 @@ def main() -> None:
     rows = []
     for game in args.games:
         play = random_play(f"MinAtar/{game}-v1", 8000, 2000)
+        windows = play.held_out.sample(2000, 1, np.random.default_rng(10_000))
         for schedule in args.schedules:
             updates, rate = parse_schedule(schedule)
-            exact = [round(exact_after(play, updates, rate, seed), 3) for seed in args.seeds]
+            exact = [round(exact_after(play, windows, updates, rate, seed), 3) for seed in args.seeds]
             rows.append({"game": game, "updates": updates, "learning_rate": rate, "updates_x_rate": round(updates * rate, 4), "exact": exact})
             print(rows[-1], flush=True)
     result = {"train_transitions": 8000, "held_out": 2000, "batch_size": 32, "seeds": args.seeds, "rows": rows,
