@@ -41,7 +41,7 @@ class ProgressPrinter(BaseCallback):
 
     def _on_step(self) -> bool:
         if self.num_timesteps % self.every == 0:
-            print(f"  step {self.num_timesteps}: {self.model._n_model_updates} model updates, {self.model._n_imagined} imagined injected", flush=True)
+            print(f"  step {self.num_timesteps}: {self.model.n_model_updates} model updates, {self.model.n_imagined} imagined injected", flush=True)
         return True
 
 
@@ -163,8 +163,8 @@ def main() -> None:
     print(f"lockstep ground truth: {args.rollouts} rollouts of 20 steps", flush=True)
     ground_truth = lockstep(model, args.env, args.rollouts, 20, args.seed + 2, threshold)
     result = {
-        "env": args.env, "timesteps": args.timesteps, "seed": args.seed, "model_updates": model._n_model_updates,
-        "imagined_during_training": model._n_imagined,
+        "env": args.env, "timesteps": args.timesteps, "seed": args.seed, "model_updates": model.n_model_updates,
+        "imagined_during_training": model.n_imagined,
         "k_step_error": errors,
         "validator": {"roc_auc_real_vs_predicted": auc(real_scores, fake_scores[different]) if different.any() else None,
                       "identical_predictions": float(1 - different.mean()),
@@ -184,7 +184,7 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     name = args.env.replace("/", "-")
     (out / f"model_quality_{name}.json").write_text(json.dumps(result, indent=2))
-    lines = [f"# Model quality on {args.env} after {args.timesteps} real steps ({model._n_model_updates} model updates)", "",
+    lines = [f"# Model quality on {args.env} after {args.timesteps} real steps ({model.n_model_updates} model updates)", "",
              f"Command: `{result['command']}`", "", "| k | model MSE | copy-last MSE |", "|---|---|---|"]  # fmt: skip
     lines += [f"| {r['k']} | {r['model_mse']:.4g} | {r['copy_last_mse']:.4g} |" for r in errors]
     lines += ["", f"Validator: {result['validator']}", "", "Share of held-out frames each threshold T accepts (score > T):", "",
@@ -197,7 +197,7 @@ def main() -> None:
     lines += [f"| {r['K']} | {r['model_steps']} | {r['full_m_times_K']} | {r['compute_fraction']:.3f} | {r['mean_accepted_length']:.2f} |" for r in compute]
     # the picture: one greedy K = 10 rollout beside the real emulator, validator score under each frame
     strip = imagine_beside_real(model, make_env(args.env, args.seed + 4)[0], horizon=10, warmup_steps=3 if spec.kind == "binary" else 60)
-    title = f"{args.env}: {model._n_model_updates} model updates"
+    title = f"{args.env}: {model.n_model_updates} model updates"
     save_strip(strip, out / f"model_quality_{name}_rollout.png", model.validator_threshold, title=title)
     save_gif(strip, out / f"model_quality_{name}_rollout.gif", scale=max(3, 200 // spec.frame_shape[-1]))
     lines += ["", f"![imagined vs real](model_quality_{name}_rollout.png) ([GIF](model_quality_{name}_rollout.gif): real left, imagined right)"]

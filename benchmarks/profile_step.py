@@ -57,7 +57,7 @@ def model_update_compute(model: DynaDQN, stage: int, seconds_per_update: float) 
     (forward and backward of eq. 4 at the stage's horizon and batch size, counted by ``FlopCounterMode``), the rate
     the timed run reached, and a bare matmul's rate with the shape of the model's largest linear layer at that batch.
     """
-    horizon, batch_size = model.model_curriculum[stage - 1], int(model._per_stage(model.model_batch_size)[stage - 1])
+    horizon, batch_size = model.settings.model_training.curriculum[stage - 1], int(model.settings.per_stage(model.settings.model_training.batch_size)[stage - 1])
     w = model.trainer._tensors(model.trainer.recent_buffer.sample(batch_size, horizon, np.random.default_rng(0)))
     with FlopCounterMode(display=False) as counter:
         multi_step_loss(model.env_model, w.obs, w.reward_history, w.actions, w.rewards, w.next_frames, w.terminations).loss.backward()
@@ -141,13 +141,13 @@ def main() -> None:
     shares = {label: round(seconds / sum(dyna_runs), 3) for label, seconds in timer.seconds.items()}
     shares["environment and the rest"] = round(1 - sum(shares.values()), 3)
     # a run shorter than learning starts plus one model round trains no model: nothing to measure
-    model_updates = model._n_model_updates * args.repeats
+    model_updates = model.n_model_updates * args.repeats
     compute = model_update_compute(model, args.stage, timer.seconds["model training"] / model_updates) if model_updates else None
     result = {
-        "env": args.env, "steps": args.steps, "curriculum_stage": args.stage, "model_curriculum_k": model.model_curriculum[args.stage - 1], "dqn_seconds": round(dqn_seconds, 1), "dyna_seconds": round(dyna_seconds, 1),
+        "env": args.env, "steps": args.steps, "curriculum_stage": args.stage, "model_curriculum_k": model.settings.model_training.curriculum[args.stage - 1], "dqn_seconds": round(dqn_seconds, 1), "dyna_seconds": round(dyna_seconds, 1),
         "dqn_runs_seconds": [round(t, 1) for t in dqn_runs], "dyna_runs_seconds": [round(t, 1) for t in dyna_runs],
         "dyna_over_dqn_per_real_step": round(dyna_seconds / dqn_seconds, 2), "dyna_time_shares": shares,
-        "imagined": model._n_imagined, "model_updates": model._n_model_updates, "warmup_steps": warmup_steps, "model_update_compute": compute,
+        "imagined": model.n_imagined, "model_updates": model.n_model_updates, "warmup_steps": warmup_steps, "model_update_compute": compute,
         "machine": describe_machine(), "commit": commit(),
         "command": " ".join(["python", *sys.argv]),
     }  # fmt: skip

@@ -370,7 +370,7 @@ class Evaluate(BaseCallback):
             self.next_at += self.every
             returns, _ = evaluate_policy(self.model, self.env, n_eval_episodes=self.episodes, deterministic=True, return_episode_rewards=True)
             point = {"step": self.num_timesteps, "mean": float(np.mean(returns)), "returns": [float(r) for r in returns],
-                     "q_updates": int(self.model._n_updates), "imagined": int(getattr(self.model, "_n_imagined", 0)),
+                     "q_updates": int(self.model._n_updates), "imagined": int(getattr(self.model, "n_imagined", 0)),
                      "wall_s": round(time.time() - self.record["started"], 1)}  # fmt: skip
             if self.model.planning_enabled and self.model.ground_truth_metrics:
                 point["validator_truth"] = finite_or_none(self.model.validator_truth_totals)  # precision/recall so far, vs the emulator
@@ -462,7 +462,7 @@ def run(game, method, seed, args) -> None:
     evaluation = Evaluate(make_env(env_id, seed=10_000 + seed + offset), args.eval_every, args.eval_episodes, record, path, checkpoints, args.checkpoint_every)
     model.learn(args.steps - model.num_timesteps, callback=evaluation, reset_num_timesteps=not resume)
     record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates),
-                  imagined=int(getattr(model, "_n_imagined", 0)), model_updates=int(getattr(model, "_n_model_updates", 0)))  # fmt: skip
+                  imagined=int(getattr(model, "n_imagined", 0)), model_updates=int(getattr(model, "n_model_updates", 0)))  # fmt: skip
     if model.planning_enabled and model.ground_truth_metrics:
         record["validator_truth"] = finite_or_none(model.validator_truth_totals)
     if model.planning_enabled:

@@ -25,7 +25,6 @@ and `.md`, lists every trial.
 """
 
 import argparse
-import inspect
 import json
 import sys
 import time
@@ -38,6 +37,7 @@ import torch as th
 from machine import commit, describe_machine
 from sample_efficiency import ROOT, SUITES, Evaluate, method_settings, protocol_of, write_atomic
 from sb3_dyna import DynaDQN
+from sb3_dyna.settings import default as declared_default
 
 RESULTS = ROOT / "benchmarks" / "results" / "tuning"
 
@@ -88,8 +88,8 @@ def settings_of(game: str, method: str, suite: str) -> dict:
 
 def protocol_values(game: str, method: str, suite: str, names: list[str]) -> dict:
     """The method's own values of the searched settings: its grid settings, else DynaDQN's defaults (trial 0)."""
-    settings, signature = settings_of(game, method, suite), inspect.signature(DynaDQN.__init__).parameters
-    return {name: settings[name] if name in settings else signature[name].default for name in names}
+    settings = settings_of(game, method, suite)
+    return {name: settings[name] if name in settings else declared_default(name) for name in names}
 
 
 def train_and_score(game: str, method: str, suite: str, seed: int, steps: int, eval_every: int, params: dict, path: Path, extra: dict) -> float:
@@ -111,7 +111,7 @@ def train_and_score(game: str, method: str, suite: str, seed: int, steps: int, e
     train_kwargs = {"max_episode_steps": None} if suite == "minatar" else {}  # the grid's protocol (sample_efficiency.py)
     model = DynaDQN(policy, make_env(env_id, seed=seed, **train_kwargs), seed=seed, **settings)
     model.learn(steps, callback=Evaluate(make_env(env_id, seed=10_000 + seed), eval_every, 10, record, path))
-    record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates), imagined=int(getattr(model, "_n_imagined", 0)))
+    record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates), imagined=int(getattr(model, "n_imagined", 0)))
     write_atomic(path, record)
     return float(np.mean([point["mean"] for point in record["curve"]]))
 

@@ -36,7 +36,7 @@ if __name__ == "__main__":
         score, _ = evaluate_policy(model, make_minatar_env(ENV_ID, seed=10_000 + args.seed), n_eval_episodes=10)
         line = f"{name}: return {score:.2f}, Q-updates {model._n_updates}"
         if model.planning_enabled:
-            line += f", imagined transitions {model._n_imagined}"
+            line += f", imagined transitions {model.n_imagined}"
         if model.planning_enabled and model.ground_truth_metrics:
             truth = model.validator_truth_totals
             line += f", validator precision {truth['precision']:.2f} recall {truth['recall']:.2f} over {truth['judged']} frames"

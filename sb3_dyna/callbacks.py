@@ -10,8 +10,8 @@ if TYPE_CHECKING:
 
 class ModelLearningCallback(BaseCallback):
     """
-    Every ``model_train_freq`` real steps after ``model_learning_starts``, trains the environment model
-    (``model_gradient_steps`` updates of eq. 4) and then the validator (``validator_gradient_steps`` updates
+    Every ``model_training_kwargs["train_freq"]`` real steps after its ``learning_starts``, trains the environment model
+    (``gradient_steps`` updates of eq. 4) and then the validator (``validator_training_kwargs["gradient_steps"]`` updates
     of eq. 6), so D is retrained whenever G is refined. ``DynaDQN.learn()`` adds it to the user's callbacks.
 
     :param verbose: verbosity level

@@ -1,11 +1,11 @@
 """DynaDQN: SB3's DQN with a learned environment model, validator-controlled planning and SA-greedy exploration."""
 
 import dataclasses
-import inspect
 import io
 import math
 import os
 import pathlib
+import textwrap
 import warnings
 from collections.abc import Sequence
 from typing import Any, ClassVar, TypeVar
@@ -22,25 +22,24 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.vec_env import VecEnv, VecFrameStack, unwrap_vec_wrapper
 from stable_baselines3.dqn.policies import DQNPolicy
 
+from sb3_dyna import settings as settings_module
 from sb3_dyna.buffers import DynaReplayBuffer, RecentRealBuffer
 from sb3_dyna.callbacks import ModelLearningCallback
 from sb3_dyna.compat import check_sb3_internals
 from sb3_dyna.emulator import Emulator, make_emulator
 from sb3_dyna.frame_buffer import FrameStackDynaReplayBuffer, FrameStackReplayBuffer
-from sb3_dyna.env_model import MODEL_ARCHS, EnvironmentModel, resolve_arch
+from sb3_dyna.diagnostics import PlanningDiagnostics
+from sb3_dyna.env_model import EnvironmentModel, resolve_arch
 from sb3_dyna.frames import FrameSpec
-from sb3_dyna.planner import GroundTruthCounts, ImaginedTransitions, Planner, ground_truth_mode
+from sb3_dyna.planner import ImaginedTransitions, Planner
 from sb3_dyna.policies import CnnPolicy, MinAtarPolicy, MlpPolicy, MultiInputPolicy
 from sb3_dyna.schedules import SAGreedySchedule, curriculum_stage, estimate_total_episodes, next_planning_horizon
 from sb3_dyna.trainer import DynamicsTrainer
-from sb3_dyna.validator import VALIDATOR_FAKE_TERMS, Validator
+from sb3_dyna.settings import GROUPS, LEGACY_NAMES, SWITCH_NAMES, DynaSettings, Switches
+from sb3_dyna.validator import Validator
 
 SelfDynaDQN = TypeVar("SelfDynaDQN", bound="DynaDQN")
 
-EXPLORATION_STRATEGIES = ("sa_greedy", "linear")
-IMAGINED_UPDATE_SCHEDULES = ("spread", "burst")
-PLANNING_MODELS = ("learned", "emulator")
-VALIDATOR_ACCEPTANCES = ("threshold", "calibrated")
 CALIBRATION_FRAMES = 512  # held-out real frames scored per calibration (half set the threshold, half check it)
 
 
@@ -64,6 +63,11 @@ class DynaDQN(DQN):
     ceiling), and ``ground_truth_acceptance=True`` keeps the learned model but accepts its frames while they are
     the emulator's (a perfect validator).
 
+    The method switches are flat keyword arguments; every other setting of DynaDQN's own is grouped, one
+    ``*_kwargs`` dictionary per component as SB3's ``policy_kwargs``, and declared once in ``sb3_dyna.settings``
+    (where this docstring's lines for them come from). The flat names of earlier releases (``model_train_freq=500``)
+    still work and warn, naming the new place (``model_training_kwargs={"train_freq": 500}``).
+
     The DQN parameters are SB3's (see ``stable_baselines3.DQN``); the defaults below that differ from
     SB3's follow the paper (``exploration_final_eps=0.01``) or bound memory on CPU (``buffer_size``).
 
@@ -80,130 +84,24 @@ class DynaDQN(DQN):
     :param gradient_steps: how many Q-learning gradient steps to do after each rollout
     :param replay_buffer_class: replay buffer class; with planning it must subclass ``DynaReplayBuffer``. None picks
         ``FrameStackReplayBuffer`` (each frame stored once) for image observations a ``VecFrameStack`` stacks, with
-        planning too when ``imagined_buffer_size`` keeps imagined transitions apart; else SB3's (or
+        planning too when ``imagined_kwargs['buffer_size']`` keeps imagined transitions apart; else SB3's (or
         ``DynaReplayBuffer`` with planning)
     :param replay_buffer_kwargs: keyword arguments to pass to the replay buffer on creation
-    :param optimize_memory_usage: SB3's memory-efficient buffer; with planning it needs ``imagined_buffer_size``
+    :param optimize_memory_usage: SB3's memory-efficient buffer; with planning it needs ``imagined_kwargs['buffer_size']``
     :param n_steps: n-step returns; only 1 with planning (imagined rows would break the n-step sums)
     :param target_update_interval: update the target network every ``target_update_interval`` environment steps
     :param exploration_fraction: fraction of training over which epsilon decreases (``"linear"`` strategy only)
     :param exploration_initial_eps: initial exploration rate (eps_0 of eq. 2)
     :param exploration_final_eps: final exploration rate (eps_f of eq. 2)
     :param max_grad_norm: the maximum value for the gradient clipping (Q-network, model and validator)
-    :param planning_horizon: K, the maximal length of an imagined rollout; 0 disables planning (plain DQN)
-    :param adaptive_horizon: choose K per planning round from how deep the previous round's rollouts were accepted
-        (``sb3_dyna.schedules.next_planning_horizon``), bounded by ``planning_horizon``, logged as
-        ``dyna/planning_horizon``. It needs an acceptance rule (the validator or ground truth): without one every
-        rollout runs to the bound
-    :param n_rollouts: m, the number of start states of one planning round (paper: 100)
-    :param planning_freq: plan every ``planning_freq`` real steps once the model has been trained
-    :param planning_model: what takes the imagined steps: ``"learned"`` (the environment model, the method) or
-        ``"emulator"`` (the real environment restored to each start state: the perfect-model ceiling; no model
-        or validator is trained; planning starts at ``model_learning_starts`` either way, so every rung plans on the
-        same schedule). The emulator keeps a snapshot per recent transition (MinAtar: about 6.7 KB, Atari 14.5 KB)
-    :param emulator_class: the ``sb3_dyna.emulator.Emulator`` subclass that restores and steps ``env``;
-        None picks the one that fits (MinAtar, or ALE Atari behind ``AtariWrapper``, in a ``DummyVecEnv``)
-    :param ground_truth_acceptance: with the learned model, accept each predicted frame while it (and every earlier
-        one of its rollout) equals the emulator's, instead of asking the validator: a perfect validator. ``True``
-        (or ``"frame"``) judges frames, as the validator does; ``"transition"`` also rejects a step whose reward does
-        not round to the true clipped reward or whose termination differs from the emulator's (what no frame
-        validator sees)
-    :param ground_truth_metrics: step the emulator beside the learned model and log the validator's precision and
-        recall against it (``dyna/validator_precision``, ``dyna/validator_recall``) and the errors of the
-        injected transitions (``dyna/imagined_exact_fraction``, ``dyna/imagined_reward_error``)
-    :param use_validator: stop rollouts at the first frame the validator rejects (False: Rollout-Dyna-DQN)
-    :param validator_threshold: T: a predicted frame is accepted when D's probability is greater than T (paper: 0.8)
-    :param validator_acceptance: ``"threshold"`` accepts above the fixed T (the paper); ``"calibrated"`` sets the
-        threshold after each validator round so that ``1 - validator_real_quantile`` of held-out real frames pass
-        (every 10th real step is kept out of D's training for this), logged as ``dyna/validator_threshold``
-        with the held-out acceptance ``dyna/validator_heldout_real_acc``
-    :param validator_real_quantile: q of the calibrated rule: the share of held-out real frames it may reject
-    :param validator_fake_term: how eq. (6)'s fake side is averaged: ``"per_fake"`` over the wrong predictions only
-        (the more exact the model, the more each wrong one weighs), or ``"mean"`` over the batch, as eq. (6) writes it
-    :param validator_horizon: where D's fakes come from. 1: G's one-step predictions from real stacks (paper).
-        H > 1: G rolled out H steps along real windows, each imagined frame judged in its imagined context, as
-        planning asks D about it, and fake when it or an earlier frame of its rollout is wrong (the same number of
-        pairs per batch: ``validator_batch_size / H`` windows of H steps)
-    :param sticky_action_prob: probability of repeating the previous action inside a rollout (paper: 0.25)
-    :param planning_exploration_floor: rollouts choose at random with probability ``max(exploration_rate, floor)``:
-        late in training the live epsilon is small and rollouts mostly repeat what the buffer holds (paper: 0, the
-        live epsilon); logged as ``dyna/planning_exploration_rate``
-    :param planning_random_first_action: the first action of each rollout is uniformly random, a counterfactual
-        of the real agent's choice (no sticky repeat)
-    :param imagined_train_freq: one extra Q-learning gradient step per ``imagined_train_freq`` imagined transitions
-        injected ("every 4 steps of real and model experience", paper); None: Q-updates follow real steps only
-    :param imagined_update_schedule: when those extra updates run: ``"spread"`` evenly over the real steps until the
-        next planning round (each ``train()`` call takes its share, so one target network sees no burst), or
-        ``"burst"``, all at the first ``train()`` call after the round (how the published paper-settings grid ran)
-    :param imagined_buffer_size: imagined transitions live in a separate buffer of that many transitions (the newest
-        kept; full stacks, about 0.57 GB for 10k Atari transitions), so the real history stays whole and real
-        frames can be stored once; None: they share the replay buffer with real ones and push out its oldest real
-        rows (the paper's Dyna-Q buffer, which needs full stacks for every row). A short-lived imagined buffer caps
-        the imagined share at ``imagined_buffer_size / (imagined_buffer_size + real)``, where the shared buffer
-        keeps imagined rows until newer rows push them out
-    :param imagined_batch_fraction: with a separate imagined buffer, the imagined share of every Q-learning batch:
-        ``"proportional"`` draws each batch row uniformly from all stored transitions, real and imagined (the
-        shared buffer's mix while fewer than ``imagined_buffer_size`` imagined ones exist, without pushing out real
-        rows); a number in (0, 1) is a set share (MBPO's real
-        ratio; real rows only while the imagined buffer is empty), whatever ``n_envs`` is
-    :param model_arch: the environment model preset: ``"auto"`` (by observation space), ``"oh2015"``
-        (the paper's model, a GPU setting), ``"nature"`` (light Atari-sized model), ``"small"`` (MinAtar-sized
-        images) or ``"mlp"`` (vector and Discrete observations)
-    :param model_predict_delta: pixel and vector models output the change to the last frame (an untrained model
-        then copies the last frame); False predicts the frame itself, as Oh et al. 2015
-    :param model_predict_termination: give the model a termination head, trained on real terminations (time-limit
-        truncations are not terminations); an imagined step it predicts terminal enters the replay buffer with
-        ``done=True`` and ends its rollout. False: imagined rows never end an episode (the paper's model)
-    :param model_termination_threshold: an imagined step is terminal when the head's probability exceeds this.
-        Terminations are rare (a few % of transitions), so the cross-entropy-trained head is cautious: on MinAtar
-        Breakout a trained head caught 49% of real terminations at 0.5 (0.1% false alarms) and 86% at 0.2 (1.1%).
-        A missed termination bootstraps through the end of an episode, a false one cuts a target short
-    :param model_termination_weight: the weight of terminal transitions in the termination head's cross-entropy
-        (1: unweighted). In 100k-step Breakout runs an unweighted head flagged no real termination in two of four
-        runs by the end (terminations grow rare in the recent buffer as the agent improves)
-    :param model_round_reward: round imagined rewards to -1, 0 or 1, the values clipped real rewards take; False
-        keeps the regression's output clipped to [-1, 1] (the paper's reward head). Both are on the clipped
-        scale: real rewards outside [-1, 1] (no reward clipping in the env) differ in scale from imagined ones
-    :param model_outcome_margin: planning also stops a rollout before the first step whose outcome the model is
-        unsure of: a clipped reward farther than this from -1, 0 and 1, or (with the termination head) a
-        termination probability farther than this from 0 and 1. The validator judges frames only; this is the
-        check of the rest of the row. None: every outcome is accepted (the paper)
-    :param model_outcome_head: where the model reads the reward and the termination from. ``"bottleneck"``: heads on
-        its hidden vector (Oh et al., Leibfried et al.; the paper). ``"frames"``: a small network of the stack, the
-        next frame and the action, trained on real next frames and applied to the predicted one, the reward as a
-        class of -1, 0, 1: an exact frame then comes with its outcome (on MinAtar SpaceInvaders the bottleneck head got
-        0.7% of the scoring transitions right, although the model drew 58% of their frames exactly)
-    :param model_outcome_learning_rate: the learning rate of that network (``"frames"``), apart from the model's
-        curriculum: at the model's 1e-4 it learnt SpaceInvaders' rewards in 4,000 updates from one seed and not from another
-    :param model_learning_starts: real steps collected before the model and validator start training
-    :param model_train_freq: train the model and the validator every ``model_train_freq`` real steps (not given in
-        the paper). The default 500 with the doubled learning rates below gives the progress per real step of a round
-        every 250 steps at the paper's rates (learning rate x updates) for half the updates: on MinAtar random play,
-        2,000 1-step updates at 2e-4 predicted as many held-out Breakout frames exactly as 4,000 at 1e-4 (87.9%
-        against 88.3%; 67.1% against 72.2% after half as many; on SpaceInvaders more, both times:
-        ``benchmarks/results/update_schedule.md``), and the model's updates are most of DynaDQN's cost there
-    :param model_gradient_steps: model updates per training round
-    :param model_batch_size: minibatch size of the model updates, one per curriculum stage or one for all
-        (paper: 32 for the 1- and 3-step stages, 8 for the 5-step one, which also keeps a 5-step update near the
-        cost of a 1-step one)
-    :param model_curriculum: prediction horizons of the curriculum stages (paper: 1, then 3, then 5 steps)
-    :param model_curriculum_switch: model updates after which each next stage starts (one fewer than stages).
-        Paper: 125k 1-step updates (500k real steps) before the 3-step stage; the 3-step stage's length is not
-        given, 125k more are assumed. A run of up to about 2.5M real steps at the default ``model_train_freq`` and
-        ``model_gradient_steps`` thus trains 1-step predictions only, which on MinAtar stayed exact deeper than the
-        compressed curriculum (3,000, 6,000) the published grids ran (``benchmarks/results/model_depth_*.md``)
-    :param model_learning_rate: the model's learning rate, one per stage or one for all (paper: 1e-4, then 1e-5;
-        the default doubles them, for half the updates of 250-step rounds: ``model_train_freq``)
-    :param frame_loss_clip: C of the clipped frame loss ``max(loss, C)``, per pixel on the 0..255 scale (paper: 15)
-    :param validator_gradient_steps: validator updates per training round
-    :param validator_batch_size: minibatch size of the validator updates (m of eq. 6)
-    :param validator_learning_rate: the validator's learning rate (not given in the paper): twice DCGAN's 2e-4, with
-        its Adam betas (0.5, 0.999), for the validator's half as many rounds (``model_train_freq``)
-    :param recent_buffer_size: real transitions kept for model training and start states (paper: 10,000)
+{dyna_settings}
+    :param model_class: the environment model G: ``sb3_dyna.env_model.EnvironmentModel`` (Oh et al. 2015) or a
+        subclass, built as ``model_class(frame_spec, n_actions, **model_kwargs)``
+    :param validator_class: the validator D, built as ``validator_class(frame_spec, n_actions, arch, **validator_kwargs)``
+    :param validator_kwargs: keyword arguments of ``validator_class`` (``Validator``: ``hidden``)
+    :param planner_class: the planner, built as ``planner_class(frame_spec, env_model, validator, q_net, n_actions,
+        horizon, threshold, **planner_kwargs, emulator=..., ground_truth_acceptance=...)``
     :param frame_stack: frames per observation; None reads ``n_stack`` from a ``VecFrameStack`` of ``env`` (else 1)
-    :param exploration_strategy: ``"sa_greedy"`` (eq. 2) or ``"linear"`` (SB3's linear epsilon schedule)
-    :param sa_beta: beta, the scale factor of eq. 2 (paper: 0.5)
-    :param sa_total_episodes: N of eq. 2; None estimates it from the timestep budget (see ``estimate_total_episodes``)
     :param stats_window_size: window size for the rollout logging
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
     :param policy_kwargs: additional arguments to be passed to the policy on creation
@@ -211,6 +109,7 @@ class DynaDQN(DQN):
     :param seed: seed for the pseudo random generators
     :param device: device (cpu, cuda, ...) on which the code should be run; "auto" uses the GPU if possible
     :param _init_setup_model: whether or not to build the network at the creation of the instance
+    :param deprecated_kwargs: the flat names of earlier releases (``sb3_dyna.settings.LEGACY_NAMES``)
     """
 
     policy_aliases: ClassVar[dict[str, type[DQNPolicy]]] = {
@@ -222,6 +121,7 @@ class DynaDQN(DQN):
     env_model: EnvironmentModel | None  # None when the emulator plans
     validator: Validator | None
     replay_buffer: ReplayBuffer
+    settings: DynaSettings
 
     def __init__(
         self,
@@ -244,52 +144,33 @@ class DynaDQN(DQN):
         exploration_initial_eps: float = 1.0,
         exploration_final_eps: float = 0.01,
         max_grad_norm: float = 10,
-        planning_horizon: int = 10,
-        adaptive_horizon: bool = False,
-        n_rollouts: int = 100,
-        planning_freq: int = 1000,
-        planning_model: str = "learned",
-        emulator_class: type[Emulator] | None = None,
-        ground_truth_acceptance: bool | str = False,
-        ground_truth_metrics: bool = False,
-        use_validator: bool = True,
-        validator_threshold: float = 0.8,
-        validator_acceptance: str = "threshold",
-        validator_real_quantile: float = 0.1,
-        validator_fake_term: str = "per_fake",
-        validator_horizon: int = 1,
-        sticky_action_prob: float = 0.25,
-        planning_exploration_floor: float = 0.0,
-        planning_random_first_action: bool = False,
-        imagined_train_freq: int | None = 4,
-        imagined_update_schedule: str = "spread",
-        imagined_buffer_size: int | None = 10_000,
-        imagined_batch_fraction: float | str = "proportional",
-        model_arch: str = "auto",
-        model_predict_delta: bool = True,
-        model_predict_termination: bool = False,
-        model_round_reward: bool = False,
-        model_termination_threshold: float = 0.5,
-        model_termination_weight: float = 1.0,
-        model_outcome_margin: float | None = None,
-        model_outcome_head: str = "bottleneck",
-        model_outcome_learning_rate: float = 1e-3,
-        model_learning_starts: int = 1000,
-        model_train_freq: int = 500,
-        model_gradient_steps: int = 25,
-        model_batch_size: int | Sequence[int] = (32, 32, 8),
-        model_curriculum: Sequence[int] = (1, 3, 5),
-        model_curriculum_switch: Sequence[int] = (125_000, 250_000),
-        model_learning_rate: float | Sequence[float] = (2e-4, 2e-5, 2e-5),
-        frame_loss_clip: float = 15.0,
-        validator_gradient_steps: int = 25,
-        validator_batch_size: int = 32,
-        validator_learning_rate: float = 4e-4,
-        recent_buffer_size: int = 10_000,
+        planning_horizon: int = Switches.planning_horizon,
+        adaptive_horizon: bool = Switches.adaptive_horizon,
+        n_rollouts: int = Switches.n_rollouts,
+        planning_freq: int = Switches.planning_freq,
+        planning_model: str = Switches.planning_model,
+        emulator_class: type[Emulator] | None = Switches.emulator_class,
+        ground_truth_acceptance: bool | str = Switches.ground_truth_acceptance,
+        ground_truth_metrics: bool = Switches.ground_truth_metrics,
+        use_validator: bool = Switches.use_validator,
+        validator_threshold: float = Switches.validator_threshold,
+        validator_acceptance: str = Switches.validator_acceptance,
+        imagined_train_freq: int | None = Switches.imagined_train_freq,
+        frame_loss_clip: float = Switches.frame_loss_clip,
+        exploration_strategy: str = Switches.exploration_strategy,
+        sa_beta: float = Switches.sa_beta,
+        sa_total_episodes: int | None = Switches.sa_total_episodes,
+        model_class: type[EnvironmentModel] = EnvironmentModel,
+        model_kwargs: dict[str, Any] | None = None,
+        model_training_kwargs: dict[str, Any] | None = None,
+        validator_class: type[Validator] = Validator,
+        validator_kwargs: dict[str, Any] | None = None,
+        validator_training_kwargs: dict[str, Any] | None = None,
+        planner_class: type[Planner] = Planner,
+        planner_kwargs: dict[str, Any] | None = None,
+        imagined_kwargs: dict[str, Any] | None = None,
+        recent_buffer_kwargs: dict[str, Any] | None = None,
         frame_stack: int | None = None,
-        exploration_strategy: str = "sa_greedy",
-        sa_beta: float = 0.5,
-        sa_total_episodes: int | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -297,54 +178,27 @@ class DynaDQN(DQN):
         seed: int | None = None,
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
+        **deprecated_kwargs: Any,
     ) -> None:
         check_sb3_internals()
-        self.planning_horizon = planning_horizon
-        self.adaptive_horizon = adaptive_horizon
-        self.n_rollouts = n_rollouts
-        self.planning_freq = planning_freq
-        self.planning_model = planning_model
-        self.emulator_class = emulator_class
-        self.ground_truth_acceptance = ground_truth_acceptance
-        self.ground_truth_metrics = ground_truth_metrics
-        self.use_validator = use_validator
-        self.validator_threshold = validator_threshold
-        self.validator_acceptance = validator_acceptance
-        self.validator_real_quantile = validator_real_quantile
-        self.validator_fake_term = validator_fake_term
-        self.validator_horizon = validator_horizon
-        self.sticky_action_prob = sticky_action_prob
-        self.planning_exploration_floor = planning_exploration_floor
-        self.planning_random_first_action = planning_random_first_action
-        self.imagined_train_freq = imagined_train_freq
-        self.imagined_update_schedule = imagined_update_schedule
-        self.imagined_buffer_size = imagined_buffer_size
-        self.imagined_batch_fraction = imagined_batch_fraction
-        self.model_arch = model_arch
-        self.model_predict_delta = model_predict_delta
-        self.model_predict_termination = model_predict_termination
-        self.model_round_reward = model_round_reward
-        self.model_termination_threshold = model_termination_threshold
-        self.model_termination_weight = model_termination_weight
-        self.model_outcome_margin = model_outcome_margin
-        self.model_outcome_head = model_outcome_head
-        self.model_outcome_learning_rate = model_outcome_learning_rate
-        self.model_learning_starts = model_learning_starts
-        self.model_train_freq = model_train_freq
-        self.model_gradient_steps = model_gradient_steps
-        self.model_batch_size = model_batch_size
-        self.model_learning_rate = model_learning_rate
-        self.frame_loss_clip = frame_loss_clip
-        self.validator_gradient_steps = validator_gradient_steps
-        self.validator_batch_size = validator_batch_size
-        self.validator_learning_rate = validator_learning_rate
-        self.recent_buffer_size = recent_buffer_size
-        self.exploration_strategy = exploration_strategy
-        self.sa_beta = sa_beta
-        self.sa_total_episodes = sa_total_episodes
-        self.model_curriculum = tuple(model_curriculum)
-        self.model_curriculum_switch = tuple(model_curriculum_switch)
-        self._validate_settings(exploration_initial_eps, exploration_final_eps, optimize_memory_usage, n_steps, replay_buffer_class)
+        switches = {name: value for name, value in locals().items() if name in SWITCH_NAMES}
+        for name, value in switches.items():
+            setattr(self, name, value)
+        self.model_class, self.validator_class, self.planner_class = model_class, validator_class, planner_class
+        self.validator_kwargs = dict(validator_kwargs or {})
+        # the groups as given, with the deprecated flat keywords moved into them (saved as given, as SB3 saves policy_kwargs)
+        grouped, legacy = settings_module.split_legacy(deprecated_kwargs)
+        if grouped:
+            raise TypeError(f"DynaDQN.__init__() got unexpected keyword arguments {sorted(grouped)}")
+        given = {"model_kwargs": model_kwargs, "model_training_kwargs": model_training_kwargs, "planner_kwargs": planner_kwargs,
+                 "validator_training_kwargs": validator_training_kwargs, "imagined_kwargs": imagined_kwargs,
+                 "recent_buffer_kwargs": recent_buffer_kwargs}  # fmt: skip
+        for group in GROUPS:
+            merged = dict(given[group] or {})
+            merged.update({key: value for name, value in legacy.items() for g, key in [LEGACY_NAMES[name]] if g == group})
+            setattr(self, group, merged)
+        self.settings = settings_module.resolve(switches, given, legacy, stacklevel=3, unchecked=self._unchecked_groups())
+        settings_module.check_dqn_settings(self.settings, exploration_initial_eps, exploration_final_eps, optimize_memory_usage, n_steps, replay_buffer_class)
         if _init_setup_model:  # an explicit check before SB3's assertion on the action space
             env = maybe_make_env(env, verbose)
             if env is not None and not isinstance(env.action_space, spaces.Discrete):
@@ -390,26 +244,38 @@ class DynaDQN(DQN):
         self._extra_updates_per_step = 0.0  # the spread schedule's rate, set by each planning round
         self._extra_update_budget = 0.0  # its accumulated fractional share
         self._last_train_timestep = 0
-        self._next_model_update = model_learning_starts
-        self._next_plan = model_learning_starts
+        self._next_model_update = self.settings.model_training.learning_starts
+        self._next_plan = self.settings.model_training.learning_starts
         self._dynamics_healthy = True
         self._acceptance_threshold = validator_threshold  # T, or the calibrated rule's latest threshold
         self._round_horizon = planning_horizon  # K of the next planning round (adaptive_horizon moves it)
         self._curriculum_start = 0  # model updates before the current G was created (a divergence re-creates it)
         self._warned_reward_scale = False
         self._dyna_rng = np.random.default_rng(seed)
-        self._truth_totals = {field.name: 0 for field in dataclasses.fields(GroundTruthCounts)}
-        self._first_action_totals = {"rollouts": 0, "repeats": 0}  # rollouts begun with the action the agent took there
-        # what the injected rows carry beside the recent real rows they start from: rewards and terminations
-        self._row_event_totals = dict.fromkeys(("imagined", "imagined_rewarded", "imagined_terminal", "recent", "recent_rewarded", "recent_terminal"), 0)
+        self.diagnostics = PlanningDiagnostics()
         if self.planning_enabled and _init_setup_model:
             # checked now, before any training: the frame layout and the model preset fit the observations,
             # and an emulator exists where one is asked for
-            resolve_arch(self.model_arch, FrameSpec(self.observation_space, self.frame_stack, frame_loss_clip))
+            spec = FrameSpec(self.observation_space, self.frame_stack, frame_loss_clip)
+            if self.settings.model is not None:
+                resolve_arch(self.settings.model.arch, spec)
             if self.needs_emulator:
                 make_emulator(self.env, self.emulator_class)
         if _init_setup_model:
             self._setup_model()
+
+    def _unchecked_groups(self) -> tuple[str, ...]:
+        """``model_kwargs`` go unchecked to a ``model_class`` of the user's own, which checks them itself."""
+        return () if self.model_class is EnvironmentModel else ("model_kwargs",)
+
+    def __getattr__(self, name: str) -> Any:
+        # the flat names of earlier releases read the grouped settings (only reached when normal lookup fails)
+        if name in LEGACY_NAMES and "settings" in self.__dict__:
+            group, key = LEGACY_NAMES[name]
+            warnings.warn(f"DynaDQN.{name} is deprecated: read settings.{group.removesuffix('_kwargs')}.{key}", DeprecationWarning, stacklevel=2)
+            section = getattr(self.settings, group.removesuffix("_kwargs"))
+            return getattr(self, group)[key] if section is None else getattr(section, key)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     def _default_replay_buffer(self, stacked_by_vec_env: bool) -> tuple[type[ReplayBuffer] | None, int]:
         """
@@ -427,7 +293,7 @@ class DynaDQN(DQN):
         )  # fmt: skip  (n-step returns keep SB3's own n-step buffer)
         if not self.planning_enabled:
             return (FrameStackReplayBuffer, self.frame_stack) if frame_once else (None, 0)
-        if frame_once and self.imagined_buffer_size is not None:
+        if frame_once and self.settings.imagined.buffer_size is not None:
             return FrameStackDynaReplayBuffer, self.frame_stack
         return DynaReplayBuffer, 0
 
@@ -448,150 +314,6 @@ class DynaDQN(DQN):
             self.planning_model == "emulator" or self.ground_truth_acceptance or self.ground_truth_metrics
         )
 
-    # --- construction ---------------------------------------------------------------------------------
-    def _validate_settings(
-        self,
-        initial_eps: float,
-        final_eps: float,
-        optimize_memory_usage: bool,
-        n_steps: int,
-        replay_buffer_class: type[ReplayBuffer] | None,
-    ) -> None:
-        def require(ok: bool, message: str) -> None:
-            if not ok:
-                raise ValueError(message)
-
-        def is_int(value: Any) -> bool:
-            return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
-
-        require(is_int(self.planning_horizon) and self.planning_horizon >= 0, f"planning_horizon={self.planning_horizon!r} must be an integer >= 0 (0 disables planning)")
-        for name in ("n_rollouts", "planning_freq", "model_train_freq", "model_gradient_steps",
-                     "validator_gradient_steps", "validator_batch_size", "recent_buffer_size"):  # fmt: skip
-            value = getattr(self, name)
-            require(is_int(value) and value >= 1, f"{name}={value!r} must be an integer >= 1")
-        require(is_int(self.model_learning_starts) and self.model_learning_starts >= 0, f"model_learning_starts={self.model_learning_starts!r} must be an integer >= 0")
-        require(0.0 < self.validator_threshold < 1.0, f"validator_threshold={self.validator_threshold!r} must be in (0, 1) (paper: 0.8)")
-        require(
-            self.validator_acceptance in VALIDATOR_ACCEPTANCES,
-            f"validator_acceptance={self.validator_acceptance!r} is unknown: use one of {VALIDATOR_ACCEPTANCES}",
-        )
-        require(0.0 < self.validator_real_quantile < 1.0, f"validator_real_quantile={self.validator_real_quantile!r} must be in (0, 1), e.g. 0.1")
-        require(
-            self.validator_fake_term in VALIDATOR_FAKE_TERMS,
-            f"validator_fake_term={self.validator_fake_term!r} is unknown: use one of {VALIDATOR_FAKE_TERMS}",
-        )
-        require(
-            is_int(self.validator_horizon) and 1 <= self.validator_horizon <= self.recent_buffer_size,
-            f"validator_horizon={self.validator_horizon!r} must be an integer from 1 (the paper's one-step fakes) to recent_buffer_size, e.g. 5",
-        )
-        require(
-            isinstance(self.planning_exploration_floor, (int, float)) and 0.0 <= self.planning_exploration_floor <= 1.0,
-            f"planning_exploration_floor={self.planning_exploration_floor!r} must be in [0, 1] (0: the live epsilon)",
-        )
-        require(0.0 <= self.sticky_action_prob <= 1.0, f"sticky_action_prob={self.sticky_action_prob!r} must be in [0, 1] (paper: 0.25)")
-        require(
-            self.imagined_train_freq is None or (is_int(self.imagined_train_freq) and self.imagined_train_freq >= 1),
-            f"imagined_train_freq={self.imagined_train_freq!r} must be None or an integer >= 1",
-        )
-        require(
-            self.imagined_update_schedule in IMAGINED_UPDATE_SCHEDULES,
-            f"imagined_update_schedule={self.imagined_update_schedule!r} is unknown: use one of {IMAGINED_UPDATE_SCHEDULES}",
-        )
-        require(
-            self.imagined_buffer_size is None or (is_int(self.imagined_buffer_size) and self.imagined_buffer_size >= 1),
-            f"imagined_buffer_size={self.imagined_buffer_size!r} must be None (imagined rows share the replay buffer) or an integer >= 1",
-        )
-        require(
-            self.imagined_batch_fraction == "proportional"
-            or (isinstance(self.imagined_batch_fraction, (int, float)) and 0.0 < self.imagined_batch_fraction < 1.0),
-            f"imagined_batch_fraction={self.imagined_batch_fraction!r} must be 'proportional' or in (0, 1), e.g. 0.5",
-        )
-        require(self.planning_model in PLANNING_MODELS, f"planning_model={self.planning_model!r} is unknown: use one of {PLANNING_MODELS}")
-        ground_truth_mode(self.ground_truth_acceptance)  # raises, naming the setting and its accepted values
-        require(
-            not (self.planning_model == "emulator" and self.ground_truth_acceptance),
-            f"ground_truth_acceptance={self.ground_truth_acceptance!r} judges the learned model's steps: it needs planning_model='learned'",
-        )
-        require(
-            self.emulator_class is None or (isinstance(self.emulator_class, type) and issubclass(self.emulator_class, Emulator)),
-            f"emulator_class={self.emulator_class!r} must be a subclass of sb3_dyna.emulator.Emulator (or None)",
-        )
-        for name in ("use_validator", "adaptive_horizon", "planning_random_first_action", "model_predict_delta", "model_predict_termination", "model_round_reward",
-                     "ground_truth_metrics"):  # fmt: skip
-            require(isinstance(getattr(self, name), (bool, np.bool_)), f"{name}={getattr(self, name)!r} must be True or False")
-        require(
-            isinstance(self.model_termination_threshold, (int, float)) and 0.0 < self.model_termination_threshold < 1.0,
-            f"model_termination_threshold={self.model_termination_threshold!r} must be in (0, 1), e.g. 0.5",
-        )
-        require(
-            isinstance(self.model_termination_weight, (int, float)) and self.model_termination_weight > 0,
-            f"model_termination_weight={self.model_termination_weight!r} must be a number > 0 (1: unweighted), e.g. 10",
-        )
-        require(
-            self.model_outcome_margin is None or (isinstance(self.model_outcome_margin, (int, float)) and 0.0 < self.model_outcome_margin < 0.5),
-            f"model_outcome_margin={self.model_outcome_margin!r} must be None (accept every outcome) or in (0, 0.5), e.g. 0.2",
-        )
-        require(
-            self.model_outcome_head in ("bottleneck", "frames"),
-            f"model_outcome_head={self.model_outcome_head!r} must be 'bottleneck' (the paper's heads) or 'frames' (read from the transition's frames)",
-        )
-        require(
-            isinstance(self.model_outcome_learning_rate, (int, float)) and self.model_outcome_learning_rate > 0,
-            f"model_outcome_learning_rate={self.model_outcome_learning_rate!r} must be a number > 0, e.g. 1e-3",
-        )
-        require(self.model_arch in ("auto", *MODEL_ARCHS), f"model_arch={self.model_arch!r} is unknown: use 'auto' or one of {sorted(MODEL_ARCHS)}")
-        require(
-            len(self.model_curriculum) >= 1 and all(is_int(k) and k >= 1 for k in self.model_curriculum),
-            f"model_curriculum={self.model_curriculum!r} must be a non-empty sequence of integers >= 1, e.g. (1, 3, 5)",
-        )
-        require(
-            len(self.model_curriculum_switch) == len(self.model_curriculum) - 1
-            and all(is_int(s) and s >= 0 for s in self.model_curriculum_switch)
-            and list(self.model_curriculum_switch) == sorted(self.model_curriculum_switch),
-            f"model_curriculum_switch={self.model_curriculum_switch!r} must hold {len(self.model_curriculum) - 1} "
-            "increasing update counts, one per stage after the first of model_curriculum",
-        )
-        rates = self._per_stage(self.model_learning_rate)
-        require(
-            len(rates) == len(self.model_curriculum) and all(rate > 0 for rate in rates),
-            f"model_learning_rate={self.model_learning_rate!r} must be a positive float or one per model_curriculum stage",
-        )
-        sizes = self._per_stage(self.model_batch_size)
-        require(
-            len(sizes) == len(self.model_curriculum) and all(is_int(size) and size >= 1 for size in sizes),
-            f"model_batch_size={self.model_batch_size!r} must be an integer >= 1 or one per model_curriculum stage, e.g. (32, 32, 8)",
-        )
-        require(self.frame_loss_clip >= 0, f"frame_loss_clip={self.frame_loss_clip!r} must be >= 0 (paper: 15)")
-        require(self.validator_learning_rate > 0, f"validator_learning_rate={self.validator_learning_rate!r} must be > 0")
-        require(
-            self.exploration_strategy in EXPLORATION_STRATEGIES,
-            f"exploration_strategy={self.exploration_strategy!r} is unknown: use one of {EXPLORATION_STRATEGIES}",
-        )
-        require(self.sa_beta > 0, f"sa_beta={self.sa_beta!r} must be > 0 (paper: 0.5)")
-        require(
-            self.sa_total_episodes is None or (is_int(self.sa_total_episodes) and self.sa_total_episodes >= 1),
-            f"sa_total_episodes={self.sa_total_episodes!r} must be None or an integer >= 1",
-        )
-        require(0.0 <= initial_eps <= 1.0, f"exploration_initial_eps={initial_eps!r} must be in [0, 1]")
-        require(0.0 <= final_eps <= 1.0, f"exploration_final_eps={final_eps!r} must be in [0, 1]")
-        if not self.planning_enabled:
-            return
-        require(
-            self.recent_buffer_size >= max(self.model_curriculum) + 1,
-            f"recent_buffer_size={self.recent_buffer_size} is smaller than one training window "
-            f"({max(self.model_curriculum)} transitions of model_curriculum, plus one)",
-        )
-        require(
-            not optimize_memory_usage or self.imagined_buffer_size is not None,
-            "optimize_memory_usage=True with planning needs imagined transitions stored apart (shared imagined rows would "
-            "overwrite next observations): set imagined_buffer_size (e.g. 10_000), optimize_memory_usage=False or planning_horizon=0",
-        )
-        require(n_steps == 1, f"n_steps={n_steps} is not supported with planning (imagined rows would corrupt n-step returns): use n_steps=1 or planning_horizon=0")
-        require(
-            replay_buffer_class is None or issubclass(replay_buffer_class, DynaReplayBuffer),
-            f"replay_buffer_class={getattr(replay_buffer_class, '__name__', replay_buffer_class)} must subclass DynaReplayBuffer when planning",
-        )
-
     @classmethod
     def check_settings(cls, settings: dict[str, Any]) -> None:
         """
@@ -600,39 +322,57 @@ class DynaDQN(DQN):
         :param settings: keyword arguments of the constructor; missing ones take their defaults
         :raises ValueError: naming the first bad setting
         """
-        defaults = {
-            name: parameter.default
-            for name, parameter in inspect.signature(cls.__init__).parameters.items()
-            if parameter.default is not inspect.Parameter.empty
-        }
-        values = {**defaults, **settings}
-        probe = cls.__new__(cls)
-        for name in DYNA_SETTINGS:
-            setattr(probe, name, tuple(values[name]) if name in ("model_curriculum", "model_curriculum_switch") else values[name])
-        probe._validate_settings(
-            values["exploration_initial_eps"], values["exploration_final_eps"], values["optimize_memory_usage"], values["n_steps"], None
-        )
-
-    def _per_stage(self, value: Any) -> tuple:
-        """A setting given once for all curriculum stages or once per stage, as one value per stage."""
-        if isinstance(value, Sequence) and not isinstance(value, str):
-            return tuple(value)
-        return (value,) * len(self.model_curriculum)
+        grouped, legacy = settings_module.split_legacy(settings)
+        switches = {name: grouped[name] for name in SWITCH_NAMES if name in grouped}
+        model_class = grouped.get("model_class", EnvironmentModel)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            resolved = settings_module.resolve(
+                switches, {group: grouped.get(group) for group in GROUPS}, legacy,
+                unchecked=() if model_class is EnvironmentModel else ("model_kwargs",),
+            )  # fmt: skip
+        settings_module.check_dqn_settings(
+            resolved, grouped.get("exploration_initial_eps", 1.0), grouped.get("exploration_final_eps", 0.01),
+            grouped.get("optimize_memory_usage", False), grouped.get("n_steps", 1), None,
+        )  # fmt: skip
 
     def _setup_model(self) -> None:
+        self._restore_legacy_attributes()
         super()._setup_model()
         self.sa_schedule = SAGreedySchedule(self.exploration_initial_eps, self.exploration_final_eps, self.sa_beta)
         if not self.planning_enabled:
             return
         if isinstance(self.observation_space, spaces.Dict):
             raise TypeError("Planning needs Box or Discrete observations, got a Dict space: set planning_horizon=0")
-        if self.imagined_buffer_size is not None:
-            self.replay_buffer.use_imagined_buffer(self.imagined_buffer_size, self.imagined_batch_fraction)  # type: ignore[attr-defined]
+        imagined = self.settings.imagined
+        if imagined.buffer_size is not None:
+            self.replay_buffer.use_imagined_buffer(imagined.buffer_size, imagined.batch_fraction)  # type: ignore[attr-defined]
         self.frame_spec = spec = FrameSpec(self.observation_space, self.frame_stack, self.frame_loss_clip)
-        self.recent_buffer = RecentRealBuffer(self.recent_buffer_size, spec, self.n_envs, keep_snapshots=self.needs_emulator)
+        self.recent_buffer = RecentRealBuffer(self.settings.recent_buffer.buffer_size, spec, self.n_envs, keep_snapshots=self.needs_emulator)
         self.planner: Planner | None = None
         self._build_dynamics()
         self._start_snapshots: list[bytes] | None = None
+
+    def _restore_legacy_attributes(self) -> None:
+        """
+        Settings from what ``load`` restored: the grouped ``*_kwargs`` of this release, or the flat attributes and
+        private diagnostics of a model saved before the settings were grouped (0.1), moved into their groups.
+        """
+        legacy = {name: self.__dict__.pop(name) for name in list(self.__dict__) if name in LEGACY_NAMES}
+        for name, value in legacy.items():
+            group, key = LEGACY_NAMES[name]
+            self.__dict__.setdefault(group, {})[key] = value
+        for group in GROUPS:
+            self.__dict__.setdefault(group, {})
+        for name in ("model_class", "validator_class", "planner_class"):
+            self.__dict__.setdefault(name, {"model_class": EnvironmentModel, "validator_class": Validator, "planner_class": Planner}[name])
+        self.__dict__.setdefault("validator_kwargs", {})
+        switches = {name: getattr(self, name) for name in SWITCH_NAMES if name in self.__dict__}
+        self.settings = settings_module.resolve(switches, {group: getattr(self, group) for group in GROUPS}, unchecked=self._unchecked_groups())
+        if "diagnostics" not in self.__dict__ or legacy:
+            self.diagnostics = PlanningDiagnostics.from_legacy(
+                self.__dict__.pop("_truth_totals", None), self.__dict__.pop("_first_action_totals", None), self.__dict__.pop("_row_event_totals", None)
+            )  # fmt: skip
 
     def _build_dynamics(self) -> None:
         """
@@ -641,29 +381,28 @@ class DynaDQN(DQN):
         (the emulator reads the live environment, so ``_setup_learn`` attaches it, after load or set_env too).
         """
         spec, n_actions = self.frame_spec, int(self.action_space.n)  # type: ignore[attr-defined]
+        training = self.settings.model_training
         self.env_model = self.env_model_optimizer = self.validator = self.validator_optimizer = self.trainer = None
         if self.uses_learned_model:
-            arch = resolve_arch(self.model_arch, spec)
-            self.env_model = EnvironmentModel(
-                spec, n_actions, arch, self.model_predict_delta, self.model_predict_termination, self.model_round_reward,
-                self.model_termination_threshold, self.model_termination_weight, self.model_outcome_margin,
-                self.model_outcome_head,
-            ).to(self.device)
+            arch = resolve_arch(self.model_kwargs.get("arch", "auto"), spec)
+            # the default model takes its declared settings (ModelSettings), a user's class its model_kwargs as given
+            model_kwargs = self.model_kwargs if self.settings.model is None else {**dataclasses.asdict(self.settings.model), "arch": arch}
+            self.env_model = self.model_class(spec, n_actions, **model_kwargs).to(self.device)
             self.env_model_optimizer = self._adam(
-                self.env_model.parameter_groups(self.model_outcome_learning_rate), lr=float(self._per_stage(self.model_learning_rate)[0])
+                self.env_model.parameter_groups(training.outcome_learning_rate), lr=float(self.settings.per_stage(training.learning_rate)[0])
             )
             if self.use_validator:
-                self.validator = Validator(spec, n_actions, arch).to(self.device)
-                self.validator_optimizer = self._adam(self.validator.parameters(), lr=self.validator_learning_rate, betas=(0.5, 0.999))  # DCGAN
+                self.validator = self.validator_class(spec, n_actions, arch, **self.validator_kwargs).to(self.device)
+                lr = self.settings.validator_training.learning_rate
+                self.validator_optimizer = self._adam(self.validator.parameters(), lr=lr, betas=(0.5, 0.999))  # DCGAN
             self.trainer = DynamicsTrainer(
                 self.env_model, self.validator, self.env_model_optimizer, self.validator_optimizer,
                 self.recent_buffer, self.device, self.max_grad_norm,
             )  # fmt: skip
         emulator = self.planner.emulator if self.planner is not None else None
-        self.planner = Planner(
-            spec, self.env_model, self.validator, self.q_net, n_actions, self.planning_horizon,
-            self._acceptance_threshold, self.sticky_action_prob, emulator=emulator,
-            ground_truth_acceptance=self.ground_truth_acceptance, random_first_action=self.planning_random_first_action,
+        self.planner = self.planner_class(
+            spec, self.env_model, self.validator, self.q_net, n_actions, self.planning_horizon, self._acceptance_threshold,
+            **dataclasses.asdict(self.settings.planner), emulator=emulator, ground_truth_acceptance=self.ground_truth_acceptance,
         )  # fmt: skip
 
     # --- the training loop ------------------------------------------------------------------------------
@@ -692,8 +431,7 @@ class DynaDQN(DQN):
     def _setup_learn(self, total_timesteps: int, callback: MaybeCallback = None, reset_num_timesteps: bool = True,
                      tb_log_name: str = "run", progress_bar: bool = False):  # fmt: skip
         if reset_num_timesteps:
-            self._next_model_update = self.model_learning_starts
-            self._next_plan = self.model_learning_starts
+            self._next_model_update = self._next_plan = self.settings.model_training.learning_starts
             self._imagined_credit = self._pending_extra_updates = 0
             self._extra_updates_per_step = self._extra_update_budget = 0.0
             self._last_train_timestep = 0
@@ -757,7 +495,7 @@ class DynaDQN(DQN):
 
     @property
     def model_update_due(self) -> bool:
-        """A round of model and validator training is due: every ``model_train_freq`` steps from ``model_learning_starts``."""
+        """A round of model and validator training is due: every ``train_freq`` steps from ``learning_starts`` (``model_training_kwargs``)."""
         return self.uses_learned_model and self.num_timesteps >= self._next_model_update
 
     @property
@@ -769,41 +507,42 @@ class DynaDQN(DQN):
 
     def train_dynamics(self) -> None:
         """One training round of the environment model (eq. 4) and then of the validator (eq. 6)."""
-        self._next_model_update = self.num_timesteps + self.model_train_freq
+        training, validator = self.settings.model_training, self.settings.validator_training
+        self._next_model_update = self.num_timesteps + training.train_freq
         # a re-created model starts the curriculum over
-        stage = curriculum_stage(self._n_model_updates - self._curriculum_start, self.model_curriculum_switch)
-        horizon = self.model_curriculum[stage]
+        stage = curriculum_stage(self._n_model_updates - self._curriculum_start, training.curriculum_switch)
+        horizon = training.curriculum[stage]
         calibrated = self.validator_acceptance == "calibrated"
         subset = "train" if calibrated else "all"  # the held-out rows stay unseen by D, to which G lends its batches
-        batch_size = int(self._per_stage(self.model_batch_size)[stage])
+        batch_size = int(self.settings.per_stage(training.batch_size)[stage])
         model_stats = self.trainer.train_model(
-            self.model_gradient_steps, batch_size, horizon, float(self._per_stage(self.model_learning_rate)[stage]), self._dyna_rng,
+            training.gradient_steps, batch_size, horizon, float(self.settings.per_stage(training.learning_rate)[stage]), self._dyna_rng,
             subset=subset,
-            keep_predictions=self.validator is not None and self.validator_horizon == 1 and self.validator_batch_size == batch_size,
+            keep_predictions=self.validator is not None and validator.horizon == 1 and validator.batch_size == batch_size,
         )  # fmt: skip
         if model_stats is None:  # no window of this length stored yet
             return
         validator_stats = self.trainer.train_validator(
-            self.validator_gradient_steps, self.validator_batch_size, self._acceptance_threshold, self._dyna_rng,
-            self.validator_fake_term, subset=subset, horizon=self.validator_horizon,
+            validator.gradient_steps, validator.batch_size, self._acceptance_threshold, self._dyna_rng,
+            validator.fake_term, subset=subset, horizon=validator.horizon,
         )  # fmt: skip
         losses = [model_stats["loss"]] + ([validator_stats["loss"]] if validator_stats else [])
         # diverged: no step of the round was finite, or the networks themselves hold NaN or inf
         if not all(math.isfinite(loss) for loss in losses) or not self._dynamics_finite():
             self._recover_dynamics()
             return
-        self._n_model_updates += self.model_gradient_steps
+        self._n_model_updates += training.gradient_steps
         self._dynamics_healthy = True
         self.logger.record("dyna/model_loss", model_stats["loss"])
         self.logger.record("dyna/frame_loss", model_stats["frame_loss"])
         self.logger.record("dyna/reward_loss", model_stats["reward_loss"])
-        if self.model_predict_termination:
+        if self.settings.model is None or self.settings.model.predict_termination:
             self.logger.record("dyna/termination_loss", model_stats["termination_loss"])
         self.logger.record("dyna/curriculum_k", horizon)
         self.logger.record("dyna/skipped_steps", model_stats["skipped_steps"] + (validator_stats["skipped_steps"] if validator_stats else 0))
         self.logger.record("dyna/model_updates", self._n_model_updates)
         if validator_stats and calibrated:
-            calibration = self.trainer.calibrate_threshold(self.validator_real_quantile, CALIBRATION_FRAMES, self._dyna_rng)
+            calibration = self.trainer.calibrate_threshold(validator.real_quantile, CALIBRATION_FRAMES, self._dyna_rng)
             if calibration is not None:
                 self._acceptance_threshold, heldout_acc = calibration
                 self.planner.threshold = self._acceptance_threshold
@@ -859,8 +598,8 @@ class DynaDQN(DQN):
         for network in (self.env_model, self.validator):
             if network is not None:
                 network.eval()
-        epsilon = max(self.exploration_rate, self.planning_exploration_floor)
         self.planner.horizon = self._round_horizon
+        epsilon = self.planner.exploration_rate(self.exploration_rate)
         imagined = self.planner.rollout(start.obs, start.reward_history, start.previous_actions, epsilon, self._dyna_rng, snapshots)
         finite = np.isfinite(imagined.rewards)
         if imagined.next_obs.dtype.kind == "f":
@@ -871,12 +610,9 @@ class DynaDQN(DQN):
         self._n_imagined += inserted
         self._owe_extra_updates(inserted)
         self.logger.record("dyna/planning_exploration_rate", epsilon)
-        # a rollout that begins with the action the agent took from that state starts by repeating a real row
-        repeats = int((imagined.first_actions == start.actions[:, 0]).sum())
-        self._first_action_totals["rollouts"] += len(imagined.first_actions)
-        self._first_action_totals["repeats"] += repeats
-        self.logger.record("dyna/first_action_repeats", repeats / max(len(imagined.first_actions), 1))
-        self._count_row_events(imagined.rewards[finite], imagined.dones[finite])
+        recent = self.recent_buffer
+        written = recent.steps >= 0
+        self.diagnostics.record_round(imagined, start.actions[:, 0], finite, recent.rewards[written], recent.terminations[written], self.logger)
         self.logger.record("dyna/planning_horizon", self.planner.horizon)
         if self.adaptive_horizon:
             depth = imagined.rollout_lengths.copy()
@@ -886,79 +622,32 @@ class DynaDQN(DQN):
         self.logger.record("dyna/mean_rollout_length", float(imagined.rollout_lengths.mean()))
         self.logger.record("dyna/imagined_transitions", self._n_imagined)
         self.logger.record("dyna/planning_compute_fraction", imagined.model_steps / (self.n_rollouts * self.planning_horizon))
-        if imagined.truth is not None:
-            self._log_ground_truth(imagined.truth)
         return imagined
 
-    def _log_ground_truth(self, truth: GroundTruthCounts) -> None:
-        """The round's frames against the emulator's; precision and recall also accumulate over training."""
-        for field in dataclasses.fields(truth):
-            self._truth_totals[field.name] = self._truth_totals.get(field.name, 0) + getattr(truth, field.name)
-        if truth.judged:
-            self.logger.record("dyna/validator_precision", truth.precision)
-            self.logger.record("dyna/validator_recall", truth.recall)
-        if truth.injected:
-            self.logger.record("dyna/imagined_exact_fraction", truth.injected_correct / truth.injected)
-            self.logger.record("dyna/imagined_reward_error", truth.injected_reward_error / truth.injected)
-            self.logger.record("dyna/imagined_missed_terminals", truth.injected_past_terminal / truth.injected)
-            self.logger.record("dyna/imagined_false_terminals", truth.injected_false_terminal / truth.injected)
+    @property
+    def n_imagined(self) -> int:
+        """Imagined transitions injected into the replay buffer so far."""
+        return self._n_imagined
+
+    @property
+    def n_model_updates(self) -> int:
+        """Gradient steps of the environment model so far (the curriculum's clock)."""
+        return self._n_model_updates
 
     @property
     def validator_truth_totals(self) -> dict[str, float]:
-        """
-        Over all planning rounds so far (``ground_truth_metrics``): the ``GroundTruthCounts`` summed (frames judged,
-        correct, accepted; transitions injected, exact, their reward error and terminal mistakes), with the
-        validator's precision and recall against the emulator, the share of wrong frames it accepted and, per
-        injected transition, the share that was exact, the mean reward error and the shares of missed and false
-        terminals.
-        """
-        totals = dict(self._truth_totals)
-        totals["precision"] = totals["accepted_correct"] / totals["accepted"] if totals["accepted"] else float("nan")
-        totals["recall"] = totals["accepted_correct"] / totals["correct"] if totals["correct"] else float("nan")
-        wrong = totals["judged"] - totals["correct"]  # issue 14's target: at most 10% of the wrong frames accepted
-        totals["wrong_accepted_fraction"] = (totals["accepted"] - totals["accepted_correct"]) / wrong if wrong else float("nan")
-        injected = totals.get("injected", 0)
-        for share, count in (("injected_exact_fraction", "injected_correct"), ("injected_mean_reward_error", "injected_reward_error"),
-                             ("injected_missed_terminal_fraction", "injected_past_terminal"),
-                             ("injected_false_terminal_fraction", "injected_false_terminal")):  # fmt: skip
-            totals[share] = totals.get(count, 0) / injected if injected else float("nan")
-        return totals
+        """``PlanningDiagnostics.validator_truth_totals``: the validator against the emulator over training."""
+        return self.diagnostics.validator_truth_totals
 
     @property
     def first_action_repeat_fraction(self) -> float:
-        """Over all planning rounds so far: the share of rollouts whose first action is the one the agent took from
-        that start state (NaN before the first round). Their first step, if accepted, repeats a real transition
-        (exactly, in a deterministic environment); ``planning_random_first_action`` lowers the share to about 1/|A|."""
-        totals = self._first_action_totals
-        return totals["repeats"] / totals["rollouts"] if totals["rollouts"] else float("nan")
-
-    def _count_row_events(self, rewards: np.ndarray, dones: np.ndarray) -> None:
-        """Count the injected rows that score or end an episode, and the same among the recent real rows of this round."""
-        recent = self.recent_buffer
-        written = recent.steps >= 0
-        # a row scores when its reward rounds to -1 or 1: clipped real rewards are exact, but un-rounded regression
-        # rewards (model_round_reward=False) are never exactly 0, and "!= 0" would count every imagined row
-        counts = {"imagined": len(rewards), "imagined_rewarded": int((np.abs(rewards) >= 0.5).sum()), "imagined_terminal": int(dones.sum()),
-                  "recent": int(written.sum()), "recent_rewarded": int((np.abs(recent.rewards[written]) >= 0.5).sum()),
-                  "recent_terminal": int(recent.terminations[written].sum())}  # fmt: skip
-        for key, count in counts.items():
-            self._row_event_totals[key] += count
-        for side in ("imagined", "recent"):
-            if counts[side]:
-                self.logger.record(f"dyna/{side}_rewarded_fraction", counts[f"{side}_rewarded"] / counts[side])
-                self.logger.record(f"dyna/{side}_terminal_fraction", counts[f"{side}_terminal"] / counts[side])
+        """``PlanningDiagnostics.first_action_repeat_fraction``."""
+        return self.diagnostics.first_action_repeat_fraction
 
     @property
     def row_event_fractions(self) -> dict[str, float]:
-        """
-        Over all planning rounds so far: the shares of injected imagined rows whose reward rounds to -1 or 1 and with
-        ``done``, and the same shares among the recent real rows planning started from (averaged over rounds). A
-        model that is right only where nothing happens feeds Q-learning fewer rewards and terminations than real
-        play holds (NaN before the first round).
-        """
-        totals = self._row_event_totals
-        return {f"{side}_{event}_fraction": totals[f"{side}_{event}"] / totals[side] if totals[side] else float("nan")
-                for side in ("imagined", "recent") for event in ("rewarded", "terminal")}  # fmt: skip
+        """``PlanningDiagnostics.row_event_fractions``."""
+        return self.diagnostics.row_event_fractions
 
     def _owe_extra_updates(self, inserted: int) -> None:
         """Credit ``inserted`` imagined transitions: one extra Q-update per ``imagined_train_freq`` of them."""
@@ -975,7 +664,7 @@ class DynaDQN(DQN):
         """The extra Q-updates this ``train()`` call runs, by ``imagined_update_schedule``."""
         elapsed = self.num_timesteps - self._last_train_timestep
         self._last_train_timestep = self.num_timesteps
-        if self.imagined_update_schedule == "burst":
+        if self.settings.imagined.update_schedule == "burst":
             extra = self._pending_extra_updates
         else:
             self._extra_update_budget += self._extra_updates_per_step * elapsed
@@ -1000,14 +689,14 @@ class DynaDQN(DQN):
         return [
             *super()._excluded_save_params(),
             "env_model", "validator", "env_model_optimizer", "validator_optimizer",
-            "recent_buffer", "trainer", "planner", "frame_spec", "sa_schedule", "_start_snapshots",
+            "recent_buffer", "trainer", "planner", "frame_spec", "sa_schedule", "_start_snapshots", "settings",
         ]  # fmt: skip
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, tensors = super()._get_torch_save_params()
         if self.uses_learned_model:
             state_dicts += ["env_model", "env_model_optimizer"]
-            if self.use_validator:
+            if self.validator is not None:
                 state_dicts += ["validator", "validator_optimizer"]
         return state_dicts, tensors
 
@@ -1090,8 +779,5 @@ def _detect_frame_stack(env: VecEnv | None) -> int:
     return int(stacked.n_stack)
 
 
-# the constructor arguments DynaDQN adds to DQN's (check_settings validates them without an environment)
-DYNA_SETTINGS = tuple(
-    name for name in inspect.signature(DynaDQN.__init__).parameters
-    if name not in inspect.signature(DQN.__init__).parameters and name != "frame_stack"
-)  # fmt: skip
+# the constructor's lines for DynaDQN's own settings, made from their declarations
+DynaDQN.__doc__ = DynaDQN.__doc__.replace("{dyna_settings}", textwrap.indent(settings_module.param_docs(), "    "))  # type: ignore[union-attr]

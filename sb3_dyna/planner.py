@@ -89,6 +89,8 @@ class Planner:
     :param horizon: K, the maximal rollout length
     :param threshold: T: a frame is accepted when D's probability is greater than T
     :param sticky_action_prob: probability of repeating the previous action (paper: 0.25)
+    :param exploration_floor: rollouts choose at random with probability ``max(exploration_rate, floor)``
+        (``exploration_rate``); 0: the live epsilon (paper)
     :param emulator: the real environment's emulator: it takes the steps itself (``env_model=None``, the
         perfect-model ceiling) or steps in lockstep beside G to judge its frames
     :param ground_truth_acceptance: accept G's steps while they are correct (needs the emulator), not by D:
@@ -109,10 +111,11 @@ class Planner:
         n_actions: int,
         horizon: int,
         threshold: float,
-        sticky_action_prob: float,
+        sticky_action_prob: float = 0.25,
+        exploration_floor: float = 0.0,
+        random_first_action: bool = False,
         emulator: Emulator | None = None,
         ground_truth_acceptance: bool | str = False,
-        random_first_action: bool = False,
     ) -> None:
         self.spec = spec
         self.env_model = env_model
@@ -122,9 +125,14 @@ class Planner:
         self.horizon = horizon
         self.threshold = threshold
         self.sticky_action_prob = sticky_action_prob
+        self.exploration_floor = exploration_floor
         self.emulator = emulator
         self.ground_truth_acceptance = ground_truth_mode(ground_truth_acceptance)
         self.random_first_action = random_first_action
+
+    def exploration_rate(self, live_rate: float) -> float:
+        """Epsilon of the rollouts' epsilon-greedy choice, from the agent's live epsilon: at least the floor."""
+        return max(live_rate, self.exploration_floor)
 
     @th.inference_mode()
     def rollout(

@@ -18,6 +18,7 @@ import yaml
 
 from sb3_dyna.dyna_dqn import DynaDQN
 from sb3_dyna.envs import MINATAR_MAX_EPISODE_STEPS, register_minatar
+from sb3_dyna.settings import GROUPS, LEGACY_NAMES, SWITCH_NAMES
 
 ALGO = "dyna_dqn"
 # keys rl_zoo3 consumes itself instead of passing them to the algorithm
@@ -25,7 +26,8 @@ ZOO_KEYS = {
     "n_timesteps", "policy", "env_wrapper", "vec_env_wrapper", "frame_stack", "n_envs", "normalize",
     "normalize_kwargs", "callback", "monitor_kwargs", "env_kwargs", "eval_env_kwargs", "policy_kwargs",
 }  # fmt: skip
-STRING_SETTINGS = {"model_arch", "exploration_strategy", "imagined_update_schedule", "planning_model"}
+# DynaDQN's own settings (sb3_dyna.settings): all literal values, so all checked, strings included
+DYNA_KEYS = {*SWITCH_NAMES, *GROUPS, *LEGACY_NAMES}
 # K values: the paper's grid 10..200 plus small ones for CPU budgets
 PLANNING_HORIZONS = [1, 2, 3, 5, 10, 20, 50, 100, 150, 200]
 
@@ -46,11 +48,15 @@ def sample_dyna_dqn_params(trial: optuna.Trial, n_actions: int, n_envs: int, add
 
 def convert_dyna_dqn_params(params: dict[str, Any]) -> dict[str, Any]:
     """Turn a trial's parameters (as rl_zoo3 stores them) into DynaDQN keyword arguments."""
-    allowed = set(inspect.signature(DynaDQN.__init__).parameters)
-    unknown = set(params) - allowed
+    unknown = set(params) - allowed_keys()
     if unknown:
         raise ValueError(f"dyna_dqn trial parameters {sorted(unknown)} are not DynaDQN arguments")
     return dict(params)
+
+
+def allowed_keys() -> set[str]:
+    """The keyword arguments DynaDQN takes: its signature and the deprecated flat names."""
+    return (set(inspect.signature(DynaDQN.__init__).parameters) | set(LEGACY_NAMES)) - {"self", "policy", "env", "_init_setup_model", "deprecated_kwargs"}
 
 
 def register() -> None:
@@ -74,15 +80,15 @@ def check_config(path: str | Path) -> None:
     """
     with open(path) as file:
         entries = yaml.safe_load(file) or {}
-    allowed = set(inspect.signature(DynaDQN.__init__).parameters) - {"self", "policy", "env", "_init_setup_model"}
+    allowed = allowed_keys()
     for entry, settings in entries.items():
         if not isinstance(settings, dict):
             raise ValueError(f"{path}: entry {entry!r} must be a mapping of hyperparameters")
         for key in settings:
             if key not in allowed and key not in ZOO_KEYS:
                 raise ValueError(f"{path}: entry {entry!r}: unknown key {key!r} (not a DynaDQN argument nor an rl_zoo3 key)")
-        # rl_zoo3 turns some strings into objects (schedules, classes): check the literal values only
-        literal = {k: v for k, v in settings.items() if k not in ZOO_KEYS and (not isinstance(v, str) or k in STRING_SETTINGS)}
+        # rl_zoo3 turns some strings of DQN's settings into objects (schedules, classes): those are left to it
+        literal = {k: v for k, v in settings.items() if k not in ZOO_KEYS and (not isinstance(v, str) or k in DYNA_KEYS)}
         try:
             DynaDQN.check_settings(literal)
         except (TypeError, ValueError) as error:

@@ -187,7 +187,7 @@ def test_first_action_repeats_count_rollouts_that_begin_as_the_agent_did(counter
     model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, **settings)
     assert np.isnan(model.first_action_repeat_fraction)
     model.learn(400)
-    rollouts = model._first_action_totals["rollouts"]
+    rollouts = model.diagnostics.first_action_totals["rollouts"]
     assert rollouts == 64 * 7  # planning at steps 100, 150, ..., 400
     if counterfactual:
         assert abs(model.first_action_repeat_fraction - 0.5) < 0.08  # uniform over CartPole's 2 actions

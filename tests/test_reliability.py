@@ -106,5 +106,5 @@ def test_a_non_finite_step_is_skipped_without_touching_the_networks(monkeypatch)
     assert stats["skipped_steps"] == 1 and all(th.equal(v, before[k]) for k, v in model.env_model.state_dict().items())
     updates = model._n_model_updates
     model.train_dynamics()  # the next steps are finite: a healthy round, the weights moved on from where they were
-    assert model._dynamics_healthy and model._n_model_updates == updates + model.model_gradient_steps
+    assert model._dynamics_healthy and model._n_model_updates == updates + model.settings.model_training.gradient_steps
     assert all(th.isfinite(v).all() for v in model.env_model.state_dict().values())
