@@ -46,7 +46,7 @@ def diagnose(run: str, steps: int) -> dict:
             prediction = model.env_model(model.frame_spec.to_float(state), th.zeros(1, 0), th.as_tensor(action))
             probabilities.append(float(th.sigmoid(prediction.termination[0])))
         if learned:
-            step = model.env_model.imagine_step(state, th.zeros(1, 0), th.as_tensor(action))
+            step = model.env_model.step(model.env_model.start(state, th.zeros(1, 0)), th.as_tensor(action))
         obs, reward, done, infos = env.step(action)
         terminal.append(bool(done[0]) and not infos[0].get("TimeLimit.truncated", False))
         if learned:

@@ -27,6 +27,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from machine import commit, describe_machine
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
+from sb3_dyna.simulators import roll_along
 from sb3_dyna.visualize import imagine_beside_real, rollout_beside_real, save_gif, save_strip
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -61,16 +62,13 @@ def auc(real: np.ndarray, fake: np.ndarray) -> float:
 def k_step_errors(model: DynaDQN, windows, horizon: int):
     spec, device = model.frame_spec, model.device
     obs = th.as_tensor(windows.obs, device=device)
-    state, history = obs, th.as_tensor(windows.reward_history, device=device)
     last = spec.newest(obs).float()
     rows = []
     with th.inference_mode():
-        for k in range(horizon):
-            actions = th.as_tensor(windows.actions[:, k], device=device)
-            step = model.env_model.imagine_step(state, history, actions)
-            frame, state, history = step.frame, step.next_state, step.next_history
+        start = model.env_model.start(obs, th.as_tensor(windows.reward_history, device=device))
+        for k, step in enumerate(roll_along(model.env_model, start, th.as_tensor(windows.actions[:, :horizon], device=device))):
             truth = th.as_tensor(windows.next_frames[:, k], device=device).float()
-            rows.append({"k": k + 1, "model_mse": float(((frame.float() - truth) ** 2).mean()), "copy_last_mse": float(((last - truth) ** 2).mean())})
+            rows.append({"k": k + 1, "model_mse": float(((step.frame.float() - truth) ** 2).mean()), "copy_last_mse": float(((last - truth) ** 2).mean())})
     return rows
 
 
@@ -152,7 +150,7 @@ def main() -> None:
     with th.inference_mode():
         obs = th.as_tensor(one.obs, device=model.device)
         actions = th.as_tensor(one.actions[:, 0], device=model.device)
-        fake = spec.decode(model.env_model(spec.to_float(obs), th.as_tensor(one.reward_history, device=model.device), actions).frame)
+        fake = model.env_model.predict_frames(model.env_model.start(obs, th.as_tensor(one.reward_history, device=model.device)), actions)
         real = th.as_tensor(one.next_frames[:, 0], device=model.device)
         real_scores = model.validator.probability(spec.context(obs), real, actions).cpu().numpy()
         fake_scores = model.validator.probability(spec.context(obs), fake, actions).cpu().numpy()

@@ -24,7 +24,6 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from machine import commit, describe_machine
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
-from sb3_dyna.env_model import multi_step_loss
 from sb3_dyna.trainer import DynamicsTrainer
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -60,7 +59,7 @@ def model_update_compute(model: DynaDQN, stage: int, seconds_per_update: float) 
     horizon, batch_size = model.settings.model_training.curriculum[stage - 1], int(model.settings.per_stage(model.settings.model_training.batch_size)[stage - 1])
     w = model.trainer._tensors(model.trainer.recent_buffer.sample(batch_size, horizon, np.random.default_rng(0)))
     with FlopCounterMode(display=False) as counter:
-        multi_step_loss(model.env_model, w.obs, w.reward_history, w.actions, w.rewards, w.next_frames, w.terminations).loss.backward()
+        model.env_model.loss(w).loss.backward()
     model.env_model.zero_grad()
     gflop = counter.get_total_flops() / 1e9
     largest = max((m for m in model.env_model.modules() if isinstance(m, th.nn.Linear)), key=lambda m: m.weight.numel())

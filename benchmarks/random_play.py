@@ -47,5 +47,5 @@ def fresh_trainer(play: RandomPlay, arch: str, seed: int = 0) -> DynamicsTrainer
 @th.no_grad()
 def held_out_exact(model: EnvironmentModel, windows) -> float:
     """The share of 1-step windows (``RecentRealBuffer.sample(n, 1, ...)``) whose next frame the model draws exactly."""
-    step = model.imagine_step(th.as_tensor(windows.obs), th.zeros(len(windows.obs), 0), th.as_tensor(windows.actions[:, 0]))
+    step = model.step(model.start(th.as_tensor(windows.obs), th.as_tensor(windows.reward_history)), th.as_tensor(windows.actions[:, 0]))
     return float(model.spec.frames_match(step.frame, th.as_tensor(windows.next_frames[:, 0])).float().mean())

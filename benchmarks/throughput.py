@@ -1,7 +1,7 @@
 """
 Planning throughput and cost on this machine (issue: evidence, section 2):
 imagined transitions per second (model step + validator score + replay insertion) at m = 100 and
-K in {10, 50, 100} per model preset, beside the bare batched model forward (K chained ``imagine_step`` calls on
+K in {10, 50, 100} per model preset, beside the bare batched model forward (K chained ``WorldModel.step`` calls (``roll_along``) on
 the same m start states: no Q-network, validator, sampling or insertion) and the cost of one DQN gradient step,
 all measured in the same process.
 
@@ -22,6 +22,7 @@ from stable_baselines3.common.envs import FakeImageEnv
 
 from machine import describe_machine
 from sb3_dyna import DynaDQN, make_minatar_env
+from sb3_dyna.simulators import roll_along
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -42,16 +43,12 @@ def build(preset: str, horizon: int) -> DynaDQN:
 def bare_forward(model: DynaDQN, horizon: int):
     """K chained model steps on 100 recent start states, nothing else: the ceiling planning's throughput aims at."""
     starts, _ = model.recent_buffer.sample_starts(100, np.random.default_rng(0))
-    state = th.as_tensor(starts.obs, device=model.device)
-    history = th.as_tensor(starts.reward_history, device=model.device)
-    actions = th.zeros(len(state), dtype=th.long, device=model.device)
+    state = model.env_model.start(th.as_tensor(starts.obs, device=model.device), th.as_tensor(starts.reward_history, device=model.device))
+    actions = th.zeros((len(starts.obs), horizon), dtype=th.long, device=model.device)
 
     @th.inference_mode()
     def run() -> None:
-        current, rewards = state, history
-        for _ in range(horizon):
-            step = model.env_model.imagine_step(current, rewards, actions)
-            current, rewards = step.next_state, step.next_history
+        roll_along(model.env_model, state, actions)
 
     return run
 

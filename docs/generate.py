@@ -4,10 +4,10 @@ import argparse
 import pathlib
 import sys
 
-from sb3_dyna.settings import settings_markdown
+from sb3_dyna.settings import migration_markdown, settings_markdown
 
 HERE = pathlib.Path(__file__).parent
-PAGES = {"settings.md": settings_markdown}
+PAGES = {"settings.md": settings_markdown, "migration.md": migration_markdown}
 
 
 def main() -> None:

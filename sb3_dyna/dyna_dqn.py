@@ -31,6 +31,7 @@ from sb3_dyna.frame_buffer import FrameStackDynaReplayBuffer, FrameStackReplayBu
 from sb3_dyna.diagnostics import PlanningDiagnostics
 from sb3_dyna.env_model import EnvironmentModel, resolve_arch
 from sb3_dyna.frames import FrameSpec
+from sb3_dyna.interfaces import AcceptanceRule
 from sb3_dyna.planner import ImaginedTransitions, Planner
 from sb3_dyna.policies import CnnPolicy, MinAtarPolicy, MlpPolicy, MultiInputPolicy
 from sb3_dyna.schedules import SAGreedySchedule, curriculum_stage, estimate_total_episodes, next_planning_horizon
@@ -100,7 +101,11 @@ class DynaDQN(DQN):
     :param validator_class: the validator D, built as ``validator_class(frame_spec, n_actions, arch, **validator_kwargs)``
     :param validator_kwargs: keyword arguments of ``validator_class`` (``Validator``: ``hidden``)
     :param planner_class: the planner, built as ``planner_class(frame_spec, env_model, validator, q_net, n_actions,
-        horizon, threshold, **planner_kwargs, emulator=..., ground_truth_acceptance=...)``
+        horizon, threshold, **planner_kwargs, emulator=..., ground_truth_acceptance=..., acceptance=...)``
+    :param acceptance_class: the ``sb3_dyna.interfaces.AcceptanceRule`` that decides which imagined steps are kept,
+        built as ``acceptance_class(**acceptance_kwargs)``; None: the one the switches name (the validator's verdict,
+        ``sb3_dyna.acceptance.ValidatorAcceptance``, or ``GroundTruthAcceptance`` with ``ground_truth_acceptance``)
+    :param acceptance_kwargs: keyword arguments of ``acceptance_class``
     :param frame_stack: frames per observation; None reads ``n_stack`` from a ``VecFrameStack`` of ``env`` (else 1)
     :param stats_window_size: window size for the rollout logging
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
@@ -168,6 +173,8 @@ class DynaDQN(DQN):
         validator_training_kwargs: dict[str, Any] | None = None,
         planner_class: type[Planner] = Planner,
         planner_kwargs: dict[str, Any] | None = None,
+        acceptance_class: type[AcceptanceRule] | None = None,
+        acceptance_kwargs: dict[str, Any] | None = None,
         imagined_kwargs: dict[str, Any] | None = None,
         recent_buffer_kwargs: dict[str, Any] | None = None,
         frame_stack: int | None = None,
@@ -186,6 +193,9 @@ class DynaDQN(DQN):
             setattr(self, name, value)
         self.model_class, self.validator_class, self.planner_class = model_class, validator_class, planner_class
         self.validator_kwargs = dict(validator_kwargs or {})
+        self.acceptance_class, self.acceptance_kwargs = acceptance_class, dict(acceptance_kwargs or {})
+        if acceptance_class is not None and not (isinstance(acceptance_class, type) and issubclass(acceptance_class, AcceptanceRule)):
+            raise ValueError(f"acceptance_class={acceptance_class!r} must be a subclass of sb3_dyna.interfaces.AcceptanceRule (or None)")
         # the groups as given, with the deprecated flat keywords moved into them (saved as given, as SB3 saves policy_kwargs)
         grouped, legacy = settings_module.split_legacy(deprecated_kwargs)
         if grouped:
@@ -310,8 +320,9 @@ class DynaDQN(DQN):
     @property
     def needs_emulator(self) -> bool:
         """Planning takes emulator steps: as the model itself, or as ground truth beside the learned model."""
+        rule_needs_truth = self.acceptance_class is not None and self.acceptance_class.needs_ground_truth
         return self.planning_enabled and (
-            self.planning_model == "emulator" or self.ground_truth_acceptance or self.ground_truth_metrics
+            self.planning_model == "emulator" or bool(self.ground_truth_acceptance) or self.ground_truth_metrics or rule_needs_truth
         )
 
     @classmethod
@@ -364,9 +375,10 @@ class DynaDQN(DQN):
             self.__dict__.setdefault(group, {})[key] = value
         for group in GROUPS:
             self.__dict__.setdefault(group, {})
-        for name in ("model_class", "validator_class", "planner_class"):
-            self.__dict__.setdefault(name, {"model_class": EnvironmentModel, "validator_class": Validator, "planner_class": Planner}[name])
-        self.__dict__.setdefault("validator_kwargs", {})
+        defaults = {"model_class": EnvironmentModel, "validator_class": Validator, "planner_class": Planner, "acceptance_class": None,
+                    "validator_kwargs": {}, "acceptance_kwargs": {}}  # fmt: skip
+        for name, value in defaults.items():
+            self.__dict__.setdefault(name, value)
         switches = {name: getattr(self, name) for name in SWITCH_NAMES if name in self.__dict__}
         self.settings = settings_module.resolve(switches, {group: getattr(self, group) for group in GROUPS}, unchecked=self._unchecked_groups())
         if "diagnostics" not in self.__dict__ or legacy:
@@ -400,9 +412,11 @@ class DynaDQN(DQN):
                 self.recent_buffer, self.device, self.max_grad_norm,
             )  # fmt: skip
         emulator = self.planner.emulator if self.planner is not None else None
+        acceptance = None if self.acceptance_class is None else self.acceptance_class(**self.acceptance_kwargs)
         self.planner = self.planner_class(
             spec, self.env_model, self.validator, self.q_net, n_actions, self.planning_horizon, self._acceptance_threshold,
             **dataclasses.asdict(self.settings.planner), emulator=emulator, ground_truth_acceptance=self.ground_truth_acceptance,
+            acceptance=acceptance,
         )  # fmt: skip
 
     # --- the training loop ------------------------------------------------------------------------------
@@ -494,6 +508,13 @@ class DynaDQN(DQN):
             self.plan()
 
     @property
+    def calibrated_acceptance(self) -> bool:
+        """The acceptance threshold is calibrated on held-out real frames (``validator_acceptance``; ``"auto"``: for
+        observations that are not images)."""
+        mode = self.validator_acceptance
+        return mode == "calibrated" or (mode == "auto" and not self.frame_spec.is_image)
+
+    @property
     def model_update_due(self) -> bool:
         """A round of model and validator training is due: every ``train_freq`` steps from ``learning_starts`` (``model_training_kwargs``)."""
         return self.uses_learned_model and self.num_timesteps >= self._next_model_update
@@ -512,7 +533,7 @@ class DynaDQN(DQN):
         # a re-created model starts the curriculum over
         stage = curriculum_stage(self._n_model_updates - self._curriculum_start, training.curriculum_switch)
         horizon = training.curriculum[stage]
-        calibrated = self.validator_acceptance == "calibrated"
+        calibrated = self.calibrated_acceptance
         subset = "train" if calibrated else "all"  # the held-out rows stay unseen by D, to which G lends its batches
         batch_size = int(self.settings.per_stage(training.batch_size)[stage])
         model_stats = self.trainer.train_model(

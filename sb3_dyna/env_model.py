@@ -24,7 +24,9 @@ import torch as th
 import torch.nn.functional as F
 from torch import nn
 
+from sb3_dyna.buffers import Windows
 from sb3_dyna.frames import FrameSpec
+from sb3_dyna.interfaces import ModelLoss, ModelState, SimulatedStep, WorldModel
 
 # (out_channels, kernel, stride, padding) per conv layer, the hidden width and the action-factor width
 ConvSpec = tuple[tuple[int, int, int, int], ...]
@@ -142,16 +144,6 @@ class ImaginedStep(NamedTuple):
     sure: th.Tensor  # the model is sure of the step's outcome (``outcome_margin``); all True without a margin
 
 
-class ModelLoss(NamedTuple):
-    """The K-step loss of eq. (4) and its parts (means per step, detached) for logging."""
-
-    loss: th.Tensor
-    frame: th.Tensor
-    reward: th.Tensor
-    termination: th.Tensor  # zero without a termination head
-    first_frame: th.Tensor  # the raw one-step prediction from the real stacks, detached (the validator's fakes)
-
-
 REWARD_CLASSES = 3  # clipped rewards -1, 0, 1
 
 
@@ -207,14 +199,15 @@ def reward_classes(rewards: th.Tensor) -> th.Tensor:
     return rewards.clamp(-1.0, 1.0).round().long() + 1
 
 
-class EnvironmentModel(nn.Module):
+class EnvironmentModel(WorldModel):
     """
     Predicts the next frame and the (clipped) reward from a stack of frames, the reward history of the
-    transitions inside the stack and the action.
+    transitions inside the stack and the action: the paper's model G, the default ``WorldModel``. Its memory
+    (``ModelState.memory``) is that reward history.
 
     :param spec: the frame layout of the observations
     :param n_actions: number of discrete actions
-    :param arch: a preset name of ``MODEL_ARCHS`` (already resolved, not ``"auto"``)
+    :param arch: a preset name of ``MODEL_ARCHS``, or ``"auto"`` (by observation space: ``resolve_arch``)
     :param predict_delta: for pixel and vector frames, output the change to the newest input frame
         (``f_{k+1} = f_k + delta``), so an untrained model starts as "copy the last frame";
         False outputs the frame itself, as Oh et al. do
@@ -241,7 +234,7 @@ class EnvironmentModel(nn.Module):
         self,
         spec: FrameSpec,
         n_actions: int,
-        arch: str,
+        arch: str = "auto",
         predict_delta: bool = True,
         predict_termination: bool = False,
         round_reward: bool = False,
@@ -250,16 +243,15 @@ class EnvironmentModel(nn.Module):
         outcome_margin: float | None = None,
         outcome_head: str = "bottleneck",
     ) -> None:
-        super().__init__()
+        super().__init__(spec, n_actions)
         if outcome_head not in ("bottleneck", "frames"):
             raise ValueError(f"model_outcome_head={outcome_head!r} must be 'bottleneck' or 'frames'")
-        self.spec = spec
+        arch = resolve_arch(arch, spec)
         self.predict_delta = predict_delta and spec.kind in ("pixels", "vector")
         self.round_reward = round_reward
         self.termination_logit = math.log(termination_threshold / (1.0 - termination_threshold))  # p > t as a logit
         self.termination_weight = termination_weight
         self.outcome_margin = outcome_margin
-        self.n_actions = n_actions
         self.arch_name = arch
         preset = MODEL_ARCHS[arch]
         self.skips = preset.skips
@@ -348,6 +340,21 @@ class EnvironmentModel(nn.Module):
             x = x + self.spec.newest(obs)
         return Prediction(x, reward, termination)
 
+    def step(self, state: ModelState, actions: th.Tensor) -> SimulatedStep:
+        """One imagined step (``WorldModel``): ``imagine_step`` on the state's stacks and reward histories."""
+        step = self.imagine_step(state.obs, state.memory, actions)
+        return SimulatedStep(step.frame, step.reward, step.terminated, step.sure, ModelState(step.next_state, step.next_history))
+
+    def predict_frames(self, state: ModelState, actions: th.Tensor) -> th.Tensor:
+        """The next frames alone (the validator's fakes), without the outcome network."""
+        return self.spec.decode(self(self.spec.to_float(state.obs), state.memory, actions).frame)
+
+    def loss(self, windows: Windows) -> ModelLoss:
+        """The K-step loss of eq. (4) on real windows (``multi_step_loss``), its one-step frames in storage form."""
+        w = windows
+        parts = multi_step_loss(self, w.obs, w.reward_history, w.actions, w.rewards, w.next_frames, w.terminations)
+        return parts._replace(first_frame=self.spec.decode(parts.first_frame))
+
     def imagine_step(self, state: th.Tensor, reward_history: th.Tensor, actions: th.Tensor) -> ImaginedStep:
         """
         Predict one step from observations in storage form and decode it back to storage form.
@@ -403,7 +410,7 @@ def multi_step_loss(
     :param rewards: the K clipped rewards received, ``(B, K)``
     :param next_frames: the K true next frames in storage form, ``(B, K, *frame_shape)``
     :param terminations: whether each of the K transitions ended the episode, ``(B, K)`` (needed with the head)
-    :return: the loss and its parts
+    :return: the loss and its parts (``first_frame``: the raw one-step output)
     """
     spec = model.spec
     horizon = actions.shape[1]

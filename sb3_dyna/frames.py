@@ -10,7 +10,9 @@ Four kinds of frames are supported:
   scale and is trained with the per-pixel squared error clipped from below (eq. 4 and ``max(loss, C)``).
 - ``"binary"``: 0/1 channels (MinAtar). The model outputs logits, trained with a per-cell logistic loss;
   a predicted cell is on when its logit is positive.
-- ``"vector"``: float Box observations. Squared error, predictions clipped to the space's bounds.
+- ``"vector"``: float Box observations. Squared error, predictions clipped to the space's bounds; a predicted
+  vector counts as the true one when every entry is within ``VECTOR_ATOL + VECTOR_RTOL * |true|`` of it
+  (continuous predictions are never exactly equal, so exact equality would call every one of them fake).
 - ``"discrete"``: a Discrete observation. One-hot floats, cross-entropy, the predicted state is the argmax.
 """
 
@@ -22,6 +24,8 @@ import torch.nn.functional as F
 from gymnasium import spaces
 
 FrameKind = Literal["pixels", "binary", "vector", "discrete"]
+VECTOR_ATOL = 0.01  # a vector frame's tolerance: absolute, in the observation's units
+VECTOR_RTOL = 0.05  # and relative to each true entry (numpy.isclose's rule)
 
 
 def frame_kind(observation_space: spaces.Space) -> FrameKind:
@@ -151,13 +155,16 @@ class FrameSpec:
 
     def frames_match(self, predicted: th.Tensor, true: th.Tensor) -> th.Tensor:
         """
-        Per sample: is a predicted frame (storage form) the true one? Exactly, for binary, discrete and vector
-        frames; for pixels, every pixel within the frame loss's tolerance (squared error <= C on the 0..255 scale,
-        the errors the clipped loss of eq. 4 ignores).
+        Per sample: is a predicted frame (storage form) the true one? Exactly, for binary and discrete frames; for
+        pixels, every pixel within the frame loss's tolerance (squared error <= C on the 0..255 scale, the errors the
+        clipped loss of eq. 4 ignores); for vectors, every entry within ``VECTOR_ATOL + VECTOR_RTOL * |true|``.
         """
         if self.kind == "pixels":
             squared = (predicted.float() - true.float()) ** 2
             return (squared <= self.frame_loss_clip * 255.0**2).flatten(1).all(1)
+        if self.kind == "vector":
+            true = true.to(predicted.dtype)
+            return ((predicted - true).abs() <= VECTOR_ATOL + VECTOR_RTOL * true.abs()).flatten(1).all(1)
         return (predicted == true.to(predicted.dtype)).flatten(1).all(1)
 
     # --- loss ---------------------------------------------------------------------------------------------

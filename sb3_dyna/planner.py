@@ -11,10 +11,11 @@ import numpy as np
 import torch as th
 from torch import nn
 
+from sb3_dyna.acceptance import default_acceptance
 from sb3_dyna.emulator import Emulator
-from sb3_dyna.env_model import EnvironmentModel, shift_reward_history
 from sb3_dyna.frames import FrameSpec
-from sb3_dyna.validator import Validator
+from sb3_dyna.interfaces import AcceptanceRule, FrameValidator, JudgedStep, WorldModel
+from sb3_dyna.simulators import EmulatorSimulator, LearnedSimulator
 
 
 @dataclass
@@ -70,15 +71,6 @@ class GroundTruthCounts:
         return self.accepted_correct / self.correct if self.correct else float("nan")
 
 
-def ground_truth_mode(setting: bool | str) -> str | None:
-    """The acceptance rule a ``ground_truth_acceptance`` setting names: None (D decides), "frame" or "transition"."""
-    if isinstance(setting, (bool, np.bool_)):
-        return "frame" if setting else None
-    if setting in ("frame", "transition"):
-        return setting  # type: ignore[return-value]
-    raise ValueError(f"ground_truth_acceptance={setting!r} must be False, 'frame' (True) or 'transition'")
-
-
 class Planner:
     """
     :param spec: the frame layout
@@ -97,7 +89,8 @@ class Planner:
         ``"frame"`` (or True) judges the frame only (the model's outcome margin still applies), ``"transition"``
         decides alone on the frame, the reward (it rounds to the true clipped reward; the row stores the model's
         reward, exactly the true one with ``round_reward``) and the termination (the model's equals the emulator's);
-        False asks D
+        False asks D (``sb3_dyna.acceptance.GroundTruthAcceptance``)
+    :param acceptance: the acceptance rule, in place of the one ``ground_truth_acceptance`` names
     :param random_first_action: the first action of every rollout is uniformly random (a counterfactual of the
         real agent's choice, so rollouts leave the states the buffer already holds); later ones follow the rule above
     """
@@ -105,8 +98,8 @@ class Planner:
     def __init__(
         self,
         spec: FrameSpec,
-        env_model: EnvironmentModel | None,
-        validator: Validator | None,
+        env_model: WorldModel | None,
+        validator: FrameValidator | None,
         q_net: nn.Module,
         n_actions: int,
         horizon: int,
@@ -116,6 +109,7 @@ class Planner:
         random_first_action: bool = False,
         emulator: Emulator | None = None,
         ground_truth_acceptance: bool | str = False,
+        acceptance: AcceptanceRule | None = None,
     ) -> None:
         self.spec = spec
         self.env_model = env_model
@@ -127,8 +121,8 @@ class Planner:
         self.sticky_action_prob = sticky_action_prob
         self.exploration_floor = exploration_floor
         self.emulator = emulator
-        self.ground_truth_acceptance = ground_truth_mode(ground_truth_acceptance)
         self.random_first_action = random_first_action
+        self.acceptance = acceptance if acceptance is not None else default_acceptance(ground_truth_acceptance)
 
     def exploration_rate(self, live_rate: float) -> float:
         """Epsilon of the rollouts' epsilon-greedy choice, from the agent's live epsilon: at least the floor."""
@@ -145,7 +139,8 @@ class Planner:
         snapshots: list[bytes] | None = None,
     ) -> ImaginedTransitions:
         """
-        Roll out all start states together, one batched forward pass per step; rollouts stop independently.
+        Roll out all start states together, one batched step per depth; rollouts stop independently, at the first
+        step the acceptance rule rejects or at a termination.
 
         :param obs: m start observations in storage form
         :param reward_history: their clipped reward histories, ``(m, n_stack - 1)``
@@ -157,17 +152,16 @@ class Planner:
         learned = self.env_model is not None
         spec, device = self.spec, next((self.env_model if learned else self.q_net).parameters()).device  # type: ignore[union-attr]
         n_rollouts = len(obs)
-        if (not learned or self.ground_truth_acceptance) and self.emulator is None:
+        if (not learned or self.acceptance.needs_ground_truth) and self.emulator is None:
             raise ValueError("planning without a learned model, or with ground-truth acceptance, needs an emulator")
-        games = None
-        if self.emulator is not None:
-            if snapshots is None:
-                raise ValueError("planning with an emulator needs the snapshots of the start states")
-            games = [self.emulator.restore(snapshot) for snapshot in snapshots]
-        judging = learned and games is not None  # the emulator steps beside the learned model
+        emulated = None if self.emulator is None else EmulatorSimulator(self.emulator, spec)
+        simulator = LearnedSimulator(self.env_model) if learned else emulated  # type: ignore[arg-type]
+        truth = emulated if learned else None  # the emulator steps beside the learned model and judges its frames
+        obs_t, history_t = th.as_tensor(obs, device=device), th.as_tensor(reward_history, device=device)
+        state = simulator.start(obs_t, history_t, snapshots)  # type: ignore[union-attr]
+        if truth is not None:
+            truth.start(obs_t, history_t, snapshots)
         tallies: list[th.Tensor] = []  # per step, the GroundTruthCounts fields, summed once at the end (no host sync)
-        state = th.as_tensor(obs, device=device)
-        history = th.as_tensor(reward_history, device=device)
         previous = th.as_tensor(previous_actions, device=device).long()
         alive = th.arange(n_rollouts, device=device)  # indices of the rollouts still running
         on_track = th.ones(n_rollouts, dtype=th.bool, device=device)  # every frame so far correct, episode not over
@@ -178,7 +172,7 @@ class Planner:
             n_alive = len(alive)
             model_steps += n_alive
             # epsilon-greedy on the current Q-network, then sticky actions (repeat with prob. 0.25)
-            greedy = self.q_net(state).argmax(dim=1)
+            greedy = self.q_net(state.obs).argmax(dim=1)
             explore = th.as_tensor(rng.random(n_alive) < exploration_rate, device=device)
             random_actions = th.as_tensor(rng.integers(0, self.n_actions, size=n_alive), device=device)
             sticky = th.as_tensor(rng.random(n_alive) < self.sticky_action_prob, device=device)
@@ -188,55 +182,50 @@ class Planner:
                     actions = random_actions
                 first_actions = actions
 
-            if games is not None:  # the emulator steps the same rollouts with the same actions (host side)
-                alive_list = alive.cpu().tolist()
-                real = self.emulator.step([games[i] for i in alive_list], actions.cpu().numpy())  # type: ignore[union-attr]
-                true_frame = th.as_tensor(real.frames, device=device)
-                true_reward = th.as_tensor(real.rewards, device=device)
-                true_done = th.as_tensor(real.terminated, device=device)
-            if learned:
-                step = self.env_model.imagine_step(state, history, actions)  # type: ignore[union-attr]
-                frame, reward, next_state, next_history = step.frame, step.reward, step.next_state, step.next_history
-                done, sure = step.terminated, step.sure  # all False / all True without a termination head / margin
-            else:  # the perfect model: the emulator's own frame, reward and termination
-                frame, reward, done = true_frame.to(state.dtype), true_reward, true_done
-                next_state = spec.shift(state, frame)
-                next_history = shift_reward_history(history, reward.clamp(-1.0, 1.0))
-                sure = th.ones(n_alive, dtype=th.bool, device=device)
+            real = truth.step(state, actions) if truth is not None else None  # host side, before the model's step
+            step = simulator.step(state, actions)  # type: ignore[union-attr]
             if self.validator is None or not learned:
                 score = th.ones(n_alive, device=device)
             else:
-                score = self.validator.probability(spec.context(state), frame, actions)
+                score = self.validator.probability(spec.context(state.obs), step.frame, actions)
             verdict = score > self.threshold
-            accepted = verdict & sure  # stop at the first frame judged fake (or outcome the model is unsure of)
+            correct = None
+            if real is not None:
+                correct = on_track[alive] & spec.frames_match(step.frame, real.frame)
+            judged = JudgedStep(step, k, actions, score, verdict, correct, None if real is None else real.reward,
+                                None if real is None else real.terminated)  # fmt: skip
+            accepted = self.acceptance.accept(judged)  # stop at the first step the rule rejects
 
-            if judging:
-                correct = on_track[alive] & spec.frames_match(frame, true_frame)
-                judged = th.full_like(correct, self.validator is not None)  # the validator's verdicts, where it gave one
-                verdict = verdict & judged
-                if self.ground_truth_acceptance == "frame":  # in place of D; the outcome margin still applies
-                    accepted = correct & sure
-                reward_error = (reward - true_reward.clamp(-1.0, 1.0)).abs()
-                if self.ground_truth_acceptance == "transition":  # frame, reward class and termination all right
-                    accepted = correct & (reward_error < 0.5) & (done == true_done)
-                on_track[alive] = correct & ~true_done  # past a real termination there is no ground truth
-                fields = [judged, judged & correct, verdict, verdict & correct, accepted, accepted & correct]
+            if real is not None:
+                assert correct is not None
+                asked = th.full_like(correct, self.validator is not None)  # the validator's verdicts, where it gave one
+                verdict = verdict & asked
+                reward_error = (step.reward - real.reward.clamp(-1.0, 1.0)).abs()
+                on_track[alive] = correct & ~real.terminated  # past a real termination there is no ground truth
+                fields = [asked, asked & correct, verdict, verdict & correct, accepted, accepted & correct]
                 tallies.append(th.stack([*(f.sum().double() for f in fields), reward_error[accepted].sum().double(),
-                                         (accepted & true_done & ~done).sum().double(), (accepted & done & ~true_done).sum().double()]))  # fmt: skip
+                                         (accepted & real.terminated & ~step.terminated).sum().double(),
+                                         (accepted & step.terminated & ~real.terminated).sum().double()]))  # fmt: skip
 
-            kept.append((state[accepted], next_state[accepted], actions[accepted], reward[accepted], done[accepted], alive[accepted], score[accepted]))
+            done = step.terminated
+            kept.append((state.obs[accepted], step.next_state.obs[accepted], actions[accepted], step.reward[accepted], done[accepted],
+                         alive[accepted], score[accepted]))  # fmt: skip
             lengths[alive[accepted]] += 1
-            going = accepted & ~done  # a rollout ends at its first rejected frame or at a termination
+            going = accepted & ~done  # a rollout ends at its first rejected step or at a termination
             alive = alive[going]
             if len(alive) == 0:
                 break
-            state, history, previous = next_state[going], next_history[going], actions[going]
+            rows = th.nonzero(going).squeeze(1)
+            for stepped in (simulator, truth):
+                if stepped is not None:
+                    stepped.keep(rows)
+            state, previous = step.next_state.select(going), actions[going]
 
         obs_, next_obs, actions_, rewards, dones, rollouts, scores = (th.cat(column).cpu().numpy() for column in zip(*kept))
-        truth = None
-        if judging:
-            *counts, reward_error, past_terminal, false_terminal = th.stack(tallies).sum(0).tolist()
-            truth = GroundTruthCounts(*(int(c) for c in counts), reward_error, int(past_terminal), int(false_terminal))
+        counts = None
+        if tallies:
+            *totals, reward_error, past_terminal, false_terminal = th.stack(tallies).sum(0).tolist()
+            counts = GroundTruthCounts(*(int(c) for c in totals), reward_error, int(past_terminal), int(false_terminal))
         return ImaginedTransitions(
             obs=obs_,
             next_obs=next_obs,
@@ -249,5 +238,5 @@ class Planner:
             model_steps=model_steps,
             horizon=self.horizon,
             first_actions=first_actions.cpu().numpy(),
-            truth=truth,
+            truth=counts,
         )

@@ -162,12 +162,14 @@ class Switches:
         0.8, "T: a predicted frame is accepted when D's probability is greater than T (paper: 0.8)", number(0.0, 1.0, example=" (paper: 0.8)")
     )
     validator_acceptance: str = setting(
-        "threshold",
+        "auto",
         "``\"threshold\"`` accepts above the fixed T (the paper); ``\"calibrated\"`` sets the threshold after each validator "
         "round so that ``1 - validator_training_kwargs['real_quantile']`` of held-out real frames pass (every 10th real step is kept "
         "out of D's training for this), logged as ``dyna/validator_threshold`` with the held-out acceptance "
-        "``dyna/validator_heldout_real_acc``",
-        one_of("threshold", "calibrated"),
+        "``dyna/validator_heldout_real_acc``; ``\"auto\"``: the paper's fixed T for image observations, calibrated for vector "
+        "and Discrete ones (where a D that scores continuous predictions rarely reaches 0.8 for real frames either: on "
+        "Acrobot-v1 after 5,000 steps, no real frame did)",
+        one_of("auto", "threshold", "calibrated"),
     )
     imagined_train_freq: int | None = setting(
         4,
@@ -592,6 +594,31 @@ def param_docs() -> str:
         keys = ", ".join(f"``{f.name}``" for f in dataclasses.fields(cls))
         lines.append(f":param {group}: {cls.__doc__.split(': ', 1)[1]} Keys: {keys} (``sb3_dyna.settings.{cls.__name__}``)")
     return "\n".join(textwrap.fill(line, 116, subsequent_indent="    ", break_on_hyphens=False) for line in lines)
+
+
+def migration_markdown() -> str:
+    """The docs' migration page: each flat keyword of 0.1 and where it lives now."""
+    out = [
+        "# Migrating from flat keywords (0.1)",
+        "",
+        "Generated from `sb3_dyna/settings.py` by `python docs/generate.py`; do not edit by hand.",
+        "",
+        "Until 0.1 every setting was a flat keyword of `DynaDQN`. The method switches stay flat; the others moved into one",
+        "`*_kwargs` dictionary per component. The old names still work and warn (`DeprecationWarning`), naming the new",
+        "place; a flat keyword given beside its group overrides the group's key. Zips saved by 0.1 load as they are.",
+        "",
+        "```python",
+        "DynaDQN(\"CnnPolicy\", env, model_train_freq=250, sticky_action_prob=0.1)              # 0.1",
+        "DynaDQN(\"CnnPolicy\", env, model_training_kwargs={\"train_freq\": 250}, planner_kwargs={\"sticky_action_prob\": 0.1})",
+        "```",
+        "",
+        "In YAML files the same: `model_training_kwargs: {train_freq: 250}`.",
+        "",
+        "| 0.1 keyword | now |",
+        "| --- | --- |",
+    ]
+    out += [f"| `{name}` | `{group}[{key!r}]` |" for name, (group, key) in LEGACY_NAMES.items()]
+    return "\n".join(out) + "\n"
 
 
 def settings_markdown() -> str:

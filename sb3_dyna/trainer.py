@@ -4,8 +4,9 @@ import numpy as np
 import torch as th
 
 from sb3_dyna.buffers import RecentRealBuffer
-from sb3_dyna.env_model import EnvironmentModel, multi_step_loss
-from sb3_dyna.validator import Validator, validator_loss
+from sb3_dyna.interfaces import FrameValidator, WorldModel
+from sb3_dyna.simulators import roll_along
+from sb3_dyna.validator import validator_loss
 
 
 class DynamicsTrainer:
@@ -33,8 +34,8 @@ class DynamicsTrainer:
 
     def __init__(
         self,
-        env_model: EnvironmentModel,
-        validator: Validator | None,
+        env_model: WorldModel,
+        validator: FrameValidator | None,
         model_optimizer: th.optim.Optimizer,
         validator_optimizer: th.optim.Optimizer | None,
         recent_buffer: RecentRealBuffer,
@@ -81,8 +82,8 @@ class DynamicsTrainer:
             if windows is None:
                 return None
             w = self._tensors(windows)
-            parts = multi_step_loss(self.env_model, w.obs, w.reward_history, w.actions, w.rewards, w.next_frames, w.terminations)
-            if keep_predictions:
+            parts = self.env_model.loss(w)
+            if keep_predictions and parts.first_frame is not None:
                 self._lent.append(self._one_step_pairs(w, parts.first_frame))
             if self._step(self.model_optimizer, parts.loss, self.env_model):
                 sums += th.stack([parts.loss.detach(), parts.frame, parts.reward, parts.termination])
@@ -143,8 +144,8 @@ class DynamicsTrainer:
                     return None
                 w = self._tensors(windows)
                 with th.no_grad():
-                    raw = self.env_model(spec.to_float(w.obs), w.reward_history, w.actions[:, 0]).frame
-                context, real, fake, action = self._one_step_pairs(w, raw)
+                    fake = self.env_model.predict_frames(self.env_model.start(w.obs, w.reward_history), w.actions[:, 0])
+                context, real, fake, action = self._one_step_pairs(w, fake)
             loss, real_logits, fake_logits, fake_mask = validator_loss(self.validator, context, real, fake, action, fake_term, fake_context, is_fake)
             if self._step(self.validator_optimizer, loss, self.validator):
                 real_hits = (th.sigmoid(real_logits) > threshold).float().mean()
@@ -159,30 +160,30 @@ class DynamicsTrainer:
             "skipped_steps": gradient_steps - taken,
         }
 
-    def _one_step_pairs(self, w, raw_frames: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+    def _one_step_pairs(self, w, frames: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
         """Eq. (6)'s inputs for one-step windows: the real context, real next frame, G's frame in the form planning
         stores it (what D judges), and the action."""
-        return self.env_model.spec.context(w.obs), w.next_frames[:, 0], self.env_model.spec.decode(raw_frames), w.actions[:, 0]
+        return self.env_model.spec.context(w.obs), w.next_frames[:, 0], frames, w.actions[:, 0]
 
     @th.no_grad()
     def rollout_pairs(self, w):
         """
         The pairs planning asks D about, with the real pairs beside them: G rolled out along each real window's
-        actions, as the planner rolls it (``imagine_step``, storage form). At every depth k: the real context and
+        actions, as the planner rolls it (``WorldModel.step``, storage form). At every depth k: the real context and
         frame k, and the imagined context and G's frame k, which counts as fake when it or any earlier frame of its
         rollout is not the real one (``FrameSpec.frames_match``), the ground truth's definition of a wrong frame.
 
         :return: real contexts, real frames, imagined contexts, imagined frames, actions, fake marks (depths stacked)
         """
         spec = self.env_model.spec
-        real_state, state, history = w.obs, w.obs, w.reward_history
+        state = self.env_model.start(w.obs, w.reward_history)
+        real_state, imagined_obs = w.obs, state.obs
         on_track = th.ones(len(w.obs), dtype=th.bool, device=self.device)
         pairs = []
-        for k in range(w.actions.shape[1]):
-            step = self.env_model.imagine_step(state, history, w.actions[:, k])
+        for k, step in enumerate(roll_along(self.env_model, state, w.actions)):
             on_track = on_track & spec.frames_match(step.frame, w.next_frames[:, k])
-            pairs.append((spec.context(real_state), w.next_frames[:, k], spec.context(state), step.frame, w.actions[:, k], ~on_track))
-            real_state, state, history = spec.shift(real_state, w.next_frames[:, k]), step.next_state, step.next_history
+            pairs.append((spec.context(real_state), w.next_frames[:, k], spec.context(imagined_obs), step.frame, w.actions[:, k], ~on_track))
+            real_state, imagined_obs = spec.shift(real_state, w.next_frames[:, k]), step.next_state.obs
         return tuple(th.cat(parts) for parts in zip(*pairs))
 
     @th.no_grad()

@@ -9,6 +9,7 @@ from torch import nn
 
 from sb3_dyna.env_model import MODEL_ARCHS, conv_encoder
 from sb3_dyna.frames import FrameSpec
+from sb3_dyna.interfaces import FrameValidator
 
 
 class LeakyReLU(nn.LeakyReLU):
@@ -22,8 +23,11 @@ class LeakyReLU(nn.LeakyReLU):
 VALIDATOR_FAKE_TERMS = ("per_fake", "mean")
 
 
-class Validator(nn.Module):
+class Validator(FrameValidator):
     """
+    The paper's validator D: a conv + fc classifier of the context, the candidate frame and the action (DCGAN-style
+    LeakyReLU), the default ``FrameValidator``.
+
     :param spec: the frame layout of the observations
     :param n_actions: number of discrete actions
     :param arch: the environment model's preset; the validator uses its ``validator_convs``
@@ -58,13 +62,9 @@ class Validator(nn.Module):
         one_hot = F.one_hot(actions.long(), self.n_actions).float()
         return self.head(th.cat([features, one_hot], dim=1)).squeeze(1)
 
-    def probability(self, context: th.Tensor, frame: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        """D(f_{k+1} | f_{k-2..k}, a) in (0, 1)."""
-        return th.sigmoid(self(context, frame, actions))
-
 
 def validator_loss(
-    validator: Validator,
+    validator: FrameValidator,
     context: th.Tensor,
     real_frames: th.Tensor,
     fake_frames: th.Tensor,
@@ -78,7 +78,8 @@ def validator_loss(
     ``-1/m sum [ log D(f_5 | f_2..4, a) + log(1 - D(G(f_1..4, a) | f_2..4, a)) ]``.
 
     A prediction identical to the real frame is a real frame, not a fake one: it is left out of the
-    fake term (this happens often with MinAtar's binary frames, never in practice with Atari pixels).
+    fake term (this happens often with MinAtar's binary frames, never in practice with Atari pixels). Vector
+    predictions are never identical: one within ``FrameSpec.frames_match``'s tolerance counts as real.
     How the remaining fake terms are averaged (``fake_term``):
 
     - ``"per_fake"``: over the wrong predictions only. As the model improves, the few wrong ones weigh as much as
@@ -101,7 +102,10 @@ def validator_loss(
     real_logits = validator(context, real_frames, actions)
     fake_logits = validator(context if fake_context is None else fake_context, fake_frames, actions)
     if is_fake is None:
-        is_fake = (fake_frames != real_frames).flatten(1).any(dim=1)
+        if validator.spec.kind == "vector":  # continuous predictions: fake when outside the frames' tolerance
+            is_fake = ~validator.spec.frames_match(fake_frames, real_frames)
+        else:
+            is_fake = (fake_frames != real_frames).flatten(1).any(dim=1)
     is_fake = is_fake.float()
     real_term = F.binary_cross_entropy_with_logits(real_logits, th.ones_like(real_logits))
     fake_terms = F.binary_cross_entropy_with_logits(fake_logits, th.zeros_like(fake_logits), reduction="none")

@@ -56,8 +56,9 @@ def rollout_beside_real(
     if epsilon > 0 and rng is None:
         raise ValueError(f"epsilon={epsilon}: random actions need rng=np.random.default_rng(seed)")
     spec, device = model.frame_spec, model.device
-    state = th.as_tensor(obs, device=device).reshape(1, *spec.obs_shape)
-    history = th.zeros(1, model.env_model.reward_history, device=device)
+    stack = th.as_tensor(obs, device=device).reshape(1, *spec.obs_shape)
+    # a fresh episode's rollout: no rewards inside the stack yet (the model's own memory starts from them)
+    state = model.env_model.start(stack, th.zeros(1, max(spec.n_stack - 1, 0), device=device))
     real, imagined, scores, actions = [], [], [], []
     model.env_model.eval()
     with th.inference_mode():
@@ -65,17 +66,17 @@ def rollout_beside_real(
             if epsilon > 0 and rng.random() < epsilon:
                 action = th.as_tensor([rng.integers(model.action_space.n)], device=device)
             else:
-                action = model.q_net(state).argmax(dim=1)
-            step = model.env_model.imagine_step(state, history, action)
-            frame, next_state, next_history = step.frame, step.next_state, step.next_history
-            score = model.validator.probability(spec.context(state), frame, action) if model.validator else th.tensor([np.nan])
+                action = model.q_net(state.obs).argmax(dim=1)
+            step = model.env_model.step(state, action)
+            frame = step.frame
+            score = model.validator.probability(spec.context(state.obs), frame, action) if model.validator else th.tensor([np.nan])
             obs, _, dones, infos = env.step(action.cpu().numpy())
             true_next = infos[0]["terminal_observation"][None] if dones[0] else obs
             real.append(spec.newest(np.asarray(true_next).reshape(1, *spec.obs_shape))[0])
             imagined.append(frame[0].cpu().numpy())
             scores.append(float(score[0]))
             actions.append(int(action[0]))
-            state, history = next_state, next_history
+            state = step.next_state
             if dones[0]:
                 break
     real_arr, imagined_arr = np.stack(real), np.stack(imagined)

@@ -1,7 +1,9 @@
 """
 RL Baselines3 Zoo integration: registers ``dyna_dqn`` in rl_zoo3's algorithm table and Optuna sampler
-tables, then hands over to rl_zoo3's own ``train`` and ``enjoy``. Every rl_zoo3 flag keeps working.
+tables, then hands over to rl_zoo3's own ``train`` and ``enjoy``. Every rl_zoo3 flag keeps working. Without
+``-conf`` the configs shipped inside the package are used (``sb3_dyna/zoo_configs/dyna_dqn.yml``).
 
+    sb3-dyna train --algo dyna_dqn --env CartPole-v1
     python -m sb3_dyna.zoo train --algo dyna_dqn --env PongNoFrameskip-v4 -conf zoo_configs/dyna_dqn.yml
     sb3-dyna train --algo dyna_dqn --env MinAtar/Breakout-v1 -conf zoo_configs/dyna_dqn.yml -optimize --n-trials 20
     sb3-dyna enjoy --algo dyna_dqn --env PongNoFrameskip-v4 -f logs/
@@ -21,6 +23,8 @@ from sb3_dyna.envs import MINATAR_MAX_EPISODE_STEPS, register_minatar
 from sb3_dyna.settings import GROUPS, LEGACY_NAMES, SWITCH_NAMES
 
 ALGO = "dyna_dqn"
+CONFIGS = Path(__file__).resolve().parent / "zoo_configs"  # shipped with the package (package data)
+DEFAULT_CONFIG = CONFIGS / "dyna_dqn.yml"
 # keys rl_zoo3 consumes itself instead of passing them to the algorithm
 ZOO_KEYS = {
     "n_timesteps", "policy", "env_wrapper", "vec_env_wrapper", "frame_stack", "n_envs", "normalize",
@@ -120,17 +124,48 @@ def with_minatar_time_limit(argv: list[str]) -> list[str]:
     return argv
 
 
+def flag_value(argv: list[str], *flags: str) -> str | None:
+    """The value of the first of ``flags`` in ``argv`` (``--flag value`` or ``--flag=value``), None when absent."""
+    for i, arg in enumerate(argv):
+        for flag in flags:
+            if arg == flag and i + 1 < len(argv):
+                return argv[i + 1]
+            if arg.startswith(flag + "="):
+                return arg.split("=", 1)[1]
+    return None
+
+
+def entry_for(config: str | Path, env_id: str) -> str | None:
+    """The entry of a YAML file rl_zoo3 would read for ``env_id``: its own, else the ``atari`` one for an Atari id."""
+    with open(config) as file:
+        entries = yaml.safe_load(file) or {}
+    if env_id in entries:
+        return env_id
+    return "atari" if "atari" in entries and "NoFrameskip" in env_id else None
+
+
 def main(argv: list[str] | None = None) -> None:
     """``sb3-dyna train|enjoy [rl_zoo3 flags]``."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] not in ("train", "enjoy"):
-        print("usage: sb3-dyna {train,enjoy} [rl_zoo3 arguments, e.g. --algo dyna_dqn --env PongNoFrameskip-v4 -conf zoo_configs/dyna_dqn.yml]")
+        print("usage: sb3-dyna {train,enjoy} [rl_zoo3 arguments, e.g. --algo dyna_dqn --env CartPole-v1]")
         raise SystemExit(2)
     command, rest = argv[0], argv[1:]
     register()
-    for flag in ("-conf", "--conf-file"):
-        if flag in rest and rest.index(flag) + 1 < len(rest) and rest[rest.index(flag) + 1].endswith((".yml", ".yaml")):
-            check_config(rest[rest.index(flag) + 1])
+    config = flag_value(rest, "-conf", "--conf-file")
+    if command == "train" and config is None and flag_value(rest, "--algo") == ALGO:
+        config = str(DEFAULT_CONFIG)  # rl_zoo3 would look for a dyna_dqn.yml of its own, which it does not have
+        rest = [*rest, "--conf-file", config]
+    if config is not None and config.endswith((".yml", ".yaml")):
+        check_config(config)
+        env_id = flag_value(rest, "--env")
+        if command == "train" and env_id is not None and entry_for(config, env_id) is None:
+            with open(config) as file:
+                entries = [name for name in (yaml.safe_load(file) or {}) if name not in ("atari", "minatar")]
+            raise SystemExit(
+                f"sb3-dyna: {config} has no entry for --env {env_id}; its entries: {', '.join(entries)} "
+                "(and any *NoFrameskip-v4 Atari id). Add one, or pass -conf with a file that has it."
+            )
     if command == "train":
         limited = with_minatar_time_limit(rest)
         if limited != rest:

@@ -32,7 +32,8 @@ class LinearQ(th.nn.Module):
 class CopyLastFrame(th.nn.Module):
     """The copy-last-frame model: binary logits that reproduce the newest frame, reward 0."""
 
-    imagine_step = EnvironmentModel.imagine_step  # the planner's interface to a model
+    imagine_step = EnvironmentModel.imagine_step
+    step, start = EnvironmentModel.step, EnvironmentModel.start  # the WorldModel interface the planner steps
     outcome = None  # reward and termination come from forward()
     round_reward = False
     outcome_margin = None
@@ -159,6 +160,8 @@ class RightFramesNoOutcomes(th.nn.Module):
         super().__init__()
         self.spec, self.table = spec, table
         self.dummy = th.nn.Parameter(th.zeros(1))
+
+    step, start = EnvironmentModel.step, EnvironmentModel.start  # the WorldModel interface, over imagine_step below
 
     def imagine_step(self, state, reward_history, actions):
         blank = np.zeros_like(self.spec.newest(state)[0].numpy())

@@ -16,7 +16,8 @@ SPEC = FrameSpec(spaces.Box(-1e6, 1e6, (4,), np.float32), n_stack=2)
 class CountingModel(nn.Module):
     """Next frame = [id, step + 1] of the newest frame; reward = 0.1 * action."""
 
-    imagine_step = EnvironmentModel.imagine_step  # the planner's interface to a model
+    imagine_step = EnvironmentModel.imagine_step
+    step, start = EnvironmentModel.step, EnvironmentModel.start  # the WorldModel interface the planner steps
     outcome = None  # reward and termination come from forward()
     round_reward = False
     termination_logit = 0.0  # a step is terminal at p > 0.5

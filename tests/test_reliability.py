@@ -89,18 +89,16 @@ def test_missing_sb3_internal_is_reported(monkeypatch):
 
 def test_a_non_finite_step_is_skipped_without_touching_the_networks(monkeypatch):
     """One bad batch costs one gradient step: the round goes on from unchanged weights, nothing is re-created."""
-    import sb3_dyna.trainer as trainer_module
-
     model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, **FAST_DYNA)
     model.learn(300)
-    real_loss, calls = trainer_module.multi_step_loss, []
+    real_loss, calls = model.env_model.loss, []
 
     def first_loss_nan(*args, **kwargs):
         parts = real_loss(*args, **kwargs)
         calls.append(1)
         return parts._replace(loss=parts.loss * float("nan")) if len(calls) == 1 else parts
 
-    monkeypatch.setattr(trainer_module, "multi_step_loss", first_loss_nan)
+    monkeypatch.setattr(model.env_model, "loss", first_loss_nan)
     before = {k: v.clone() for k, v in model.env_model.state_dict().items()}
     stats = model.trainer.train_model(1, 32, 1, 1e-4, np.random.default_rng(0))
     assert stats["skipped_steps"] == 1 and all(th.equal(v, before[k]) for k, v in model.env_model.state_dict().items())

@@ -98,3 +98,13 @@ MinAtar/SpaceInvaders-v1:
   <<: *minatar
 MinAtar/Seaquest-v1:
   <<: *minatar
+
+# Classic control (vector observations): the class defaults, with the MLP world model and MlpPolicy. The threshold
+# is calibrated on held-out real states there (validator_acceptance: auto), so imagined states D cannot tell from
+# real ones are injected (about 1.3k of them in the first 5k CartPole steps)
+CartPole-v1:
+  policy: MlpPolicy
+  n_timesteps: !!float 5e4
+Acrobot-v1:
+  policy: MlpPolicy
+  n_timesteps: !!float 1e5

@@ -384,3 +384,11 @@ MinAtar/Seaquest-v1:
   model_learning_rate: *id006
   validator_learning_rate: 0.0002
   recent_buffer_size: 10000
+CartPole-v1:
+  policy: MlpPolicy
+  n_timesteps: 50000.0
+  use_validator: false
+Acrobot-v1:
+  policy: MlpPolicy
+  n_timesteps: 100000.0
+  use_validator: false

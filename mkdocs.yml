@@ -1,0 +1,32 @@
+site_name: sb3-dyna
+site_description: Dyna-Validator, model-based planning with a validated learned model, for Stable-Baselines3 DQN
+docs_dir: docs
+site_dir: site
+theme:
+  name: material
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - One training step: step-loop.md
+  - Settings: settings.md
+  - Logged metrics: metrics.md
+  - Emulator ceiling and ground truth: ceiling.md
+  - RL Zoo and Optuna: zoo-optuna.md
+  - Extending: extending.md
+  - Results: results.md
+  - Guarantees: guarantees.md
+  - Migrating from flat keywords: migration.md
+exclude_docs: |
+  generate.py
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+  # links into the repository outside docs/ (benchmarks/results, examples) are not pages of the site
+  links:
+    not_found: info
+markdown_extensions:
+  - tables
+  - toc:
+      permalink: true
