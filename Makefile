@@ -1,6 +1,8 @@
 # make install: the virtual environment .venv with CPU torch and the package (editable) with its extras
-# make demo:    train DynaDQN on ALE Pong for a few CPU minutes, evaluate, save, draw imagined vs real frames
+# make demo:    train DynaDQN on MinAtar Breakout and ALE Pong for a few CPU minutes, save, draw imagined vs real frames
 # make test:    the test suite on TEST_WORKERS pytest-xdist workers, one torch thread each (under 15 minutes on 2 cores)
+# make docs:    the documentation site (mkdocs, warnings as errors) into site/, its generated pages checked first
+# make lint:    ruff's lint and format checks; make type: mypy on the package
 PYTHON ?= python3
 # where torch comes from: pip's own configuration by default (here it finds the CPU wheel); on a machine where
 # PyPI would serve the multi-GB CUDA build, `make install TORCH_INDEX=https://download.pytorch.org/whl/cpu`
@@ -12,26 +14,41 @@ STAMP := $(VENV)/.installed
 TEST_WORKERS ?= 2
 XDIST := -n $(TEST_WORKERS) --dist worksteal
 
-.PHONY: install demo test test-fast bench-quick bench clean
+.PHONY: install demo test test-fast docs lint type format bench-quick bench clean
 
 $(STAMP): setup.cfg pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	# pinned: an unpinned torch would pull a multi-GB CUDA build
 	$(PY) -m pip install -q torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
-	$(PY) -m pip install -q -e ".[tests,bench]"
+	$(PY) -m pip install -q -e ".[tests,bench,docs,lint]"
 	touch $(STAMP)
 
 install: $(STAMP)
 
 demo: install
-	$(PY) examples/demo.py --timesteps $(or $(TIMESTEPS),10000) --out demo_output
+	$(PY) examples/demo.py --minatar-timesteps $(or $(MINATAR_TIMESTEPS),30000) --timesteps $(or $(TIMESTEPS),10000) --out demo_output
 
 test: install
 	$(PY) -m pytest -q --timeout 900 $(XDIST)
 
 test-fast: install
 	$(PY) -m pytest -q -m "not slow" $(XDIST)
+
+docs: install
+	$(PY) docs/generate.py --check
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet
+
+lint: install
+	$(VENV)/bin/ruff check sb3_dyna tests benchmarks examples docs
+	$(VENV)/bin/ruff format --check sb3_dyna tests benchmarks examples docs
+
+type: install
+	$(VENV)/bin/mypy
+
+format: install
+	$(VENV)/bin/ruff format sb3_dyna tests benchmarks examples docs
+	$(VENV)/bin/ruff check --fix sb3_dyna tests benchmarks examples docs
 
 bench-quick: install
 	$(PY) benchmarks/throughput.py --quick
@@ -71,4 +88,4 @@ bench: install
 	$(PY) benchmarks/model_quality.py --env PongNoFrameskip-v4 --timesteps 10000 --rollouts 20
 
 clean:
-	rm -rf $(VENV) demo_output logs *.egg-info
+	rm -rf $(VENV) demo_output logs site *.egg-info

@@ -19,13 +19,16 @@ nav:
 exclude_docs: |
   generate.py
 validation:
-  omitted_files: warn
-  absolute_links: warn
-  unrecognized_links: warn
-  anchors: warn
-  # links into the repository outside docs/ (benchmarks/results, examples) are not pages of the site
+  nav:
+    omitted_files: warn
+    not_found: warn
+    absolute_links: warn
   links:
+    # links into the repository outside docs/ (benchmarks/results, examples) are not pages of the site
     not_found: info
+    absolute_links: warn
+    unrecognized_links: warn
+    anchors: warn
 markdown_extensions:
   - tables
   - toc:

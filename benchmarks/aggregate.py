@@ -27,11 +27,11 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+from machine import machines_line
 from rliable import library as rly
 from rliable import metrics
-
-from machine import machines_line
 from sample_efficiency import UPDATE_MATCHED, X4_BUDGET
+
 from sb3_dyna import make_minatar_env
 
 HERE = Path(__file__).resolve().parent
@@ -52,8 +52,17 @@ GOAL = ("dyna_validator_tuned", "dqn_strong_validator_tuned_updates", "dyna_emul
 # the methods each game's learning-curve figure shows (None: every method of the folder); the strong grid holds dozens
 # of screening ablations, and a figure of all of them shows none; --curve-methods picks others
 CURVE_METHODS = {
-    "strong": ("dqn_strong", "dqn_strong_updates", "dyna_emulator", "dyna_truth", "dyna_validator_strong",
-               "dyna_emulator_x4", "dyna_validator_tuned", "dqn_strong_validator_tuned_updates", "dyna_validator_paper"),
+    "strong": (
+        "dqn_strong",
+        "dqn_strong_updates",
+        "dyna_emulator",
+        "dyna_truth",
+        "dyna_validator_strong",
+        "dyna_emulator_x4",
+        "dyna_validator_tuned",
+        "dqn_strong_validator_tuned_updates",
+        "dyna_validator_paper",
+    ),
     "paper": None,
 }
 # below this gain over the strong DQN (return points) the ceiling gained nothing a share could be a fraction of
@@ -93,13 +102,21 @@ def goal_check(final, normaliser, iqm, poi, poi_ci, ceilings) -> dict[str, tuple
         games.append(game)
         if np.mean([values[method][s] for s in common]) > np.mean([values[normaliser][s] for s in common]):
             wins.append(game)
-    goal = {f"above {normaliser} on >= 3 of 5 games (final return)": (f"{len(wins)} of {len(games)}: {wins}", len(wins) >= 3 and len(games) >= 5)}
+    goal = {
+        f"above {normaliser} on >= 3 of 5 games (final return)": (
+            f"{len(wins)} of {len(games)}: {wins}",
+            len(wins) >= 3 and len(games) >= 5,
+        )
+    }
     ratio = float(iqm[method][0]) / float(iqm[normaliser][0])
     goal[f"IQM >= 1.2x {normaliser}'s"] = (f"{float(iqm[method][0]):.3f} / {float(iqm[normaliser][0]):.3f} = {ratio:.2f}x", ratio >= 1.2)
     key = f"{method} vs {control}"
     if key in poi:
         estimate, (low, high) = float(np.ravel(poi[key])[0]), np.ravel(poi_ci[key])[:2]
-        goal[f"P(improvement) over {control} > 0.5, interval above 0.5"] = (f"{estimate:.2f} [{low:.2f}, {high:.2f}]", estimate > 0.5 and low > 0.5)
+        goal[f"P(improvement) over {control} > 0.5, interval above 0.5"] = (
+            f"{estimate:.2f} [{low:.2f}, {high:.2f}]",
+            estimate > 0.5 and low > 0.5,
+        )
     else:
         goal[f"P(improvement) over {control} > 0.5, interval above 0.5"] = (f"{control} has not run on every aggregated game", False)
     kept = ceilings.get(ceiling, {}).get("gain_kept", {}).get(method)
@@ -143,18 +160,28 @@ def interval(values: np.ndarray, seed: int, reps: int = BOOTSTRAP_REPS) -> tuple
 
 def method_table(methods: list[str], games: list[str], cell) -> list[str]:
     """A markdown table with a row per method and a column per game (a grid has many more methods than games)."""
-    return ["| method | " + " | ".join(games) + " |", "|---|" + "---|" * len(games),
-            *("| " + method + " | " + " | ".join(cell(game, method) for game in games) + " |" for method in methods)]  # fmt: skip
+    return [
+        "| method | " + " | ".join(games) + " |",
+        "|---|" + "---|" * len(games),
+        *("| " + method + " | " + " | ".join(cell(game, method) for game in games) + " |" for method in methods),
+    ]
 
 
-def main() -> None:
+def main() -> None:  # noqa: C901 (one report written top to bottom: its tables in the order they print)
     parser = argparse.ArgumentParser()
     parser.add_argument("--protocol", choices=sorted(PROTOCOLS), default="paper")
     parser.add_argument("--results", default=None, help="default: the protocol's folder under benchmarks/results")
     parser.add_argument("--bootstrap-seed", type=int, default=0)
-    parser.add_argument("--reps", type=int, default=BOOTSTRAP_REPS, help="bootstrap resamples per interval (the published tables: the default)")
-    parser.add_argument("--curve-methods", nargs="+", default=None, metavar="METHOD",
-                        help="the methods of the learning-curve figures (default: the protocol's CURVE_METHODS)")
+    parser.add_argument(
+        "--reps", type=int, default=BOOTSTRAP_REPS, help="bootstrap resamples per interval (the published tables: the default)"
+    )
+    parser.add_argument(
+        "--curve-methods",
+        nargs="+",
+        default=None,
+        metavar="METHOD",
+        help="the methods of the learning-curve figures (default: the protocol's CURVE_METHODS)",
+    )
     args = parser.parse_args()
     if args.reps < 1:
         parser.error(f"--reps {args.reps}: the number of bootstrap resamples must be a positive integer")
@@ -164,7 +191,10 @@ def main() -> None:
     runs = [r for r in (json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))) if "method" in r]
     if not args.results:  # the published tables: Dyna-Validator at the paper's settings beside the strong protocol's runs
         for other, method, shown_as in BESIDE[args.protocol]:
-            runs += [{**r, "method": shown_as} for r in (json.loads(p.read_text()) for p in sorted((HERE / "results" / other).glob(f"*__{method}__s*.json")))]
+            runs += [
+                {**r, "method": shown_as}
+                for r in (json.loads(p.read_text()) for p in sorted((HERE / "results" / other).glob(f"*__{method}__s*.json")))
+            ]
     finished = [r for r in runs if r.get("finished")]
     final = defaultdict(dict)  # game -> method -> seed -> final return
     for r in finished:
@@ -175,8 +205,12 @@ def main() -> None:
     if unknown:
         parser.error(f"--curve-methods {' '.join(unknown)}: no finished run of that method here; the methods are {', '.join(methods)}")
     title = "the strong DQN protocol" if args.protocol == "strong" else "the paper's settings"
-    lines = [f"# Sample efficiency on MinAtar, {title} ({len(finished)} finished runs of {len(runs)} started)", "",
-             "Final greedy evaluation return, mean over seeds [95% bootstrap interval] (n = seeds).", ""]
+    lines = [
+        f"# Sample efficiency on MinAtar, {title} ({len(finished)} finished runs of {len(runs)} started)",
+        "",
+        "Final greedy evaluation return, mean over seeds [95% bootstrap interval] (n = seeds).",
+        "",
+    ]
 
     def final_cell(game: str, method: str) -> str:
         values = np.array(list(final[game].get(method, {}).values()))
@@ -226,13 +260,23 @@ def main() -> None:
                         rung_gain = float(np.mean([values[m][s] - values[normaliser][s] for s in common]))
                         # the share of the ceiling's gain on the same seeds, where the ceiling clearly gained at all
                         ceiling_gain = float(np.mean([values[ceiling][s] - values[normaliser][s] for s in common]))
-                        share = f" ({rung_gain / ceiling_gain:.2f} of the ceiling's {ceiling_gain:+.2f})" if ceiling_gain >= MIN_CEILING_GAIN else ""
+                        share = (
+                            f" ({rung_gain / ceiling_gain:.2f} of the ceiling's {ceiling_gain:+.2f})"
+                            if ceiling_gain >= MIN_CEILING_GAIN
+                            else ""
+                        )
                         kept.append(f"{m} {rung_gain:+.2f}{share} [seeds {common}]")
                     rows.append(f"| {game} | {measure} | {seeds} | {base:.2f} | {gain:+.2f} | " + ("; ".join(kept) or "–") + " |")
             if rows:
-                lines += ["", f"Per game, on the seeds both ran: {normaliser}'s return, the ceiling's ({ceiling}) gain over it, and each "
-                          "method at its budget's gain over it on its own common seeds (final return, and the mean over the curve):", "",
-                          f"| game | measure | seeds | {normaliser} | ceiling gain | gain of the others |", "|---|---|---|---|---|---|", *rows]  # fmt: skip
+                lines += [
+                    "",
+                    f"Per game, on the seeds both ran: {normaliser}'s return, the ceiling's ({ceiling}) gain over it, and each "
+                    "method at its budget's gain over it on its own common seeds (final return, and the mean over the curve):",
+                    "",
+                    f"| game | measure | seeds | {normaliser} | ceiling gain | gain of the others |",
+                    "|---|---|---|---|---|---|",
+                    *rows,
+                ]
 
     # rliable aggregates over the games where both the normaliser (dqn_sa) and the required method (dyna_validator)
     # finished and the normaliser learned; each method with the seeds it has on every one of them (run counts may
@@ -245,24 +289,42 @@ def main() -> None:
     method_seeds = {m: sorted(set.intersection(*[set(final[g].get(m, {})) for g in agg_games])) for m in methods} if agg_games else {}
     methods_with_runs = [m for m in methods if method_seeds.get(m)]
     if unlearned:
-        lines += ["", f"Left out of the aggregate, since {normaliser} did not beat random play by {LEARNED_MARGIN} point there: "
-                  + ", ".join(f"{g} ({normaliser} {dqn_final[g]:.2f}, random {randoms[g]:.2f})" for g in unlearned) + "."]  # fmt: skip
+        lines += [
+            "",
+            f"Left out of the aggregate, since {normaliser} did not beat random play by {LEARNED_MARGIN} point there: "
+            + ", ".join(f"{g} ({normaliser} {dqn_final[g]:.2f}, random {randoms[g]:.2f})" for g in unlearned)
+            + ".",
+        ]
     if agg_games:
         randoms = {g: randoms[g] for g in agg_games}
-        normalised = {m: np.array([[(final[g][m][s] - randoms[g]) / (dqn_final[g] - randoms[g]) for g in agg_games]
-                                   for s in method_seeds[m]]) for m in methods_with_runs}  # fmt: skip
+        normalised = {
+            m: np.array([[(final[g][m][s] - randoms[g]) / (dqn_final[g] - randoms[g]) for g in agg_games] for s in method_seeds[m]])
+            for m in methods_with_runs
+        }
         seeds = {m: method_seeds[m] for m in methods_with_runs}
         iqm, iqm_ci = bootstrap(normalised, lambda x: np.array([metrics.aggregate_iqm(x)]), args.bootstrap_seed, args.reps)
         # each compared method (paper: Dyna-Validator and its ablations such as dyna_validator_t05; strong: every
         # planning method) against every method it has not yet been compared with
         variants = [m for m in methods_with_runs if m.startswith(compared)]
-        pairs = {f"{variant} vs {other}": (normalised[variant], normalised[other]) for i, variant in enumerate(variants)
-                 for other in methods_with_runs if other not in variants[: i + 1]}  # fmt: skip
+        pairs = {
+            f"{variant} vs {other}": (normalised[variant], normalised[other])
+            for i, variant in enumerate(variants)
+            for other in methods_with_runs
+            if other not in variants[: i + 1]
+        }
         poi, poi_ci = bootstrap(pairs, metrics.probability_of_improvement, args.bootstrap_seed, args.reps)
-        lines += ["", f"Aggregate over {len(agg_games)} game(s) {agg_games}, seeds per method {seeds}; random scores {randoms}.", "",
-                  "| method | IQM of normalised return [95% stratified bootstrap] |", "|---|---|"]  # fmt: skip
+        lines += [
+            "",
+            f"Aggregate over {len(agg_games)} game(s) {agg_games}, seeds per method {seeds}; random scores {randoms}.",
+            "",
+            "| method | IQM of normalised return [95% stratified bootstrap] |",
+            "|---|---|",
+        ]
         # with one seed per game the stratified bootstrap has nothing to resample: no interval is shown
-        ci = {m: f"[{iqm_ci[m][0, 0]:.3f}, {iqm_ci[m][1, 0]:.3f}]" if len(seeds[m]) > 1 else "(1 seed: no interval)" for m in methods_with_runs}
+        ci = {
+            m: f"[{iqm_ci[m][0, 0]:.3f}, {iqm_ci[m][1, 0]:.3f}]" if len(seeds[m]) > 1 else "(1 seed: no interval)"
+            for m in methods_with_runs
+        }
         lines += [f"| {m} | {iqm[m][0]:.3f} {ci[m]} |" for m in methods_with_runs]
         for ceiling, ceiling_budget in CEILINGS.items():
             if args.protocol != "strong" or ceiling not in iqm:
@@ -270,7 +332,15 @@ def main() -> None:
             # the ceiling's gain over the strong DQN (normalised: IQM - 1) and the share of it each rung keeps
             gain = float(iqm[ceiling][0]) - 1.0
             lines += ["", f"Gain of the ceiling ({ceiling}) over {normaliser}: IQM {gain:+.3f}."]
-            kept = {m: (float(iqm[m][0]) - 1.0) / gain for m in methods_with_runs if m not in (normaliser, ceiling) and budget[m] == ceiling_budget} if gain > 0 else {}
+            kept = (
+                {
+                    m: (float(iqm[m][0]) - 1.0) / gain
+                    for m in methods_with_runs
+                    if m not in (normaliser, ceiling) and budget[m] == ceiling_budget
+                }
+                if gain > 0
+                else {}
+            )
             if gain <= 0:
                 lines += ["The ceiling did not beat the strong DQN: there is no gain for the rungs to keep."]
             elif kept:
@@ -288,8 +358,14 @@ def main() -> None:
         summary.update(random=randoms, seeds=seeds, left_out=unlearned, iqm={m: float(iqm[m][0]) for m in methods_with_runs})
         if args.protocol == "strong" and GOAL[0] in iqm:
             goal = goal_check(final, normaliser, iqm, poi, poi_ci, summary.get("ceilings", {}))
-            lines += ["", f"The final grid's goal (issue \"make imagined experience pay\"), {GOAL[0]} against {normaliser}, its "
-                      f"update-matched control {GOAL[1]} and the ceiling {GOAL[2]}:", "", "| goal | measured | met |", "|---|---|---|"]  # fmt: skip
+            lines += [
+                "",
+                f'The final grid\'s goal (issue "make imagined experience pay"), {GOAL[0]} against {normaliser}, its '
+                f"update-matched control {GOAL[1]} and the ceiling {GOAL[2]}:",
+                "",
+                "| goal | measured | met |",
+                "|---|---|---|",
+            ]
             lines += [f"| {name} | {measured} | {'yes' if met else 'no'} |" for name, (measured, met) in goal.items()]
             summary["goal"] = {name: {"measured": measured, "met": met} for name, (measured, met) in goal.items()}
     # learning curves
@@ -320,9 +396,14 @@ def main() -> None:
         fig.savefig(folder / f"curve_{game}.png", dpi=100, bbox_inches="tight")  # with the legend beside the axes
         plt.close(fig)
         lines.append(f"\n![{game}](curve_{game}.png)")
-    lines += ["", f"Machines: {machines_line(finished)}", f"Command: `python benchmarks/sample_efficiency.py --protocol {args.protocol}` then "
-              f"`python benchmarks/aggregate.py --protocol {args.protocol} --bootstrap-seed {args.bootstrap_seed}"
-              + (f" --reps {args.reps}" if args.reps != BOOTSTRAP_REPS else "") + "`"]
+    lines += [
+        "",
+        f"Machines: {machines_line(finished)}",
+        f"Command: `python benchmarks/sample_efficiency.py --protocol {args.protocol}` then "
+        f"`python benchmarks/aggregate.py --protocol {args.protocol} --bootstrap-seed {args.bootstrap_seed}"
+        + (f" --reps {args.reps}" if args.reps != BOOTSTRAP_REPS else "")
+        + "`",
+    ]
     (folder / "summary.md").write_text("\n".join(lines) + "\n")
     (folder / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
     print("\n".join(lines))

@@ -53,27 +53,44 @@ def main() -> None:
     args = parser.parse_args()
     folder = Path(args.results)
     runs = [json.loads(p.read_text()) for p in sorted(folder.glob("*__*__s*.json"))]
-    lines = ["# Atari-100k: our runs beside the published figures", "",
-             "Ours: one run per row, greedy evaluation, unclipped game score. `final` = last evaluation, `best` = best",
-             "evaluation during the run; `unfinished` rows are runs still going or cut off (their last evaluation so far).", "",
-             "Validator precision / recall: against the emulator's own next frames during the run (`ground_truth_metrics`;",
-             "a frame counts as right within the frame-loss tolerance), where the run measured it.", "",
-             "| game | method | seed | steps | final | best | imagined injected | Q-updates | validator precision / recall | wall s |",
-             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "# Atari-100k: our runs beside the published figures",
+        "",
+        "Ours: one run per row, greedy evaluation, unclipped game score. `final` = last evaluation, `best` = best",
+        "evaluation during the run; `unfinished` rows are runs still going or cut off (their last evaluation so far).",
+        "",
+        "Validator precision / recall: against the emulator's own next frames during the run (`ground_truth_metrics`;",
+        "a frame counts as right within the frame-loss tolerance), where the run measured it.",
+        "",
+        "| game | method | seed | steps | final | best | imagined injected | Q-updates | validator precision / recall | wall s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for run in runs:
         curve = run["curve"]
         if not curve:
             continue
         last = curve[-1]
         status = "" if run.get("finished") else " (unfinished)"
-        lines.append(f"| {run['game']} | {run['method']} | {run['seed']} | {last['step']}{status} | {last['mean']:.1f} | "
-                     f"{max(p['mean'] for p in curve):.1f} | {last['imagined']} | {last['q_updates']} | {truth_cell(run)} | {last['wall_s']:.0f} |")  # fmt: skip
-    lines += ["", "Published (quoted, not re-run):", "",
-              "| game | paper DQN | paper Dyna-DQN | paper Dyna-Validator | SimPLe 100k | DER 100k |", "|---|---|---|---|---|---|"]  # fmt: skip
+        lines.append(
+            f"| {run['game']} | {run['method']} | {run['seed']} | {last['step']}{status} | {last['mean']:.1f} | "
+            f"{max(p['mean'] for p in curve):.1f} | {last['imagined']} | {last['q_updates']} | {truth_cell(run)} | {last['wall_s']:.0f} |"
+        )
+    lines += [
+        "",
+        "Published (quoted, not re-run):",
+        "",
+        "| game | paper DQN | paper Dyna-DQN | paper Dyna-Validator | SimPLe 100k | DER 100k |",
+        "|---|---|---|---|---|---|",
+    ]
     for game, (dqn, dyna, validator) in PAPER_TABLE_1.items():
-        lines.append(f"| {game} | {cell(dqn)} | {cell(dyna)} | {cell(validator)} | {cell(SIMPLE_100K.get(game))} | {cell(DER_100K.get(game))} |")
-    lines += ["", "Sources: paper Table 1 = Zhang et al. 2023, maximal score over five runs, budget not stated;",
-              "SimPLe = Kaiser et al. 2020 (ICLR), 100k steps; DER = van Hasselt et al. 2019 (NeurIPS), 100k steps."]  # fmt: skip
+        lines.append(
+            f"| {game} | {cell(dqn)} | {cell(dyna)} | {cell(validator)} | {cell(SIMPLE_100K.get(game))} | {cell(DER_100K.get(game))} |"
+        )
+    lines += [
+        "",
+        "Sources: paper Table 1 = Zhang et al. 2023, maximal score over five runs, budget not stated;",
+        "SimPLe = Kaiser et al. 2020 (ICLR), 100k steps; DER = van Hasselt et al. 2019 (NeurIPS), 100k steps.",
+    ]
     if runs:
         lines += ["", f"Machines: {machines_line(runs)}", f"Command: `{runs[0]['command']}` then `python benchmarks/atari_table.py`"]
     (folder / "summary.md").write_text("\n".join(lines) + "\n")

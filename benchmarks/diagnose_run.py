@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
-
 from machine import describe_machine
+
 from sb3_dyna import DynaDQN, make_minatar_env
 
 RESULTS = Path(__file__).resolve().parent / "results" / "strong_minatar"
@@ -67,7 +67,8 @@ def diagnose(run: str, steps: int) -> dict:
         }
     if learned:
         result["one_step_by_outcome"] = {
-            outcome: {"steps": n, "frame_exact": exact / n, "transition_right": whole / n} for outcome, (n, exact, whole) in sorted(outcomes.items())
+            outcome: {"steps": n, "frame_exact": exact / n, "transition_right": whole / n}
+            for outcome, (n, exact, whole) in sorted(outcomes.items())
         }
     return result
 
@@ -82,18 +83,33 @@ def main() -> None:
     results = [diagnose(run, args.steps) for run in args.runs]
     command = "python benchmarks/" + " ".join([Path(sys.argv[0]).name, *sys.argv[1:]])
     (RESULTS / f"{args.name}.json").write_text(json.dumps({"command": command, "machine": describe_machine(), "runs": results}, indent=1))
-    lines = [f"# Q-values and termination heads of finished runs, on {args.steps} random-play states\n", f"Command: `{command}`\n",
-             "| run | Q mean | Q max | Q min | real terminations | head recall / false alarms at " + ", ".join(map(str, THRESHOLDS)) + " |",
-             "|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        f"# Q-values and termination heads of finished runs, on {args.steps} random-play states\n",
+        f"Command: `{command}`\n",
+        "| run | Q mean | Q max | Q min | real terminations | head recall / false alarms at " + ", ".join(map(str, THRESHOLDS)) + " |",
+        "|---|---|---|---|---|---|",
+    ]
     for r in results:
         head = r.get("termination_head")
-        cells = ", ".join(f"{head[str(t)]['recall']:.2f} / {head[str(t)]['false_alarm_rate']:.3f}" for t in THRESHOLDS) if head else "no head"
-        lines.append(f"| {r['run']} | {r['q_mean']:.2f} | {r['q_max']:.2f} | {r['q_min']:.2f} | {r.get('real_terminations', '–')} | {cells} |")
+        cells = (
+            ", ".join(f"{head[str(t)]['recall']:.2f} / {head[str(t)]['false_alarm_rate']:.3f}" for t in THRESHOLDS) if head else "no head"
+        )
+        lines.append(
+            f"| {r['run']} | {r['q_mean']:.2f} | {r['q_max']:.2f} | {r['q_min']:.2f} | {r.get('real_terminations', '–')} | {cells} |"
+        )
     outcome_rows = [(r["run"], outcome, v) for r in results for outcome, v in r.get("one_step_by_outcome", {}).items()]
     if outcome_rows:
-        lines += ["", "The learned model's one-step predictions on the same states, by the real step's outcome:", "",
-                  "| run | real outcome | steps | frame exact | whole transition right (frame, reward class, termination) |", "|---|---|---|---|---|"]  # fmt: skip
-        lines += [f"| {run} | {outcome} | {v['steps']} | {v['frame_exact']:.3f} | {v['transition_right']:.3f} |" for run, outcome, v in outcome_rows]
+        lines += [
+            "",
+            "The learned model's one-step predictions on the same states, by the real step's outcome:",
+            "",
+            "| run | real outcome | steps | frame exact | whole transition right (frame, reward class, termination) |",
+            "|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {run} | {outcome} | {v['steps']} | {v['frame_exact']:.3f} | {v['transition_right']:.3f} |"
+            for run, outcome, v in outcome_rows
+        ]
     (RESULTS / f"{args.name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -21,9 +21,16 @@ def describe_machine() -> dict:
     """CPU model, cores, memory, torch threads and the versions that decide the numbers."""
     cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")), platform.machine())
     gpu = th.cuda.get_device_name(0) if th.cuda.is_available() else None
-    return {"cpu": cpu, "cores": os.cpu_count(), "ram_gb": round(psutil.virtual_memory().total / 1e9, 1), "gpu": gpu,
-            "torch_threads": th.get_num_threads(), "torch": th.__version__, "sb3": stable_baselines3.__version__,
-            "python": platform.python_version()}  # fmt: skip
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "ram_gb": round(psutil.virtual_memory().total / 1e9, 1),
+        "gpu": gpu,
+        "torch_threads": th.get_num_threads(),
+        "torch": th.__version__,
+        "sb3": stable_baselines3.__version__,
+        "python": platform.python_version(),
+    }
 
 
 def machines_line(runs: list[dict]) -> str:

@@ -8,7 +8,6 @@ grid method dyna_validator_tuned's switches, less the benchmark's emulator loggi
 from pathlib import Path
 
 import yaml
-
 from sample_efficiency import SWITCHES
 
 CONFIGS = Path(__file__).resolve().parent.parent / "zoo_configs"
@@ -16,12 +15,32 @@ CONFIGS = Path(__file__).resolve().parent.parent / "zoo_configs"
 BENCHMARK_ONLY = ("ground_truth_metrics",)
 TUNED = {k: v for k, v in SWITCHES["dyna_validator_tuned"].items() if k not in BENCHMARK_ONLY}
 VARIANTS = {  # target -> (source, switch, title, the entries it keeps: a prefix of their names)
-    "dqn.yml": ("dyna_dqn.yml", {"planning_horizon": 0}, "DQN baseline of the paper: dyna_dqn.yml with planning off (planning_horizon: 0)", ""),
-    "rollout_dyna_dqn.yml": ("dyna_dqn.yml", {"use_validator": False}, "Rollout-Dyna-DQN (Holland et al. 2018): dyna_dqn.yml with the validator off", ""),
-    "dqn_strong.yml": ("dyna_dqn_strong.yml", {"planning_horizon": 0}, "The strong DQN: dyna_dqn_strong.yml with planning off (planning_horizon: 0)", ""),
-    "dyna_dqn_tuned.yml": ("dyna_dqn_strong.yml", TUNED, "Dyna-Validator tuned on MinAtar Breakout at the strong protocol (the grid's "
-                           "dyna_validator_tuned; benchmarks/results/tuning/Breakout__dvs_x4_sure_lr4_1step.md): dyna_dqn_strong.yml with its settings", "MinAtar/"),
-}  # fmt: skip
+    "dqn.yml": (
+        "dyna_dqn.yml",
+        {"planning_horizon": 0},
+        "DQN baseline of the paper: dyna_dqn.yml with planning off (planning_horizon: 0)",
+        "",
+    ),
+    "rollout_dyna_dqn.yml": (
+        "dyna_dqn.yml",
+        {"use_validator": False},
+        "Rollout-Dyna-DQN (Holland et al. 2018): dyna_dqn.yml with the validator off",
+        "",
+    ),
+    "dqn_strong.yml": (
+        "dyna_dqn_strong.yml",
+        {"planning_horizon": 0},
+        "The strong DQN: dyna_dqn_strong.yml with planning off (planning_horizon: 0)",
+        "",
+    ),
+    "dyna_dqn_tuned.yml": (
+        "dyna_dqn_strong.yml",
+        TUNED,
+        "Dyna-Validator tuned on MinAtar Breakout at the strong protocol (the grid's "
+        "dyna_validator_tuned; benchmarks/results/tuning/Breakout__dvs_x4_sure_lr4_1step.md): dyna_dqn_strong.yml with its settings",
+        "MinAtar/",
+    ),
+}
 
 if __name__ == "__main__":
     for name, (source, update, title, keep) in VARIANTS.items():

@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 import psutil
+from machine import describe_machine
 from stable_baselines3.common.envs import FakeImageEnv
 from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
 
-from machine import describe_machine
 from sb3_dyna import DynaDQN, FrameStackReplayBuffer, make_minatar_env
 from sb3_dyna.buffers import ImaginedBuffer
 
@@ -49,7 +49,11 @@ def stacked_atari(size: int, **kwargs) -> DynaDQN:
 CASES = {
     # SB3's layout: both stacks of every row stored, imagined rows sharing the buffer (the paper's Dyna-Q buffer)
     "Atari 4x84x84 uint8, SB3 layout, imagined rows shared": lambda size: DynaDQN(
-        "CnnPolicy", FakeImageEnv(screen_height=84, screen_width=84, n_channels=4), frame_stack=4, buffer_size=size, imagined_buffer_size=None
+        "CnnPolicy",
+        FakeImageEnv(screen_height=84, screen_width=84, n_channels=4),
+        frame_stack=4,
+        buffer_size=size,
+        imagined_buffer_size=None,
     ),
     # every setting at its default: each frame once (FrameStackReplayBuffer), imagined transitions in a 10k buffer apart
     "Atari 4x84x84 uint8, defaults (frames stored once)": lambda size: stacked_atari(size),
@@ -66,7 +70,7 @@ def touch_buffers(model) -> None:
         if isinstance(buffer, FrameStackReplayBuffer):
             # its episode bookkeeping (steps, history, dones) stays as recorded: ones there would make every row an
             # episode end without a terminal frame; the frames and the imagined buffer are what weigh
-            written = [buffer.frames, buffer.actions, buffer.rewards] + arrays(buffer.imagined_store)
+            written = [buffer.frames, buffer.actions, buffer.rewards, *arrays(buffer.imagined_store)]
         for value in written:
             value.fill(1)
 
@@ -92,26 +96,48 @@ def main() -> None:
         replay_per = (buffer_bytes(model.replay_buffer) - imagined) / model.replay_buffer.buffer_size
         recent_per = buffer_bytes(model.recent_buffer) / model.recent_buffer.capacity
         for label, size in (("default", 100_000), ("paper", 500_000)):
-            rows.append({"observation": name, "buffer": label, "replay_buffer_size": size, "replay_bytes_per_transition": round(replay_per),
-                         "replay_total_gb": round(replay_per * size / 1e9, 3), "imagined_buffer_gb": round(imagined / 1e9, 3), "recent_buffer_size": 10_000,
-                         "recent_bytes_per_transition": round(recent_per), "recent_total_gb": round(recent_per * 10_000 / 1e9, 3)})  # fmt: skip
+            rows.append(
+                {
+                    "observation": name,
+                    "buffer": label,
+                    "replay_buffer_size": size,
+                    "replay_bytes_per_transition": round(replay_per),
+                    "replay_total_gb": round(replay_per * size / 1e9, 3),
+                    "imagined_buffer_gb": round(imagined / 1e9, 3),
+                    "recent_buffer_size": 10_000,
+                    "recent_bytes_per_transition": round(recent_per),
+                    "recent_total_gb": round(recent_per * 10_000 / 1e9, 3),
+                }
+            )
         for row in rows[-2:]:
             if (row["replay_total_gb"] + row["imagined_buffer_gb"] + row["recent_total_gb"]) * 1e9 > 0.8 * ram:
                 row["peak_rss_gb"] = f"not run: buffers exceed 80% of {ram / 1e9:.1f} GB"
             else:
-                out = subprocess.run([sys.executable, __file__, "--measure", name, str(row["replay_buffer_size"])],
-                                     capture_output=True, text=True, check=True).stdout  # fmt: skip
+                out = subprocess.run(
+                    [sys.executable, __file__, "--measure", name, str(row["replay_buffer_size"])],
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                ).stdout
                 row.update(json.loads(out.strip().splitlines()[-1]))
             print(row, flush=True)
-    result = {"machine": describe_machine(),
-              "command": " ".join(["python", *sys.argv]), "rows": rows}  # fmt: skip
+    result = {"machine": describe_machine(), "command": " ".join(["python", *sys.argv]), "rows": rows}
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "memory.json").write_text(json.dumps(result, indent=2))
-    lines = ["# Buffer memory", "", f"Command: `{result['command']}`", "",
-             f"Peak RSS: a fresh process runs {STEPS} steps ({SHORT}) with every buffer row written half-way.", "",
-             "| observation | buffer | replay size | replay bytes/transition | replay total (GB) | imagined buffer (GB) | recent bytes/transition | recent total (GB) | peak RSS, full buffers (GB) |",
-             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
-    lines += [f"| {r['observation']} | {r['buffer']} | {r['replay_buffer_size']} | {r['replay_bytes_per_transition']} | {r['replay_total_gb']} | {r['imagined_buffer_gb']} | {r['recent_bytes_per_transition']} | {r['recent_total_gb']} | {r['peak_rss_gb']} |" for r in rows]
+    lines = [
+        "# Buffer memory",
+        "",
+        f"Command: `{result['command']}`",
+        "",
+        f"Peak RSS: a fresh process runs {STEPS} steps ({SHORT}) with every buffer row written half-way.",
+        "",
+        "| observation | buffer | replay size | replay bytes/transition | replay total (GB) | imagined buffer (GB) | recent bytes/transition | recent total (GB) | peak RSS, full buffers (GB) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['observation']} | {r['buffer']} | {r['replay_buffer_size']} | {r['replay_bytes_per_transition']} | {r['replay_total_gb']} | {r['imagined_buffer_gb']} | {r['recent_bytes_per_transition']} | {r['recent_total_gb']} | {r['peak_rss_gb']} |"
+        for r in rows
+    ]
     (RESULTS / "memory.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

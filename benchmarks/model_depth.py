@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
-
 from machine import commit, describe_machine
 from random_play import fresh_trainer, random_play
 
@@ -57,19 +56,44 @@ def main() -> None:
         first, true = imagined_frames[: len(w.obs)], real_frames[: len(w.obs)]
         wrong = (first != true).flatten(1).sum(1).float().mean().item()
         copy_wrong = (spec.newest(w.obs) != true).flatten(1).sum(1).float().mean().item()
-        rows.append({"schedule": name, "stages": SCHEDULES[name], "exact_through_depth": [round(x, 3) for x in exact],
-                     "exact_rows_per_5_step_rollout": round(sum(exact), 2), "wrong_cells_depth_1": round(wrong, 2),
-                     "copy_last_wrong_cells": round(copy_wrong, 2), "seconds": round(time.perf_counter() - start)})  # fmt: skip
+        rows.append(
+            {
+                "schedule": name,
+                "stages": SCHEDULES[name],
+                "exact_through_depth": [round(x, 3) for x in exact],
+                "exact_rows_per_5_step_rollout": round(sum(exact), 2),
+                "wrong_cells_depth_1": round(wrong, 2),
+                "copy_last_wrong_cells": round(copy_wrong, 2),
+                "seconds": round(time.perf_counter() - start),
+            }
+        )
         print(rows[-1], flush=True)
     name = args.game + (f"_stack{args.frame_stack}" if args.frame_stack > 1 else "") + (f"_{args.tag}" if args.tag else "")
-    result = {"game": args.game, "frame_stack": args.frame_stack, "train_transitions": 10_000, "held_out_windows": 1000, "rows": rows,
-              "machine": describe_machine(), "commit": commit(), "command": " ".join(["python", *sys.argv])}  # fmt: skip
+    result = {
+        "game": args.game,
+        "frame_stack": args.frame_stack,
+        "train_transitions": 10_000,
+        "held_out_windows": 1000,
+        "rows": rows,
+        "machine": describe_machine(),
+        "commit": commit(),
+        "command": " ".join(["python", *sys.argv]),
+    }
     (RESULTS / f"model_depth_{name}.json").write_text(json.dumps(result, indent=2))
-    lines = [f"# How deep the MinAtar {args.game} model ({args.frame_stack} frame(s) per observation) stays exactly right, by training schedule (random play)", "",
-             f"Command: `{result['command']}` (one torch thread)", "",
-             "| schedule: (updates, batch, K, lr) per stage | exact through depth 1 | 2 | 3 | 4 | 5 | exact rows per 5-step rollout | wrong cells per frame at depth 1 (copy-last frame) |",
-             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
-    lines += [f"| {r['schedule']}: {r['stages']} | " + " | ".join(f"{x:.1%}" for x in r["exact_through_depth"]) + f" | {r['exact_rows_per_5_step_rollout']} | {r['wrong_cells_depth_1']} ({r['copy_last_wrong_cells']}) |" for r in rows]
+    lines = [
+        f"# How deep the MinAtar {args.game} model ({args.frame_stack} frame(s) per observation) stays exactly right, by training schedule (random play)",
+        "",
+        f"Command: `{result['command']}` (one torch thread)",
+        "",
+        "| schedule: (updates, batch, K, lr) per stage | exact through depth 1 | 2 | 3 | 4 | 5 | exact rows per 5-step rollout | wrong cells per frame at depth 1 (copy-last frame) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['schedule']}: {r['stages']} | "
+        + " | ".join(f"{x:.1%}" for x in r["exact_through_depth"])
+        + f" | {r['exact_rows_per_5_step_rollout']} | {r['wrong_cells_depth_1']} ({r['copy_last_wrong_cells']}) |"
+        for r in rows
+    ]
     (RESULTS / f"model_depth_{name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
+from machine import commit, describe_machine
 from stable_baselines3.common.callbacks import BaseCallback
 
-from machine import commit, describe_machine
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
 from sb3_dyna.simulators import roll_along
 from sb3_dyna.visualize import imagine_beside_real, rollout_beside_real, save_gif, save_strip
@@ -42,7 +42,10 @@ class ProgressPrinter(BaseCallback):
 
     def _on_step(self) -> bool:
         if self.num_timesteps % self.every == 0:
-            print(f"  step {self.num_timesteps}: {self.model.n_model_updates} model updates, {self.model.n_imagined} imagined injected", flush=True)
+            print(
+                f"  step {self.num_timesteps}: {self.model.n_model_updates} model updates, {self.model.n_imagined} imagined injected",
+                flush=True,
+            )
         return True
 
 
@@ -68,7 +71,13 @@ def k_step_errors(model: DynaDQN, windows, horizon: int):
         start = model.env_model.start(obs, th.as_tensor(windows.reward_history, device=device))
         for k, step in enumerate(roll_along(model.env_model, start, th.as_tensor(windows.actions[:, :horizon], device=device))):
             truth = th.as_tensor(windows.next_frames[:, k], device=device).float()
-            rows.append({"k": k + 1, "model_mse": float(((step.frame.float() - truth) ** 2).mean()), "copy_last_mse": float(((last - truth) ** 2).mean())})
+            rows.append(
+                {
+                    "k": k + 1,
+                    "model_mse": float(((step.frame.float() - truth) ** 2).mean()),
+                    "copy_last_mse": float(((last - truth) ** 2).mean()),
+                }
+            )
     return rows
 
 
@@ -94,14 +103,19 @@ def lockstep(model: DynaDQN, env_id: str, n_rollouts: int, horizon: int, seed: i
         prefix_vs_truth.append((prefix, crossing))
     prefixes = np.array(prefix_vs_truth)
     return {
-        "rollouts": n_rollouts, "horizon": horizon, "error_threshold": error_threshold, "start": "fresh episode per rollout",
-        "accepted_frames": len(accepted_err), "rejected_frames": len(rejected_err),
+        "rollouts": n_rollouts,
+        "horizon": horizon,
+        "error_threshold": error_threshold,
+        "start": "fresh episode per rollout",
+        "accepted_frames": len(accepted_err),
+        "rejected_frames": len(rejected_err),
         "true_mse_accepted": float(np.mean(accepted_err)) if accepted_err else None,
         "true_mse_rejected": float(np.mean(rejected_err)) if rejected_err else None,
         "mean_rollout_length": (len(accepted_err) + len(rejected_err)) / n_rollouts,
-        "mean_accepted_prefix": float(prefixes[:, 0].mean()), "mean_first_step_over_threshold": float(prefixes[:, 1].mean()),
+        "mean_accepted_prefix": float(prefixes[:, 0].mean()),
+        "mean_first_step_over_threshold": float(prefixes[:, 1].mean()),
         "prefix_le_truth_fraction": float((prefixes[:, 0] <= prefixes[:, 1]).mean()),
-    }  # fmt: skip
+    }
 
 
 def planning_compute(model: DynaDQN, horizons=(10, 50, 100), rounds: int = 10, seed: int = 0) -> list[dict]:
@@ -117,8 +131,18 @@ def planning_compute(model: DynaDQN, horizons=(10, 50, 100), rounds: int = 10, s
             imagined = model.planner.rollout(start.obs, start.reward_history, start.previous_actions, model.exploration_rate, rng)
             steps, accepted = steps + imagined.model_steps, accepted + len(imagined.actions)
         full = rounds * model.n_rollouts * horizon
-        rows.append({"K": horizon, "m": model.n_rollouts, "rounds": rounds, "model_steps": steps, "full_m_times_K": full,
-                     "compute_fraction": steps / full, "accepted": accepted, "mean_accepted_length": accepted / (rounds * model.n_rollouts)})  # fmt: skip
+        rows.append(
+            {
+                "K": horizon,
+                "m": model.n_rollouts,
+                "rounds": rounds,
+                "model_steps": steps,
+                "full_m_times_K": full,
+                "compute_fraction": steps / full,
+                "accepted": accepted,
+                "mean_accepted_length": accepted / (rounds * model.n_rollouts),
+            }
+        )
     model.planner.horizon = full_horizon
     return rows
 
@@ -138,7 +162,14 @@ def main() -> None:
     model.learn(args.timesteps, callback=ProgressPrinter(every=max(args.timesteps // 10, 1)))
     print("collecting held-out real data (another seed, 5000 steps)", flush=True)
     # fresh held-out real data, from another seed
-    held_out = DynaDQN(policy, make_env(args.env, args.seed + 1)[0], seed=args.seed + 1, learning_starts=10**9, model_learning_starts=10**9, buffer_size=10_000)
+    held_out = DynaDQN(
+        policy,
+        make_env(args.env, args.seed + 1)[0],
+        seed=args.seed + 1,
+        learning_starts=10**9,
+        model_learning_starts=10**9,
+        buffer_size=10_000,
+    )
     held_out.learn(5000)
     rng = np.random.default_rng(args.seed)
     ks = [1, 3, 5, 10, 20]
@@ -161,44 +192,83 @@ def main() -> None:
     print(f"lockstep ground truth: {args.rollouts} rollouts of 20 steps", flush=True)
     ground_truth = lockstep(model, args.env, args.rollouts, 20, args.seed + 2, threshold)
     result = {
-        "env": args.env, "timesteps": args.timesteps, "seed": args.seed, "model_updates": model.n_model_updates,
+        "env": args.env,
+        "timesteps": args.timesteps,
+        "seed": args.seed,
+        "model_updates": model.n_model_updates,
         "imagined_during_training": model.n_imagined,
         "k_step_error": errors,
-        "validator": {"roc_auc_real_vs_predicted": auc(real_scores, fake_scores[different]) if different.any() else None,
-                      "identical_predictions": float(1 - different.mean()),
-                      "real_accepted": float((real_scores > model.validator_threshold).mean()),
-                      "predicted_accepted": float((fake_scores > model.validator_threshold).mean())},
+        "validator": {
+            "roc_auc_real_vs_predicted": auc(real_scores, fake_scores[different]) if different.any() else None,
+            "identical_predictions": float(1 - different.mean()),
+            "real_accepted": float((real_scores > model.validator_threshold).mean()),
+            "predicted_accepted": float((fake_scores > model.validator_threshold).mean()),
+        },
         "validator_by_threshold": [  # what each T would accept: real frames, exact predictions, wrong predictions
-            {"T": t, "real": float((real_scores > t).mean()),
-             "exact_predicted": float((fake_scores[~different] > t).mean()) if (~different).any() else None,
-             "wrong_predicted": float((fake_scores[different] > t).mean()) if different.any() else None}
-            for t in (0.5, 0.6, 0.7, 0.8, 0.9)],
+            {
+                "T": t,
+                "real": float((real_scores > t).mean()),
+                "exact_predicted": float((fake_scores[~different] > t).mean()) if (~different).any() else None,
+                "wrong_predicted": float((fake_scores[different] > t).mean()) if different.any() else None,
+            }
+            for t in (0.5, 0.6, 0.7, 0.8, 0.9)
+        ],
         "planning_compute": compute,
         "lockstep_ground_truth": ground_truth,
-        "machine": describe_machine(), "commit": commit(),
-        "command": " ".join(["python", *sys.argv]), "wall_s": round(time.time() - start, 1),
-    }  # fmt: skip
+        "machine": describe_machine(),
+        "commit": commit(),
+        "command": " ".join(["python", *sys.argv]),
+        "wall_s": round(time.time() - start, 1),
+    }
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     name = args.env.replace("/", "-")
     (out / f"model_quality_{name}.json").write_text(json.dumps(result, indent=2))
-    lines = [f"# Model quality on {args.env} after {args.timesteps} real steps ({model.n_model_updates} model updates)", "",
-             f"Command: `{result['command']}`", "", "| k | model MSE | copy-last MSE |", "|---|---|---|"]  # fmt: skip
+    lines = [
+        f"# Model quality on {args.env} after {args.timesteps} real steps ({model.n_model_updates} model updates)",
+        "",
+        f"Command: `{result['command']}`",
+        "",
+        "| k | model MSE | copy-last MSE |",
+        "|---|---|---|",
+    ]
     lines += [f"| {r['k']} | {r['model_mse']:.4g} | {r['copy_last_mse']:.4g} |" for r in errors]
-    lines += ["", f"Validator: {result['validator']}", "", "Share of held-out frames each threshold T accepts (score > T):", "",
-              "| T | real frames | exact predictions | wrong predictions |", "|---|---|---|---|"]  # fmt: skip
+    lines += [
+        "",
+        f"Validator: {result['validator']}",
+        "",
+        "Share of held-out frames each threshold T accepts (score > T):",
+        "",
+        "| T | real frames | exact predictions | wrong predictions |",
+        "|---|---|---|---|",
+    ]
     share = lambda x: "–" if x is None else f"{x:.3f}"  # noqa: E731
-    lines += [f"| {r['T']} | {share(r['real'])} | {share(r['exact_predicted'])} | {share(r['wrong_predicted'])} |" for r in result["validator_by_threshold"]]
-    lines += ["", f"Lockstep ground truth: {result['lockstep_ground_truth']}", "",
-              "Planning compute with early stopping (model steps run vs the full m*K, from recent real states):", "",
-              "| K | model steps run | full m*K | fraction | mean accepted length |", "|---|---|---|---|---|"]  # fmt: skip
-    lines += [f"| {r['K']} | {r['model_steps']} | {r['full_m_times_K']} | {r['compute_fraction']:.3f} | {r['mean_accepted_length']:.2f} |" for r in compute]
+    lines += [
+        f"| {r['T']} | {share(r['real'])} | {share(r['exact_predicted'])} | {share(r['wrong_predicted'])} |"
+        for r in result["validator_by_threshold"]
+    ]
+    lines += [
+        "",
+        f"Lockstep ground truth: {result['lockstep_ground_truth']}",
+        "",
+        "Planning compute with early stopping (model steps run vs the full m*K, from recent real states):",
+        "",
+        "| K | model steps run | full m*K | fraction | mean accepted length |",
+        "|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['K']} | {r['model_steps']} | {r['full_m_times_K']} | {r['compute_fraction']:.3f} | {r['mean_accepted_length']:.2f} |"
+        for r in compute
+    ]
     # the picture: one greedy K = 10 rollout beside the real emulator, validator score under each frame
     strip = imagine_beside_real(model, make_env(args.env, args.seed + 4)[0], horizon=10, warmup_steps=3 if spec.kind == "binary" else 60)
     title = f"{args.env}: {model.n_model_updates} model updates"
     save_strip(strip, out / f"model_quality_{name}_rollout.png", model.validator_threshold, title=title)
     save_gif(strip, out / f"model_quality_{name}_rollout.gif", scale=max(3, 200 // spec.frame_shape[-1]))
-    lines += ["", f"![imagined vs real](model_quality_{name}_rollout.png) ([GIF](model_quality_{name}_rollout.gif): real left, imagined right)"]
+    lines += [
+        "",
+        f"![imagined vs real](model_quality_{name}_rollout.png) ([GIF](model_quality_{name}_rollout.gif): real left, imagined right)",
+    ]
     (out / f"model_quality_{name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
-
 from machine import commit, describe_machine
 from random_play import fresh_trainer, held_out_exact, random_play
+
 from sb3_dyna.env_model import MODEL_ARCHS, ModelArch
 from sb3_dyna.trainer import DynamicsTrainer
 
@@ -29,8 +29,14 @@ VARIANTS = {  # name -> (preset, what differs from the small preset)
     "last_conv_16": (ModelArch(((32, 3, 1, 1), (16, 3, 1, 1)), 256, 256, SMALL.validator_convs, True), "last encoder conv 16 channels"),
     "last_conv_8": (ModelArch(((32, 3, 1, 1), (8, 3, 1, 1)), 256, 256, SMALL.validator_convs, True), "last encoder conv 8 channels"),
     "hidden_128": (ModelArch(SMALL.convs, 128, 128, SMALL.validator_convs, True), "hidden and factor width 128"),
-    "fc_channels_8": (ModelArch(SMALL.convs, 256, 256, SMALL.validator_convs, True, fc_channels=8), "1x1 convs to 8 channels around the fc layers"),
-    "fc_channels_4": (ModelArch(SMALL.convs, 256, 256, SMALL.validator_convs, True, fc_channels=4), "1x1 convs to 4 channels around the fc layers"),
+    "fc_channels_8": (
+        ModelArch(SMALL.convs, 256, 256, SMALL.validator_convs, True, fc_channels=8),
+        "1x1 convs to 8 channels around the fc layers",
+    ),
+    "fc_channels_4": (
+        ModelArch(SMALL.convs, 256, 256, SMALL.validator_convs, True, fc_channels=4),
+        "1x1 convs to 4 channels around the fc layers",
+    ),
 }
 
 
@@ -61,18 +67,42 @@ def main() -> None:
         exact = held_out_exact(model, windows)
         five_32 = ms_per_update(trainer, 100, 32, 5, 1e-5, update_rng)
         five_8 = ms_per_update(trainer, 100, 8, 5, 1e-5, update_rng)
-        rows.append({"variant": name, "what": description, "parameters": sum(p.numel() for p in model.parameters()),
-                     "ms_1step_b32": one_step, "ms_5step_b32": five_32, "ms_5step_b8": five_8, "exact_1step": round(exact, 3)})  # fmt: skip
+        rows.append(
+            {
+                "variant": name,
+                "what": description,
+                "parameters": sum(p.numel() for p in model.parameters()),
+                "ms_1step_b32": one_step,
+                "ms_5step_b32": five_32,
+                "ms_5step_b8": five_8,
+                "exact_1step": round(exact, 3),
+            }
+        )
         print(rows[-1], flush=True)
-    result = {"env": args.env, "updates": args.updates, "train_transitions": 8000, "held_out": 2000, "rows": rows,
-              "machine": describe_machine(), "commit": commit(), "command": " ".join(["python", *sys.argv])}  # fmt: skip
+    result = {
+        "env": args.env,
+        "updates": args.updates,
+        "train_transitions": 8000,
+        "held_out": 2000,
+        "rows": rows,
+        "machine": describe_machine(),
+        "commit": commit(),
+        "command": " ".join(["python", *sys.argv]),
+    }
     name = args.env.replace("/", "-") + (f"_{args.tag}" if args.tag else "")
     (RESULTS / f"model_size_{name}.json").write_text(json.dumps(result, indent=2))
-    lines = [f"# Cheaper models screened on {args.env}: {args.updates} 1-step updates on 8k random-play transitions", "",
-             f"Command: `{result['command']}` (one torch thread)", "",
-             "| variant | parameters | ms per update: 1-step, batch 32 | 5-step, batch 32 | 5-step, batch 8 | held-out next frames exact |",
-             "|---|---|---|---|---|---|"]  # fmt: skip
-    lines += [f"| {r['variant']} ({r['what']}) | {r['parameters']:,} | {r['ms_1step_b32']} | {r['ms_5step_b32']} | {r['ms_5step_b8']} | {r['exact_1step']:.1%} |" for r in rows]
+    lines = [
+        f"# Cheaper models screened on {args.env}: {args.updates} 1-step updates on 8k random-play transitions",
+        "",
+        f"Command: `{result['command']}` (one torch thread)",
+        "",
+        "| variant | parameters | ms per update: 1-step, batch 32 | 5-step, batch 32 | 5-step, batch 8 | held-out next frames exact |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['variant']} ({r['what']}) | {r['parameters']:,} | {r['ms_1step_b32']} | {r['ms_5step_b32']} | {r['ms_5step_b8']} | {r['exact_1step']:.1%} |"
+        for r in rows
+    ]
     (RESULTS / f"model_size_{name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

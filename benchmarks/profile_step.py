@@ -20,10 +20,11 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
+from machine import commit, describe_machine
 from torch.utils.flop_counter import FlopCounterMode
 
-from machine import commit, describe_machine
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
+from sb3_dyna.settings import grouped
 from sb3_dyna.trainer import DynamicsTrainer
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -56,7 +57,10 @@ def model_update_compute(model: DynaDQN, stage: int, seconds_per_update: float) 
     (forward and backward of eq. 4 at the stage's horizon and batch size, counted by ``FlopCounterMode``), the rate
     the timed run reached, and a bare matmul's rate with the shape of the model's largest linear layer at that batch.
     """
-    horizon, batch_size = model.settings.model_training.curriculum[stage - 1], int(model.settings.per_stage(model.settings.model_training.batch_size)[stage - 1])
+    horizon, batch_size = (
+        model.settings.model_training.curriculum[stage - 1],
+        int(model.settings.per_stage(model.settings.model_training.batch_size)[stage - 1]),
+    )
     w = model.trainer._tensors(model.trainer.recent_buffer.sample(batch_size, horizon, np.random.default_rng(0)))
     with FlopCounterMode(display=False) as counter:
         model.env_model.loss(w).loss.backward()
@@ -76,10 +80,12 @@ def model_update_compute(model: DynaDQN, stage: int, seconds_per_update: float) 
     sync()
     matmul_rate = 2 * a.numel() * largest.out_features * repeats / (time.perf_counter() - start) / 1e9
     return {
-        "gflop_per_model_update": round(gflop, 3), "ms_per_model_update": round(seconds_per_update * 1e3, 1),
-        "model_gflop_per_s": round(gflop / seconds_per_update, 1), "bare_matmul_gflop_per_s": round(matmul_rate, 1),
+        "gflop_per_model_update": round(gflop, 3),
+        "ms_per_model_update": round(seconds_per_update * 1e3, 1),
+        "model_gflop_per_s": round(gflop / seconds_per_update, 1),
+        "bare_matmul_gflop_per_s": round(matmul_rate, 1),
         "bare_matmul_shape": [batch_size, largest.in_features, largest.out_features],
-    }  # fmt: skip
+    }
 
 
 def main() -> None:
@@ -116,8 +122,8 @@ def main() -> None:
     # made DynaDQN look cheaper than it is. Both methods run untimed first, through Q-, model and validator
     # updates and a planning round.
     warmup_steps = min(args.steps, common["learning_starts"] + 1000)
-    DynaDQN(policy, make(), **dqn_settings).learn(warmup_steps)
-    DynaDQN(policy, make(), **dyna_settings).learn(warmup_steps)
+    DynaDQN(policy, make(), **grouped(dqn_settings)).learn(warmup_steps)
+    DynaDQN(policy, make(), **grouped(dyna_settings)).learn(warmup_steps)
     timer = Timer()
     timer.wrap(DynamicsTrainer, "train_model", "model training")
     timer.wrap(DynamicsTrainer, "train_validator", "validator training")
@@ -127,9 +133,9 @@ def main() -> None:
     dqn_runs, dyna_runs = [], []
     for _ in range(args.repeats):
         start = time.perf_counter()
-        DynaDQN(policy, make(), **dqn_settings).learn(args.steps)
+        DynaDQN(policy, make(), **grouped(dqn_settings)).learn(args.steps)
         dqn_runs.append(time.perf_counter() - start)
-        model = DynaDQN(policy, make(), **dyna_settings)
+        model = DynaDQN(policy, make(), **grouped(dyna_settings))
         timer.wrap(model, "plan", "planning")
         timer.active = True
         start = time.perf_counter()
@@ -143,26 +149,58 @@ def main() -> None:
     model_updates = model.n_model_updates * args.repeats
     compute = model_update_compute(model, args.stage, timer.seconds["model training"] / model_updates) if model_updates else None
     result = {
-        "env": args.env, "steps": args.steps, "curriculum_stage": args.stage, "model_curriculum_k": model.settings.model_training.curriculum[args.stage - 1], "dqn_seconds": round(dqn_seconds, 1), "dyna_seconds": round(dyna_seconds, 1),
-        "dqn_runs_seconds": [round(t, 1) for t in dqn_runs], "dyna_runs_seconds": [round(t, 1) for t in dyna_runs],
-        "dyna_over_dqn_per_real_step": round(dyna_seconds / dqn_seconds, 2), "dyna_time_shares": shares,
-        "imagined": model.n_imagined, "model_updates": model.n_model_updates, "warmup_steps": warmup_steps, "model_update_compute": compute,
-        "machine": describe_machine(), "commit": commit(),
+        "env": args.env,
+        "steps": args.steps,
+        "curriculum_stage": args.stage,
+        "model_curriculum_k": model.settings.model_training.curriculum[args.stage - 1],
+        "dqn_seconds": round(dqn_seconds, 1),
+        "dyna_seconds": round(dyna_seconds, 1),
+        "dqn_runs_seconds": [round(t, 1) for t in dqn_runs],
+        "dyna_runs_seconds": [round(t, 1) for t in dyna_runs],
+        "dyna_over_dqn_per_real_step": round(dyna_seconds / dqn_seconds, 2),
+        "dyna_time_shares": shares,
+        "imagined": model.n_imagined,
+        "model_updates": model.n_model_updates,
+        "warmup_steps": warmup_steps,
+        "model_update_compute": compute,
+        "machine": describe_machine(),
+        "commit": commit(),
         "command": " ".join(["python", *sys.argv]),
-    }  # fmt: skip
-    name = args.env.replace("/", "-") + ("_strong" if args.protocol == "strong" else "") + (f"_stage{args.stage}" if args.stage > 1 else "") + (
-        f"_threads{args.threads}" if args.threads is not None else "")
+    }
+    name = (
+        args.env.replace("/", "-")
+        + ("_strong" if args.protocol == "strong" else "")
+        + (f"_stage{args.stage}" if args.stage > 1 else "")
+        + (f"_threads{args.threads}" if args.threads is not None else "")
+    )
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / f"profile_{name}.json").write_text(json.dumps(result, indent=2))
-    lines = [f"# Wall-clock per real step on {args.env}, {args.steps} steps, {args.protocol} settings, model curriculum stage {args.stage} "
-             f"({result['model_curriculum_k']}-step predictions)", "", f"Command: `{result['command']}`", "",
-             f"DQN {result['dqn_seconds']} s, DynaDQN {result['dyna_seconds']} s: ratio {result['dyna_over_dqn_per_real_step']} "
-             f"(medians of {args.repeats} alternating runs each, {result['dqn_runs_seconds']} and {result['dyna_runs_seconds']} s, after an untimed "
-             f"{warmup_steps:,}-step warm-up run of each in the same process; {th.get_num_threads()} torch threads)", "",
-             "| part of DynaDQN's time | share |", "|---|---|"] + [f"| {k} | {v:.1%} |" for k, v in shares.items()] + ([
-             "", f"One model update: {compute['gflop_per_model_update']} GFLOP (forward and backward), {compute['ms_per_model_update']} ms in the "
-             f"timed run, {compute['model_gflop_per_s']} GFLOP/s; a bare {' x '.join(map(str, compute['bare_matmul_shape']))} matmul "
-             f"(the model's largest layer) runs at {compute['bare_matmul_gflop_per_s']} GFLOP/s here"] if compute else [])  # fmt: skip
+    lines = (
+        [
+            f"# Wall-clock per real step on {args.env}, {args.steps} steps, {args.protocol} settings, model curriculum stage {args.stage} "
+            f"({result['model_curriculum_k']}-step predictions)",
+            "",
+            f"Command: `{result['command']}`",
+            "",
+            f"DQN {result['dqn_seconds']} s, DynaDQN {result['dyna_seconds']} s: ratio {result['dyna_over_dqn_per_real_step']} "
+            f"(medians of {args.repeats} alternating runs each, {result['dqn_runs_seconds']} and {result['dyna_runs_seconds']} s, after an untimed "
+            f"{warmup_steps:,}-step warm-up run of each in the same process; {th.get_num_threads()} torch threads)",
+            "",
+            "| part of DynaDQN's time | share |",
+            "|---|---|",
+        ]
+        + [f"| {k} | {v:.1%} |" for k, v in shares.items()]
+        + (
+            [
+                "",
+                f"One model update: {compute['gflop_per_model_update']} GFLOP (forward and backward), {compute['ms_per_model_update']} ms in the "
+                f"timed run, {compute['model_gflop_per_s']} GFLOP/s; a bare {' x '.join(map(str, compute['bare_matmul_shape']))} matmul "
+                f"(the model's largest layer) runs at {compute['bare_matmul_gflop_per_s']} GFLOP/s here",
+            ]
+            if compute
+            else []
+        )
+    )
     (RESULTS / f"profile_{name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -107,24 +107,25 @@ never cut off is the same as before. Runs can be split over processes with --sha
 
 import argparse
 import dataclasses
-from fractions import Fraction
 import json
 import os
 import shutil
 import sys
 import time
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 import torch as th
 import yaml
+from machine import commit, describe_machine
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 
-from machine import commit, describe_machine
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
 from sb3_dyna.envs import MINATAR_MAX_EPISODE_STEPS
 from sb3_dyna.planner import ImaginedTransitions
+from sb3_dyna.settings import grouped
 from sb3_dyna.zoo import ZOO_KEYS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -135,15 +136,25 @@ SUITES = {  # suite -> (games, environment id, policy, environment maker)
 # protocol -> (zoo config, default methods, result folder per suite); the first method of a list is the one the
 # update-matched control of that list reads, so it runs first
 PROTOCOLS = {
-    "paper": ("dyna_dqn.yml", ["dyna_validator", "dqn_eps", "dqn_sa", "rollout_dyna", "dqn_sa_updates"],
-              {"minatar": "sample_efficiency", "atari": "atari100k"}),
-    "strong": ("dyna_dqn_strong.yml", ["dyna_validator_strong", "dqn_strong", "dyna_emulator", "dyna_truth", "dqn_strong_updates"],
-               {"minatar": "strong_minatar", "atari": "strong_atari100k"}),
-}  # fmt: skip
+    "paper": (
+        "dyna_dqn.yml",
+        ["dyna_validator", "dqn_eps", "dqn_sa", "rollout_dyna", "dqn_sa_updates"],
+        {"minatar": "sample_efficiency", "atari": "atari100k"},
+    ),
+    "strong": (
+        "dyna_dqn_strong.yml",
+        ["dyna_validator_strong", "dqn_strong", "dyna_emulator", "dyna_truth", "dqn_strong_updates"],
+        {"minatar": "strong_minatar", "atari": "strong_atari100k"},
+    ),
+}
 # update-matched control -> the planning method whose Q-update count it matches
-UPDATE_MATCHED = {"dqn_sa_updates": "dyna_validator", "dqn_strong_updates": "dyna_validator_strong",
-                  "dqn_strong_emulator_updates": "dyna_emulator", "dqn_strong_emulator_x4_updates": "dyna_emulator_x4",
-                  "dqn_strong_validator_tuned_updates": "dyna_validator_tuned"}
+UPDATE_MATCHED = {
+    "dqn_sa_updates": "dyna_validator",
+    "dqn_strong_updates": "dyna_validator_strong",
+    "dqn_strong_emulator_updates": "dyna_emulator",
+    "dqn_strong_emulator_x4_updates": "dyna_emulator_x4",
+    "dqn_strong_validator_tuned_updates": "dyna_validator_tuned",
+}
 X4_BUDGET = {"planning_freq": 250, "imagined_train_freq": 4}  # dyna_emulator_x4's: 4x the imagined data, same updates
 DVS_X4 = {"ground_truth_metrics": True, **X4_BUDGET}
 DVS_X4_FIXED = {**DVS_X4, "validator_acceptance": "calibrated", "model_predict_termination": True, "model_round_reward": True}
@@ -155,9 +166,15 @@ DVS_X4_SURE_LR4 = {**DVS_X4_SURE, "model_learning_rate": 1e-4}
 DVS_X4_SURE_LR4_1STEP = {**DVS_X4_SURE_LR4, **ONE_STEP_MODEL}  # that model trained on 1-step predictions only
 DVS_X4_SURE_LR4_K2 = {**DVS_X4_SURE_LR4, **SHALLOW_X4}
 # dvs_x4_sure_lr4's model with every injected row checked against the emulator (frame, reward, termination)
-TRUTH_TRANSITION_SURE_LR4 = {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
-                             "model_round_reward": True, "model_termination_weight": 10.0, "model_outcome_margin": 0.2,
-                             "model_learning_rate": 1e-4}
+TRUTH_TRANSITION_SURE_LR4 = {
+    "ground_truth_acceptance": "transition",
+    "use_validator": False,
+    "model_predict_termination": True,
+    "model_round_reward": True,
+    "model_termination_weight": 10.0,
+    "model_outcome_margin": 0.2,
+    "model_learning_rate": 1e-4,
+}
 TRUTH_X4_TRANSITION_K2 = {**TRUTH_TRANSITION_SURE_LR4, **SHALLOW_X4}
 STRONG_SWITCHES = {
     "dqn_strong": {"planning_horizon": 0},
@@ -165,7 +182,12 @@ STRONG_SWITCHES = {
     "dqn_strong_emulator_updates": {"planning_horizon": 0},
     "dqn_strong_emulator_x4_updates": {"planning_horizon": 0},
     "dqn_strong_validator_tuned_updates": {"planning_horizon": 0},
-    "dqn_strong_tuned": {"planning_horizon": 0, "learning_rate": 0.0002759390127064807, "target_update_interval": 500, "exploration_fraction": 0.1},
+    "dqn_strong_tuned": {
+        "planning_horizon": 0,
+        "learning_rate": 0.0002759390127064807,
+        "target_update_interval": 500,
+        "exploration_fraction": 0.1,
+    },
     "dyna_emulator": {"planning_model": "emulator"},
     "dyna_truth": {"ground_truth_acceptance": True, "use_validator": False},  # no validator to train: it decides nothing
     "dyna_validator_strong": {"ground_truth_metrics": True},
@@ -200,8 +222,14 @@ STRONG_SWITCHES = {
     # that with a stricter calibrated rule (half of held-out real frames rejected, not a tenth): precision or volume?
     "dvs_x4_sure_lr4_k2_q50": {**DVS_X4_SURE_LR4_K2, "validator_real_quantile": 0.5},
     # every injected row equal to the real one (frame, reward, termination): what learned-model rows can buy
-    "dyna_truth_x4_transition": {"ground_truth_acceptance": "transition", "use_validator": False, "model_predict_termination": True,
-                                 "model_round_reward": True, "model_termination_weight": 10.0, **X4_BUDGET},
+    "dyna_truth_x4_transition": {
+        "ground_truth_acceptance": "transition",
+        "use_validator": False,
+        "model_predict_termination": True,
+        "model_round_reward": True,
+        "model_termination_weight": 10.0,
+        **X4_BUDGET,
+    },
     # dvs_x4_sure_lr4_k2's model and rollouts with a perfect validator of whole transitions: what D could buy there
     "dyna_truth_x4_transition_k2": {**TRUTH_X4_TRANSITION_K2},
     # four times the rollouts: as many exact learned-model rows as the ceiling's emulator rows, the same extra updates
@@ -213,12 +241,22 @@ STRONG_SWITCHES = {
     "dvs_x4_sure_lr4_1step_frames": {**DVS_X4_SURE_LR4_1STEP, "model_outcome_head": "frames"},
     # Dyna-Validator as tuned (results/tuning/Breakout__dvs_x4_sure_lr4_1step.md: 8 trials, the DQN study's budget;
     # adopted, since the best trial beat the method's own settings on both fresh seeds): the settings of the final grid
-    "dyna_validator_tuned": {**DVS_X4_SURE_LR4_1STEP, "planning_horizon": 5, "validator_real_quantile": 0.1858095438689481, "planning_freq": 250},
+    "dyna_validator_tuned": {
+        **DVS_X4_SURE_LR4_1STEP,
+        "planning_horizon": 5,
+        "validator_real_quantile": 0.1858095438689481,
+        "planning_freq": 250,
+    },
     # that with 40% of the model and validator updates: at the defaults they cost more than all of DQN
     "dvs_x4_sure_lr4_1step_g10": {**DVS_X4_SURE_LR4_1STEP, "model_gradient_steps": 10, "validator_gradient_steps": 10},
     # that with half the model and validator updates (a round every 500 real steps, not 250) at twice their learning
     # rates, the class defaults' schedule since (offline: results/update_schedule.md)
-    "dvs_x4_sure_lr4_1step_half": {**DVS_X4_SURE_LR4_1STEP, "model_train_freq": 500, "model_learning_rate": 2e-4, "validator_learning_rate": 4e-4},
+    "dvs_x4_sure_lr4_1step_half": {
+        **DVS_X4_SURE_LR4_1STEP,
+        "model_train_freq": 500,
+        "model_learning_rate": 2e-4,
+        "validator_learning_rate": 4e-4,
+    },
     # and its model and rollouts with every injected row checked against the emulator: exact learned rows that score
     "dyna_truth_x4_transition_1step_frames": {**TRUTH_TRANSITION_SURE_LR4, **X4_BUDGET, **ONE_STEP_MODEL, "model_outcome_head": "frames"},
     # the outcome read from the frames, so that a right frame comes with its reward
@@ -303,9 +341,19 @@ def replay_real_events(model: DynaDQN, per_round: int) -> None:
         obs = recent.obs[rows, envs]
         next_obs = recent.spec.shift(th.as_tensor(obs), th.as_tensor(recent.next_frames[rows, envs])).numpy()
         m = len(start_obs)
-        return ImaginedTransitions(obs=obs, next_obs=next_obs, actions=recent.actions[rows, envs], rewards=recent.rewards[rows, envs],
-                                   dones=recent.terminations[rows, envs], rollouts=np.arange(len(rows)) % m, rollout_lengths=np.zeros(m),
-                                   scores=np.ones(len(rows)), model_steps=len(rows), horizon=1, first_actions=np.full(m, -1))  # fmt: skip
+        return ImaginedTransitions(
+            obs=obs,
+            next_obs=next_obs,
+            actions=recent.actions[rows, envs],
+            rewards=recent.rewards[rows, envs],
+            dones=recent.terminations[rows, envs],
+            rollouts=np.arange(len(rows)) % m,
+            rollout_lengths=np.zeros(m),
+            scores=np.ones(len(rows)),
+            model_steps=len(rows),
+            horizon=1,
+            first_actions=np.full(m, -1),
+        )
 
     model.planner.rollout = real_events
 
@@ -368,10 +416,17 @@ class Evaluate(BaseCallback):
     def _on_step(self) -> bool:
         if self.num_timesteps >= self.next_at:
             self.next_at += self.every
-            returns, _ = evaluate_policy(self.model, self.env, n_eval_episodes=self.episodes, deterministic=True, return_episode_rewards=True)
-            point = {"step": self.num_timesteps, "mean": float(np.mean(returns)), "returns": [float(r) for r in returns],
-                     "q_updates": int(self.model._n_updates), "imagined": int(getattr(self.model, "n_imagined", 0)),
-                     "wall_s": round(time.time() - self.record["started"], 1)}  # fmt: skip
+            returns, _ = evaluate_policy(
+                self.model, self.env, n_eval_episodes=self.episodes, deterministic=True, return_episode_rewards=True
+            )
+            point = {
+                "step": self.num_timesteps,
+                "mean": float(np.mean(returns)),
+                "returns": [float(r) for r in returns],
+                "q_updates": int(self.model._n_updates),
+                "imagined": int(getattr(self.model, "n_imagined", 0)),
+                "wall_s": round(time.time() - self.record["started"], 1),
+            }
             if self.model.planning_enabled and self.model.ground_truth_metrics:
                 point["validator_truth"] = finite_or_none(self.model.validator_truth_totals)  # precision/recall so far, vs the emulator
             self.record["curve"].append(point)
@@ -426,22 +481,40 @@ def run(game, method, seed, args) -> None:
     checkpoints = out / "checkpoints" / path.stem
     # a run cut off goes on from its last checkpoint, if it ran with the same settings and budget
     resume = (previous or {}).get("checkpoint")
-    if resume and not (previous["settings"] == json.loads(json.dumps(settings)) and previous["steps"] == args.steps
-                       and (checkpoints / resume["slot"] / "complete").exists()):  # fmt: skip
+    if resume and not (
+        previous["settings"] == json.loads(json.dumps(settings))
+        and previous["steps"] == args.steps
+        and (checkpoints / resume["slot"] / "complete").exists()
+    ):
         print(f"  {path.stem}: its checkpoint is of other settings or gone; starting again", flush=True)
         resume = None
     if resume:
         record = previous
         # each resumption: where, on which machine and commit; the wall clock counts the time that trained, not the gap
-        record.setdefault("resumed", []).append({"step": resume["step"], "machine": describe_machine(), "commit": commit(),
-                                                 "command": " ".join(["python", *sys.argv])})  # fmt: skip
+        record.setdefault("resumed", []).append(
+            {"step": resume["step"], "machine": describe_machine(), "commit": commit(), "command": " ".join(["python", *sys.argv])}
+        )
         record["curve"] = [point for point in record["curve"] if point["step"] <= resume["step"]]
         record["started"] = time.time() - resume["wall_s"]
         print(f"resume {path.stem} at step {resume['step']}", flush=True)
     else:
         shutil.rmtree(checkpoints, ignore_errors=True)  # another run's, or a run's of other settings
-        record = {"suite": args.suite, "protocol": protocol, "env_id": env_id, "game": game, "method": method, "seed": seed, "steps": args.steps, "settings": settings, "machine": describe_machine(),
-                  "command": " ".join(["python", *sys.argv]), "commit": commit(), "started": time.time(), "curve": [], "finished": False}  # fmt: skip
+        record = {
+            "suite": args.suite,
+            "protocol": protocol,
+            "env_id": env_id,
+            "game": game,
+            "method": method,
+            "seed": seed,
+            "steps": args.steps,
+            "settings": settings,
+            "machine": describe_machine(),
+            "command": " ".join(["python", *sys.argv]),
+            "commit": commit(),
+            "started": time.time(),
+            "curve": [],
+            "finished": False,
+        }
         print(f"run {path.stem}", flush=True)
     # The grid's protocol since its first run: training episodes as MinAtar defines them (no time limit), and
     # evaluation episodes cut at make_minatar_env's default limit, without which a greedy Seaquest agent resting
@@ -454,15 +527,22 @@ def run(game, method, seed, args) -> None:
     if resume:
         model = load_checkpoint(checkpoints / resume["slot"], make_env(env_id, seed=seed + offset, **train_kwargs), seed + offset)
     else:
-        model = DynaDQN(policy, make_env(env_id, seed=seed, **train_kwargs), seed=seed, **model_settings)
+        model = DynaDQN(policy, make_env(env_id, seed=seed, **train_kwargs), seed=seed, **grouped(model_settings))
     if "inject_only" in settings:
         inject_only(model, settings["inject_only"])
     if "replay_real_events" in settings:
         replay_real_events(model, settings["replay_real_events"])
-    evaluation = Evaluate(make_env(env_id, seed=10_000 + seed + offset), args.eval_every, args.eval_episodes, record, path, checkpoints, args.checkpoint_every)
+    evaluation = Evaluate(
+        make_env(env_id, seed=10_000 + seed + offset), args.eval_every, args.eval_episodes, record, path, checkpoints, args.checkpoint_every
+    )
     model.learn(args.steps - model.num_timesteps, callback=evaluation, reset_num_timesteps=not resume)
-    record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates),
-                  imagined=int(getattr(model, "n_imagined", 0)), model_updates=int(getattr(model, "n_model_updates", 0)))  # fmt: skip
+    record.update(
+        finished=True,
+        wall_s=round(time.time() - record["started"], 1),
+        q_updates=int(model._n_updates),
+        imagined=int(getattr(model, "n_imagined", 0)),
+        model_updates=int(getattr(model, "n_model_updates", 0)),
+    )
     if model.planning_enabled and model.ground_truth_metrics:
         record["validator_truth"] = finite_or_none(model.validator_truth_totals)
     if model.planning_enabled:

@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from machine import describe_machine
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.vec_env import VecTransposeImage
 
-from machine import describe_machine
 from sb3_dyna import FrameStackReplayBuffer, make_atari_vec_env
 
 RESULTS = Path(__file__).resolve().parent / "results"

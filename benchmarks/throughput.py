@@ -11,6 +11,7 @@ Writes benchmarks/results/throughput.json and throughput.md.
 """
 
 import argparse
+import functools
 import json
 import sys
 import time
@@ -18,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
+from machine import describe_machine
 from stable_baselines3.common.envs import FakeImageEnv
 
-from machine import describe_machine
 from sb3_dyna import DynaDQN, make_minatar_env
 from sb3_dyna.simulators import roll_along
 
@@ -34,8 +35,19 @@ def build(preset: str, horizon: int) -> DynaDQN:
     else:
         env = FakeImageEnv(screen_height=84, screen_width=84, n_channels=4)  # Atari-shaped stacks
         policy = "CnnPolicy"
-    model = DynaDQN(policy, env, planning_horizon=horizon, n_rollouts=100, model_arch=preset, frame_stack=1 if preset == "small" else 4,
-                    validator_threshold=1e-6, buffer_size=20_000, learning_starts=10**9, model_learning_starts=10**9, seed=0)  # fmt: skip
+    model = DynaDQN(
+        policy,
+        env,
+        planning_horizon=horizon,
+        n_rollouts=100,
+        model_arch=preset,
+        frame_stack=1 if preset == "small" else 4,
+        validator_threshold=1e-6,
+        buffer_size=20_000,
+        learning_starts=10**9,
+        model_learning_starts=10**9,
+        seed=0,
+    )
     model.learn(300)  # fill the recent buffer with real transitions
     return model
 
@@ -78,25 +90,40 @@ def main() -> None:
             seconds = timed(model.plan, repeats)
             bare = timed(bare_forward(model, horizon), repeats)
             model.train(1, 32)
-            dqn_step = timed(lambda: model.train(1, 32), 20)
-            row = {"preset": preset, "m": 100, "K": horizon, "imagined_per_s": round(100 * horizon / seconds, 1),
-                   "seconds_per_round": round(seconds, 3), "bare_forward_per_s": round(100 * horizon / bare, 1),
-                   "planning_over_bare": round(bare / seconds, 3), "dqn_gradient_step_s": round(dqn_step, 4),
-                   "imagined_per_dqn_step_time": round(100 * horizon / seconds * dqn_step, 2)}  # fmt: skip
+            dqn_step = timed(functools.partial(model.train, 1, 32), 20)
+            row = {
+                "preset": preset,
+                "m": 100,
+                "K": horizon,
+                "imagined_per_s": round(100 * horizon / seconds, 1),
+                "seconds_per_round": round(seconds, 3),
+                "bare_forward_per_s": round(100 * horizon / bare, 1),
+                "planning_over_bare": round(bare / seconds, 3),
+                "dqn_gradient_step_s": round(dqn_step, 4),
+                "imagined_per_dqn_step_time": round(100 * horizon / seconds * dqn_step, 2),
+            }
             print(row, flush=True)
             rows.append(row)
     result = {"machine": describe_machine(), "command": " ".join([Path(sys.executable).name, *sys.argv]), "rows": rows}
     RESULTS.mkdir(parents=True, exist_ok=True)
     name = "throughput_quick" if args.quick else "throughput"
     (RESULTS / f"{name}.json").write_text(json.dumps(result, indent=2))
-    lines = [f"# Planning throughput ({result['machine']['cpu']}, {result['machine'].get('torch_threads', result['machine']['cores'])} torch threads on {result['machine']['cores']} cores, torch {result['machine']['torch']})",
-             "", f"Command: `{result['command']}`", "",
-             "Planning over bare: the share of the bare batched model forward's throughput that a whole planning round",
-             "(Q-network actions, validator scores, replay insertion) keeps; issue 15 asks for at least 0.5.", "",
-             "| preset | m | K | imagined transitions/s | s per round | bare model forward transitions/s | planning over bare | DQN gradient step (s) | imagined per DQN-step time |",
-             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
-    lines += [f"| {r['preset']} | {r['m']} | {r['K']} | {r['imagined_per_s']} | {r['seconds_per_round']} | {r['bare_forward_per_s']} | {r['planning_over_bare']} "
-              f"| {r['dqn_gradient_step_s']} | {r['imagined_per_dqn_step_time']} |" for r in rows]
+    lines = [
+        f"# Planning throughput ({result['machine']['cpu']}, {result['machine'].get('torch_threads', result['machine']['cores'])} torch threads on {result['machine']['cores']} cores, torch {result['machine']['torch']})",
+        "",
+        f"Command: `{result['command']}`",
+        "",
+        "Planning over bare: the share of the bare batched model forward's throughput that a whole planning round",
+        "(Q-network actions, validator scores, replay insertion) keeps; issue 15 asks for at least 0.5.",
+        "",
+        "| preset | m | K | imagined transitions/s | s per round | bare model forward transitions/s | planning over bare | DQN gradient step (s) | imagined per DQN-step time |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['preset']} | {r['m']} | {r['K']} | {r['imagined_per_s']} | {r['seconds_per_round']} | {r['bare_forward_per_s']} | {r['planning_over_bare']} "
+        f"| {r['dqn_gradient_step_s']} | {r['imagined_per_dqn_step_time']} |"
+        for r in rows
+    ]
     (RESULTS / f"{name}.md").write_text("\n".join(lines) + "\n")
 
 

@@ -33,11 +33,12 @@ from pathlib import Path
 import numpy as np
 import optuna
 import torch as th
-
 from machine import commit, describe_machine
 from sample_efficiency import ROOT, SUITES, Evaluate, method_settings, protocol_of, write_atomic
+
 from sb3_dyna import DynaDQN
 from sb3_dyna.settings import default as declared_default
+from sb3_dyna.settings import grouped
 
 RESULTS = ROOT / "benchmarks" / "results" / "tuning"
 
@@ -92,7 +93,9 @@ def protocol_values(game: str, method: str, suite: str, names: list[str]) -> dic
     return {name: settings[name] if name in settings else declared_default(name) for name in names}
 
 
-def train_and_score(game: str, method: str, suite: str, seed: int, steps: int, eval_every: int, params: dict, path: Path, extra: dict) -> float:
+def train_and_score(
+    game: str, method: str, suite: str, seed: int, steps: int, eval_every: int, params: dict, path: Path, extra: dict
+) -> float:
     """
     One run at the budget, its record written under `path` as it goes; returns the mean of its evaluation curve.
     A finished record at `path` is reused only if it ran these settings at this budget.
@@ -105,13 +108,33 @@ def train_and_score(game: str, method: str, suite: str, seed: int, steps: int, e
     _, env_pattern, policy, make_env = SUITES[suite]
     env_id = env_pattern.format(game)
     settings = {**settings_of(game, method, suite), **params}
-    record = {"suite": suite, "protocol": protocol_of(method), "env_id": env_id, "game": game, "method": method, "seed": seed,
-              "steps": steps, "settings": settings, "params": params, **extra, "machine": describe_machine(),
-              "command": " ".join(["python", *sys.argv]), "commit": commit(), "started": time.time(), "curve": [], "finished": False}  # fmt: skip
+    record = {
+        "suite": suite,
+        "protocol": protocol_of(method),
+        "env_id": env_id,
+        "game": game,
+        "method": method,
+        "seed": seed,
+        "steps": steps,
+        "settings": settings,
+        "params": params,
+        **extra,
+        "machine": describe_machine(),
+        "command": " ".join(["python", *sys.argv]),
+        "commit": commit(),
+        "started": time.time(),
+        "curve": [],
+        "finished": False,
+    }
     train_kwargs = {"max_episode_steps": None} if suite == "minatar" else {}  # the grid's protocol (sample_efficiency.py)
-    model = DynaDQN(policy, make_env(env_id, seed=seed, **train_kwargs), seed=seed, **settings)
+    model = DynaDQN(policy, make_env(env_id, seed=seed, **train_kwargs), seed=seed, **grouped(settings))
     model.learn(steps, callback=Evaluate(make_env(env_id, seed=10_000 + seed), eval_every, 10, record, path))
-    record.update(finished=True, wall_s=round(time.time() - record["started"], 1), q_updates=int(model._n_updates), imagined=int(getattr(model, "n_imagined", 0)))
+    record.update(
+        finished=True,
+        wall_s=round(time.time() - record["started"], 1),
+        q_updates=int(model._n_updates),
+        imagined=int(getattr(model, "n_imagined", 0)),
+    )
     write_atomic(path, record)
     return float(np.mean([point["mean"] for point in record["curve"]]))
 
@@ -139,10 +162,21 @@ def summarise(study: optuna.Study, game: str, method: str, args, out: Path) -> d
     trials = [{"number": t.number, "params": t.params, "value": t.value, "defaults": is_defaults(t)} for t in complete]
     default = next((t for t in trials if t["defaults"]), None)
     best = max(trials, key=lambda t: t["value"]) if trials else None
-    summary = {"game": game, "method": method, "seed": args.seed, "steps": args.steps, "budget_trials": args.trials,
-               "objective": f"mean of the greedy evaluation curve (every {args.eval_every:,} steps, 10 episodes)", "trials": trials,
-               "default": default, "best": best, "machine": describe_machine(), "commit": commit(),
-               "command": " ".join(["python", *sys.argv]), "finished": len(trials) >= args.trials}  # fmt: skip
+    summary = {
+        "game": game,
+        "method": method,
+        "seed": args.seed,
+        "steps": args.steps,
+        "budget_trials": args.trials,
+        "objective": f"mean of the greedy evaluation curve (every {args.eval_every:,} steps, 10 episodes)",
+        "trials": trials,
+        "default": default,
+        "best": best,
+        "machine": describe_machine(),
+        "commit": commit(),
+        "command": " ".join(["python", *sys.argv]),
+        "finished": len(trials) >= args.trials,
+    }
     # the defaults' confirmation runs, and the current best trial's (a later, better trial has none yet)
     confirmations = sorted(out.glob(f"confirm/{game}__{method}__default__s*.json"))
     if best is not None:
@@ -160,19 +194,38 @@ def summarise(study: optuna.Study, game: str, method: str, args, out: Path) -> d
             summary["adopt"] = bool(not best["defaults"] and better_everywhere)
             summary["confirm_gain"] = gain
     write_atomic(out / f"{game}__{method}.json", summary)
-    lines = [f"# Tuning study: {method} on {game}", "", f"{len(trials)} of {args.trials} trials, {args.steps:,} real steps each, seed {args.seed}; "
-             f"objective: {summary['objective']}. Trial 0 is the protocol's settings.", "", "| trial | " + " | ".join(SPACES[method][1]) + " | objective |",
-             "|---|" + "---|" * (len(SPACES[method][1]) + 1)]  # fmt: skip
+    lines = [
+        f"# Tuning study: {method} on {game}",
+        "",
+        f"{len(trials)} of {args.trials} trials, {args.steps:,} real steps each, seed {args.seed}; "
+        f"objective: {summary['objective']}. Trial 0 is the protocol's settings.",
+        "",
+        "| trial | " + " | ".join(SPACES[method][1]) + " | objective |",
+        "|---|" + "---|" * (len(SPACES[method][1]) + 1),
+    ]
     for t in sorted(trials, key=lambda t: -t["value"]):
-        values = " | ".join(f"{t['params'][k]:.3g}" if isinstance(t["params"][k], float) else str(t["params"][k]) for k in SPACES[method][1])
+        values = " | ".join(
+            f"{t['params'][k]:.3g}" if isinstance(t["params"][k], float) else str(t["params"][k]) for k in SPACES[method][1]
+        )
         lines.append(f"| {t['number']}{' (defaults)' if t['defaults'] else ''} | {values} | {t['value']:.2f} |")
     if "confirm" in summary:
-        lines += ["", "Confirmation on fresh seeds (curve mean): " + "; ".join(f"{which} " + ", ".join(f"s{s} {v:.2f}" for s, v in sorted(d.items()))
-                                                                           for which, d in sorted(summary["confirm"].items()))]  # fmt: skip
+        lines += [
+            "",
+            "Confirmation on fresh seeds (curve mean): "
+            + "; ".join(
+                f"{which} " + ", ".join(f"s{s} {v:.2f}" for s, v in sorted(d.items())) for which, d in sorted(summary["confirm"].items())
+            ),
+        ]
         if "adopt" in summary:
-            gains = ", ".join(f"s{s} {summary['confirm']['best'][s] - summary['confirm']['default'][s]:+.2f}" for s in sorted(summary["confirm"]["best"]) if s in summary["confirm"]["default"])
-            lines.append(f"Best minus defaults on the confirmation seeds: {gains} (mean {summary['confirm_gain']:+.2f}); "
-                         f"adopted (better on every seed): {'yes' if summary['adopt'] else 'no'}.")
+            gains = ", ".join(
+                f"s{s} {summary['confirm']['best'][s] - summary['confirm']['default'][s]:+.2f}"
+                for s in sorted(summary["confirm"]["best"])
+                if s in summary["confirm"]["default"]
+            )
+            lines.append(
+                f"Best minus defaults on the confirmation seeds: {gains} (mean {summary['confirm_gain']:+.2f}); "
+                f"adopted (better on every seed): {'yes' if summary['adopt'] else 'no'}."
+            )
     (out / f"{game}__{method}.md").write_text("\n".join(lines) + "\n")
     return summary
 
@@ -186,10 +239,15 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=50_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval-every", type=int, default=10_000)
-    parser.add_argument("--confirm", nargs="*", type=int, default=None, metavar="SEED", help="rerun the best trial and the defaults on these seeds")
+    parser.add_argument(
+        "--confirm", nargs="*", type=int, default=None, metavar="SEED", help="rerun the best trial and the defaults on these seeds"
+    )
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--join", action="store_true",
-                        help="a second worker on the same study (the same journal, one core each): start the first without it")
+    parser.add_argument(
+        "--join",
+        action="store_true",
+        help="a second worker on the same study (the same journal, one core each): start the first without it",
+    )
     parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args()
     if args.game not in SUITES[args.suite][0]:
@@ -206,7 +264,9 @@ def main() -> None:
     def objective(trial: optuna.Trial) -> float:
         params = space(trial)
         path = out / "trials" / f"{args.game}__{args.method}__t{trial.number}.json"
-        return train_and_score(args.game, args.method, args.suite, args.seed, args.steps, args.eval_every, params, path, {"trial": trial.number})
+        return train_and_score(
+            args.game, args.method, args.suite, args.seed, args.steps, args.eval_every, params, path, {"trial": trial.number}
+        )
 
     # the budget counts every worker's trials, finished and running: each worker stops once it is spent
     counted = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.RUNNING)

@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
-
 from machine import commit, describe_machine
 from random_play import fresh_trainer, held_out_exact, random_play
 
@@ -52,17 +51,35 @@ def main() -> None:
         for schedule in args.schedules:
             updates, rate = parse_schedule(schedule)
             exact = [round(exact_after(play, windows, updates, rate, seed), 3) for seed in args.seeds]
-            rows.append({"game": game, "updates": updates, "learning_rate": rate, "updates_x_rate": round(updates * rate, 4), "exact": exact})
+            rows.append(
+                {"game": game, "updates": updates, "learning_rate": rate, "updates_x_rate": round(updates * rate, 4), "exact": exact}
+            )
             print(rows[-1], flush=True)
-    result = {"train_transitions": 8000, "held_out": 2000, "batch_size": 32, "seeds": args.seeds, "rows": rows,
-              "machine": describe_machine(), "commit": commit(), "command": " ".join(["python", *sys.argv])}  # fmt: skip
+    result = {
+        "train_transitions": 8000,
+        "held_out": 2000,
+        "batch_size": 32,
+        "seeds": args.seeds,
+        "rows": rows,
+        "machine": describe_machine(),
+        "commit": commit(),
+        "command": " ".join(["python", *sys.argv]),
+    }
     name = "update_schedule" + (f"_{args.tag}" if args.tag else "")
     (RESULTS / f"{name}.json").write_text(json.dumps(result, indent=2))
-    lines = ["# Fewer, larger model updates: held-out 1-step exactness on MinAtar random play (8k transitions, batch 32)", "",
-             f"Command: `{result['command']}` (one torch thread). Seeds {args.seeds}: model initialisation and minibatch draws.", "",
-             "| game | updates | learning rate | updates x rate | held-out next frames exact, per seed | mean |", "|---|---|---|---|---|---|"]  # fmt: skip
-    lines += [f"| {r['game']} | {r['updates']:,} | {r['learning_rate']:g} | {r['updates_x_rate']:g} | "
-              f"{' / '.join(f'{e:.1%}' for e in r['exact'])} | {np.mean(r['exact']):.1%} |" for r in rows]  # fmt: skip
+    lines = [
+        "# Fewer, larger model updates: held-out 1-step exactness on MinAtar random play (8k transitions, batch 32)",
+        "",
+        f"Command: `{result['command']}` (one torch thread). Seeds {args.seeds}: model initialisation and minibatch draws.",
+        "",
+        "| game | updates | learning rate | updates x rate | held-out next frames exact, per seed | mean |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['game']} | {r['updates']:,} | {r['learning_rate']:g} | {r['updates_x_rate']:g} | "
+        f"{' / '.join(f'{e:.1%}' for e in r['exact'])} | {np.mean(r['exact']):.1%} |"
+        for r in rows
+    ]
     (RESULTS / f"{name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -48,9 +48,16 @@ def intervals(curve: list[dict], run_totals: dict | None = None) -> list[dict]:
     for step, totals, after in points:
         counts = {key: totals[key] - before[key] for key in COUNTS}
         before = {key: totals[key] for key in COUNTS}
-        rows.append({"step": step, "after_last_evaluation": after, **counts, "right": rate(counts["correct"], counts["judged"]),
-                     "precision": rate(counts["accepted_correct"], counts["accepted"]),
-                     "recall": rate(counts["accepted_correct"], counts["correct"])})  # fmt: skip
+        rows.append(
+            {
+                "step": step,
+                "after_last_evaluation": after,
+                **counts,
+                "right": rate(counts["correct"], counts["judged"]),
+                "precision": rate(counts["accepted_correct"], counts["accepted"]),
+                "recall": rate(counts["accepted_correct"], counts["correct"]),
+            }
+        )
     return rows
 
 
@@ -64,7 +71,10 @@ def fraction(value: float | None, count: int | None = None) -> str:
 def interval_cell(rows: list[dict]) -> str:
     """Precision (of the accepted frames) / recall (of the right frames) per interval, labelled by where it ends."""
     labels = [f"{row['step'] // 1000}k+" if row["after_last_evaluation"] else f"–{row['step'] // 1000}k" for row in rows]
-    cells = [f"{label} {fraction(row['precision'], row['accepted'])} / {fraction(row['recall'], row['correct'])}" for label, row in zip(labels, rows)]
+    cells = [
+        f"{label} {fraction(row['precision'], row['accepted'])} / {fraction(row['recall'], row['correct'])}"
+        for label, row in zip(labels, rows, strict=True)
+    ]
     return "; ".join(cells) or "–"
 
 
@@ -82,21 +92,27 @@ def main() -> None:
                 runs.append({**run, "folder": Path(folder).name, "intervals": intervals(run["curve"], run["validator_truth"])})
     if not runs:
         parser.error(f"no finished {args.method} run with validator_truth under {args.results}")
-    lines = [f"# The validator against ground truth during training ({args.method}, {len(runs)} runs)", "",
-             "Whole run: the frames the validator scored, the share of them the learned model drew right (it and every",
-             "earlier frame of its rollout match the emulator's: MinAtar equal, Atari within the frame loss's tolerance),",
-             "the validator's precision and recall (D > T), and the share of the wrong frames it accepted. Then precision /",
-             "recall per evaluation interval (the frames of that stretch only; in brackets the accepted and the right frames",
-             "they are shares of; `k+`: planning after the last evaluation).", "",
-             "| game | seed | steps | judged | right | precision | recall | wrong accepted | precision / recall per interval |",
-             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        f"# The validator against ground truth during training ({args.method}, {len(runs)} runs)",
+        "",
+        "Whole run: the frames the validator scored, the share of them the learned model drew right (it and every",
+        "earlier frame of its rollout match the emulator's: MinAtar equal, Atari within the frame loss's tolerance),",
+        "the validator's precision and recall (D > T), and the share of the wrong frames it accepted. Then precision /",
+        "recall per evaluation interval (the frames of that stretch only; in brackets the accepted and the right frames",
+        "they are shares of; `k+`: planning after the last evaluation).",
+        "",
+        "| game | seed | steps | judged | right | precision | recall | wrong accepted | precision / recall per interval |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for run in runs:
         truth = run["validator_truth"]
         # computed from the counts: the runs' own wrong_accepted_fraction is missing from files older than the field
         wrong_accepted = rate(truth["accepted"] - truth["accepted_correct"], truth["judged"] - truth["correct"])
-        lines.append(f"| {run['game']} | {run['seed']} | {run['steps']:,} | {truth['judged']:,} | {fraction(rate(truth['correct'], truth['judged']))} | "
-                     f"{fraction(truth['precision'])} | {fraction(truth['recall'])} | {fraction(wrong_accepted)} | "
-                     f"{interval_cell(run['intervals'])} |")  # fmt: skip
+        lines.append(
+            f"| {run['game']} | {run['seed']} | {run['steps']:,} | {truth['judged']:,} | {fraction(rate(truth['correct'], truth['judged']))} | "
+            f"{fraction(truth['precision'])} | {fraction(truth['recall'])} | {fraction(wrong_accepted)} | "
+            f"{interval_cell(run['intervals'])} |"
+        )
 
     import matplotlib
 
@@ -106,10 +122,10 @@ def main() -> None:
     fig, axes = plt.subplots(1, 3, figsize=(14, 4), sharex=True)
     for run in runs:
         rows = [row for row in run["intervals"] if not row["after_last_evaluation"]]
-        for ax, (key, count) in zip(axes, (("right", "judged"), ("precision", "accepted"), ("recall", "correct"))):
+        for ax, (key, count) in zip(axes, (("right", "judged"), ("precision", "accepted"), ("recall", "correct")), strict=True):
             values = [float("nan") if row[key] is None or row[count] < MIN_FIGURE_COUNT else row[key] for row in rows]
             ax.plot([row["step"] for row in rows], values, marker=".", label=f"{run['game']} s{run['seed']}")
-    for ax, title in zip(axes, ("learned model's frames right", "validator precision", "validator recall")):
+    for ax, title in zip(axes, ("learned model's frames right", "validator precision", "validator recall"), strict=True):
         ax.set_title(f"{title}, per interval")
         ax.set_xlabel("real steps (end of the interval)")
         ax.set_ylim(-0.02, 1.02)
@@ -118,9 +134,15 @@ def main() -> None:
     fig.savefig(out.with_suffix(".png"), dpi=100, bbox_inches="tight")
     plt.close(fig)
     command = " ".join(["python benchmarks/validator_truth.py", *sys.argv[1:]])
-    lines += ["", f"![per interval]({out.with_suffix('.png').name})", "",
-              f"The figure leaves out rates over fewer than {MIN_FIGURE_COUNT} frames.", "", f"Machines: {machines_line(runs)}",
-              f"Runs from: {', '.join(sorted({run['folder'] for run in runs}))}; command: `{command}`"]  # fmt: skip
+    lines += [
+        "",
+        f"![per interval]({out.with_suffix('.png').name})",
+        "",
+        f"The figure leaves out rates over fewer than {MIN_FIGURE_COUNT} frames.",
+        "",
+        f"Machines: {machines_line(runs)}",
+        f"Runs from: {', '.join(sorted({run['folder'] for run in runs}))}; command: `{command}`",
+    ]
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     summary = [{key: run[key] for key in ("game", "method", "seed", "steps", "validator_truth", "intervals", "folder")} for run in runs]
     out.with_suffix(".json").write_text(json.dumps(summary, indent=1))

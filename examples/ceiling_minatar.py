@@ -13,6 +13,7 @@ import yaml
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_dyna import DynaDQN, make_minatar_env
+from sb3_dyna.settings import grouped
 from sb3_dyna.zoo import ZOO_KEYS
 
 ENV_ID = "MinAtar/Breakout-v1"
@@ -31,7 +32,7 @@ if __name__ == "__main__":
     config = Path(__file__).resolve().parent.parent / "zoo_configs" / "dyna_dqn_strong.yml"
     settings = {k: v for k, v in yaml.safe_load(config.read_text())[ENV_ID].items() if k not in ZOO_KEYS}
     for name, switches in RUNGS.items():
-        model = DynaDQN("MinAtarPolicy", make_minatar_env(ENV_ID, seed=args.seed), seed=args.seed, **{**settings, **switches})
+        model = DynaDQN("MinAtarPolicy", make_minatar_env(ENV_ID, seed=args.seed), seed=args.seed, **grouped({**settings, **switches}))
         model.learn(args.timesteps)
         score, _ = evaluate_policy(model, make_minatar_env(ENV_ID, seed=10_000 + args.seed), n_eval_episodes=10)
         line = f"{name}: return {score:.2f}, Q-updates {model._n_updates}"

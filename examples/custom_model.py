@@ -91,7 +91,13 @@ def main() -> None:
         use_validator=False,  # the ensemble judges itself
         model_class=EnsembleModel,
         model_kwargs={"members": args.members},
-        model_training_kwargs={"learning_starts": 1000, "train_freq": 250, "learning_rate": 1e-3, "curriculum": (1,), "curriculum_switch": ()},
+        model_training_kwargs={
+            "learning_starts": 1000,
+            "train_freq": 250,
+            "learning_rate": 1e-3,
+            "curriculum": (1,),
+            "curriculum_switch": (),
+        },
         acceptance_class=AgreementAcceptance,
         acceptance_kwargs={"max_cells": args.max_cells},
         seed=args.seed,
@@ -101,11 +107,19 @@ def main() -> None:
     imagined = model.plan()  # one more planning round, read out: how many of its steps the rule kept
     if imagined is not None:
         attempted, accepted = imagined.model_steps, len(imagined.actions)
-    print(json.dumps({
-        "env": env_id, "timesteps": args.timesteps, "members": args.members, "max_cells": args.max_cells,
-        "model_updates": model.n_model_updates, "imagined_transitions_injected": model.n_imagined,
-        "last_round": {"attempted_steps": attempted, "accepted_steps": accepted},
-    }))  # fmt: skip
+    print(
+        json.dumps(
+            {
+                "env": env_id,
+                "timesteps": args.timesteps,
+                "members": args.members,
+                "max_cells": args.max_cells,
+                "model_updates": model.n_model_updates,
+                "imagined_transitions_injected": model.n_imagined,
+                "last_round": {"attempted_steps": attempted, "accepted_steps": accepted},
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

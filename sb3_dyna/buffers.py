@@ -117,7 +117,7 @@ class DynaReplayBuffer(ReplayBuffer):
         every sampled batch imagined (rounded; real rows only while it is empty), or with ``"proportional"`` a
         binomial draw at their share of the stored transitions.
         """
-        self.imagined_store = ImaginedBuffer(capacity, self.obs_shape, self.observation_space.dtype, self.action_dim)
+        self.imagined_store = ImaginedBuffer(capacity, self.obs_shape, np.dtype(self.observation_space.dtype), self.action_dim)
         self.imagined_batch_fraction = batch_fraction
 
     def add(self, obs, next_obs, action, reward, done, infos) -> None:  # type: ignore[override]
@@ -141,14 +141,19 @@ class DynaReplayBuffer(ReplayBuffer):
         if self.imagined_store is not None:
             return self.imagined_store.add(obs, next_obs, actions, rewards, dones)
         if self.optimize_memory_usage:
-            raise ValueError("imagined rows in an optimize_memory_usage buffer would overwrite next observations: call use_imagined_buffer first")
+            raise ValueError(
+                "imagined rows in an optimize_memory_usage buffer would overwrite next observations: call use_imagined_buffer first"
+            )
         n_rows = len(obs) // self.n_envs
         if n_rows == 0:
             return 0
         count = n_rows * self.n_envs
         if n_rows > self.buffer_size:  # more than fits: keep the newest
             obs, next_obs = obs[count - self.buffer_size * self.n_envs : count], next_obs[count - self.buffer_size * self.n_envs : count]
-            actions, rewards = actions[count - self.buffer_size * self.n_envs : count], rewards[count - self.buffer_size * self.n_envs : count]
+            actions, rewards = (
+                actions[count - self.buffer_size * self.n_envs : count],
+                rewards[count - self.buffer_size * self.n_envs : count],
+            )
             dones = None if dones is None else dones[count - self.buffer_size * self.n_envs : count]
             n_rows, count = self.buffer_size, self.buffer_size * self.n_envs
         rows = (self.pos + np.arange(n_rows)) % self.buffer_size
@@ -173,14 +178,21 @@ class DynaReplayBuffer(ReplayBuffer):
         store = self.imagined_store
         if store is not None:
             n = len(store)
-            return StoredImagined(store.observations[:n], store.next_observations[:n], store.actions[:n], store.rewards[:n], store.dones[:n])
+            return StoredImagined(
+                store.observations[:n], store.next_observations[:n], store.actions[:n], store.rewards[:n], store.dones[:n]
+            )
         rows = np.flatnonzero(self.imagined[: self.size()])
 
         def cells(array: np.ndarray, *shape: int) -> np.ndarray:  # rows of n_envs transitions, one per transition
             return array[rows].reshape(len(rows) * self.n_envs, *shape)
 
-        return StoredImagined(cells(self.observations, *self.obs_shape), cells(self.next_observations, *self.obs_shape),
-                              cells(self.actions, self.action_dim), cells(self.rewards), cells(self.dones))  # fmt: skip
+        return StoredImagined(
+            cells(self.observations, *self.obs_shape),
+            cells(self.next_observations, *self.obs_shape),
+            cells(self.actions, self.action_dim),
+            cells(self.rewards),
+            cells(self.dones),
+        )
 
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
         """A batch of real rows, plus ``imagined_batch_fraction`` of imagined ones when they are kept apart."""
@@ -190,23 +202,29 @@ class DynaReplayBuffer(ReplayBuffer):
         elif self.imagined_batch_fraction == "proportional":  # uniform over every stored transition
             n_imagined = np.random.binomial(batch_size, len(store) / (len(store) + self.size() * self.n_envs))
         else:
-            n_imagined = int(round(batch_size * self.imagined_batch_fraction))  # type: ignore[operator]
+            n_imagined = round(batch_size * float(self.imagined_batch_fraction))
         if n_imagined == 0:
             return super().sample(batch_size, env)
+        assert store is not None
         real = super().sample(batch_size - n_imagined, env) if n_imagined < batch_size else None
         rows = np.random.randint(0, len(store), size=n_imagined)  # type: ignore[arg-type]  # SB3 samples with np.random too
-        imagined = ReplayBufferSamples(*map(self.to_torch, (
-            self._normalize_obs(store.observations[rows], env),
-            store.actions[rows],
-            self._normalize_obs(store.next_observations[rows], env),
-            store.dones[rows].reshape(-1, 1),
-            self._normalize_reward(store.rewards[rows].reshape(-1, 1), env),
-        )))  # fmt: skip
+        imagined = ReplayBufferSamples(
+            *(
+                self.to_torch(np.asarray(column))
+                for column in (
+                    self._normalize_obs(store.observations[rows], env),
+                    store.actions[rows],
+                    self._normalize_obs(store.next_observations[rows], env),
+                    store.dones[rows].reshape(-1, 1),
+                    self._normalize_reward(store.rewards[rows].reshape(-1, 1), env),
+                )
+            )
+        )
         self.sampled_rows += n_imagined
         self.sampled_imagined_rows += n_imagined
         if real is None:
             return imagined
-        return ReplayBufferSamples(*(th.cat([a, b]) for a, b in zip(real[:5], imagined[:5])))
+        return ReplayBufferSamples(*(th.cat([a, b]) for a, b in zip(real[:5], imagined[:5], strict=True)))
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None):  # type: ignore[override]
         self.sampled_rows += len(batch_inds)
@@ -369,7 +387,8 @@ class RecentRealBuffer:
         if subset != "all":
             held_out = self.steps % self.HELD_OUT_EVERY == self.HELD_OUT_EVERY - 1
             valid &= held_out if subset == "held_out" else ~held_out
-        return np.nonzero(valid)
+        rows, envs = np.nonzero(valid)
+        return rows, envs
 
     def snapshot_bytes(self) -> int:
         """Bytes held by the stored emulator snapshots (0 without them)."""
@@ -400,7 +419,9 @@ class RecentRealBuffer:
         snapshots = None if self.snapshots is None else list(self.snapshots[picked])
         return self._windows(*picked, 1), snapshots
 
-    def _pick(self, batch_size: int, length: int, rng: np.random.Generator, subset: str = "all", replace: bool = True) -> tuple[np.ndarray, np.ndarray] | None:
+    def _pick(
+        self, batch_size: int, length: int, rng: np.random.Generator, subset: str = "all", replace: bool = True
+    ) -> tuple[np.ndarray, np.ndarray] | None:
         rows, envs = self.valid_starts(length, subset)
         if len(rows) == 0:
             return None

@@ -27,7 +27,7 @@ def check_sb3_internals() -> None:
     missing = [f"{owner.__name__}.{name}" for owner, name in _REQUIRED if not hasattr(owner, name)]
     if not hasattr(VecFrameStack, "__init__") or "stacked_obs" not in VecFrameStack.__init__.__code__.co_names:
         missing.append("VecFrameStack.stacked_obs")
-    init_names = DQN.__init__.__code__.co_names + DQN.__mro__[2].__init__.__code__.co_names
+    init_names = DQN.__init__.__code__.co_names + vars(DQN.__mro__[2])["__init__"].__code__.co_names
     missing += [f"DQN().{name}" for name in _REQUIRED_INSTANCE if name not in init_names]
     if missing:
         raise ImportError(

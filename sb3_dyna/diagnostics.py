@@ -34,9 +34,14 @@ class PlanningDiagnostics:
         return diagnostics
 
     def record_round(
-        self, imagined: ImaginedTransitions, start_actions: np.ndarray, injected: np.ndarray, recent_rewards: np.ndarray,
-        recent_terminations: np.ndarray, logger: Logger,
-    ) -> None:  # fmt: skip
+        self,
+        imagined: ImaginedTransitions,
+        start_actions: np.ndarray,
+        injected: np.ndarray,
+        recent_rewards: np.ndarray,
+        recent_terminations: np.ndarray,
+        logger: Logger,
+    ) -> None:
         """
         Tally one planning round and log its shares.
 
@@ -54,9 +59,14 @@ class PlanningDiagnostics:
         rewards, dones = imagined.rewards[injected], imagined.dones[injected]
         # a row scores when its reward rounds to -1 or 1: clipped real rewards are exact, but un-rounded regression
         # rewards are never exactly 0, and "!= 0" would count every imagined row
-        counts = {"imagined": len(rewards), "imagined_rewarded": int((np.abs(rewards) >= 0.5).sum()), "imagined_terminal": int(dones.sum()),
-                  "recent": len(recent_rewards), "recent_rewarded": int((np.abs(recent_rewards) >= 0.5).sum()),
-                  "recent_terminal": int(recent_terminations.sum())}  # fmt: skip
+        counts = {
+            "imagined": len(rewards),
+            "imagined_rewarded": int((np.abs(rewards) >= 0.5).sum()),
+            "imagined_terminal": int(dones.sum()),
+            "recent": len(recent_rewards),
+            "recent_rewarded": int((np.abs(recent_rewards) >= 0.5).sum()),
+            "recent_terminal": int(recent_terminations.sum()),
+        }
         for key, count in counts.items():
             self.row_event_totals[key] += count
         for side in ("imagined", "recent"):
@@ -94,9 +104,12 @@ class PlanningDiagnostics:
         wrong = totals["judged"] - totals["correct"]  # issue 14's target: at most 10% of the wrong frames accepted
         totals["wrong_accepted_fraction"] = (totals["accepted"] - totals["accepted_correct"]) / wrong if wrong else float("nan")
         injected = totals.get("injected", 0)
-        for share, count in (("injected_exact_fraction", "injected_correct"), ("injected_mean_reward_error", "injected_reward_error"),
-                             ("injected_missed_terminal_fraction", "injected_past_terminal"),
-                             ("injected_false_terminal_fraction", "injected_false_terminal")):  # fmt: skip
+        for share, count in (
+            ("injected_exact_fraction", "injected_correct"),
+            ("injected_mean_reward_error", "injected_reward_error"),
+            ("injected_missed_terminal_fraction", "injected_past_terminal"),
+            ("injected_false_terminal_fraction", "injected_false_terminal"),
+        ):
             totals[share] = totals.get(count, 0) / injected if injected else float("nan")
         return totals
 
@@ -116,5 +129,8 @@ class PlanningDiagnostics:
         nothing happens feeds Q-learning fewer rewards and terminations than real play holds (NaN before the first round).
         """
         totals = self.row_event_totals
-        return {f"{side}_{event}_fraction": totals[f"{side}_{event}"] / totals[side] if totals[side] else float("nan")
-                for side in ("imagined", "recent") for event in ("rewarded", "terminal")}  # fmt: skip
+        return {
+            f"{side}_{event}_fraction": totals[f"{side}_{event}"] / totals[side] if totals[side] else float("nan")
+            for side in ("imagined", "recent")
+            for event in ("rewarded", "terminal")
+        }

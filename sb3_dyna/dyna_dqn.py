@@ -7,7 +7,6 @@ import os
 import pathlib
 import textwrap
 import warnings
-from collections.abc import Sequence
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -17,26 +16,26 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, ConvertCallback
-from stable_baselines3.common.preprocessing import is_image_space
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.vec_env import VecEnv, VecFrameStack, unwrap_vec_wrapper
 from stable_baselines3.dqn.policies import DQNPolicy
 
 from sb3_dyna import settings as settings_module
 from sb3_dyna.buffers import DynaReplayBuffer, RecentRealBuffer
 from sb3_dyna.callbacks import ModelLearningCallback
 from sb3_dyna.compat import check_sb3_internals
-from sb3_dyna.emulator import Emulator, make_emulator
-from sb3_dyna.frame_buffer import FrameStackDynaReplayBuffer, FrameStackReplayBuffer
 from sb3_dyna.diagnostics import PlanningDiagnostics
+from sb3_dyna.emulator import Emulator, make_emulator
 from sb3_dyna.env_model import EnvironmentModel, resolve_arch
+from sb3_dyna.envs import detect_frame_stack
+from sb3_dyna.frame_buffer import default_replay_buffer, stored_transition
 from sb3_dyna.frames import FrameSpec
-from sb3_dyna.interfaces import AcceptanceRule
+from sb3_dyna.interfaces import AcceptanceRule, FrameValidator, WorldModel
 from sb3_dyna.planner import ImaginedTransitions, Planner
 from sb3_dyna.policies import CnnPolicy, MinAtarPolicy, MlpPolicy, MultiInputPolicy
-from sb3_dyna.schedules import SAGreedySchedule, curriculum_stage, estimate_total_episodes, next_planning_horizon
-from sb3_dyna.trainer import DynamicsTrainer
+from sb3_dyna.schedules import ImaginedUpdates, SAGreedySchedule, curriculum_stage, estimate_total_episodes, next_planning_horizon
 from sb3_dyna.settings import GROUPS, LEGACY_NAMES, SWITCH_NAMES, DynaSettings, Switches
+from sb3_dyna.trainer import DynamicsTrainer
 from sb3_dyna.validator import Validator
 
 SelfDynaDQN = TypeVar("SelfDynaDQN", bound="DynaDQN")
@@ -46,85 +45,87 @@ CALIBRATION_FRAMES = 512  # held-out real frames scored per calibration (half se
 
 class DynaDQN(DQN):
     """
-    Dyna-Validator (Zhang et al., IJCCC 2023): DQN whose replay buffer also receives imagined transitions.
+        Dyna-Validator (Zhang et al., IJCCC 2023): DQN whose replay buffer also receives imagined transitions.
 
-    A learned action-conditional model of the next frame and reward (Oh et al. 2015) is rolled out up to
-    ``planning_horizon`` (K) steps from ``n_rollouts`` (m) recent real states; a GAN-style validator stops
-    each rollout at the first frame it judges fake (probability <= ``validator_threshold``, T), and only
-    the accepted prefix enters the replay buffer. Exploration follows SA-greedy (eq. 2).
+        A learned action-conditional model of the next frame and reward (Oh et al. 2015) is rolled out up to
+        ``planning_horizon`` (K) steps from ``n_rollouts`` (m) recent real states; a GAN-style validator stops
+        each rollout at the first frame it judges fake (probability <= ``validator_threshold``, T), and only
+        the accepted prefix enters the replay buffer. Exploration follows SA-greedy (eq. 2).
 
-    The paper's three methods come out of this class by switches, under otherwise identical settings:
+        The paper's three methods come out of this class by switches, under otherwise identical settings:
 
-    - Dyna-Validator: the defaults;
-    - Rollout-Dyna-DQN (Holland et al. 2018): ``use_validator=False`` (every rollout runs K steps);
-    - DQN: ``planning_horizon=0`` (no model, no planning; SA-greedy or ``exploration_strategy="linear"``).
+        - Dyna-Validator: the defaults;
+        - Rollout-Dyna-DQN (Holland et al. 2018): ``use_validator=False`` (every rollout runs K steps);
+        - DQN: ``planning_horizon=0`` (no model, no planning; SA-greedy or ``exploration_strategy="linear"``).
 
-    Two more switches measure what planning can buy (on MinAtar, ALE Atari, or any simulator given as ``emulator_class``):
-    ``planning_model="emulator"`` plans with the real environment restored to each start state (the perfect-model
-    ceiling), and ``ground_truth_acceptance=True`` keeps the learned model but accepts its frames while they are
-    the emulator's (a perfect validator).
+        Two more switches measure what planning can buy (on MinAtar, ALE Atari, or any simulator given as ``emulator_class``):
+        ``planning_model="emulator"`` plans with the real environment restored to each start state (the perfect-model
+        ceiling), and ``ground_truth_acceptance=True`` keeps the learned model but accepts its frames while they are
+        the emulator's (a perfect validator).
 
-    The method switches are flat keyword arguments; every other setting of DynaDQN's own is grouped, one
-    ``*_kwargs`` dictionary per component as SB3's ``policy_kwargs``, and declared once in ``sb3_dyna.settings``
-    (where this docstring's lines for them come from). The flat names of earlier releases (``model_train_freq=500``)
-    still work and warn, naming the new place (``model_training_kwargs={"train_freq": 500}``).
+        The method switches are flat keyword arguments; every other setting of DynaDQN's own is grouped, one
+        ``*_kwargs`` dictionary per component as SB3's ``policy_kwargs``, and declared once in ``sb3_dyna.settings``
+        (where this docstring's lines for them come from). The flat names of earlier releases (``model_train_freq=500``)
+        still work and warn, naming the new place (``model_training_kwargs={"train_freq": 500}``).
 
-    The DQN parameters are SB3's (see ``stable_baselines3.DQN``); the defaults below that differ from
-    SB3's follow the paper (``exploration_final_eps=0.01``) or bound memory on CPU (``buffer_size``).
+        The DQN parameters are SB3's (see ``stable_baselines3.DQN``); the defaults below that differ from
+        SB3's follow the paper (``exploration_final_eps=0.01``) or bound memory on CPU (``buffer_size``).
 
-    :param policy: the policy model to use (MlpPolicy, CnnPolicy, MinAtarPolicy, ...)
-    :param env: the environment to learn from (if registered in Gym, can be str)
-    :param learning_rate: learning rate of the Q-network (paper: 1e-4)
-    :param buffer_size: size of the replay buffer (paper: 500k; at the defaults a full 500k Atari buffer peaked at 5.05 GB
-        of resident memory, each frame stored once)
-    :param learning_starts: how many steps of the model to collect transitions for before Q-learning starts
-    :param batch_size: minibatch size of each Q-learning gradient update
-    :param tau: the soft update coefficient ("Polyak update", between 0 and 1), 1 for a hard update
-    :param gamma: the discount factor (paper: 0.95)
-    :param train_freq: update the Q-network every ``train_freq`` real steps
-    :param gradient_steps: how many Q-learning gradient steps to do after each rollout
-    :param replay_buffer_class: replay buffer class; with planning it must subclass ``DynaReplayBuffer``. None picks
-        ``FrameStackReplayBuffer`` (each frame stored once) for image observations a ``VecFrameStack`` stacks, with
-        planning too when ``imagined_kwargs['buffer_size']`` keeps imagined transitions apart; else SB3's (or
-        ``DynaReplayBuffer`` with planning)
-    :param replay_buffer_kwargs: keyword arguments to pass to the replay buffer on creation
-    :param optimize_memory_usage: SB3's memory-efficient buffer; with planning it needs ``imagined_kwargs['buffer_size']``
-    :param n_steps: n-step returns; only 1 with planning (imagined rows would break the n-step sums)
-    :param target_update_interval: update the target network every ``target_update_interval`` environment steps
-    :param exploration_fraction: fraction of training over which epsilon decreases (``"linear"`` strategy only)
-    :param exploration_initial_eps: initial exploration rate (eps_0 of eq. 2)
-    :param exploration_final_eps: final exploration rate (eps_f of eq. 2)
-    :param max_grad_norm: the maximum value for the gradient clipping (Q-network, model and validator)
-{dyna_settings}
-    :param model_class: the environment model G: ``sb3_dyna.env_model.EnvironmentModel`` (Oh et al. 2015) or a
-        subclass, built as ``model_class(frame_spec, n_actions, **model_kwargs)``
-    :param validator_class: the validator D, built as ``validator_class(frame_spec, n_actions, arch, **validator_kwargs)``
-    :param validator_kwargs: keyword arguments of ``validator_class`` (``Validator``: ``hidden``)
-    :param planner_class: the planner, built as ``planner_class(frame_spec, env_model, validator, q_net, n_actions,
-        horizon, threshold, **planner_kwargs, emulator=..., ground_truth_acceptance=..., acceptance=...)``
-    :param acceptance_class: the ``sb3_dyna.interfaces.AcceptanceRule`` that decides which imagined steps are kept,
-        built as ``acceptance_class(**acceptance_kwargs)``; None: the one the switches name (the validator's verdict,
-        ``sb3_dyna.acceptance.ValidatorAcceptance``, or ``GroundTruthAcceptance`` with ``ground_truth_acceptance``)
-    :param acceptance_kwargs: keyword arguments of ``acceptance_class``
-    :param frame_stack: frames per observation; None reads ``n_stack`` from a ``VecFrameStack`` of ``env`` (else 1)
-    :param stats_window_size: window size for the rollout logging
-    :param tensorboard_log: the log location for tensorboard (if None, no logging)
-    :param policy_kwargs: additional arguments to be passed to the policy on creation
-    :param verbose: verbosity level: 0 no output, 1 info messages (such as device or wrappers used), 2 debug
-    :param seed: seed for the pseudo random generators
-    :param device: device (cpu, cuda, ...) on which the code should be run; "auto" uses the GPU if possible
-    :param _init_setup_model: whether or not to build the network at the creation of the instance
-    :param deprecated_kwargs: the flat names of earlier releases (``sb3_dyna.settings.LEGACY_NAMES``)
+        :param policy: the policy model to use (MlpPolicy, CnnPolicy, MinAtarPolicy, ...)
+        :param env: the environment to learn from (if registered in Gym, can be str)
+        :param learning_rate: learning rate of the Q-network (paper: 1e-4)
+        :param buffer_size: size of the replay buffer (paper: 500k; at the defaults a full 500k Atari buffer peaked at 5.05 GB
+            of resident memory, each frame stored once)
+        :param learning_starts: how many steps of the model to collect transitions for before Q-learning starts
+        :param batch_size: minibatch size of each Q-learning gradient update
+        :param tau: the soft update coefficient ("Polyak update", between 0 and 1), 1 for a hard update
+        :param gamma: the discount factor (paper: 0.95)
+        :param train_freq: update the Q-network every ``train_freq`` real steps
+        :param gradient_steps: how many Q-learning gradient steps to do after each rollout
+        :param replay_buffer_class: replay buffer class; with planning it must subclass ``DynaReplayBuffer``. None picks
+            ``FrameStackReplayBuffer`` (each frame stored once) for image observations a ``VecFrameStack`` stacks, with
+            planning too when ``imagined_kwargs['buffer_size']`` keeps imagined transitions apart; else SB3's (or
+            ``DynaReplayBuffer`` with planning)
+        :param replay_buffer_kwargs: keyword arguments to pass to the replay buffer on creation
+        :param optimize_memory_usage: SB3's memory-efficient buffer; with planning it needs ``imagined_kwargs['buffer_size']``
+        :param n_steps: n-step returns; only 1 with planning (imagined rows would break the n-step sums)
+        :param target_update_interval: update the target network every ``target_update_interval`` environment steps
+        :param exploration_fraction: fraction of training over which epsilon decreases (``"linear"`` strategy only)
+        :param exploration_initial_eps: initial exploration rate (eps_0 of eq. 2)
+        :param exploration_final_eps: final exploration rate (eps_f of eq. 2)
+        :param max_grad_norm: the maximum value for the gradient clipping (Q-network, model and validator)
+    {dyna_settings}
+        :param model_class: the environment model G: ``sb3_dyna.env_model.EnvironmentModel`` (Oh et al. 2015) or a
+            subclass, built as ``model_class(frame_spec, n_actions, **model_kwargs)``
+        :param validator_class: the validator D, built as ``validator_class(frame_spec, n_actions, arch, **validator_kwargs)``
+        :param validator_kwargs: keyword arguments of ``validator_class`` (``Validator``: ``hidden``)
+        :param planner_class: the planner, built as ``planner_class(frame_spec, env_model, validator, q_net, n_actions,
+            horizon, threshold, **planner_kwargs, emulator=..., ground_truth_acceptance=..., acceptance=...)``
+        :param acceptance_class: the ``sb3_dyna.interfaces.AcceptanceRule`` that decides which imagined steps are kept,
+            built as ``acceptance_class(**acceptance_kwargs)``; None: the one the switches name (the validator's verdict,
+            ``sb3_dyna.acceptance.ValidatorAcceptance``, or ``GroundTruthAcceptance`` with ``ground_truth_acceptance``)
+        :param acceptance_kwargs: keyword arguments of ``acceptance_class``
+        :param frame_stack: frames per observation; None reads ``n_stack`` from a ``VecFrameStack`` of ``env`` (else 1)
+        :param stats_window_size: window size for the rollout logging
+        :param tensorboard_log: the log location for tensorboard (if None, no logging)
+        :param policy_kwargs: additional arguments to be passed to the policy on creation
+        :param verbose: verbosity level: 0 no output, 1 info messages (such as device or wrappers used), 2 debug
+        :param seed: seed for the pseudo random generators
+        :param device: device (cpu, cuda, ...) on which the code should be run; "auto" uses the GPU if possible
+        :param _init_setup_model: whether or not to build the network at the creation of the instance
+        :param deprecated_kwargs: the flat names of earlier releases (``sb3_dyna.settings.LEGACY_NAMES``)
     """
 
-    policy_aliases: ClassVar[dict[str, type[DQNPolicy]]] = {
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
         "MlpPolicy": MlpPolicy,
         "CnnPolicy": CnnPolicy,
         "MultiInputPolicy": MultiInputPolicy,
         "MinAtarPolicy": MinAtarPolicy,
     }
-    env_model: EnvironmentModel | None  # None when the emulator plans
-    validator: Validator | None
+    env_model: WorldModel | None  # None when the emulator plans
+    validator: FrameValidator | None
+    trainer: DynamicsTrainer | None
+    planner: Planner
     replay_buffer: ReplayBuffer
     settings: DynaSettings
 
@@ -200,15 +201,22 @@ class DynaDQN(DQN):
         grouped, legacy = settings_module.split_legacy(deprecated_kwargs)
         if grouped:
             raise TypeError(f"DynaDQN.__init__() got unexpected keyword arguments {sorted(grouped)}")
-        given = {"model_kwargs": model_kwargs, "model_training_kwargs": model_training_kwargs, "planner_kwargs": planner_kwargs,
-                 "validator_training_kwargs": validator_training_kwargs, "imagined_kwargs": imagined_kwargs,
-                 "recent_buffer_kwargs": recent_buffer_kwargs}  # fmt: skip
+        given = {
+            "model_kwargs": model_kwargs,
+            "model_training_kwargs": model_training_kwargs,
+            "planner_kwargs": planner_kwargs,
+            "validator_training_kwargs": validator_training_kwargs,
+            "imagined_kwargs": imagined_kwargs,
+            "recent_buffer_kwargs": recent_buffer_kwargs,
+        }
         for group in GROUPS:
             merged = dict(given[group] or {})
             merged.update({key: value for name, value in legacy.items() for g, key in [LEGACY_NAMES[name]] if g == group})
             setattr(self, group, merged)
         self.settings = settings_module.resolve(switches, given, legacy, stacklevel=3, unchecked=self._unchecked_groups())
-        settings_module.check_dqn_settings(self.settings, exploration_initial_eps, exploration_final_eps, optimize_memory_usage, n_steps, replay_buffer_class)
+        settings_module.check_dqn_settings(
+            self.settings, exploration_initial_eps, exploration_final_eps, optimize_memory_usage, n_steps, replay_buffer_class
+        )
         if _init_setup_model:  # an explicit check before SB3's assertion on the action space
             env = maybe_make_env(env, verbose)
             if env is not None and not isinstance(env.action_space, spaces.Discrete):
@@ -241,7 +249,7 @@ class DynaDQN(DQN):
             device=device,
             _init_setup_model=False,
         )
-        self.frame_stack = frame_stack if frame_stack is not None else _detect_frame_stack(self.env)
+        self.frame_stack = frame_stack if frame_stack is not None else detect_frame_stack(self.env)
         if replay_buffer_class is None:  # chosen now that the frame stack is known; SB3 builds it in _setup_model
             self.replay_buffer_class, n_stack = self._default_replay_buffer(stacked_by_vec_env=frame_stack is None)
             if n_stack:
@@ -249,11 +257,7 @@ class DynaDQN(DQN):
         # counters of the Dyna loop: plain attributes, so save/load and continuation keep them
         self._n_model_updates = 0
         self._n_imagined = 0
-        self._imagined_credit = 0  # imagined transitions injected and not yet turned into extra Q-updates
-        self._pending_extra_updates = 0  # extra Q-updates owed and not yet run
-        self._extra_updates_per_step = 0.0  # the spread schedule's rate, set by each planning round
-        self._extra_update_budget = 0.0  # its accumulated fractional share
-        self._last_train_timestep = 0
+        self.imagined_updates = ImaginedUpdates(imagined_train_freq or 1, self.settings.imagined.update_schedule, planning_freq)
         self._next_model_update = self.settings.model_training.learning_starts
         self._next_plan = self.settings.model_training.learning_starts
         self._dynamics_healthy = True
@@ -270,6 +274,7 @@ class DynaDQN(DQN):
             if self.settings.model is not None:
                 resolve_arch(self.settings.model.arch, spec)
             if self.needs_emulator:
+                assert self.env is not None
                 make_emulator(self.env, self.emulator_class)
         if _init_setup_model:
             self._setup_model()
@@ -282,30 +287,24 @@ class DynaDQN(DQN):
         # the flat names of earlier releases read the grouped settings (only reached when normal lookup fails)
         if name in LEGACY_NAMES and "settings" in self.__dict__:
             group, key = LEGACY_NAMES[name]
-            warnings.warn(f"DynaDQN.{name} is deprecated: read settings.{group.removesuffix('_kwargs')}.{key}", DeprecationWarning, stacklevel=2)
+            warnings.warn(
+                f"DynaDQN.{name} is deprecated: read settings.{group.removesuffix('_kwargs')}.{key}", DeprecationWarning, stacklevel=2
+            )
             section = getattr(self.settings, group.removesuffix("_kwargs"))
             return getattr(self, group)[key] if section is None else getattr(section, key)
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     def _default_replay_buffer(self, stacked_by_vec_env: bool) -> tuple[type[ReplayBuffer] | None, int]:
-        """
-        The replay buffer when none is given, and the ``n_stack`` a frame-once buffer needs (0 for the others).
-        Image observations that a ``VecFrameStack`` stacks get frame-once storage (7 KB instead of 56 KB per Atari
-        transition), with planning when imagined transitions are kept apart (``imagined_buffer_size``); imagined
-        rows that share the buffer (the paper's) need full stacks, as does ``optimize_memory_usage``.
-        """
-        space = getattr(self, "observation_space", None)  # None while load() builds the model without an env
-        if space is None:
-            return (DynaReplayBuffer if self.planning_enabled else None), 0  # load() then restores the saved choice
-        frame_once = (
-            stacked_by_vec_env and self.frame_stack > 1 and isinstance(space, spaces.Box) and len(space.shape) == 3
-            and space.shape[0] % self.frame_stack == 0 and not self.optimize_memory_usage and self.n_steps == 1
-        )  # fmt: skip  (n-step returns keep SB3's own n-step buffer)
-        if not self.planning_enabled:
-            return (FrameStackReplayBuffer, self.frame_stack) if frame_once else (None, 0)
-        if frame_once and self.settings.imagined.buffer_size is not None:
-            return FrameStackDynaReplayBuffer, self.frame_stack
-        return DynaReplayBuffer, 0
+        """The replay buffer when none is given, and the ``n_stack`` a frame-once buffer needs (``default_replay_buffer``)."""
+        return default_replay_buffer(
+            getattr(self, "observation_space", None),  # None while load() builds the model without an env
+            self.frame_stack,
+            stacked_by_vec_env,
+            self.planning_enabled,
+            self.settings.imagined.buffer_size is not None,
+            self.optimize_memory_usage,
+            self.n_steps,
+        )
 
     @property
     def planning_enabled(self) -> bool:
@@ -339,13 +338,19 @@ class DynaDQN(DQN):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
             resolved = settings_module.resolve(
-                switches, {group: grouped.get(group) for group in GROUPS}, legacy,
+                switches,
+                {group: grouped.get(group) for group in GROUPS},
+                legacy,
                 unchecked=() if model_class is EnvironmentModel else ("model_kwargs",),
-            )  # fmt: skip
+            )
         settings_module.check_dqn_settings(
-            resolved, grouped.get("exploration_initial_eps", 1.0), grouped.get("exploration_final_eps", 0.01),
-            grouped.get("optimize_memory_usage", False), grouped.get("n_steps", 1), None,
-        )  # fmt: skip
+            resolved,
+            grouped.get("exploration_initial_eps", 1.0),
+            grouped.get("exploration_final_eps", 0.01),
+            grouped.get("optimize_memory_usage", False),
+            grouped.get("n_steps", 1),
+            None,
+        )
 
     def _setup_model(self) -> None:
         self._restore_legacy_attributes()
@@ -359,8 +364,9 @@ class DynaDQN(DQN):
         if imagined.buffer_size is not None:
             self.replay_buffer.use_imagined_buffer(imagined.buffer_size, imagined.batch_fraction)  # type: ignore[attr-defined]
         self.frame_spec = spec = FrameSpec(self.observation_space, self.frame_stack, self.frame_loss_clip)
-        self.recent_buffer = RecentRealBuffer(self.settings.recent_buffer.buffer_size, spec, self.n_envs, keep_snapshots=self.needs_emulator)
-        self.planner: Planner | None = None
+        self.recent_buffer = RecentRealBuffer(
+            self.settings.recent_buffer.buffer_size, spec, self.n_envs, keep_snapshots=self.needs_emulator
+        )
         self._build_dynamics()
         self._start_snapshots: list[bytes] | None = None
 
@@ -375,16 +381,35 @@ class DynaDQN(DQN):
             self.__dict__.setdefault(group, {})[key] = value
         for group in GROUPS:
             self.__dict__.setdefault(group, {})
-        defaults = {"model_class": EnvironmentModel, "validator_class": Validator, "planner_class": Planner, "acceptance_class": None,
-                    "validator_kwargs": {}, "acceptance_kwargs": {}}  # fmt: skip
+        defaults: dict[str, Any] = {
+            "model_class": EnvironmentModel,
+            "validator_class": Validator,
+            "planner_class": Planner,
+            "acceptance_class": None,
+            "validator_kwargs": {},
+            "acceptance_kwargs": {},
+        }
         for name, value in defaults.items():
             self.__dict__.setdefault(name, value)
         switches = {name: getattr(self, name) for name in SWITCH_NAMES if name in self.__dict__}
-        self.settings = settings_module.resolve(switches, {group: getattr(self, group) for group in GROUPS}, unchecked=self._unchecked_groups())
+        self.settings = settings_module.resolve(
+            switches, {group: getattr(self, group) for group in GROUPS}, unchecked=self._unchecked_groups()
+        )
+        if "_imagined_credit" in self.__dict__:  # 0.1 kept the extra-update counters as private attributes
+            saved = {
+                name: self.__dict__.pop(name)
+                for name in list(self.__dict__)
+                if name.startswith(("_imagined_credit", "_pending_extra", "_extra_update", "_last_train"))
+            }
+            self.imagined_updates = ImaginedUpdates.from_legacy(
+                self.imagined_train_freq or 1, self.settings.imagined.update_schedule, self.planning_freq, saved
+            )
         if "diagnostics" not in self.__dict__ or legacy:
             self.diagnostics = PlanningDiagnostics.from_legacy(
-                self.__dict__.pop("_truth_totals", None), self.__dict__.pop("_first_action_totals", None), self.__dict__.pop("_row_event_totals", None)
-            )  # fmt: skip
+                self.__dict__.pop("_truth_totals", None),
+                self.__dict__.pop("_first_action_totals", None),
+                self.__dict__.pop("_row_event_totals", None),
+            )
 
     def _build_dynamics(self) -> None:
         """
@@ -401,23 +426,38 @@ class DynaDQN(DQN):
             model_kwargs = self.model_kwargs if self.settings.model is None else {**dataclasses.asdict(self.settings.model), "arch": arch}
             self.env_model = self.model_class(spec, n_actions, **model_kwargs).to(self.device)
             self.env_model_optimizer = self._adam(
-                self.env_model.parameter_groups(training.outcome_learning_rate), lr=float(self.settings.per_stage(training.learning_rate)[0])
+                self.env_model.parameter_groups(training.outcome_learning_rate),
+                lr=float(self.settings.per_stage(training.learning_rate)[0]),
             )
             if self.use_validator:
                 self.validator = self.validator_class(spec, n_actions, arch, **self.validator_kwargs).to(self.device)
                 lr = self.settings.validator_training.learning_rate
                 self.validator_optimizer = self._adam(self.validator.parameters(), lr=lr, betas=(0.5, 0.999))  # DCGAN
             self.trainer = DynamicsTrainer(
-                self.env_model, self.validator, self.env_model_optimizer, self.validator_optimizer,
-                self.recent_buffer, self.device, self.max_grad_norm,
-            )  # fmt: skip
-        emulator = self.planner.emulator if self.planner is not None else None
+                self.env_model,
+                self.validator,
+                self.env_model_optimizer,
+                self.validator_optimizer,
+                self.recent_buffer,
+                self.device,
+                self.max_grad_norm,
+            )
+        previous = self.__dict__.get("planner")
+        emulator = previous.emulator if previous is not None else None
         acceptance = None if self.acceptance_class is None else self.acceptance_class(**self.acceptance_kwargs)
         self.planner = self.planner_class(
-            spec, self.env_model, self.validator, self.q_net, n_actions, self.planning_horizon, self._acceptance_threshold,
-            **dataclasses.asdict(self.settings.planner), emulator=emulator, ground_truth_acceptance=self.ground_truth_acceptance,
+            spec,
+            self.env_model,
+            self.validator,
+            self.q_net,
+            n_actions,
+            self.planning_horizon,
+            self._acceptance_threshold,
+            **dataclasses.asdict(self.settings.planner),
+            emulator=emulator,
+            ground_truth_acceptance=self.ground_truth_acceptance,
             acceptance=acceptance,
-        )  # fmt: skip
+        )
 
     # --- the training loop ------------------------------------------------------------------------------
     def learn(
@@ -442,19 +482,24 @@ class DynaDQN(DQN):
             progress_bar=progress_bar,
         )
 
-    def _setup_learn(self, total_timesteps: int, callback: MaybeCallback = None, reset_num_timesteps: bool = True,
-                     tb_log_name: str = "run", progress_bar: bool = False):  # fmt: skip
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ):
         if reset_num_timesteps:
             self._next_model_update = self._next_plan = self.settings.model_training.learning_starts
-            self._imagined_credit = self._pending_extra_updates = 0
-            self._extra_updates_per_step = self._extra_update_budget = 0.0
-            self._last_train_timestep = 0
+            self.imagined_updates.reset()
         env_reset = reset_num_timesteps or self._last_obs is None  # when SB3's _setup_learn resets the environment
         result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
         if env_reset and self.planning_enabled:
             self.recent_buffer.end_episodes()  # the recorded episodes were cut by the reset
         if self.needs_emulator:
-            self.planner.emulator = emulator = make_emulator(self.env, self.emulator_class)  # type: ignore[arg-type]
+            assert self.env is not None
+            self.planner.emulator = emulator = make_emulator(self.env, self.emulator_class)
             # the states that produced self._last_obs: the start states of the next real transitions
             self._start_snapshots = [emulator.snapshot(i) for i in range(self.n_envs)]
         return result
@@ -464,7 +509,7 @@ class DynaDQN(DQN):
         if self.planning_enabled:
             # read back the row SB3 just wrote: same terminal-observation and normalisation handling
             row = (replay_buffer.pos - 1) % replay_buffer.buffer_size
-            obs, next_obs = _stored_transition(replay_buffer, row)
+            obs, next_obs = stored_transition(replay_buffer, row)
             rewards = replay_buffer.rewards[row]
             if not self._warned_reward_scale and np.abs(rewards).max() > 1.0:
                 self._warned_reward_scale = True
@@ -486,7 +531,8 @@ class DynaDQN(DQN):
             )
             if self._start_snapshots is not None:  # after the step (and any reset): the states of new_obs
                 emulator = self.planner.emulator
-                self._start_snapshots = [emulator.snapshot(i) for i in range(self.n_envs)]  # type: ignore[union-attr]
+                assert emulator is not None
+                self._start_snapshots = [emulator.snapshot(i) for i in range(self.n_envs)]
 
     def _on_step(self) -> None:
         """
@@ -529,6 +575,7 @@ class DynaDQN(DQN):
     def train_dynamics(self) -> None:
         """One training round of the environment model (eq. 4) and then of the validator (eq. 6)."""
         training, validator = self.settings.model_training, self.settings.validator_training
+        assert self.trainer is not None  # a learned model has one
         self._next_model_update = self.num_timesteps + training.train_freq
         # a re-created model starts the curriculum over
         stage = curriculum_stage(self._n_model_updates - self._curriculum_start, training.curriculum_switch)
@@ -537,16 +584,25 @@ class DynaDQN(DQN):
         subset = "train" if calibrated else "all"  # the held-out rows stay unseen by D, to which G lends its batches
         batch_size = int(self.settings.per_stage(training.batch_size)[stage])
         model_stats = self.trainer.train_model(
-            training.gradient_steps, batch_size, horizon, float(self.settings.per_stage(training.learning_rate)[stage]), self._dyna_rng,
+            training.gradient_steps,
+            batch_size,
+            horizon,
+            float(self.settings.per_stage(training.learning_rate)[stage]),
+            self._dyna_rng,
             subset=subset,
             keep_predictions=self.validator is not None and validator.horizon == 1 and validator.batch_size == batch_size,
-        )  # fmt: skip
+        )
         if model_stats is None:  # no window of this length stored yet
             return
         validator_stats = self.trainer.train_validator(
-            validator.gradient_steps, validator.batch_size, self._acceptance_threshold, self._dyna_rng,
-            validator.fake_term, subset=subset, horizon=validator.horizon,
-        )  # fmt: skip
+            validator.gradient_steps,
+            validator.batch_size,
+            self._acceptance_threshold,
+            self._dyna_rng,
+            validator.fake_term,
+            subset=subset,
+            horizon=validator.horizon,
+        )
         losses = [model_stats["loss"]] + ([validator_stats["loss"]] if validator_stats else [])
         # diverged: no step of the round was finite, or the networks themselves hold NaN or inf
         if not all(math.isfinite(loss) for loss in losses) or not self._dynamics_finite():
@@ -560,7 +616,9 @@ class DynaDQN(DQN):
         if self.settings.model is None or self.settings.model.predict_termination:
             self.logger.record("dyna/termination_loss", model_stats["termination_loss"])
         self.logger.record("dyna/curriculum_k", horizon)
-        self.logger.record("dyna/skipped_steps", model_stats["skipped_steps"] + (validator_stats["skipped_steps"] if validator_stats else 0))
+        self.logger.record(
+            "dyna/skipped_steps", model_stats["skipped_steps"] + (validator_stats["skipped_steps"] if validator_stats else 0)
+        )
         self.logger.record("dyna/model_updates", self._n_model_updates)
         if validator_stats and calibrated:
             calibration = self.trainer.calibrate_threshold(validator.real_quantile, CALIBRATION_FRAMES, self._dyna_rng)
@@ -576,7 +634,7 @@ class DynaDQN(DQN):
 
     def _dynamics_finite(self) -> bool:
         """Every parameter of G and D is finite (one host sync)."""
-        networks = [self.env_model] + ([self.validator] if self.validator is not None else [])
+        networks = [network for network in (self.env_model, self.validator) if network is not None]
         return bool(th.stack([th.isfinite(p).all() for network in networks for p in network.parameters()]).all())
 
     def _recover_dynamics(self) -> None:
@@ -629,11 +687,14 @@ class DynaDQN(DQN):
             imagined.obs[finite], imagined.next_obs[finite], imagined.actions[finite], imagined.rewards[finite], imagined.dones[finite]
         )
         self._n_imagined += inserted
-        self._owe_extra_updates(inserted)
+        if self.imagined_train_freq and self.num_timesteps > self.learning_starts:
+            self.imagined_updates.owe(inserted)
         self.logger.record("dyna/planning_exploration_rate", epsilon)
         recent = self.recent_buffer
         written = recent.steps >= 0
-        self.diagnostics.record_round(imagined, start.actions[:, 0], finite, recent.rewards[written], recent.terminations[written], self.logger)
+        self.diagnostics.record_round(
+            imagined, start.actions[:, 0], finite, recent.rewards[written], recent.terminations[written], self.logger
+        )
         self.logger.record("dyna/planning_horizon", self.planner.horizon)
         if self.adaptive_horizon:
             depth = imagined.rollout_lengths.copy()
@@ -644,6 +705,11 @@ class DynaDQN(DQN):
         self.logger.record("dyna/imagined_transitions", self._n_imagined)
         self.logger.record("dyna/planning_compute_fraction", imagined.model_steps / (self.n_rollouts * self.planning_horizon))
         return imagined
+
+    @property
+    def acceptance_threshold(self) -> float:
+        """T as planning uses it now: ``validator_threshold``, or the calibrated rule's latest threshold."""
+        return self._acceptance_threshold
 
     @property
     def n_imagined(self) -> int:
@@ -670,34 +736,8 @@ class DynaDQN(DQN):
         """``PlanningDiagnostics.row_event_fractions``."""
         return self.diagnostics.row_event_fractions
 
-    def _owe_extra_updates(self, inserted: int) -> None:
-        """Credit ``inserted`` imagined transitions: one extra Q-update per ``imagined_train_freq`` of them."""
-        if not self.imagined_train_freq or self.num_timesteps <= self.learning_starts:
-            return
-        self._imagined_credit += inserted
-        owed = self._imagined_credit // self.imagined_train_freq
-        self._imagined_credit -= owed * self.imagined_train_freq
-        self._pending_extra_updates += owed
-        # spread: what is owed now is paid off evenly over the real steps until the next planning round
-        self._extra_updates_per_step = self._pending_extra_updates / self.planning_freq
-
-    def _take_extra_updates(self) -> int:
-        """The extra Q-updates this ``train()`` call runs, by ``imagined_update_schedule``."""
-        elapsed = self.num_timesteps - self._last_train_timestep
-        self._last_train_timestep = self.num_timesteps
-        if self.settings.imagined.update_schedule == "burst":
-            extra = self._pending_extra_updates
-        else:
-            self._extra_update_budget += self._extra_updates_per_step * elapsed
-            extra = min(int(self._extra_update_budget), self._pending_extra_updates)
-            self._extra_update_budget -= extra
-        self._pending_extra_updates -= extra
-        if self._pending_extra_updates == 0:
-            self._extra_update_budget = 0.0  # no share carried into the next round: it would arrive as a burst
-        return extra
-
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        extra_steps = self._take_extra_updates() if self.planning_enabled else 0
+        extra_steps = self.imagined_updates.take(self.num_timesteps) if self.planning_enabled else 0
         super().train(gradient_steps + extra_steps, batch_size)
         if isinstance(self.replay_buffer, DynaReplayBuffer):
             fraction = self.replay_buffer.pop_imagined_fraction()
@@ -709,9 +749,18 @@ class DynaDQN(DQN):
     def _excluded_save_params(self) -> list[str]:
         return [
             *super()._excluded_save_params(),
-            "env_model", "validator", "env_model_optimizer", "validator_optimizer",
-            "recent_buffer", "trainer", "planner", "frame_spec", "sa_schedule", "_start_snapshots", "settings",
-        ]  # fmt: skip
+            "env_model",
+            "validator",
+            "env_model_optimizer",
+            "validator_optimizer",
+            "recent_buffer",
+            "trainer",
+            "planner",
+            "frame_spec",
+            "sa_schedule",
+            "_start_snapshots",
+            "settings",
+        ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, tensors = super()._get_torch_save_params()
@@ -764,40 +813,6 @@ class DynaDQN(DQN):
         self.recent_buffer = buffer
         if self.trainer is not None:
             self.trainer.recent_buffer = buffer
-
-
-def _stored_transition(buffer: ReplayBuffer, row: int) -> tuple[np.ndarray, np.ndarray]:
-    """The observations and next observations of ``row``, ``(n_envs, *obs_shape)``, in any of the three layouts."""
-    if isinstance(buffer, FrameStackReplayBuffer):  # rebuilt from the frames stored once
-        return buffer.stored_row(row)
-    if buffer.optimize_memory_usage:  # the next observation sits in the following row until the next step
-        return buffer.observations[row], buffer.observations[(row + 1) % buffer.buffer_size]
-    return buffer.observations[row], buffer.next_observations[row]
-
-
-def _detect_frame_stack(env: VecEnv | None) -> int:
-    """
-    ``n_stack`` of a ``VecFrameStack`` inside ``env``, 1 when there is none.
-
-    :raises ValueError: when the frames are stacked on the last axis of a non-image observation (MinAtar's
-        channel-first frames): that axis is a spatial one, and nothing could tell frames from object channels
-    """
-    if env is None:
-        return 1
-    wrapper = unwrap_vec_wrapper(env, VecFrameStack)
-    if wrapper is None:
-        return 1
-    stacked = wrapper.stacked_obs  # type: ignore[attr-defined]
-    unstacked = stacked.observation_space
-    # images stacked channel-last are made channel-first by SB3's VecTransposeImage, so the newest frame ends up
-    # first on axis 0 as FrameSpec expects; any other multi-axis observation keeps the stack on its last axis
-    if len(unstacked.shape) > 1 and not stacked.channels_first and not is_image_space(unstacked, check_channels=False):
-        raise ValueError(
-            f"VecFrameStack stacked observations of shape {unstacked.shape} on their last axis, giving "
-            f"{stacked.stacked_observation_space.shape}: DynaDQN stacks frames on the first (channel) axis. "
-            f"Use VecFrameStack(env, n_stack={stacked.n_stack}, channels_order='first')"
-        )
-    return int(stacked.n_stack)
 
 
 # the constructor's lines for DynaDQN's own settings, made from their declarations

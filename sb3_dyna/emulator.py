@@ -76,7 +76,7 @@ class MinAtarEmulator(Emulator):
 
     def __init__(self, env: VecEnv) -> None:
         super().__init__(env)
-        self.games = [sub_env.unwrapped for sub_env in _dummy_vec_env(env, "planning with the emulator").envs]
+        self.games: list[Any] = [sub_env.unwrapped for sub_env in _dummy_vec_env(env, "planning with the emulator").envs]
         if not all(hasattr(game, "game") and hasattr(game, "action_set") for game in self.games):
             raise TypeError("MinAtarEmulator needs MinAtar environments (minatar.gym.BaseEnv inside each sub-environment)")
         self.action_set = np.asarray(self.games[0].action_set)
@@ -90,11 +90,11 @@ class MinAtarEmulator(Emulator):
     def step(self, states: list[Any], actions: np.ndarray) -> EmulatorStep:
         rewards = np.zeros(len(states), dtype=np.float32)
         terminated = np.zeros(len(states), dtype=bool)
-        frames = []
-        for i, (game, action) in enumerate(zip(states, self.action_set[actions])):
+        states_hwc = []
+        for i, (game, action) in enumerate(zip(states, self.action_set[actions], strict=True)):
             rewards[i], terminated[i] = game.act(int(action))
-            frames.append(game.state())
-        frames = np.stack(frames) if frames else np.zeros((0, 1, 1, 1), dtype=bool)
+            states_hwc.append(game.state())
+        frames = np.stack(states_hwc) if states_hwc else np.zeros((0, 1, 1, 1), dtype=bool)
         return EmulatorStep(np.ascontiguousarray(frames.transpose(0, 3, 1, 2), dtype=np.uint8), rewards, terminated)
 
 
@@ -150,7 +150,7 @@ class AtariEmulator(Emulator):
         rewards = np.zeros(len(states), dtype=np.float32)
         terminated = np.zeros(len(states), dtype=bool)
         try:
-            for i, (state, action) in enumerate(zip(states, actions)):
+            for i, (state, action) in enumerate(zip(states, actions, strict=True)):
                 ale.restoreState(state[0])
                 screens, total = [], 0.0
                 for k in range(self.frame_skip):

@@ -18,7 +18,7 @@ Data flow of one prediction::
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import torch as th
 import torch.nn.functional as F
@@ -300,8 +300,10 @@ class EnvironmentModel(WorldModel):
         if self.outcome is None:
             return [{"params": list(self.parameters())}]
         apart = {id(parameter) for parameter in self.outcome.parameters()}
-        return [{"params": [p for p in self.parameters() if id(p) not in apart]},
-                {"params": list(self.outcome.parameters()), "lr": outcome_learning_rate}]  # fmt: skip
+        return [
+            {"params": [p for p in self.parameters() if id(p) not in apart]},
+            {"params": list(self.outcome.parameters()), "lr": outcome_learning_rate},
+        ]
 
     def forward(self, obs: th.Tensor, reward_history: th.Tensor, actions: th.Tensor) -> Prediction:
         """
@@ -351,8 +353,9 @@ class EnvironmentModel(WorldModel):
 
     def loss(self, windows: Windows) -> ModelLoss:
         """The K-step loss of eq. (4) on real windows (``multi_step_loss``), its one-step frames in storage form."""
-        w = windows
+        w: Any = windows  # tensors, as the trainer passes them
         parts = multi_step_loss(self, w.obs, w.reward_history, w.actions, w.rewards, w.next_frames, w.terminations)
+        assert parts.first_frame is not None
         return parts._replace(first_frame=self.spec.decode(parts.first_frame))
 
     def imagine_step(self, state: th.Tensor, reward_history: th.Tensor, actions: th.Tensor) -> ImaginedStep:
@@ -437,7 +440,9 @@ def multi_step_loss(
             if terminations is None:
                 raise ValueError("a model with a termination head needs the terminations of its training windows")
             weight = None if model.termination_weight == 1.0 else termination.new_tensor(model.termination_weight)
-            termination_loss = termination_loss + F.binary_cross_entropy_with_logits(termination, terminations[:, k].float(), pos_weight=weight)
+            termination_loss = termination_loss + F.binary_cross_entropy_with_logits(
+                termination, terminations[:, k].float(), pos_weight=weight
+            )
         # multi-step training: the predicted frame joins the last frames of the stack (paper 2.1)
         x = spec.shift(x, spec.soft(raw))
         reward_history = shift_reward_history(reward_history, reward)

@@ -6,7 +6,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.env_util import make_atari_env, make_vec_env
-from stable_baselines3.common.vec_env import VecEnv, VecFrameStack
+from stable_baselines3.common.preprocessing import is_image_space
+from stable_baselines3.common.vec_env import VecEnv, VecFrameStack, unwrap_vec_wrapper
 
 MINATAR_GAMES = ("Asterix", "Breakout", "Freeway", "Seaquest", "SpaceInvaders")
 
@@ -29,6 +30,7 @@ class MinAtarWrapper(gym.ObservationWrapper):
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
+        assert env.observation_space.shape is not None
         height, width, channels = env.observation_space.shape
         self.observation_space = spaces.Box(0, 1, shape=(channels, height, width), dtype=np.uint8)
 
@@ -80,3 +82,29 @@ def make_atari_vec_env(env_id: str, n_envs: int = 1, seed: int | None = None, n_
 
     gym.register_envs(ale_py)
     return VecFrameStack(make_atari_env(env_id, n_envs=n_envs, seed=seed, **kwargs), n_stack=n_stack)
+
+
+def detect_frame_stack(env: VecEnv | None) -> int:
+    """
+    ``n_stack`` of a ``VecFrameStack`` inside ``env``, 1 when there is none.
+
+    :raises ValueError: when the frames are stacked on the last axis of a non-image observation (MinAtar's
+        channel-first frames): that axis is a spatial one, and nothing could tell frames from object channels
+    """
+    if env is None:
+        return 1
+    wrapper = unwrap_vec_wrapper(env, VecFrameStack)
+    if wrapper is None:
+        return 1
+    stacked = wrapper.stacked_obs  # type: ignore[attr-defined]
+    unstacked = stacked.observation_space
+    assert unstacked.shape is not None
+    # images stacked channel-last are made channel-first by SB3's VecTransposeImage, so the newest frame ends up
+    # first on axis 0 as FrameSpec expects; any other multi-axis observation keeps the stack on its last axis
+    if len(unstacked.shape) > 1 and not stacked.channels_first and not is_image_space(unstacked, check_channels=False):
+        raise ValueError(
+            f"VecFrameStack stacked observations of shape {unstacked.shape} on their last axis, giving "
+            f"{stacked.stacked_observation_space.shape}: DynaDQN stacks frames on the first (channel) axis. "
+            f"Use VecFrameStack(env, n_stack={stacked.n_stack}, channels_order='first')"
+        )
+    return int(stacked.n_stack)

@@ -188,8 +188,8 @@ class FrameStackReplayBuffer(ReplayBuffer):
             frames = th.as_tensor(window, device=self.device)
             obs, next_obs = frames[:, :-1].reshape(shape), frames[:, 1:].reshape(shape)
         else:  # VecNormalize works on arrays
-            obs = self.to_torch(self._normalize_obs(window[:, :-1].reshape(shape), env))
-            next_obs = self.to_torch(self._normalize_obs(window[:, 1:].reshape(shape), env))
+            obs = self.to_torch(np.asarray(self._normalize_obs(window[:, :-1].reshape(shape), env)))
+            next_obs = self.to_torch(np.asarray(self._normalize_obs(window[:, 1:].reshape(shape), env)))
         return ReplayBufferSamples(obs, actions, next_obs, dones, rewards)
 
 
@@ -205,7 +205,9 @@ class FrameStackDynaReplayBuffer(FrameStackReplayBuffer, DynaReplayBuffer):
     (the other parameters are ``FrameStackReplayBuffer``'s)
     """
 
-    def __init__(self, *args: Any, imagined_buffer_size: int = 10_000, imagined_batch_fraction: float | str = "proportional", **kwargs: Any) -> None:
+    def __init__(
+        self, *args: Any, imagined_buffer_size: int = 10_000, imagined_batch_fraction: float | str = "proportional", **kwargs: Any
+    ) -> None:
         FrameStackReplayBuffer.__init__(self, *args, **kwargs)
         self.imagined = np.zeros(self.buffer_size, dtype=bool)  # no real row is ever imagined here
         self.sampled_rows = self.sampled_imagined_rows = 0
@@ -214,3 +216,46 @@ class FrameStackDynaReplayBuffer(FrameStackReplayBuffer, DynaReplayBuffer):
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:  # type: ignore[override]
         self.sampled_rows += len(batch_inds)  # real rows; DynaReplayBuffer.sample counts the imagined ones
         return FrameStackReplayBuffer._get_samples(self, batch_inds, env)
+
+
+def default_replay_buffer(
+    space: spaces.Space | None,
+    frame_stack: int,
+    stacked_by_vec_env: bool,
+    planning: bool,
+    imagined_apart: bool,
+    optimize_memory_usage: bool,
+    n_steps: int,
+) -> tuple[type[ReplayBuffer] | None, int]:
+    """
+    DynaDQN's replay buffer when none is given, and the ``n_stack`` a frame-once buffer needs (0 for the others).
+    Image observations that a ``VecFrameStack`` stacks get frame-once storage (7 KB instead of 56 KB per Atari
+    transition), with planning when imagined transitions are kept apart (``imagined_apart``); imagined rows that
+    share the buffer (the paper's) need full stacks, as does ``optimize_memory_usage``; n-step returns keep SB3's own
+    n-step buffer. Without a space (``load`` builds the model before it has one) the saved choice is restored later.
+    """
+    if space is None:
+        return (DynaReplayBuffer if planning else None), 0
+    frame_once = (
+        stacked_by_vec_env
+        and frame_stack > 1
+        and isinstance(space, spaces.Box)
+        and len(space.shape) == 3
+        and space.shape[0] % frame_stack == 0
+        and not optimize_memory_usage
+        and n_steps == 1
+    )
+    if not planning:
+        return (FrameStackReplayBuffer, frame_stack) if frame_once else (None, 0)
+    if frame_once and imagined_apart:
+        return FrameStackDynaReplayBuffer, frame_stack
+    return DynaReplayBuffer, 0
+
+
+def stored_transition(buffer: ReplayBuffer, row: int) -> tuple[np.ndarray, np.ndarray]:
+    """The observations and next observations of ``row``, ``(n_envs, *obs_shape)``, in any of the three layouts."""
+    if isinstance(buffer, FrameStackReplayBuffer):  # rebuilt from the frames stored once
+        return buffer.stored_row(row)
+    if buffer.optimize_memory_usage:  # the next observation sits in the following row until the next step
+        return buffer.observations[row], buffer.observations[(row + 1) % buffer.buffer_size]
+    return buffer.observations[row], buffer.next_observations[row]

@@ -72,12 +72,14 @@ class FrameSpec:
         if self.kind == "discrete":
             if n_stack != 1:
                 raise ValueError(f"frame_stack={n_stack}: a Discrete observation holds one frame, use frame_stack=1")
+            assert isinstance(observation_space, spaces.Discrete)
             self.n_states = int(observation_space.n)
             self.obs_shape: tuple[int, ...] = (1,)
             self.frame_shape: tuple[int, ...] = (1,)
             self.is_image = False
             self.float_frame_size = self.n_states
             return
+        assert isinstance(observation_space, spaces.Box)  # frame_kind admits Box and Discrete only
         shape = tuple(observation_space.shape)
         self.obs_shape = shape
         self.is_image = len(shape) == 3
@@ -93,7 +95,7 @@ class FrameSpec:
         self.frame_size = stacked // n_stack  # channels (images) or entries (vectors) per frame
         self.frame_shape = (self.frame_size, *shape[1:]) if self.is_image else (self.frame_size,)
         self.float_frame_size = self.frame_size
-        self.dtype = observation_space.dtype
+        self.dtype: np.dtype = np.dtype(observation_space.dtype)
         if self.kind == "vector":
             self._low = th.as_tensor(np.asarray(observation_space.low, dtype=np.float32))[-self.frame_size :]
             self._high = th.as_tensor(np.asarray(observation_space.high, dtype=np.float32))[-self.frame_size :]

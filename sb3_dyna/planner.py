@@ -192,8 +192,9 @@ class Planner:
             correct = None
             if real is not None:
                 correct = on_track[alive] & spec.frames_match(step.frame, real.frame)
-            judged = JudgedStep(step, k, actions, score, verdict, correct, None if real is None else real.reward,
-                                None if real is None else real.terminated)  # fmt: skip
+            judged = JudgedStep(
+                step, k, actions, score, verdict, correct, None if real is None else real.reward, None if real is None else real.terminated
+            )
             accepted = self.acceptance.accept(judged)  # stop at the first step the rule rejects
 
             if real is not None:
@@ -203,13 +204,29 @@ class Planner:
                 reward_error = (step.reward - real.reward.clamp(-1.0, 1.0)).abs()
                 on_track[alive] = correct & ~real.terminated  # past a real termination there is no ground truth
                 fields = [asked, asked & correct, verdict, verdict & correct, accepted, accepted & correct]
-                tallies.append(th.stack([*(f.sum().double() for f in fields), reward_error[accepted].sum().double(),
-                                         (accepted & real.terminated & ~step.terminated).sum().double(),
-                                         (accepted & step.terminated & ~real.terminated).sum().double()]))  # fmt: skip
+                tallies.append(
+                    th.stack(
+                        [
+                            *(f.sum().double() for f in fields),
+                            reward_error[accepted].sum().double(),
+                            (accepted & real.terminated & ~step.terminated).sum().double(),
+                            (accepted & step.terminated & ~real.terminated).sum().double(),
+                        ]
+                    )
+                )
 
             done = step.terminated
-            kept.append((state.obs[accepted], step.next_state.obs[accepted], actions[accepted], step.reward[accepted], done[accepted],
-                         alive[accepted], score[accepted]))  # fmt: skip
+            kept.append(
+                (
+                    state.obs[accepted],
+                    step.next_state.obs[accepted],
+                    actions[accepted],
+                    step.reward[accepted],
+                    done[accepted],
+                    alive[accepted],
+                    score[accepted],
+                )
+            )
             lengths[alive[accepted]] += 1
             going = accepted & ~done  # a rollout ends at its first rejected step or at a termination
             alive = alive[going]
@@ -221,11 +238,12 @@ class Planner:
                     stepped.keep(rows)
             state, previous = step.next_state.select(going), actions[going]
 
-        obs_, next_obs, actions_, rewards, dones, rollouts, scores = (th.cat(column).cpu().numpy() for column in zip(*kept))
+        obs_, next_obs, actions_, rewards, dones, rollouts, scores = (th.cat(column).cpu().numpy() for column in zip(*kept, strict=True))
         counts = None
         if tallies:
             *totals, reward_error, past_terminal, false_terminal = th.stack(tallies).sum(0).tolist()
-            counts = GroundTruthCounts(*(int(c) for c in totals), reward_error, int(past_terminal), int(false_terminal))
+            n = [int(c) for c in totals]  # judged, correct, accepted, accepted_correct, injected, injected_correct
+            counts = GroundTruthCounts(n[0], n[1], n[2], n[3], n[4], n[5], reward_error, int(past_terminal), int(false_terminal))
         return ImaginedTransitions(
             obs=obs_,
             next_obs=next_obs,

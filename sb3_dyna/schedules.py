@@ -93,3 +93,61 @@ def next_planning_horizon(rollout_lengths: np.ndarray, horizon: int, max_horizon
         return min(2 * horizon, max_horizon)
     depth = np.quantile(rollout_lengths, 0.9, method="inverted_cdf")  # the smallest depth 90% do not exceed
     return int(min(max(depth + 1, 1), max_horizon))
+
+
+class ImaginedUpdates:
+    """
+    The extra Q-updates imagined transitions earn ("every 4 steps of real and model experience", paper): one per
+    ``train_freq`` injected, run ``"spread"`` evenly over the real steps until the next planning round (each
+    ``train()`` call takes its share, so no target network sees a burst) or ``"burst"``, all at the next ``train()``.
+    Plain attributes, saved with the model.
+
+    :param train_freq: imagined transitions per extra update (``imagined_train_freq``)
+    :param schedule: ``"spread"`` or ``"burst"`` (``imagined_kwargs['update_schedule']``)
+    :param planning_freq: real steps between planning rounds, over which ``"spread"`` pays off a round's updates
+    """
+
+    def __init__(self, train_freq: int, schedule: str, planning_freq: int) -> None:
+        self.train_freq, self.schedule, self.planning_freq = train_freq, schedule, planning_freq
+        self.reset()
+
+    def reset(self) -> None:
+        """Nothing owed (a fresh ``learn``)."""
+        self.credit = 0  # imagined transitions injected and not yet turned into extra updates
+        self.pending = 0  # extra updates owed and not yet run
+        self.per_step = 0.0  # the spread schedule's rate, set by each planning round
+        self.budget = 0.0  # its accumulated fractional share
+        self.last_train_timestep = 0
+
+    def owe(self, inserted: int) -> None:
+        """Credit ``inserted`` imagined transitions: one extra update per ``train_freq`` of them."""
+        self.credit += inserted
+        owed = self.credit // self.train_freq
+        self.credit -= owed * self.train_freq
+        self.pending += owed
+        # spread: what is owed now is paid off evenly over the real steps until the next planning round
+        self.per_step = self.pending / self.planning_freq
+
+    def take(self, num_timesteps: int) -> int:
+        """The extra updates a ``train()`` call at ``num_timesteps`` runs."""
+        elapsed = num_timesteps - self.last_train_timestep
+        self.last_train_timestep = num_timesteps
+        if self.schedule == "burst":
+            extra = self.pending
+        else:
+            self.budget += self.per_step * elapsed
+            extra = min(int(self.budget), self.pending)
+            self.budget -= extra
+        self.pending -= extra
+        if self.pending == 0:
+            self.budget = 0.0  # no share carried into the next round: it would arrive as a burst
+        return extra
+
+    @classmethod
+    def from_legacy(cls, train_freq: int, schedule: str, planning_freq: int, saved: dict) -> "ImaginedUpdates":
+        """The schedule of a model saved by 0.1, which kept its counters as private attributes of DynaDQN."""
+        updates = cls(train_freq, schedule, planning_freq)
+        updates.credit, updates.pending = saved.get("_imagined_credit", 0), saved.get("_pending_extra_updates", 0)
+        updates.per_step, updates.budget = saved.get("_extra_updates_per_step", 0.0), saved.get("_extra_update_budget", 0.0)
+        updates.last_train_timestep = saved.get("_last_train_timestep", 0)
+        return updates

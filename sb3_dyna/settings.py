@@ -22,6 +22,7 @@ The constructor's docstring, the docs' settings page (``python docs/generate.py`
 """
 
 import dataclasses
+import functools
 import math
 import textwrap
 import warnings
@@ -69,7 +70,9 @@ def number(low: float | None = None, high: float | None = None, closed: str = ""
     if high is None:
         text = f"must be a number {'>=' if closed in ('low', 'both') else '>'} {low:g}{example}"
     else:
-        text = f"must be in {'[' if closed in ('low', 'both') else '('}{low:g}, {high:g}{']' if closed in ('high', 'both') else ')'}{example}"
+        text = (
+            f"must be in {'[' if closed in ('low', 'both') else '('}{low:g}, {high:g}{']' if closed in ('high', 'both') else ')'}{example}"
+        )
     return lambda v: None if _is_number(v) and (low is None or low_ok(v)) and (high is None or high_ok(v)) else text
 
 
@@ -98,7 +101,9 @@ def _is_sequence(value: Any) -> bool:
 
 def per_stage(element: Check, text: str) -> Check:
     """One value for all curriculum stages or one per stage (the count is checked against the curriculum later)."""
-    return lambda v: None if all(element(x) is None for x in (v if _is_sequence(v) else [v])) and (not _is_sequence(v) or len(v) >= 1) else text
+    return lambda v: (
+        None if all(element(x) is None for x in (v if _is_sequence(v) else [v])) and (not _is_sequence(v) or len(v) >= 1) else text
+    )
 
 
 def emulator_class_check(value: Any) -> str | None:
@@ -118,7 +123,9 @@ def ground_truth_check(value: Any) -> str | None:
 class Switches:
     """The method switches: flat keyword arguments of ``DynaDQN``, what the paper's methods and Optuna's trials differ by."""
 
-    planning_horizon: int = setting(10, "K, the maximal length of an imagined rollout; 0 disables planning (plain DQN)", integer(0, " (0 disables planning)"))
+    planning_horizon: int = setting(
+        10, "K, the maximal length of an imagined rollout; 0 disables planning (plain DQN)", integer(0, " (0 disables planning)")
+    )
     adaptive_horizon: bool = setting(
         False,
         "choose K per planning round from how deep the previous round's rollouts were accepted "
@@ -130,13 +137,13 @@ class Switches:
     planning_freq: int = setting(1000, "plan every ``planning_freq`` real steps once the model has been trained", integer(1))
     planning_model: str = setting(
         "learned",
-        "what takes the imagined steps: ``\"learned\"`` (the environment model, the method) or ``\"emulator\"`` (the real "
+        'what takes the imagined steps: ``"learned"`` (the environment model, the method) or ``"emulator"`` (the real '
         "environment restored to each start state: the perfect-model ceiling; no model or validator is trained; planning "
         "starts at ``model_training_kwargs['learning_starts']`` either way, so every rung plans on the same schedule). The "
         "emulator keeps a snapshot per recent transition (MinAtar: about 6.7 KB, Atari 14.5 KB)",
         one_of("learned", "emulator"),
     )
-    emulator_class: Any = setting(
+    emulator_class: type | None = setting(
         None,
         "the ``sb3_dyna.emulator.Emulator`` subclass that restores and steps ``env``; None picks the one that fits "
         "(MinAtar, or ALE Atari behind ``AtariWrapper``, in a ``DummyVecEnv``)",
@@ -145,8 +152,8 @@ class Switches:
     ground_truth_acceptance: bool | str = setting(
         False,
         "with the learned model, accept each predicted frame while it (and every earlier one of its rollout) equals the "
-        "emulator's, instead of asking the validator: a perfect validator. ``True`` (or ``\"frame\"``) judges frames, as "
-        "the validator does; ``\"transition\"`` also rejects a step whose reward does not round to the true clipped reward "
+        'emulator\'s, instead of asking the validator: a perfect validator. ``True`` (or ``"frame"``) judges frames, as '
+        'the validator does; ``"transition"`` also rejects a step whose reward does not round to the true clipped reward '
         "or whose termination differs from the emulator's (what no frame validator sees)",
         ground_truth_check,
     )
@@ -159,22 +166,24 @@ class Switches:
     )
     use_validator: bool = setting(True, "stop rollouts at the first frame the validator rejects (False: Rollout-Dyna-DQN)", boolean)
     validator_threshold: float = setting(
-        0.8, "T: a predicted frame is accepted when D's probability is greater than T (paper: 0.8)", number(0.0, 1.0, example=" (paper: 0.8)")
+        0.8,
+        "T: a predicted frame is accepted when D's probability is greater than T (paper: 0.8)",
+        number(0.0, 1.0, example=" (paper: 0.8)"),
     )
     validator_acceptance: str = setting(
         "auto",
-        "``\"threshold\"`` accepts above the fixed T (the paper); ``\"calibrated\"`` sets the threshold after each validator "
+        '``"threshold"`` accepts above the fixed T (the paper); ``"calibrated"`` sets the threshold after each validator '
         "round so that ``1 - validator_training_kwargs['real_quantile']`` of held-out real frames pass (every 10th real step is kept "
         "out of D's training for this), logged as ``dyna/validator_threshold`` with the held-out acceptance "
-        "``dyna/validator_heldout_real_acc``; ``\"auto\"``: the paper's fixed T for image observations, calibrated for vector "
+        '``dyna/validator_heldout_real_acc``; ``"auto"``: the paper\'s fixed T for image observations, calibrated for vector '
         "and Discrete ones (where a D that scores continuous predictions rarely reaches 0.8 for real frames either: on "
         "Acrobot-v1 after 5,000 steps, no real frame did)",
         one_of("auto", "threshold", "calibrated"),
     )
     imagined_train_freq: int | None = setting(
         4,
-        "one extra Q-learning gradient step per ``imagined_train_freq`` imagined transitions injected (\"every 4 steps of "
-        "real and model experience\", paper); None: Q-updates follow real steps only",
+        'one extra Q-learning gradient step per ``imagined_train_freq`` imagined transitions injected ("every 4 steps of '
+        'real and model experience", paper); None: Q-updates follow real steps only',
         optional(integer(1), "must be None or an integer >= 1"),
     )
     frame_loss_clip: float = setting(
@@ -183,7 +192,9 @@ class Switches:
         "pixel frame that counts as equal to the emulator's",
         number(0.0, closed="low", example=" (paper: 15)"),
     )
-    exploration_strategy: str = setting("sa_greedy", "``\"sa_greedy\"`` (eq. 2) or ``\"linear\"`` (SB3's linear epsilon schedule)", one_of("sa_greedy", "linear"))
+    exploration_strategy: str = setting(
+        "sa_greedy", '``"sa_greedy"`` (eq. 2) or ``"linear"`` (SB3\'s linear epsilon schedule)', one_of("sa_greedy", "linear")
+    )
     sa_beta: float = setting(0.5, "beta, the scale factor of eq. 2 (paper: 0.5)", number(0.0, example=" (paper: 0.5)"))
     sa_total_episodes: int | None = setting(
         None,
@@ -199,8 +210,8 @@ class ModelSettings:
 
     arch: str = setting(
         "auto",
-        "the preset: ``\"auto\"`` (by observation space), ``\"oh2015\"`` (the paper's model, a GPU setting), ``\"nature\"`` "
-        "(light Atari-sized model), ``\"small\"`` (MinAtar-sized images) or ``\"mlp\"`` (vector and Discrete observations)",
+        'the preset: ``"auto"`` (by observation space), ``"oh2015"`` (the paper\'s model, a GPU setting), ``"nature"`` '
+        '(light Atari-sized model), ``"small"`` (MinAtar-sized images) or ``"mlp"`` (vector and Discrete observations)',
         one_of("auto", *MODEL_ARCHS, why=f"is unknown: use 'auto' or one of {sorted(MODEL_ARCHS)}"),
         legacy="model_arch",
     )
@@ -250,8 +261,8 @@ class ModelSettings:
     )
     outcome_head: str = setting(
         "bottleneck",
-        "where the model reads the reward and the termination from: ``\"bottleneck\"``, heads on its hidden vector (Oh et "
-        "al., Leibfried et al.; the paper), or ``\"frames\"``, a small network of the stack, the next frame and the action "
+        'where the model reads the reward and the termination from: ``"bottleneck"``, heads on its hidden vector (Oh et '
+        'al., Leibfried et al.; the paper), or ``"frames"``, a small network of the stack, the next frame and the action '
         "(``TransitionOutcome``), the reward as a class of -1, 0, 1",
         one_of("bottleneck", "frames", why="must be 'bottleneck' (the paper's heads) or 'frames' (read from the transition's frames)"),
         legacy="model_outcome_head",
@@ -262,7 +273,9 @@ class ModelSettings:
 class ModelTrainingSettings:
     """``model_training_kwargs``: when and how the environment model is trained (eq. 4 and its curriculum)."""
 
-    learning_starts: int = setting(1000, "real steps collected before the model and validator start training", integer(0), legacy="model_learning_starts")
+    learning_starts: int = setting(
+        1000, "real steps collected before the model and validator start training", integer(0), legacy="model_learning_starts"
+    )
     train_freq: int = setting(
         500,
         "train the model and the validator every ``train_freq`` real steps (not given in the paper). The default 500 with "
@@ -289,7 +302,11 @@ class ModelTrainingSettings:
         (125_000, 250_000),
         "model updates after which each next stage starts (one fewer than stages). Paper: 125k 1-step updates (500k real "
         "steps) before the 3-step stage; 125k more are assumed for the 3-step stage",
-        lambda v: None if _is_sequence(v) and all(_is_int(s) and s >= 0 for s in v) and list(v) == sorted(v) else "must be increasing update counts",
+        lambda v: (
+            None
+            if _is_sequence(v) and all(_is_int(s) and s >= 0 for s in v) and list(v) == sorted(v)
+            else "must be increasing update counts"
+        ),
         legacy="model_curriculum_switch",
     )
     learning_rate: float | Sequence[float] = setting(
@@ -323,7 +340,7 @@ class ValidatorTrainingSettings:
     )
     fake_term: str = setting(
         "per_fake",
-        "how eq. (6)'s fake side is averaged: ``\"per_fake\"`` over the wrong predictions only, or ``\"mean\"`` over the "
+        'how eq. (6)\'s fake side is averaged: ``"per_fake"`` over the wrong predictions only, or ``"mean"`` over the '
         "batch, as eq. (6) writes it",
         one_of(*VALIDATOR_FAKE_TERMS),
         legacy="validator_fake_term",
@@ -337,7 +354,7 @@ class ValidatorTrainingSettings:
     )
     real_quantile: float = setting(
         0.1,
-        "q of the calibrated acceptance (``validator_acceptance=\"calibrated\"``): the share of held-out real frames it may reject",
+        'q of the calibrated acceptance (``validator_acceptance="calibrated"``): the share of held-out real frames it may reject',
         number(0.0, 1.0, example=", e.g. 0.1"),
         legacy="validator_real_quantile",
     )
@@ -348,9 +365,11 @@ class PlannerSettings:
     """``planner_kwargs``: how imagined rollouts choose their actions."""
 
     sticky_action_prob: float = setting(
-        0.25, "probability of repeating the previous action inside a rollout (paper: 0.25)", number(0.0, 1.0, "both", " (paper: 0.25)"),
+        0.25,
+        "probability of repeating the previous action inside a rollout (paper: 0.25)",
+        number(0.0, 1.0, "both", " (paper: 0.25)"),
         legacy="sticky_action_prob",
-    )  # fmt: skip
+    )
     exploration_floor: float = setting(
         0.0,
         "rollouts choose at random with probability ``max(exploration_rate, floor)`` (paper: 0, the live epsilon); logged "
@@ -359,9 +378,11 @@ class PlannerSettings:
         legacy="planning_exploration_floor",
     )
     random_first_action: bool = setting(
-        False, "the first action of each rollout is uniformly random, a counterfactual of the real agent's choice", boolean,
+        False,
+        "the first action of each rollout is uniformly random, a counterfactual of the real agent's choice",
+        boolean,
         legacy="planning_random_first_action",
-    )  # fmt: skip
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -370,8 +391,8 @@ class ImaginedSettings:
 
     update_schedule: str = setting(
         "spread",
-        "when the extra Q-updates of ``imagined_train_freq`` run: ``\"spread\"`` evenly over the real steps until the next "
-        "planning round, or ``\"burst\"``, all at the first ``train()`` call after the round (how the published "
+        'when the extra Q-updates of ``imagined_train_freq`` run: ``"spread"`` evenly over the real steps until the next '
+        'planning round, or ``"burst"``, all at the first ``train()`` call after the round (how the published '
         "paper-settings grid ran)",
         one_of("spread", "burst"),
         legacy="imagined_update_schedule",
@@ -386,7 +407,7 @@ class ImaginedSettings:
     )
     batch_fraction: float | str = setting(
         "proportional",
-        "with a separate imagined buffer, the imagined share of every Q-learning batch: ``\"proportional\"`` draws each "
+        'with a separate imagined buffer, the imagined share of every Q-learning batch: ``"proportional"`` draws each '
         "batch row uniformly from all stored transitions, real and imagined; a number in (0, 1) is a set share (MBPO's "
         "real ratio)",
         lambda v: None if v == "proportional" or (_is_number(v) and 0.0 < v < 1.0) else "must be 'proportional' or in (0, 1), e.g. 0.5",
@@ -398,7 +419,9 @@ class ImaginedSettings:
 class RecentBufferSettings:
     """``recent_buffer_kwargs``: the recent real transitions that train G and D and give planning its start states."""
 
-    buffer_size: int = setting(10_000, "real transitions kept for model training and start states (paper: 10,000)", integer(1), legacy="recent_buffer_size")
+    buffer_size: int = setting(
+        10_000, "real transitions kept for model training and start states (paper: 10,000)", integer(1), legacy="recent_buffer_size"
+    )
 
 
 # keyword -> declaration, in the order of the constructor
@@ -494,7 +517,7 @@ def resolve(
             if key in values and _is_sequence(values[key]):
                 values[key] = tuple(values[key])
         instance = cls(**values)
-        _check_fields(instance, lambda key, group=group: _label(group, key, set(legacy)))
+        _check_fields(instance, functools.partial(_label, group, legacy_given=set(legacy)))
         built[group.removesuffix("_kwargs")] = instance
     switch_object = Switches(**switches)
     _check_fields(switch_object, lambda name: name)
@@ -542,7 +565,9 @@ def _check_across(settings: DynaSettings, label: Callable[[str, str], str]) -> N
         )
 
 
-def check_dqn_settings(settings: DynaSettings, initial_eps: float, final_eps: float, optimize_memory_usage: bool, n_steps: int, replay_buffer_class: Any) -> None:
+def check_dqn_settings(
+    settings: DynaSettings, initial_eps: float, final_eps: float, optimize_memory_usage: bool, n_steps: int, replay_buffer_class: Any
+) -> None:
     """The DQN settings that planning constrains, checked beside DynaDQN's own."""
     from sb3_dyna.buffers import DynaReplayBuffer
 
@@ -557,9 +582,15 @@ def check_dqn_settings(settings: DynaSettings, initial_eps: float, final_eps: fl
             "overwrite next observations): set imagined_kwargs={'buffer_size': 10_000}, optimize_memory_usage=False or planning_horizon=0"
         )
     if n_steps != 1:
-        raise ValueError(f"n_steps={n_steps} is not supported with planning (imagined rows would corrupt n-step returns): use n_steps=1 or planning_horizon=0")
-    if replay_buffer_class is not None and not (isinstance(replay_buffer_class, type) and issubclass(replay_buffer_class, DynaReplayBuffer)):
-        raise ValueError(f"replay_buffer_class={getattr(replay_buffer_class, '__name__', replay_buffer_class)} must subclass DynaReplayBuffer when planning")
+        raise ValueError(
+            f"n_steps={n_steps} is not supported with planning (imagined rows would corrupt n-step returns): use n_steps=1 or planning_horizon=0"
+        )
+    if replay_buffer_class is not None and not (
+        isinstance(replay_buffer_class, type) and issubclass(replay_buffer_class, DynaReplayBuffer)
+    ):
+        raise ValueError(
+            f"replay_buffer_class={getattr(replay_buffer_class, '__name__', replay_buffer_class)} must subclass DynaReplayBuffer when planning"
+        )
 
 
 def default(name: str) -> Any:
@@ -570,6 +601,19 @@ def default(name: str) -> Any:
     return getattr(GROUPS[group], key)
 
 
+def grouped(kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """
+    Keyword arguments with the flat names of 0.1 moved into their groups (no warning): for settings read from a file
+    written before the groups, such as zoo_configs' entries. A flat name overrides the same key given in its group.
+    """
+    out = {key: value for key, value in kwargs.items() if key not in LEGACY_NAMES}
+    for name, value in kwargs.items():
+        if name in LEGACY_NAMES:
+            group, key = LEGACY_NAMES[name]
+            out[group] = {**(out.get(group) or {}), key: value}
+    return out
+
+
 def split_legacy(kwargs: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
     """Split keyword arguments into grouped/switch ones and flat legacy ones."""
     legacy = {k: v for k, v in kwargs.items() if k in LEGACY_NAMES}
@@ -577,6 +621,11 @@ def split_legacy(kwargs: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, A
 
 
 # --- documentation made from the declarations -----------------------------------------------------------
+def _summary(cls: type) -> str:
+    """A group's docstring without its keyword: what the group configures."""
+    return (cls.__doc__ or "").split(": ", 1)[1]
+
+
 def _format_default(value: Any) -> str:
     if isinstance(value, float) and value != 0 and (abs(value) < 1e-3 or abs(value) >= 1e5):
         return f"{value:g}"
@@ -592,7 +641,7 @@ def param_docs() -> str:
         lines.append(f":param {field.name}: {field.metadata['doc']} (default ``{_format_default(field.default)}``)")
     for group, cls in GROUPS.items():
         keys = ", ".join(f"``{f.name}``" for f in dataclasses.fields(cls))
-        lines.append(f":param {group}: {cls.__doc__.split(': ', 1)[1]} Keys: {keys} (``sb3_dyna.settings.{cls.__name__}``)")
+        lines.append(f":param {group}: {_summary(cls)} Keys: {keys} (``sb3_dyna.settings.{cls.__name__}``)")
     return "\n".join(textwrap.fill(line, 116, subsequent_indent="    ", break_on_hyphens=False) for line in lines)
 
 
@@ -608,8 +657,8 @@ def migration_markdown() -> str:
         "place; a flat keyword given beside its group overrides the group's key. Zips saved by 0.1 load as they are.",
         "",
         "```python",
-        "DynaDQN(\"CnnPolicy\", env, model_train_freq=250, sticky_action_prob=0.1)              # 0.1",
-        "DynaDQN(\"CnnPolicy\", env, model_training_kwargs={\"train_freq\": 250}, planner_kwargs={\"sticky_action_prob\": 0.1})",
+        'DynaDQN("CnnPolicy", env, model_train_freq=250, sticky_action_prob=0.1)              # 0.1',
+        'DynaDQN("CnnPolicy", env, model_training_kwargs={"train_freq": 250}, planner_kwargs={"sticky_action_prob": 0.1})',
         "```",
         "",
         "In YAML files the same: `model_training_kwargs: {train_freq: 250}`.",
@@ -636,8 +685,17 @@ def settings_markdown() -> str:
     ]
     out += [f"| `{f.name}` | `{_format_default(f.default)}` | {f.metadata['doc']} |" for f in dataclasses.fields(Switches)]
     for group, cls in GROUPS.items():
-        out += ["", f"## `{group}`", "", cls.__doc__.split(": ", 1)[1], "", "| key | default | flat name until 0.1 | meaning |", "| --- | --- | --- | --- |"]
         out += [
-            f"| `{f.name}` | `{_format_default(f.default)}` | `{f.metadata['legacy']}` | {f.metadata['doc']} |" for f in dataclasses.fields(cls)
+            "",
+            f"## `{group}`",
+            "",
+            _summary(cls),
+            "",
+            "| key | default | flat name until 0.1 | meaning |",
+            "| --- | --- | --- | --- |",
+        ]
+        out += [
+            f"| `{f.name}` | `{_format_default(f.default)}` | `{f.metadata['legacy']}` | {f.metadata['doc']} |"
+            for f in dataclasses.fields(cls)
         ]
     return "\n".join(out).replace("``", "`") + "\n"

@@ -89,7 +89,10 @@ class DynamicsTrainer:
                 sums += th.stack([parts.loss.detach(), parts.frame, parts.reward, parts.termination])
                 taken += 1
         means = (sums / taken).tolist() if taken else [float("nan")] * 4
-        return {**dict(zip(("loss", "frame_loss", "reward_loss", "termination_loss"), means)), "skipped_steps": gradient_steps - taken}
+        return {
+            **dict(zip(("loss", "frame_loss", "reward_loss", "termination_loss"), means, strict=True)),
+            "skipped_steps": gradient_steps - taken,
+        }
 
     def _step(self, optimizer: th.optim.Optimizer, loss: th.Tensor, network: th.nn.Module) -> bool:
         """One clipped gradient step; skipped (False) when the loss or the gradient is not finite."""
@@ -125,7 +128,6 @@ class DynamicsTrainer:
         """
         if self.validator is None or self.validator_optimizer is None:
             return None
-        spec = self.env_model.spec
         self.validator.train()
         sums, taken = th.zeros(4, device=self.device), 0  # loss, real frames recognised, fakes recognised, fakes
         lent, self._lent = self._lent[:gradient_steps], []
@@ -146,7 +148,9 @@ class DynamicsTrainer:
                 with th.no_grad():
                     fake = self.env_model.predict_frames(self.env_model.start(w.obs, w.reward_history), w.actions[:, 0])
                 context, real, fake, action = self._one_step_pairs(w, fake)
-            loss, real_logits, fake_logits, fake_mask = validator_loss(self.validator, context, real, fake, action, fake_term, fake_context, is_fake)
+            loss, real_logits, fake_logits, fake_mask = validator_loss(
+                self.validator, context, real, fake, action, fake_term, fake_context, is_fake
+            )
             if self._step(self.validator_optimizer, loss, self.validator):
                 real_hits = (th.sigmoid(real_logits) > threshold).float().mean()
                 fake_hits = ((th.sigmoid(fake_logits) <= threshold).float() * fake_mask).sum()
@@ -182,9 +186,11 @@ class DynamicsTrainer:
         pairs = []
         for k, step in enumerate(roll_along(self.env_model, state, w.actions)):
             on_track = on_track & spec.frames_match(step.frame, w.next_frames[:, k])
-            pairs.append((spec.context(real_state), w.next_frames[:, k], spec.context(imagined_obs), step.frame, w.actions[:, k], ~on_track))
+            pairs.append(
+                (spec.context(real_state), w.next_frames[:, k], spec.context(imagined_obs), step.frame, w.actions[:, k], ~on_track)
+            )
             real_state, imagined_obs = spec.shift(real_state, w.next_frames[:, k]), step.next_state.obs
-        return tuple(th.cat(parts) for parts in zip(*pairs))
+        return tuple(th.cat(parts) for parts in zip(*pairs, strict=True))
 
     @th.no_grad()
     def calibrate_threshold(self, quantile: float, n_frames: int, rng: np.random.Generator) -> tuple[float, float] | None:

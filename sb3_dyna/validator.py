@@ -42,6 +42,7 @@ class Validator(FrameValidator):
             _, height, width = spec.obs_shape
             in_channels = (spec.n_context + 1) * spec.frame_size
             convs = MODEL_ARCHS[arch].validator_convs
+            self.features: nn.Module
             self.features, sizes = conv_encoder(in_channels, convs, height, width, activation=LeakyReLU)
             flat = convs[-1][0] * sizes[-1][0] * sizes[-1][1]
         else:

@@ -32,9 +32,9 @@ def imagine_beside_real(model: DynaDQN, env: VecEnv, horizon: int, warmup_steps:
     :param warmup_steps: real steps before the start state, so that the start is not a reset screen
     """
     env = DynaDQN._wrap_env(env, verbose=0, monitor_wrapper=False)  # channel-first, as in training
-    obs = env.reset()
+    obs = np.asarray(env.reset())
     for _ in range(warmup_steps):
-        obs, _, _, _ = env.step(model.predict(obs, deterministic=True)[0])
+        obs = np.asarray(env.step(model.predict(obs, deterministic=True)[0])[0])
     return rollout_beside_real(model, env, obs, horizon)
 
 
@@ -55,23 +55,26 @@ def rollout_beside_real(
     """
     if epsilon > 0 and rng is None:
         raise ValueError(f"epsilon={epsilon}: random actions need rng=np.random.default_rng(seed)")
+    if model.env_model is None:
+        raise ValueError("rollout_beside_real draws a learned model's frames: the model plans with the emulator")
+    world_model, n_actions = model.env_model, int(model.action_space.n)  # type: ignore[attr-defined]
     spec, device = model.frame_spec, model.device
     stack = th.as_tensor(obs, device=device).reshape(1, *spec.obs_shape)
     # a fresh episode's rollout: no rewards inside the stack yet (the model's own memory starts from them)
-    state = model.env_model.start(stack, th.zeros(1, max(spec.n_stack - 1, 0), device=device))
+    state = world_model.start(stack, th.zeros(1, max(spec.n_stack - 1, 0), device=device))
     real, imagined, scores, actions = [], [], [], []
-    model.env_model.eval()
+    world_model.eval()
     with th.inference_mode():
         for _ in range(horizon):
-            if epsilon > 0 and rng.random() < epsilon:
-                action = th.as_tensor([rng.integers(model.action_space.n)], device=device)
+            if rng is not None and epsilon > 0 and rng.random() < epsilon:
+                action = th.as_tensor([rng.integers(n_actions)], device=device)
             else:
                 action = model.q_net(state.obs).argmax(dim=1)
-            step = model.env_model.step(state, action)
+            step = world_model.step(state, action)
             frame = step.frame
             score = model.validator.probability(spec.context(state.obs), frame, action) if model.validator else th.tensor([np.nan])
-            obs, _, dones, infos = env.step(action.cpu().numpy())
-            true_next = infos[0]["terminal_observation"][None] if dones[0] else obs
+            next_obs, _, dones, infos = env.step(action.cpu().numpy())
+            true_next = infos[0]["terminal_observation"][None] if dones[0] else next_obs
             real.append(spec.newest(np.asarray(true_next).reshape(1, *spec.obs_shape))[0])
             imagined.append(frame[0].cpu().numpy())
             scores.append(float(score[0]))
@@ -128,10 +131,10 @@ def save_gif(result: ImaginedVsReal, path: str | Path, scale: int = 3, duration_
     import imageio.v2 as imageio
 
     images = []
-    for real, imagined in zip(result.real, result.imagined):
+    for real, imagined in zip(result.real, result.imagined, strict=True):
         pair = np.concatenate([_as_image(real), np.full((_as_image(real).shape[0], 2), 255), _as_image(imagined)], axis=1)
         images.append(np.kron(pair, np.ones((scale, scale))).astype(np.uint8))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    imageio.mimsave(path, images, duration=duration_s, loop=0)
+    imageio.mimsave(path, images, duration=duration_s, loop=0)  # type: ignore[arg-type]  # a list of frames is what it takes
     return path

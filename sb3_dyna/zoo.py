@@ -27,9 +27,20 @@ CONFIGS = Path(__file__).resolve().parent / "zoo_configs"  # shipped with the pa
 DEFAULT_CONFIG = CONFIGS / "dyna_dqn.yml"
 # keys rl_zoo3 consumes itself instead of passing them to the algorithm
 ZOO_KEYS = {
-    "n_timesteps", "policy", "env_wrapper", "vec_env_wrapper", "frame_stack", "n_envs", "normalize",
-    "normalize_kwargs", "callback", "monitor_kwargs", "env_kwargs", "eval_env_kwargs", "policy_kwargs",
-}  # fmt: skip
+    "n_timesteps",
+    "policy",
+    "env_wrapper",
+    "vec_env_wrapper",
+    "frame_stack",
+    "n_envs",
+    "normalize",
+    "normalize_kwargs",
+    "callback",
+    "monitor_kwargs",
+    "env_kwargs",
+    "eval_env_kwargs",
+    "policy_kwargs",
+}
 # DynaDQN's own settings (sb3_dyna.settings): all literal values, so all checked, strings included
 DYNA_KEYS = {*SWITCH_NAMES, *GROUPS, *LEGACY_NAMES}
 # K values: the paper's grid 10..200 plus small ones for CPU budgets
@@ -60,7 +71,13 @@ def convert_dyna_dqn_params(params: dict[str, Any]) -> dict[str, Any]:
 
 def allowed_keys() -> set[str]:
     """The keyword arguments DynaDQN takes: its signature and the deprecated flat names."""
-    return (set(inspect.signature(DynaDQN.__init__).parameters) | set(LEGACY_NAMES)) - {"self", "policy", "env", "_init_setup_model", "deprecated_kwargs"}
+    return (set(inspect.signature(DynaDQN.__init__).parameters) | set(LEGACY_NAMES)) - {
+        "self",
+        "policy",
+        "env",
+        "_init_setup_model",
+        "deprecated_kwargs",
+    }
 
 
 def register() -> None:
@@ -74,7 +91,7 @@ def register() -> None:
     register_minatar()
     ALGOS[ALGO] = DynaDQN
     HYPERPARAMS_SAMPLER[ALGO] = sample_dyna_dqn_params
-    HYPERPARAMS_CONVERTER[ALGO] = convert_dyna_dqn_params
+    HYPERPARAMS_CONVERTER[ALGO] = convert_dyna_dqn_params  # type: ignore[assignment]  # its argument's name differs
 
 
 def check_config(path: str | Path) -> None:
@@ -169,7 +186,9 @@ def main(argv: list[str] | None = None) -> None:
     if command == "train":
         limited = with_minatar_time_limit(rest)
         if limited != rest:
-            print(f"sb3-dyna: MinAtar episodes are truncated at {MINATAR_MAX_EPISODE_STEPS} steps (set --env-kwargs max_episode_steps:N or :None)")
+            print(
+                f"sb3-dyna: MinAtar episodes are truncated at {MINATAR_MAX_EPISODE_STEPS} steps (set --env-kwargs max_episode_steps:N or :None)"
+            )
         sys.argv = [f"sb3-dyna {command}", *limited]
         from rl_zoo3.train import train
 

@@ -1,11 +1,11 @@
 import gymnasium as gym
 import pytest
 from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.envs import IdentityEnv
 
 from sb3_dyna import DynaDQN
 from sb3_dyna.buffers import DynaReplayBuffer
-from stable_baselines3.common.buffers import ReplayBuffer
 
 
 @pytest.mark.parametrize(
@@ -31,8 +31,10 @@ from stable_baselines3.common.buffers import ReplayBuffer
         ({"sa_total_episodes": 0}, "sa_total_episodes"),
         ({"exploration_final_eps": 2.0}, "exploration_final_eps"),
         ({"frame_stack": 3}, "frame_stack=3 does not divide"),
-        ({"optimize_memory_usage": True, "imagined_buffer_size": None, "replay_buffer_kwargs": {"handle_timeout_termination": False}},
-         "optimize_memory_usage=True with planning needs imagined transitions stored apart"),
+        (
+            {"optimize_memory_usage": True, "imagined_buffer_size": None, "replay_buffer_kwargs": {"handle_timeout_termination": False}},
+            "optimize_memory_usage=True with planning needs imagined transitions stored apart",
+        ),
         ({"imagined_batch_fraction": 1.0}, "imagined_batch_fraction=1.0 must be 'proportional' or in"),
         ({"n_steps": 3}, "n_steps"),
         ({"replay_buffer_class": ReplayBuffer}, "replay_buffer_class"),
@@ -74,6 +76,11 @@ def test_small_images_refuse_the_nature_model():
 
 
 def test_settings_that_need_no_planning_are_accepted():
-    model = DynaDQN("MlpPolicy", IdentityEnv(4), planning_horizon=0, optimize_memory_usage=True,
-                    replay_buffer_kwargs={"handle_timeout_termination": False})  # fmt: skip
+    model = DynaDQN(
+        "MlpPolicy",
+        IdentityEnv(4),
+        planning_horizon=0,
+        optimize_memory_usage=True,
+        replay_buffer_kwargs={"handle_timeout_termination": False},
+    )
     assert not isinstance(model.replay_buffer, DynaReplayBuffer)

@@ -21,8 +21,18 @@ QUICK_BOOTSTRAP = ["--reps", "200"]  # the tables' estimates do not depend on it
 def write_run(folder: Path, game: str, method: str, seed: int, final: float, settings: dict | None = None) -> None:
     """A finished run; a planning method's settings default to the protocol's budget, a DQN's to no planning."""
     settings = settings or ({"planning_horizon": 0} if method.startswith("dqn") else PROTOCOL_BUDGET)
-    record = {"game": game, "method": method, "seed": seed, "finished": True, "imagined": 0, "q_updates": 10, "wall_s": 1.0, "settings": settings,
-              "curve": [{"step": 50, "mean": final / 2}, {"step": 100, "mean": final}], "machine": dict(TEST_MACHINE)}  # fmt: skip
+    record = {
+        "game": game,
+        "method": method,
+        "seed": seed,
+        "finished": True,
+        "imagined": 0,
+        "q_updates": 10,
+        "wall_s": 1.0,
+        "settings": settings,
+        "curve": [{"step": 50, "mean": final / 2}, {"step": 100, "mean": final}],
+        "machine": dict(TEST_MACHINE),
+    }
     (folder / f"{game}__{method}__s{seed}.json").write_text(json.dumps(record))
 
 
@@ -54,7 +64,9 @@ def test_aggregate_normalises_by_dqn_and_ranks_a_better_method(tmp_path, monkeyp
     assert summary["iqm"]["dyna_validator"] == pytest.approx(sum(scores[1:-1]) / 4)
     table = (tmp_path / "summary.md").read_text()
     assert "(23 finished runs of 24 started)" in table.splitlines()[0]
-    assert "Machines: 2-core Test CPU, torch 2.13.0 (1 thread): 22 runs; 16-core Test CPU + Test GPU, torch 2.13.0 (1 thread): 1 run" in table
+    assert (
+        "Machines: 2-core Test CPU, torch 2.13.0 (1 thread): 22 runs; 16-core Test CPU + Test GPU, torch 2.13.0 (1 thread): 1 run" in table
+    )
     assert "rollout_dyna" not in summary["final"]["Breakout"]
     assert "Aggregate over 2 game(s) ['Breakout', 'Freeway']" in table
     assert summary["left_out"] == ["Seaquest"] and "Seaquest (dqn_sa 1.50, random 1.00)" in table
@@ -76,7 +88,9 @@ def test_aggregate_intervals_are_reproducible(tmp_path, monkeypatch):
                 write_run(tmp_path, game, method, seed, scale * (offset + seed**2))
 
     def aggregate_lines(bootstrap_seed):
-        monkeypatch.setattr(sys, "argv", ["aggregate.py", "--results", str(tmp_path), "--bootstrap-seed", str(bootstrap_seed), *QUICK_BOOTSTRAP])
+        monkeypatch.setattr(
+            sys, "argv", ["aggregate.py", "--results", str(tmp_path), "--bootstrap-seed", str(bootstrap_seed), *QUICK_BOOTSTRAP]
+        )
         aggregate.main()
         table = (tmp_path / "summary.md").read_text().splitlines()
         return [line for line in table if line.startswith(("| dqn_sa |", "| dyna_validator |", "| dyna_validator vs dqn_sa |"))]
@@ -96,8 +110,23 @@ def test_grid_records_each_run_keeps_its_model_and_skips_finished_runs(tmp_path,
     from sb3_dyna import DynaDQN
 
     def grid(*methods):
-        argv = ["sample_efficiency.py", "--games", "Breakout", "--seeds", "0", "--steps", "400", "--eval-every", "200",
-                "--eval-episodes", "1", "--out", str(tmp_path), "--methods", *methods]  # fmt: skip
+        argv = [
+            "sample_efficiency.py",
+            "--games",
+            "Breakout",
+            "--seeds",
+            "0",
+            "--steps",
+            "400",
+            "--eval-every",
+            "200",
+            "--eval-episodes",
+            "1",
+            "--out",
+            str(tmp_path),
+            "--methods",
+            *methods,
+        ]
         monkeypatch.setattr(sys, "argv", argv)
         threads = sample_efficiency.th.get_num_threads()
         try:
@@ -122,27 +151,60 @@ def test_grid_records_each_run_keeps_its_model_and_skips_finished_runs(tmp_path,
 @pytest.mark.parametrize("checkpoint_every", [None, 100])  # at each evaluation (the default), and between them
 def test_grid_goes_on_from_the_last_checkpoint_of_a_run_cut_off(tmp_path, monkeypatch, checkpoint_every):
     sample_efficiency = pytest.importorskip("sample_efficiency")
-    argv = ["sample_efficiency.py", "--games", "Breakout", "--seeds", "0", "--steps", "600", "--eval-every", "200",
-            "--eval-episodes", "1", "--out", str(tmp_path), "--methods", "dyna_validator"]  # fmt: skip
+    argv = [
+        "sample_efficiency.py",
+        "--games",
+        "Breakout",
+        "--seeds",
+        "0",
+        "--steps",
+        "600",
+        "--eval-every",
+        "200",
+        "--eval-episodes",
+        "1",
+        "--out",
+        str(tmp_path),
+        "--methods",
+        "dyna_validator",
+    ]
     argv += ["--checkpoint-every", str(checkpoint_every)] if checkpoint_every else []
     cut_at = checkpoint_every or 200
     monkeypatch.setattr(sys, "argv", argv)
     monkeypatch.setattr(sample_efficiency.th, "set_num_threads", lambda n: None)  # leave the test process's threads alone
     # the MinAtar entry's settings, brought forward so that Q-learning, model training and planning run before the cut
     settings = sample_efficiency.method_settings
-    early = {"learning_starts": 50, "model_learning_starts": 50, "model_train_freq": 50, "model_gradient_steps": 2,
-             "validator_gradient_steps": 2, "planning_freq": 50, "n_rollouts": 8, "planning_horizon": 3, "target_update_interval": 50}  # fmt: skip
+    early = {
+        "learning_starts": 50,
+        "model_learning_starts": 50,
+        "model_train_freq": 50,
+        "model_gradient_steps": 2,
+        "validator_gradient_steps": 2,
+        "planning_freq": 50,
+        "n_rollouts": 8,
+        "planning_horizon": 3,
+        "target_update_interval": 50,
+    }
     monkeypatch.setattr(sample_efficiency, "method_settings", lambda env_id, method: {**settings(env_id, method), **early})
 
     def state(model):
         """What training holds besides the buffers: counters, and the Q-network's and the model's weights."""
-        counters = {name: getattr(model, name) for name in ("num_timesteps", "_n_updates", "_n_calls", "_n_imagined", "_n_model_updates", "_next_plan", "_next_model_update")}
-        weights = [w.detach().clone() for net in (model.q_net, model.q_net_target, model.env_model, model.validator) for w in net.state_dict().values()]
+        counters = {
+            name: getattr(model, name)
+            for name in ("num_timesteps", "_n_updates", "_n_calls", "_n_imagined", "_n_model_updates", "_next_plan", "_next_model_update")
+        }
+        weights = [
+            w.detach().clone()
+            for net in (model.q_net, model.q_net_target, model.env_model, model.validator)
+            for w in net.state_dict().values()
+        ]
         return counters, weights
 
     saved_states = []
     save = sample_efficiency.save_checkpoint
-    monkeypatch.setattr(sample_efficiency, "save_checkpoint", lambda model, folder: saved_states.append(state(model)) or save(model, folder))
+    monkeypatch.setattr(
+        sample_efficiency, "save_checkpoint", lambda model, folder: saved_states.append(state(model)) or save(model, folder)
+    )
 
     class CutOff(Exception):
         pass
@@ -165,11 +227,15 @@ def test_grid_goes_on_from_the_last_checkpoint_of_a_run_cut_off(tmp_path, monkey
     resumed_models = []
     loaded_states = []
     load = sample_efficiency.load_checkpoint
-    monkeypatch.setattr(sample_efficiency, "load_checkpoint", lambda *a: resumed_models.append(load(*a)) or loaded_states.append(state(resumed_models[-1])) or resumed_models[-1])
+    monkeypatch.setattr(
+        sample_efficiency,
+        "load_checkpoint",
+        lambda *a: resumed_models.append(load(*a)) or loaded_states.append(state(resumed_models[-1])) or resumed_models[-1],
+    )
     sample_efficiency.main()
     (saved_counters, saved_weights), (loaded_counters, loaded_weights) = saved_states[0], loaded_states[0]
     assert loaded_counters == saved_counters and saved_counters["_n_updates"] > 0 and saved_counters["_n_model_updates"] > 0
-    assert all(th.equal(a, b) for a, b in zip(saved_weights, loaded_weights))
+    assert all(th.equal(a, b) for a, b in zip(saved_weights, loaded_weights, strict=True))
     record = json.loads(path.read_text())
     assert record["finished"] and [p["step"] for p in record["curve"]] == [200, 400, 600]
     assert [r["step"] for r in record["resumed"]] == [cut_at] and "checkpoint" not in record
@@ -203,7 +269,9 @@ def test_aggregate_refuses_a_bootstrap_without_resamples(monkeypatch, capsys):
 def test_aggregate_names_the_methods_when_a_curve_method_has_no_run(tmp_path, monkeypatch, capsys):
     write_run(tmp_path, "Breakout", "dqn_strong", 0, 5.0)
     write_run(tmp_path, "Breakout", "dyna_truth", 0, 5.0)
-    monkeypatch.setattr(sys, "argv", ["aggregate.py", "--results", str(tmp_path), "--curve-methods", "dyna_truth", "dyna_turth", *QUICK_BOOTSTRAP])
+    monkeypatch.setattr(
+        sys, "argv", ["aggregate.py", "--results", str(tmp_path), "--curve-methods", "dyna_truth", "dyna_turth", *QUICK_BOOTSTRAP]
+    )
     with pytest.raises(SystemExit):
         aggregate.main()
     error = capsys.readouterr().err
@@ -240,7 +308,9 @@ def test_strong_protocol_normalises_by_the_strong_dqn_and_reports_the_ceiling_ga
     # each rung is measured against the ceiling of its own planning budget, and only there
     x4 = summary["ceilings"]["dyna_emulator_x4"]
     assert x4["gain"] == pytest.approx(2.0) and x4["gain_kept"] == pytest.approx({"dvs_x4_sure": 0.75})
-    assert "| Breakout | final | [0, 1, 2, 3] | 4.00 | +8.00 | dvs_x4_sure +6.00 (0.75 of the ceiling's +8.00) [seeds [0, 1, 2, 3]] |" in table
+    assert (
+        "| Breakout | final | [0, 1, 2, 3] | 4.00 | +8.00 | dvs_x4_sure +6.00 (0.75 of the ceiling's +8.00) [seeds [0, 1, 2, 3]] |" in table
+    )
     # the figures show the rungs, not the screening ablations (dvs_x4_sure), and say so
     assert "The learning curves show dqn_strong, dyna_emulator, dyna_emulator_x4, dyna_truth, dyna_validator_strong (" in table
 
@@ -291,7 +361,20 @@ def test_tuning_study_starts_from_the_protocol_resumes_and_adopts_only_what_fres
     import optuna
 
     def study(trials, *extra):
-        argv = ["tune.py", "--method", "dqn_strong", "--trials", str(trials), "--steps", "300", "--eval-every", "150", "--out", str(tmp_path), *extra]
+        argv = [
+            "tune.py",
+            "--method",
+            "dqn_strong",
+            "--trials",
+            str(trials),
+            "--steps",
+            "300",
+            "--eval-every",
+            "150",
+            "--out",
+            str(tmp_path),
+            *extra,
+        ]
         monkeypatch.setattr(sys, "argv", argv)
         threads = tune.th.get_num_threads()
         try:
@@ -304,7 +387,9 @@ def test_tuning_study_starts_from_the_protocol_resumes_and_adopts_only_what_fres
     # trial 0 is the strong protocol itself: the grid's dqn_strong settings, nothing sampled
     grid_settings = tune.settings_of("Breakout", "dqn_strong", "minatar")
     trial0 = json.loads((tmp_path / "trials" / "Breakout__dqn_strong__t0.json").read_text())
-    assert trial0["settings"] == grid_settings and summary["default"]["params"] == {k: grid_settings[k] for k in tune.SPACES["dqn_strong"][1]}
+    assert trial0["settings"] == grid_settings and summary["default"]["params"] == {
+        k: grid_settings[k] for k in tune.SPACES["dqn_strong"][1]
+    }
     assert summary["default"]["value"] == pytest.approx(sum(p["mean"] for p in trial0["curve"]) / 2)  # the curve's mean, 2 points
     # an interrupted sitting leaves a running trial: the next sitting marks it failed and still completes the budget
     journal = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(tmp_path / "Breakout__dqn_strong.journal")))
@@ -319,7 +404,9 @@ def test_tuning_study_starts_from_the_protocol_resumes_and_adopts_only_what_fres
     tune.main()  # queues the defaults, runs nothing
     storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(fresh / "Breakout__dqn_strong.journal")))
     optuna.load_study(study_name="Breakout__dqn_strong", storage=storage).ask()  # the defaults' run starts, the sitting dies
-    monkeypatch.setattr(sys, "argv", ["tune.py", "--method", "dqn_strong", "--trials", "1", "--steps", "300", "--eval-every", "150", "--out", str(fresh)])
+    monkeypatch.setattr(
+        sys, "argv", ["tune.py", "--method", "dqn_strong", "--trials", "1", "--steps", "300", "--eval-every", "150", "--out", str(fresh)]
+    )
     tune.main()
     again = json.loads((fresh / "Breakout__dqn_strong.json").read_text())
     assert again["default"] is not None and again["default"]["params"] == summary["default"]["params"] and again["default"]["number"] == 1
@@ -341,7 +428,9 @@ def test_tuning_adopts_the_best_trial_only_if_fresh_seeds_confirm_it(tmp_path, m
         confirm_gain.update(gains)
         for old in (tmp_path / "confirm").glob("*.json"):
             old.unlink()
-        monkeypatch.setattr(sys, "argv", ["tune.py", "--method", "dqn_strong", "--trials", "3", "--out", str(tmp_path), "--confirm", "1", "2"])
+        monkeypatch.setattr(
+            sys, "argv", ["tune.py", "--method", "dqn_strong", "--trials", "3", "--out", str(tmp_path), "--confirm", "1", "2"]
+        )
         tune.main()
         summary = json.loads((tmp_path / "Breakout__dqn_strong.json").read_text())
         assert summary["default"]["value"] == 0.0 and summary["best"]["number"] != 0
@@ -386,8 +475,16 @@ def test_diagnosis_reads_a_saved_runs_q_values_and_termination_head(tmp_path, mo
 
     diagnose_run = pytest.importorskip("diagnose_run")
     monkeypatch.setattr(diagnose_run, "RESULTS", tmp_path)
-    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), seed=0, learning_starts=100,
-                    model_learning_starts=100, model_train_freq=100, model_gradient_steps=20, model_predict_termination=True)  # fmt: skip
+    model = DynaDQN(
+        "MinAtarPolicy",
+        make_minatar_env("MinAtar/Breakout-v1", seed=0),
+        seed=0,
+        learning_starts=100,
+        model_learning_starts=100,
+        model_train_freq=100,
+        model_gradient_steps=20,
+        model_predict_termination=True,
+    )
     model.learn(600)
     model.save(tmp_path / "models" / "Breakout__dvs_test__s0")
     result = diagnose_run.diagnose("Breakout__dvs_test__s0", steps=400)
@@ -436,7 +533,10 @@ def test_the_tuned_grid_method_runs_the_adopted_trial_of_the_committed_study():
     tune = pytest.importorskip("tune")
     study = json.loads((tune.RESULTS / "Breakout__dvs_x4_sure_lr4_1step.json").read_text())
     assert study["finished"] and study["adopt"] is True and not study["best"]["defaults"]
-    assert sample_efficiency.SWITCHES["dyna_validator_tuned"] == {**sample_efficiency.SWITCHES["dvs_x4_sure_lr4_1step"], **study["best"]["params"]}
+    assert sample_efficiency.SWITCHES["dyna_validator_tuned"] == {
+        **sample_efficiency.SWITCHES["dvs_x4_sure_lr4_1step"],
+        **study["best"]["params"],
+    }
 
 
 def test_every_grid_method_is_a_valid_dynadqn_configuration_on_every_game():
@@ -460,10 +560,21 @@ def test_atari_table_shows_the_validators_ground_truth_where_a_run_measured_it(t
     path = tmp_path / "Pong__dyna_validator_strong__s0.json"
     truth = {"judged": 2000, "precision": 0.5, "recall": 0.25}
     record = json.loads(path.read_text())
-    path.write_text(json.dumps({**record, "command": "grid", "curve": [{**p, "imagined": 7, "q_updates": 9, "wall_s": 3.0} for p in record["curve"]], "validator_truth": truth}))
+    path.write_text(
+        json.dumps(
+            {
+                **record,
+                "command": "grid",
+                "curve": [{**p, "imagined": 7, "q_updates": 9, "wall_s": 3.0} for p in record["curve"]],
+                "validator_truth": truth,
+            }
+        )
+    )
     dqn = tmp_path / "Pong__dqn_strong__s0.json"
     record = json.loads(dqn.read_text())
-    dqn.write_text(json.dumps({**record, "command": "grid", "curve": [{**p, "imagined": 0, "q_updates": 9, "wall_s": 2.0} for p in record["curve"]]}))
+    dqn.write_text(
+        json.dumps({**record, "command": "grid", "curve": [{**p, "imagined": 0, "q_updates": 9, "wall_s": 2.0} for p in record["curve"]]})
+    )
     monkeypatch.setattr(sys, "argv", ["atari_table.py", "--results", str(tmp_path)])
     atari_table.main()
     table = (tmp_path / "summary.md").read_text()
@@ -474,13 +585,19 @@ def test_atari_table_shows_the_validators_ground_truth_where_a_run_measured_it(t
     going["curve"] = [{**p, "validator_truth": {"judged": 900, "precision": None, "recall": None}} for p in going["curve"]]
     (tmp_path / "Pong__dyna_validator_strong__s1.json").write_text(json.dumps(going))
     atari_table.main()
-    assert "| Pong | dyna_validator_strong | 1 | 100 (unfinished) | -19.0 | -9.5 | 7 | 9 | – / – (900 judged) | 3 |" in (tmp_path / "summary.md").read_text()
+    assert (
+        "| Pong | dyna_validator_strong | 1 | 100 (unfinished) | -19.0 | -9.5 | 7 | 9 | – / – (900 judged) | 3 |"
+        in (tmp_path / "summary.md").read_text()
+    )
 
 
 def test_validator_truth_intervals_are_differences_of_the_running_totals():
     validator_truth = pytest.importorskip("validator_truth")
     totals = [None, (100, 0, 0, 0), (300, 40, 10, 8), (600, 140, 60, 38)]  # judged, correct, accepted, accepted_correct
-    curve = [{"step": 10_000 * (i + 1), **({"validator_truth": dict(zip(validator_truth.COUNTS, t))} if t else {})} for i, t in enumerate(totals)]
+    curve = [
+        {"step": 10_000 * (i + 1), **({"validator_truth": dict(zip(validator_truth.COUNTS, t, strict=True))} if t else {})}
+        for i, t in enumerate(totals)
+    ]
     rows = validator_truth.intervals(curve)
     assert [row["step"] for row in rows] == [20_000, 30_000, 40_000]  # an evaluation before planning logged nothing
     assert rows[0]["right"] == 0.0 and rows[0]["precision"] is None and rows[0]["recall"] is None  # nothing right, nothing accepted
@@ -488,7 +605,7 @@ def test_validator_truth_intervals_are_differences_of_the_running_totals():
     assert (rows[1]["right"], rows[1]["precision"], rows[1]["recall"]) == (0.2, 0.8, 0.2)
     assert (rows[2]["judged"], rows[2]["right"], rows[2]["precision"], rows[2]["recall"]) == (300, pytest.approx(1 / 3), 0.6, 0.3)
     # a planning round after the last evaluation: the run's final totals add a last interval of its own
-    tail = validator_truth.intervals(curve, dict(zip(validator_truth.COUNTS, (700, 190, 70, 48))))
+    tail = validator_truth.intervals(curve, dict(zip(validator_truth.COUNTS, (700, 190, 70, 48), strict=True)))
     assert tail[:3] == rows and tail[3]["after_last_evaluation"] and (tail[3]["judged"], tail[3]["precision"]) == (100, 1.0)
     assert validator_truth.intervals(curve, curve[-1]["validator_truth"]) == rows  # no round after it: nothing added
 
@@ -499,8 +616,12 @@ def test_validator_truth_tables_finished_runs_with_their_counts(tmp_path, monkey
         write_run(tmp_path, "Breakout", "dyna_validator_strong", seed, 5.0)
         path = tmp_path / f"Breakout__dyna_validator_strong__s{seed}.json"
         record = json.loads(path.read_text())
-        totals = [dict(zip(validator_truth.COUNTS, t)) for t in ((0, 0, 0, 0), (400, 100, 40, 30))]  # nothing judged by step 50
-        curve = [{**point, "step": step, "validator_truth": t} for point, step, t in zip(record["curve"], (50_000, 100_000), totals)]
+        totals = [
+            dict(zip(validator_truth.COUNTS, t, strict=True)) for t in ((0, 0, 0, 0), (400, 100, 40, 30))
+        ]  # nothing judged by step 50
+        curve = [
+            {**point, "step": step, "validator_truth": t} for point, step, t in zip(record["curve"], (50_000, 100_000), totals, strict=True)
+        ]
         run_totals = {**totals[-1], "precision": 0.75, "recall": 0.3}  # as DynaDQN.validator_truth_totals writes them
         path.write_text(json.dumps({**record, "steps": 100_000, "finished": finished, "curve": curve, "validator_truth": run_totals}))
     out = tmp_path / "truth"
@@ -540,8 +661,12 @@ def test_a_benchmark_runs_the_package_of_its_own_checkout(tmp_path):
     shutil.copy(Path(__file__).resolve().parent.parent / "benchmarks" / "machine.py", checkout / "benchmarks")
     (checkout / "sb3_dyna").mkdir()
     (checkout / "sb3_dyna" / "__init__.py").write_text("WHICH = 'the other checkout'\n")
-    run = lambda code: subprocess.run([sys.executable, "-c", f"import sys; sys.path.insert(0, {str(checkout / 'benchmarks')!r}); {code}"],
-                                      capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    run = lambda code: subprocess.run(  # noqa: E731
+        [sys.executable, "-c", f"import sys; sys.path.insert(0, {str(checkout / 'benchmarks')!r}); {code}"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
     imported = run("import machine, sb3_dyna; print(sb3_dyna.WHICH)")
     assert imported.stdout.strip() == "the other checkout", imported.stderr
     # sb3_dyna imported before machine: from the editable install, so commit() must not vouch for it

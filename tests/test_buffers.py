@@ -9,7 +9,7 @@ OBS = spaces.Box(0, 255, (2, 3, 3), np.uint8)
 
 
 def imagined_batch(n, start=0):
-    obs = (np.arange(start, start + n, dtype=np.uint8)[:, None, None, None] * np.ones((1, 2, 3, 3), np.uint8))
+    obs = np.arange(start, start + n, dtype=np.uint8)[:, None, None, None] * np.ones((1, 2, 3, 3), np.uint8)
     return obs, obs + 100, np.arange(n) % 3, np.linspace(-1, 1, n).astype(np.float32)
 
 
@@ -62,7 +62,7 @@ def test_the_proportional_mix_samples_as_the_shared_buffer_does_and_holds_the_sa
             buffer.add(real, real, np.zeros((n_envs, 1)), np.ones(n_envs), np.zeros(n_envs), [{}] * n_envs)
         obs, next_obs, actions, rewards = imagined_batch(50)
         assert buffer.add_imagined(obs, next_obs, actions, rewards, np.arange(50) % 7 == 0) == 50
-    for x, y in zip(shared.stored_imagined(), apart.stored_imagined()):
+    for x, y in zip(shared.stored_imagined(), apart.stored_imagined(), strict=True):
         np.testing.assert_array_equal(x, y)
     assert apart.size() == 25 and not apart.imagined.any()  # the real rows all kept
     np.random.seed(0)

@@ -70,7 +70,7 @@ def test_restored_snapshot_replays_the_real_environment(game):
     assert any(done for *_, done in record) or game == "Seaquest"  # episode ends are part of what is replayed
     for start in (0, 57, 150):
         state = emulator.restore(record[start][1])
-        for obs, _, action, next_obs, reward, done in record[start : start + 20]:
+        for _obs, _, action, next_obs, reward, done in record[start : start + 20]:
             step = emulator.step([state], np.array([action]))
             assert np.array_equal(step.frames[0], next_obs)
             assert step.rewards[0] == reward and step.terminated[0] == done
@@ -88,9 +88,13 @@ def test_emulator_rollouts_replay_in_a_fresh_copy():
     planner = Planner(spec, None, None, q_net, env.action_space.n, 10, 0.8, 0.25, emulator=emulator)
     starts = [record[i] for i in range(0, 200, 7)]
     imagined = planner.rollout(
-        np.stack([s[0] for s in starts]), np.zeros((len(starts), 0), np.float32), np.zeros(len(starts), np.int64),
-        0.5, np.random.default_rng(2), [s[1] for s in starts],
-    )  # fmt: skip
+        np.stack([s[0] for s in starts]),
+        np.zeros((len(starts), 0), np.float32),
+        np.zeros(len(starts), np.int64),
+        0.5,
+        np.random.default_rng(2),
+        [s[1] for s in starts],
+    )
     assert imagined.dones.any() and len(imagined.actions) > 5 * len(starts)  # rollouts end at real terminations
     for rollout in range(len(starts)):
         rows = np.flatnonzero(imagined.rollouts == rollout)
@@ -117,8 +121,9 @@ def test_ground_truth_acceptance_equals_lockstep_labels():
     planner = Planner(spec, model, None, q_net, env.action_space.n, 6, 0.8, 0.0, emulator=emulator, ground_truth_acceptance=True)
     starts = [record[i] for i in range(0, 300, 3)]
     obs = np.stack([s[0] for s in starts])
-    imagined = planner.rollout(obs, np.zeros((len(starts), 0), np.float32), np.zeros(len(starts), np.int64), 0.0,
-                               np.random.default_rng(4), [s[1] for s in starts])  # fmt: skip
+    imagined = planner.rollout(
+        obs, np.zeros((len(starts), 0), np.float32), np.zeros(len(starts), np.int64), 0.0, np.random.default_rng(4), [s[1] for s in starts]
+    )
     lengths = imagined.rollout_lengths
     assert 0 < lengths.sum() and (lengths == 0).any() and (lengths > 0).any()  # a mix: the test can tell
     label_lengths = []
@@ -144,8 +149,9 @@ def test_ground_truth_acceptance_equals_lockstep_labels():
     # the correct ones are the labelled prefixes, so precision = sum(labels) / (m K) and recall = 1
     accept_all = type("AcceptAll", (), {"probability": lambda self, context, frame, actions: th.full((len(frame),), 0.9)})()
     judged = Planner(spec, model, accept_all, q_net, env.action_space.n, 6, 0.8, 0.0, emulator=emulator)
-    truth = judged.rollout(obs, np.zeros((len(starts), 0), np.float32), np.zeros(len(starts), np.int64), 0.0,
-                           np.random.default_rng(4), [s[1] for s in starts]).truth  # fmt: skip
+    truth = judged.rollout(
+        obs, np.zeros((len(starts), 0), np.float32), np.zeros(len(starts), np.int64), 0.0, np.random.default_rng(4), [s[1] for s in starts]
+    ).truth
     assert truth.judged == truth.accepted == 6 * len(starts)
     assert truth.correct == truth.accepted_correct == sum(label_lengths)
     assert truth.precision == pytest.approx(sum(label_lengths) / (6 * len(starts))) and truth.recall == 1.0
@@ -165,7 +171,7 @@ class RightFramesNoOutcomes(th.nn.Module):
 
     def imagine_step(self, state, reward_history, actions):
         blank = np.zeros_like(self.spec.newest(state)[0].numpy())
-        frames = th.as_tensor(np.stack([self.table.get((s.tobytes(), int(a)), blank) for s, a in zip(state.numpy(), actions)]))
+        frames = th.as_tensor(np.stack([self.table.get((s.tobytes(), int(a)), blank) for s, a in zip(state.numpy(), actions, strict=True)]))
         zeros = th.zeros(len(state))
         return ImaginedStep(frames, zeros, self.spec.shift(state, frames), reward_history, zeros.bool(), ~zeros.bool())
 
@@ -208,7 +214,9 @@ def test_transition_ground_truth_rejects_wrong_rewards_and_terminations():
     results = {}
     for mode in ("frame", "transition"):
         planner = Planner(spec, model, None, q_net, env.action_space.n, horizon, 0.8, 0.0, emulator=emulator, ground_truth_acceptance=mode)
-        results[mode] = planner.rollout(obs, history, np.zeros(len(starts), np.int64), 0.0, np.random.default_rng(4), [s[1] for s in starts])
+        results[mode] = planner.rollout(
+            obs, history, np.zeros(len(starts), np.int64), 0.0, np.random.default_rng(4), [s[1] for s in starts]
+        )
     frame, transition = results["frame"].truth, results["transition"].truth
     assert frame.injected_correct == frame.injected  # every frame right ...
     assert frame.injected_reward_error > 0 and frame.injected_past_terminal > 0  # ... and outcomes wrong: the test can tell
@@ -220,8 +228,7 @@ def test_transition_ground_truth_rejects_wrong_rewards_and_terminations():
 def test_snapshot_memory_per_recent_transition_is_bounded(memory_logger):
     """A full recent buffer of emulator snapshots: measured bytes per transition under the stated bound."""
     env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
-    model = DynaDQN("MinAtarPolicy", env, planning_model="emulator", recent_buffer_size=600, learning_starts=700,
-                    buffer_size=1000, seed=0)  # fmt: skip
+    model = DynaDQN("MinAtarPolicy", env, planning_model="emulator", recent_buffer_size=600, learning_starts=700, buffer_size=1000, seed=0)
     model.set_logger(memory_logger)
     model.learn(800)  # fills the recent buffer and wraps around
     assert len(model.recent_buffer) == 600
@@ -235,7 +242,7 @@ def test_emulator_planning_needs_an_emulator():
         DynaDQN("MlpPolicy", "CartPole-v1", planning_model="emulator")
     with pytest.raises(ValueError, match="ground_truth_acceptance"):
         DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), planning_model="emulator", ground_truth_acceptance=True)
-    with pytest.raises(ValueError, match="ground_truth_acceptance='reward'.*'transition'"):
+    with pytest.raises(ValueError, match=r"ground_truth_acceptance='reward'.*'transition'"):
         DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), ground_truth_acceptance="reward")
     with pytest.raises(ValueError, match="planning_model"):
         DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), planning_model="oracle")
@@ -252,8 +259,18 @@ def test_minatar_frame_stack_on_the_last_axis_is_refused():
 def test_emulator_planning_saves_loads_and_continues(tmp_path, memory_logger):
     """The ceiling has no model to save; after load the emulator is attached again and planning goes on."""
     env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
-    settings = dict(planning_model="emulator", learning_starts=200, model_learning_starts=200, planning_freq=100, n_rollouts=8, buffer_size=2000,
-                    recent_buffer_size=500, train_freq=1, imagined_train_freq=1, seed=0)  # fmt: skip
+    settings = dict(
+        planning_model="emulator",
+        learning_starts=200,
+        model_learning_starts=200,
+        planning_freq=100,
+        n_rollouts=8,
+        buffer_size=2000,
+        recent_buffer_size=500,
+        train_freq=1,
+        imagined_train_freq=1,
+        seed=0,
+    )
     model = DynaDQN("MinAtarPolicy", env, **settings)
     model.set_logger(memory_logger)
     model.learn(400)
@@ -306,8 +323,17 @@ def test_row_events_count_what_planning_injected_and_the_grid_diagnostics_split_
     quiet-rows diagnostic leaves none of them in, its events-only one nothing else."""
     monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "benchmarks"))
     sample_efficiency = pytest.importorskip("sample_efficiency")
-    settings = dict(planning_model="emulator", learning_starts=300, model_learning_starts=300, planning_freq=100, n_rollouts=64,
-                    planning_horizon=10, buffer_size=5000, recent_buffer_size=2000, seed=0)  # fmt: skip
+    settings = dict(
+        planning_model="emulator",
+        learning_starts=300,
+        model_learning_starts=300,
+        planning_freq=100,
+        n_rollouts=64,
+        planning_horizon=10,
+        buffer_size=5000,
+        recent_buffer_size=2000,
+        seed=0,
+    )
     counts = {}
     for rows in ("all", "quiet", "events"):
         model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), **settings)
@@ -333,9 +359,22 @@ def test_row_events_count_what_planning_injected_and_the_grid_diagnostics_split_
 def test_row_events_count_unrounded_imagined_rewards_by_what_they_round_to(memory_logger):
     """With the paper's regression rewards (never exactly 0) a row scores when its reward rounds to -1 or 1: on
     MinAtar Breakout, where real rows score about 3% of the time, a fresh model's rows are not all "rewarded"."""
-    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), use_validator=False, model_round_reward=False,
-                    learning_starts=200, model_learning_starts=200, model_train_freq=100, model_gradient_steps=5, planning_freq=100,
-                    n_rollouts=16, planning_horizon=3, buffer_size=2000, recent_buffer_size=500, seed=0)  # fmt: skip
+    model = DynaDQN(
+        "MinAtarPolicy",
+        make_minatar_env("MinAtar/Breakout-v1", seed=0),
+        use_validator=False,
+        model_round_reward=False,
+        learning_starts=200,
+        model_learning_starts=200,
+        model_train_freq=100,
+        model_gradient_steps=5,
+        planning_freq=100,
+        n_rollouts=16,
+        planning_horizon=3,
+        buffer_size=2000,
+        recent_buffer_size=500,
+        seed=0,
+    )
     model.set_logger(memory_logger)
     model.learn(600)
     rewards = model.replay_buffer.imagined_store.rewards[: len(model.replay_buffer.imagined_store)]
@@ -348,8 +387,17 @@ def test_the_replayed_real_events_control_copies_real_scoring_and_ending_rows(me
     """The events ceiling's control injects only rows the agent lived: each copied row equals a recent real one."""
     monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "benchmarks"))
     sample_efficiency = pytest.importorskip("sample_efficiency")
-    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), planning_model="emulator", learning_starts=300,
-                    model_learning_starts=300, planning_freq=100, buffer_size=5000, recent_buffer_size=2000, seed=0)  # fmt: skip
+    model = DynaDQN(
+        "MinAtarPolicy",
+        make_minatar_env("MinAtar/Breakout-v1", seed=0),
+        planning_model="emulator",
+        learning_starts=300,
+        model_learning_starts=300,
+        planning_freq=100,
+        buffer_size=5000,
+        recent_buffer_size=2000,
+        seed=0,
+    )
     sample_efficiency.replay_real_events(model, 40)
     model.set_logger(memory_logger)
     model.learn(1000)
@@ -357,8 +405,11 @@ def test_the_replayed_real_events_control_copies_real_scoring_and_ending_rows(me
     assert len(store) == 40 * 8  # rounds at 300, 400, ..., 1000
     rewards, dones = store.rewards[: len(store)], store.dones[: len(store)].astype(bool)
     assert ((rewards != 0) | dones).all() and (rewards != 0).any() and dones.any()
-    real = {(o.tobytes(), int(a), float(r)) for o, a, r in zip(recent.obs[recent.steps >= 0], recent.actions[recent.steps >= 0], recent.rewards[recent.steps >= 0])}
-    copied = zip(store.observations[: len(store)], store.actions[: len(store), 0], rewards)
+    real = {
+        (o.tobytes(), int(a), float(r))
+        for o, a, r in zip(recent.obs[recent.steps >= 0], recent.actions[recent.steps >= 0], recent.rewards[recent.steps >= 0], strict=True)
+    }
+    copied = zip(store.observations[: len(store)], store.actions[: len(store), 0], rewards, strict=True)
     assert all((o.tobytes(), int(a), float(r)) in real for o, a, r in copied)
 
 
@@ -372,9 +423,19 @@ def test_the_grid_row_filters_keep_the_rows_they_name(monkeypatch):
     rewards = np.array([0, 0, 0, 0, 1, 0, 0], dtype=np.float32)
     dones = np.array([0, 0, 0, 0, 0, 0, 1], dtype=bool)
     rows = np.arange(7)
-    imagined = ImaginedTransitions(obs=rows, next_obs=rows + 1, actions=rows, rewards=rewards, dones=dones, rollouts=rollouts,
-                                   rollout_lengths=np.array([3, 3, 1]), scores=np.ones(7), model_steps=7, horizon=3,
-                                   first_actions=np.zeros(3, dtype=int))  # fmt: skip
+    imagined = ImaginedTransitions(
+        obs=rows,
+        next_obs=rows + 1,
+        actions=rows,
+        rewards=rewards,
+        dones=dones,
+        rollouts=rollouts,
+        rollout_lengths=np.array([3, 3, 1]),
+        scores=np.ones(7),
+        model_steps=7,
+        horizon=3,
+        first_actions=np.zeros(3, dtype=int),
+    )
 
     kept = {}
     for kind in ("quiet", "events", "event_rollouts"):

@@ -217,7 +217,7 @@ def test_termination_head_learns_real_terminations_and_reward_rounding_gives_rea
         logits = model(spec.to_float(obs), th.zeros(1500, 0), actions).termination.numpy()
     predicted = step.terminated.numpy()
     assert terminal.sum() >= 30  # enough held-out episode ends to judge
-    auc = ((logits[terminal][:, None] > logits[~terminal][None, :]).mean())
+    auc = (logits[terminal][:, None] > logits[~terminal][None, :]).mean()
     recall, false_rate = predicted[terminal].mean(), predicted[~terminal].mean()
     assert auc >= 0.97 and recall >= 0.7 and false_rate <= 0.02, (auc, recall, false_rate)
     # a lower termination threshold flags exactly the steps whose probability exceeds it: more of the terminals
@@ -276,8 +276,14 @@ def test_the_outcome_network_learns_at_its_own_rate_while_the_curriculum_moves_t
     changes the frame model's group only, and both groups' weights move."""
     from sb3_dyna import DynaDQN, make_minatar_env
 
-    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), model_outcome_head="frames",
-                    model_outcome_learning_rate=1e-3, model_learning_rate=(1e-4, 1e-5, 1e-5), seed=0)  # fmt: skip
+    model = DynaDQN(
+        "MinAtarPolicy",
+        make_minatar_env("MinAtar/Breakout-v1", seed=0),
+        model_outcome_head="frames",
+        model_outcome_learning_rate=1e-3,
+        model_learning_rate=(1e-4, 1e-5, 1e-5),
+        seed=0,
+    )
     groups = model.env_model_optimizer.param_groups
     outcome = {id(p) for p in model.env_model.outcome.parameters()}
     assert [len(g["params"]) for g in groups] == [len(list(model.env_model.parameters())) - len(outcome), len(outcome)]
@@ -286,4 +292,4 @@ def test_the_outcome_network_learns_at_its_own_rate_while_the_curriculum_moves_t
     before = [[p.detach().clone() for p in g["params"]] for g in groups]
     model.trainer.train_model(1, 8, 1, 1e-5, np.random.default_rng(0))
     assert [g["lr"] for g in groups] == [1e-5, 1e-3]
-    assert all(any(not th.equal(a, p) for a, p in zip(old, g["params"])) for old, g in zip(before, groups))
+    assert all(any(not th.equal(a, p) for a, p in zip(old, g["params"], strict=True)) for old, g in zip(before, groups, strict=True))

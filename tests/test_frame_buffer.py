@@ -52,6 +52,7 @@ def test_batches_equal_sb3_replay_buffer_on_a_real_atari_stream():
 
 def test_dqn_trains_with_it_exactly_as_with_sb3s_buffer(tmp_path):
     """Two learn() calls (the second resets the env in mid-episode), then save/load of the buffer."""
+
     def train(**kwargs):
         env = make_atari_vec_env("BreakoutNoFrameskip-v4", n_envs=1, seed=0, env_kwargs={"max_episode_steps": 400})
         model = DQN("CnnPolicy", env, buffer_size=500, learning_starts=100, train_freq=4, seed=0, device="cpu", **kwargs)
@@ -61,18 +62,25 @@ def test_dqn_trains_with_it_exactly_as_with_sb3s_buffer(tmp_path):
 
     ours = train(replay_buffer_class=FrameStackReplayBuffer, replay_buffer_kwargs={"n_stack": 4})
     sb3 = train()
-    for a, b in zip(ours.policy.state_dict().values(), sb3.policy.state_dict().values()):
+    for a, b in zip(ours.policy.state_dict().values(), sb3.policy.state_dict().values(), strict=True):
         assert th.equal(a, b)
     # save_replay_buffer / load_replay_buffer keep every frame
     ours.save_replay_buffer(tmp_path / "replay.pkl")
-    loaded = DQN("CnnPolicy", ours.get_env(), buffer_size=500, seed=0, device="cpu",
-                 replay_buffer_class=FrameStackReplayBuffer, replay_buffer_kwargs={"n_stack": 4})  # fmt: skip
+    loaded = DQN(
+        "CnnPolicy",
+        ours.get_env(),
+        buffer_size=500,
+        seed=0,
+        device="cpu",
+        replay_buffer_class=FrameStackReplayBuffer,
+        replay_buffer_kwargs={"n_stack": 4},
+    )
     loaded.load_replay_buffer(tmp_path / "replay.pkl")
     np.random.seed(1)
     a = ours.replay_buffer.sample(32)
     np.random.seed(1)
     b = loaded.replay_buffer.sample(32)
-    assert all(th.equal(x, y) for x, y in zip(a[:5], b[:5]))
+    assert all(th.equal(x, y) for x, y in zip(a[:5], b[:5], strict=True))
 
 
 def test_a_500k_row_fill_stays_within_one_frame_per_transition():
@@ -125,7 +133,10 @@ def test_dyna_dqn_stores_atari_frames_once_and_plans_exactly_as_with_full_stacks
         settings = {**ACCEPT_EVERY_FRAME, "buffer_size": 600, "n_rollouts": 4, "model_gradient_steps": 2, "validator_gradient_steps": 2}
         return DynaDQN("CnnPolicy", env, seed=0, device="cpu", **settings, **kwargs).learn(260)
 
-    assert DynaDQN("CnnPolicy", make_atari_vec_env("PongNoFrameskip-v4", seed=0), planning_horizon=0).replay_buffer_class is FrameStackReplayBuffer
+    assert (
+        DynaDQN("CnnPolicy", make_atari_vec_env("PongNoFrameskip-v4", seed=0), planning_horizon=0).replay_buffer_class
+        is FrameStackReplayBuffer
+    )
     shared = DynaDQN("CnnPolicy", make_atari_vec_env("PongNoFrameskip-v4", seed=0), imagined_buffer_size=None)
     assert shared.replay_buffer_class is DynaReplayBuffer  # the paper's shared buffer needs full stacks
     frame_once = train()
@@ -133,7 +144,7 @@ def test_dyna_dqn_stores_atari_frames_once_and_plans_exactly_as_with_full_stacks
     assert isinstance(frame_once.replay_buffer, FrameStackDynaReplayBuffer) and frame_once._n_imagined > 0
     assert frame_once._n_imagined == full._n_imagined
     for network in ("policy", "env_model", "validator"):
-        for a, b in zip(getattr(frame_once, network).state_dict().values(), getattr(full, network).state_dict().values()):
+        for a, b in zip(getattr(frame_once, network).state_dict().values(), getattr(full, network).state_dict().values(), strict=True):
             assert th.equal(a, b), network
     np.testing.assert_array_equal(frame_once.recent_buffer.next_frames, full.recent_buffer.next_frames)
     assert frame_once.replay_buffer.nbytes < (full.replay_buffer.observations.nbytes + full.replay_buffer.next_observations.nbytes) / 6
@@ -146,7 +157,7 @@ def test_an_env_reset_without_done_is_an_episode_end():
     ours = FrameStackReplayBuffer(20, space, spaces.Discrete(2), device="cpu", n_stack=2)
     frame = lambda value: np.full((1, 1, 3, 3), value, np.uint8)  # noqa: E731
     stack = np.concatenate([frame(0), frame(1)], axis=1)  # an episode start: zeros, then the first frame
-    for value in list(range(2, 7)) + ["reset"] + list(range(20, 24)):
+    for value in [*range(2, 7), "reset", *range(20, 24)]:
         if value == "reset":  # the agent's last next observation is dropped; the env starts over, no done
             stack = np.concatenate([frame(0), frame(10)], axis=1)
             continue
@@ -175,8 +186,9 @@ def test_imagined_transitions_never_change_a_real_row_and_survive_a_save_load_ro
 
     space = spaces.Box(0, 255, (4, 84, 84), np.uint8)
     sb3 = ReplayBuffer(300, space, spaces.Discrete(4), device="cpu", n_envs=2)
-    ours = FrameStackDynaReplayBuffer(300, space, spaces.Discrete(4), device="cpu", n_envs=2, n_stack=4,
-                                      imagined_buffer_size=50, imagined_batch_fraction=0.25)  # fmt: skip
+    ours = FrameStackDynaReplayBuffer(
+        300, space, spaces.Discrete(4), device="cpu", n_envs=2, n_stack=4, imagined_buffer_size=50, imagined_batch_fraction=0.25
+    )
     atari_stream([sb3, ours], 330)
     real_arrays = ("frames", "steps", "history", "ended", "actions", "rewards", "dones", "timeouts")
     before = {name: getattr(ours, name).copy() for name in real_arrays}
@@ -207,10 +219,10 @@ def test_imagined_transitions_never_change_a_real_row_and_survive_a_save_load_ro
     assert (dones_i[:, 0] == (id_of % 7 == 0).float()).all() and (rewards_i == 1).all()
     save_to_pkl(tmp_path / "replay.pkl", ours)
     loaded = load_from_pkl(tmp_path / "replay.pkl")
-    for a, b in zip(imagined_part(ours, 2), imagined_part(loaded, 2)):
+    for a, b in zip(imagined_part(ours, 2), imagined_part(loaded, 2), strict=True):
         assert th.equal(a, b)
     np.random.seed(3)
     a = ours._get_samples(rows)
     np.random.seed(3)
     b = loaded._get_samples(rows)
-    assert all(th.equal(x, y) for x, y in zip(a[:5], b[:5]))
+    assert all(th.equal(x, y) for x, y in zip(a[:5], b[:5], strict=True))

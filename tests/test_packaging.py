@@ -39,15 +39,29 @@ def test_the_wheel_ships_the_zoo_configs_and_trains_without_conf(installed_wheel
     assert where.returncode == 0, where.stderr
     path, exists = where.stdout.split()
     assert Path(path).is_relative_to(installed_wheel) and exists == "True"  # the wheel's own module and configs
-    trained = run_installed(installed_wheel, tmp_path, str(installed_wheel / "bin" / "sb3-dyna"), "train", "--algo", "dyna_dqn",
-                            "--env", "CartPole-v1", "-n", "1200", "-f", "logs")  # fmt: skip
+    trained = run_installed(
+        installed_wheel,
+        tmp_path,
+        str(installed_wheel / "bin" / "sb3-dyna"),
+        "train",
+        "--algo",
+        "dyna_dqn",
+        "--env",
+        "CartPole-v1",
+        "-n",
+        "1200",
+        "-f",
+        "logs",
+    )
     assert trained.returncode == 0, trained.stderr[-2000:]
     assert (tmp_path / "logs" / "dyna_dqn" / "CartPole-v1_1" / "CartPole-v1.zip").exists()
 
 
 @pytest.mark.slow
 def test_an_id_without_an_entry_gets_one_line_naming_the_entries(installed_wheel, tmp_path):
-    failed = run_installed(installed_wheel, tmp_path, "-m", "sb3_dyna.zoo", "train", "--algo", "dyna_dqn", "--env", "MountainCar-v0", "-n", "100")
+    failed = run_installed(
+        installed_wheel, tmp_path, "-m", "sb3_dyna.zoo", "train", "--algo", "dyna_dqn", "--env", "MountainCar-v0", "-n", "100"
+    )
     assert failed.returncode != 0
     assert "Traceback" not in failed.stderr
     assert "has no entry for --env MountainCar-v0" in failed.stderr and "CartPole-v1" in failed.stderr

@@ -65,7 +65,7 @@ def test_rollouts_stop_at_first_rejected_frame():
     assert imagined.rollout_lengths.tolist() == lengths
     assert len(imagined.actions) == sum(lengths)
     # exactly the accepted prefix of each rollout: steps 1..L[id]
-    got = sorted(zip(imagined.next_obs[:, 2].astype(int), imagined.next_obs[:, 3].astype(int)))
+    got = sorted(zip(imagined.next_obs[:, 2].astype(int), imagined.next_obs[:, 3].astype(int), strict=True))
     assert got == sorted((i, s) for i, n in enumerate(lengths) for s in range(1, n + 1))
     # rejected rollouts stop: only still-running rollouts cost a model step
     assert imagined.model_steps == sum(min(n + 1, 6) for n in lengths)
@@ -164,8 +164,16 @@ def test_planning_epsilon_has_a_floor(memory_logger):
     from tests.conftest import FAST_DYNA
     from tests.test_run import logged_columns
 
-    model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, planning_exploration_floor=0.4, exploration_strategy="linear",
-                    exploration_initial_eps=0.05, exploration_final_eps=0.05, **FAST_DYNA)  # fmt: skip
+    model = DynaDQN(
+        "MlpPolicy",
+        "CartPole-v1",
+        seed=0,
+        planning_exploration_floor=0.4,
+        exploration_strategy="linear",
+        exploration_initial_eps=0.05,
+        exploration_final_eps=0.05,
+        **FAST_DYNA,
+    )
     model.set_logger(memory_logger)
     rates = []
     rollout = model.planner.rollout
@@ -182,9 +190,17 @@ def test_first_action_repeats_count_rollouts_that_begin_as_the_agent_did(counter
 
     # greedy acting on a Q-network that never trains (no gradient steps), greedy planning without sticky
     # actions: every rollout begins with the action the agent took from its start state, unless it is a counterfactual
-    settings = {**FAST_DYNA, "learning_starts": 0, "gradient_steps": 0, "exploration_strategy": "linear",
-                "exploration_initial_eps": 0.0, "exploration_final_eps": 0.0, "sticky_action_prob": 0.0,
-                "n_rollouts": 64, "planning_random_first_action": counterfactual}  # fmt: skip
+    settings = {
+        **FAST_DYNA,
+        "learning_starts": 0,
+        "gradient_steps": 0,
+        "exploration_strategy": "linear",
+        "exploration_initial_eps": 0.0,
+        "exploration_final_eps": 0.0,
+        "sticky_action_prob": 0.0,
+        "n_rollouts": 64,
+        "planning_random_first_action": counterfactual,
+    }
     model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, **settings)
     assert np.isnan(model.first_action_repeat_fraction)
     model.learn(400)

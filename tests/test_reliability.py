@@ -27,9 +27,9 @@ def test_same_seed_same_run(tmp_path):
     b, log_b = seeded_run(tmp_path, "b")
     assert a._n_imagined > 0
     for name in ("policy", "env_model", "validator"):
-        for x, y in zip(getattr(a, name).state_dict().values(), getattr(b, name).state_dict().values()):
+        for x, y in zip(getattr(a, name).state_dict().values(), getattr(b, name).state_dict().values(), strict=True):
             assert th.equal(x, y), name
-    for x, y in zip(a.replay_buffer.stored_imagined(), b.replay_buffer.stored_imagined()):
+    for x, y in zip(a.replay_buffer.stored_imagined(), b.replay_buffer.stored_imagined(), strict=True):
         assert len(x) and np.array_equal(x, y)
     assert log_a == log_b and len(log_a) > 3
 

@@ -13,10 +13,18 @@ from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
 from tests.conftest import ACCEPT_EVERY_FRAME, FAST_DYNA
 
 DYNA_METRICS = [
-    "dyna/model_loss", "dyna/reward_loss", "dyna/validator_loss", "dyna/validator_real_acc",
-    "dyna/validator_fake_acc", "dyna/accept_rate", "dyna/mean_rollout_length", "dyna/imagined_transitions",
-    "dyna/imagined_fraction_sampled", "dyna/curriculum_k", "rollout/exploration_rate",
-]  # fmt: skip
+    "dyna/model_loss",
+    "dyna/reward_loss",
+    "dyna/validator_loss",
+    "dyna/validator_real_acc",
+    "dyna/validator_fake_acc",
+    "dyna/accept_rate",
+    "dyna/mean_rollout_length",
+    "dyna/imagined_transitions",
+    "dyna/imagined_fraction_sampled",
+    "dyna/curriculum_k",
+    "rollout/exploration_rate",
+]
 
 
 def logged_columns(logger):
@@ -86,7 +94,7 @@ def test_plain_dqn_switch_is_sb3_dqn():
     common = dict(learning_starts=50, buffer_size=1000, target_update_interval=100, exploration_final_eps=0.05, seed=3)
     dyna = DynaDQN("MlpPolicy", "CartPole-v1", planning_horizon=0, exploration_strategy="linear", **common).learn(400)
     dqn = DQN("MlpPolicy", "CartPole-v1", **common).learn(400)
-    for a, b in zip(dyna.policy.state_dict().values(), dqn.policy.state_dict().values()):
+    for a, b in zip(dyna.policy.state_dict().values(), dqn.policy.state_dict().values(), strict=True):
         th.testing.assert_close(a, b)
     assert not hasattr(dyna, "env_model")
 
@@ -164,9 +172,20 @@ def test_extra_updates_follow_the_schedule(schedule, memory_logger):
     steps: spread, no real step gets more than 1 + 2 extra updates; burst, one step takes the whole round's.
     Either way the extra updates made plus those still owed are the transitions injected once Q-learning ran.
     """
-    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), planning_model="emulator",
-                    learning_starts=100, model_learning_starts=100, planning_freq=100, n_rollouts=8, train_freq=1,
-                    imagined_train_freq=1, imagined_update_schedule=schedule, buffer_size=3000, seed=0)  # fmt: skip
+    model = DynaDQN(
+        "MinAtarPolicy",
+        make_minatar_env("MinAtar/Breakout-v1", seed=0),
+        planning_model="emulator",
+        learning_starts=100,
+        model_learning_starts=100,
+        planning_freq=100,
+        n_rollouts=8,
+        train_freq=1,
+        imagined_train_freq=1,
+        imagined_update_schedule=schedule,
+        buffer_size=3000,
+        seed=0,
+    )
     model.set_logger(memory_logger)
     counter = UpdatesPerStep()
     model.learn(1000, callback=counter)
@@ -177,7 +196,7 @@ def test_extra_updates_follow_the_schedule(schedule, memory_logger):
         assert per_step.max() >= 40
     extra_made = model._n_updates - (1000 - 100)  # one real update per step after learning_starts
     assert extra_made > 200
-    assert extra_made + model._pending_extra_updates == model._n_imagined - counter.imagined_before_learning
+    assert extra_made + model.imagined_updates.pending == model._n_imagined - counter.imagined_before_learning
 
 
 def test_strong_protocol_dqn_is_sb3_dqn():
@@ -195,9 +214,11 @@ def test_strong_protocol_dqn_is_sb3_dqn():
     dqn_keys = set(inspect.signature(DQN.__init__).parameters)
     assert settings["planning_horizon"] == 0 and settings["train_freq"] == 1 and settings["exploration_strategy"] == "linear"
     dyna = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=5), **settings).learn(600)
-    dqn = DQN(MinAtarPolicy, make_minatar_env("MinAtar/Breakout-v1", seed=5), **{k: v for k, v in settings.items() if k in dqn_keys}).learn(600)
+    dqn = DQN(MinAtarPolicy, make_minatar_env("MinAtar/Breakout-v1", seed=5), **{k: v for k, v in settings.items() if k in dqn_keys}).learn(
+        600
+    )
     assert dyna._n_updates == dqn._n_updates == 400
-    for a, b in zip(dyna.policy.state_dict().values(), dqn.policy.state_dict().values()):
+    for a, b in zip(dyna.policy.state_dict().values(), dqn.policy.state_dict().values(), strict=True):
         th.testing.assert_close(a, b, rtol=0, atol=0)
 
 
@@ -209,7 +230,7 @@ class EpisodeEnds(BaseCallback):
         self.terminated = self.truncated = 0
 
     def _on_step(self) -> bool:
-        for done, info in zip(self.locals["dones"], self.locals["infos"]):
+        for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
             if done:
                 truncated = info.get("TimeLimit.truncated", False)
                 self.truncated += truncated
@@ -254,8 +275,16 @@ def test_unclipped_rewards_warn_once_naming_the_fix():
 
 def test_a_separate_imagined_buffer_keeps_the_real_history_even_in_sb3s_memory_layout(memory_logger):
     env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
-    model = DynaDQN("MinAtarPolicy", env, seed=0, imagined_buffer_size=500, imagined_batch_fraction=0.5,
-                    optimize_memory_usage=True, replay_buffer_kwargs={"handle_timeout_termination": False}, **ACCEPT_EVERY_FRAME)  # fmt: skip
+    model = DynaDQN(
+        "MinAtarPolicy",
+        env,
+        seed=0,
+        imagined_buffer_size=500,
+        imagined_batch_fraction=0.5,
+        optimize_memory_usage=True,
+        replay_buffer_kwargs={"handle_timeout_termination": False},
+        **ACCEPT_EVERY_FRAME,
+    )
     model.set_logger(memory_logger)
     model.learn(600, log_interval=1)
     buffer = model.replay_buffer
@@ -277,15 +306,26 @@ def test_at_realistic_settings_the_validator_decides_what_reaches_the_buffer():
     average, and exactly the accepted frames reached the replay buffer, as imagined rows.
     """
     env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
-    settings = {**FAST_DYNA, "validator_acceptance": "threshold", "validator_threshold": 0.8, "buffer_size": 10_000,
-                "recent_buffer_size": 3000, "model_train_freq": 25, "model_gradient_steps": 25, "validator_gradient_steps": 25,
-                "model_curriculum_switch": (3000, 6000), "planning_freq": 100}  # fmt: skip
+    settings = {
+        **FAST_DYNA,
+        "validator_acceptance": "threshold",
+        "validator_threshold": 0.8,
+        "buffer_size": 10_000,
+        "recent_buffer_size": 3000,
+        "model_train_freq": 25,
+        "model_gradient_steps": 25,
+        "validator_gradient_steps": 25,
+        "model_curriculum_switch": (3000, 6000),
+        "planning_freq": 100,
+    }
     model = DynaDQN("MinAtarPolicy", env, seed=0, ground_truth_metrics=True, **settings)
     model.learn(2000)  # about 1,900 model updates: a third of the frames are exact (seed 0: 71 of 209)
     totals = model.validator_truth_totals
     assert 0 < totals["accepted"] < totals["judged"]
     assert totals["precision"] > totals["correct"] / totals["judged"] + 0.1
     wrong, wrong_accepted = totals["judged"] - totals["correct"], totals["accepted"] - totals["accepted_correct"]
-    assert totals["wrong_accepted_fraction"] == pytest.approx(wrong_accepted / wrong) and totals["wrong_accepted_fraction"] < totals["recall"]
+    assert (
+        totals["wrong_accepted_fraction"] == pytest.approx(wrong_accepted / wrong) and totals["wrong_accepted_fraction"] < totals["recall"]
+    )
     assert len(model.replay_buffer.stored_imagined().rewards) == model._n_imagined == totals["accepted"] == totals["injected"]
     assert totals["injected_exact_fraction"] == pytest.approx(totals["precision"])  # the injected rows are the accepted ones

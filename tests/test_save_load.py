@@ -16,7 +16,7 @@ def trained(seed=0, steps=300, **kwargs):
 
 def assert_same_modules(a, b):
     for name in ("policy", "env_model", "validator"):
-        for (key, x), y in zip(getattr(a, name).state_dict().items(), getattr(b, name).state_dict().values()):
+        for (key, x), y in zip(getattr(a, name).state_dict().items(), getattr(b, name).state_dict().values(), strict=True):
             th.testing.assert_close(x, y, msg=f"{name}.{key}")
 
 
@@ -65,7 +65,7 @@ def test_continuation_matches_uninterrupted_run(tmp_path):
     loaded = DynaDQN.load(tmp_path / "a", env=model.get_env())
     loaded.load_recent_buffer(tmp_path / "recent.pkl")
     loaded.load_replay_buffer(tmp_path / "replay.pkl")
-    for x, y in zip(loaded.replay_buffer.stored_imagined(), model.replay_buffer.stored_imagined()):
+    for x, y in zip(loaded.replay_buffer.stored_imagined(), model.replay_buffer.stored_imagined(), strict=True):
         assert len(x)
         np.testing.assert_array_equal(x, y)
     np.testing.assert_array_equal(loaded.recent_buffer.obs, model.recent_buffer.obs)

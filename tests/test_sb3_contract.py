@@ -21,7 +21,11 @@ def algo(request):
 @pytest.mark.parametrize("env_id", ["CartPole-v1", "image", "identity"])
 def test_run(algo, env_id):
     cls, kwargs = algo
-    env = {"CartPole-v1": "CartPole-v1", "image": FakeImageEnv(screen_height=40, screen_width=40, n_channels=2), "identity": IdentityEnv(10)}[env_id]
+    env = {
+        "CartPole-v1": "CartPole-v1",
+        "image": FakeImageEnv(screen_height=40, screen_width=40, n_channels=2),
+        "identity": IdentityEnv(10),
+    }[env_id]
     model = cls("CnnPolicy" if env_id == "image" else "MlpPolicy", env, seed=0, **kwargs)
     model.learn(300)
     assert model.num_timesteps == 300

@@ -71,6 +71,8 @@ def test_adaptive_horizon_in_training(tmp_path):
         _, rows = logged_columns(logger)
         return [int(float(row["dyna/planning_horizon"])) for row in rows if row.get("dyna/planning_horizon")]
 
-    strict = horizons("strict", validator_acceptance="threshold", validator_threshold=0.99)  # most frames rejected early: K shrinks below the bound
+    strict = horizons(
+        "strict", validator_acceptance="threshold", validator_threshold=0.99
+    )  # most frames rejected early: K shrinks below the bound
     assert strict[0] == 8 and min(strict) < 8
     assert set(horizons("rollout_dyna", use_validator=False)) == {8}  # no acceptance rule: every rollout runs to the bound

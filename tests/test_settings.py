@@ -32,11 +32,23 @@ GROUPED = dict(
     model_kwargs={"predict_termination": True},
 )
 FLAT = dict(
-    learning_starts=100, planning_freq=50, n_rollouts=8, planning_horizon=3, validator_acceptance="threshold",
-    validator_threshold=1e-6, buffer_size=2000, model_learning_starts=100, model_train_freq=50, model_gradient_steps=5,
-    model_curriculum_switch=(10, 20), validator_gradient_steps=5, recent_buffer_size=500, imagined_update_schedule="burst",
-    sticky_action_prob=0.1, model_predict_termination=True,
-)  # fmt: skip
+    learning_starts=100,
+    planning_freq=50,
+    n_rollouts=8,
+    planning_horizon=3,
+    validator_acceptance="threshold",
+    validator_threshold=1e-6,
+    buffer_size=2000,
+    model_learning_starts=100,
+    model_train_freq=50,
+    model_gradient_steps=5,
+    model_curriculum_switch=(10, 20),
+    validator_gradient_steps=5,
+    recent_buffer_size=500,
+    imagined_update_schedule="burst",
+    sticky_action_prob=0.1,
+    model_predict_termination=True,
+)
 
 
 def weights_digest(model: DynaDQN) -> str:
@@ -78,9 +90,15 @@ def test_a_flat_keyword_overrides_its_group_and_the_defaults_fill_the_rest():
     "kwargs, match",
     [
         ({"model_learning_rate": float("inf")}, r"model_learning_rate=inf must be a positive float"),
-        ({"model_training_kwargs": {"learning_rate": float("nan")}}, r"model_training_kwargs\['learning_rate'\]=nan must be a positive float"),
+        (
+            {"model_training_kwargs": {"learning_rate": float("nan")}},
+            r"model_training_kwargs\['learning_rate'\]=nan must be a positive float",
+        ),
         ({"model_training_kwargs": {"train_freq": 0}}, r"model_training_kwargs\['train_freq'\]=0 must be an integer >= 1"),
-        ({"model_training_kwargs": {"trian_freq": 5}}, r"model_training_kwargs: unknown key\(s\) \['trian_freq'\]; ModelTrainingSettings has"),
+        (
+            {"model_training_kwargs": {"trian_freq": 5}},
+            r"model_training_kwargs: unknown key\(s\) \['trian_freq'\]; ModelTrainingSettings has",
+        ),
         ({"validator_training_kwargs": {"fake_term": "sum"}}, r"validator_training_kwargs\['fake_term'\]='sum' is unknown: use one of"),
         ({"imagined_kwargs": {"buffer_size": 0}}, r"imagined_kwargs\['buffer_size'\]=0 must be None \(imagined rows share"),
         ({"planner_kwargs": {"sticky_action_prob": 1.5}}, r"planner_kwargs\['sticky_action_prob'\]=1.5 must be in \[0, 1\]"),

@@ -6,8 +6,8 @@ from gymnasium import spaces
 from sb3_dyna.buffers import RecentRealBuffer
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.validator import Validator, validator_loss
-from tests.helpers import MovingBlockEnv
 from tests.conftest import FAST_DYNA
+from tests.helpers import MovingBlockEnv
 from tests.test_env_model import collect
 
 
@@ -20,7 +20,7 @@ def roc_auc(real_scores, fake_scores):
 def corrupt(frames, rng):
     """Plausible-looking fakes: the block rolled sideways by 2 to 6 pixels (wrong dynamics, right appearance)."""
     shifts = rng.choice([-6, -4, -2, 2, 4, 6], size=len(frames))
-    return np.stack([np.roll(f, s, axis=-1) for f, s in zip(frames, shifts)])
+    return np.stack([np.roll(f, s, axis=-1) for f, s in zip(frames, shifts, strict=True)])
 
 
 def test_validator_separates_real_from_wrong_next_frames():
@@ -42,7 +42,9 @@ def test_validator_separates_real_from_wrong_next_frames():
     for _ in range(600):
         idx = rng.integers(0, len(obs), 64)
         context = spec.context(th.as_tensor(obs[idx]))
-        loss, *_ = validator_loss(validator, context, th.as_tensor(real[idx]), th.as_tensor(corrupt(real[idx], rng)), th.as_tensor(actions[idx]))
+        loss, *_ = validator_loss(
+            validator, context, th.as_tensor(real[idx]), th.as_tensor(corrupt(real[idx], rng)), th.as_tensor(actions[idx])
+        )
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
@@ -94,8 +96,19 @@ def test_calibrated_threshold_passes_the_chosen_share_of_unseen_real_frames():
     from sb3_dyna import DynaDQN, make_minatar_env
 
     env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
-    model = DynaDQN("MinAtarPolicy", env, seed=0, validator_real_quantile=0.1,
-                    **{**FAST_DYNA, "validator_acceptance": "calibrated", "recent_buffer_size": 3000, "model_gradient_steps": 20, "validator_gradient_steps": 20})  # fmt: skip
+    model = DynaDQN(
+        "MinAtarPolicy",
+        env,
+        seed=0,
+        validator_real_quantile=0.1,
+        **{
+            **FAST_DYNA,
+            "validator_acceptance": "calibrated",
+            "recent_buffer_size": 3000,
+            "model_gradient_steps": 20,
+            "validator_gradient_steps": 20,
+        },
+    )
     trained_on = []
     sample = model.recent_buffer.sample
 
@@ -110,13 +123,15 @@ def test_calibrated_threshold_passes_the_chosen_share_of_unseen_real_frames():
     buffer = model.recent_buffer
     rows, envs = buffer.valid_starts(1, "held_out")
     assert len(rows) and (buffer.steps[rows, envs] % buffer.HELD_OUT_EVERY == buffer.HELD_OUT_EVERY - 1).all()
-    train_rows, train_envs = buffer.valid_starts(1, "train")
+    train_rows, _ = buffer.valid_starts(1, "train")
     assert len(rows) + len(train_rows) == len(buffer.valid_starts(1)[0])
     # every held-out real frame (including those calibration never drew), scored by D: about 90% pass
     spec = model.frame_spec
     with th.no_grad():
         obs = th.as_tensor(buffer.obs[rows, envs])
-        scores = model.validator.probability(spec.context(obs), th.as_tensor(buffer.next_frames[rows, envs]), th.as_tensor(buffer.actions[rows, envs]))
+        scores = model.validator.probability(
+            spec.context(obs), th.as_tensor(buffer.next_frames[rows, envs]), th.as_tensor(buffer.actions[rows, envs])
+        )
     passed = float((scores > model.planner.threshold).float().mean())
     print(f"held-out real frames passing: {passed:.3f} at threshold {model.planner.threshold:.4f}")
     assert 0.8 <= passed <= 0.97, passed
@@ -129,8 +144,14 @@ def test_the_validator_round_reuses_the_model_rounds_predictions():
     """
     from sb3_dyna import DynaDQN, make_minatar_env
 
-    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), seed=0,
-                    learning_starts=10**6, model_learning_starts=10**6, recent_buffer_size=1000)  # fmt: skip
+    model = DynaDQN(
+        "MinAtarPolicy",
+        make_minatar_env("MinAtar/Breakout-v1", seed=0),
+        seed=0,
+        learning_starts=10**6,
+        model_learning_starts=10**6,
+        recent_buffer_size=1000,
+    )
     model.learn(600)  # fills the recent buffer; nothing trains
     trainer, rng = model.trainer, np.random.default_rng(0)
     forwards, draws = [], []
@@ -154,10 +175,17 @@ def test_rollout_pairs_are_the_pairs_planning_judges():
     """
     from sb3_dyna import DynaDQN, make_minatar_env
 
-    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), seed=0, validator_horizon=4,
-                    learning_starts=10**6, model_learning_starts=10**6, recent_buffer_size=2000)  # fmt: skip
+    model = DynaDQN(
+        "MinAtarPolicy",
+        make_minatar_env("MinAtar/Breakout-v1", seed=0),
+        seed=0,
+        validator_horizon=4,
+        learning_starts=10**6,
+        model_learning_starts=10**6,
+        recent_buffer_size=2000,
+    )
     model.learn(1500)
-    trainer, rng, spec = model.trainer, np.random.default_rng(0), model.frame_spec
+    trainer, rng = model.trainer, np.random.default_rng(0)
     trainer.train_model(150, 32, 1, 1e-3, rng)  # a model that is right often, not always
     windows = trainer._tensors(model.recent_buffer.sample(64, 4, rng))
     real_context, real_frame, context, frame, actions, fake = trainer.rollout_pairs(windows)

@@ -35,7 +35,7 @@ def test_real_frames_are_the_emulator_replaying_the_actions(model):
     env, obs = warmed_up(model, seed=4)
     result = rollout_beside_real(model, env, obs, horizon=6, epsilon=0.5, rng=np.random.default_rng(1))
     replay, _ = warmed_up(model, seed=4)  # same seed, same greedy warm-up: the same emulator state
-    for action, real in zip(result.actions, result.real):
+    for action, real in zip(result.actions, result.real, strict=True):
         obs, _, dones, infos = replay.step(np.array([action]))
         truth = infos[0]["terminal_observation"] if dones[0] else obs[0]
         np.testing.assert_array_equal(real, truth)

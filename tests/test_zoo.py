@@ -14,8 +14,16 @@ from sb3_dyna.zoo import check_config, with_minatar_time_limit
 ROOT = Path(__file__).resolve().parent.parent
 CONF = str(ROOT / "zoo_configs" / "dyna_dqn.yml")
 # small budgets: learning and planning start early, few rollouts
-FAST = ["learning_starts:100", "model_learning_starts:100", "planning_freq:100", "model_train_freq:100",
-        "model_gradient_steps:5", "validator_gradient_steps:5", "n_rollouts:8", "buffer_size:5000"]  # fmt: skip
+FAST = [
+    "learning_starts:100",
+    "model_learning_starts:100",
+    "planning_freq:100",
+    "model_train_freq:100",
+    "model_gradient_steps:5",
+    "validator_gradient_steps:5",
+    "n_rollouts:8",
+    "buffer_size:5000",
+]
 
 
 def zoo(*args, cwd):
@@ -27,8 +35,25 @@ def zoo(*args, cwd):
 @pytest.mark.slow
 @pytest.mark.parametrize("env_id, steps", [("MinAtar/Breakout-v1", 400), ("PongNoFrameskip-v4", 300)])
 def test_train_from_yaml(tmp_path, env_id, steps):
-    zoo("train", "--algo", "dyna_dqn", "--env", env_id, "-conf", CONF, "-n", str(steps), "-f", str(tmp_path),
-        "--seed", "0", "--hyperparams", *FAST, "sa_beta:0.7", cwd=tmp_path)  # fmt: skip
+    zoo(
+        "train",
+        "--algo",
+        "dyna_dqn",
+        "--env",
+        env_id,
+        "-conf",
+        CONF,
+        "-n",
+        str(steps),
+        "-f",
+        str(tmp_path),
+        "--seed",
+        "0",
+        "--hyperparams",
+        *FAST,
+        "sa_beta:0.7",
+        cwd=tmp_path,
+    )
     (saved,) = glob.glob(str(tmp_path / "dyna_dqn" / "*" / "*.zip"))
     model = DynaDQN.load(saved)
     assert isinstance(model, DynaDQN)
@@ -44,15 +69,29 @@ def test_train_from_yaml(tmp_path, env_id, steps):
     [
         (["--env", "MinAtar/Seaquest-v1"], ["--env", "MinAtar/Seaquest-v1", "--env-kwargs", "max_episode_steps:10000"]),
         (["--env=MinAtar/Seaquest-v1"], ["--env=MinAtar/Seaquest-v1", "--env-kwargs", "max_episode_steps:10000"]),
-        (["--env", "MinAtar/Seaquest-v1", "--env-kwargs", "a:1", "-n", "5"],
-         ["--env", "MinAtar/Seaquest-v1", "--env-kwargs", "max_episode_steps:10000", "a:1", "-n", "5"]),
-        (["--env", "MinAtar/Seaquest-v1", "--env-kwargs", "max_episode_steps:None"],
-         ["--env", "MinAtar/Seaquest-v1", "--env-kwargs", "max_episode_steps:None"]),  # the user's choice stands
-        (["--env", "MinAtar/Seaquest-v1", "--eval-env-kwargs", "b:2"],
-         ["--env", "MinAtar/Seaquest-v1", "--eval-env-kwargs", "max_episode_steps:10000", "b:2", "--env-kwargs", "max_episode_steps:10000"]),
+        (
+            ["--env", "MinAtar/Seaquest-v1", "--env-kwargs", "a:1", "-n", "5"],
+            ["--env", "MinAtar/Seaquest-v1", "--env-kwargs", "max_episode_steps:10000", "a:1", "-n", "5"],
+        ),
+        (
+            ["--env", "MinAtar/Seaquest-v1", "--env-kwargs", "max_episode_steps:None"],
+            ["--env", "MinAtar/Seaquest-v1", "--env-kwargs", "max_episode_steps:None"],
+        ),  # the user's choice stands
+        (
+            ["--env", "MinAtar/Seaquest-v1", "--eval-env-kwargs", "b:2"],
+            [
+                "--env",
+                "MinAtar/Seaquest-v1",
+                "--eval-env-kwargs",
+                "max_episode_steps:10000",
+                "b:2",
+                "--env-kwargs",
+                "max_episode_steps:10000",
+            ],
+        ),
         (["--env", "PongNoFrameskip-v4"], ["--env", "PongNoFrameskip-v4"]),  # ALE has its own limit
     ],
-)  # fmt: skip
+)
 def test_minatar_gets_a_time_limit_through_the_zoo(argv, expected):
     assert with_minatar_time_limit(argv) == expected
 
@@ -60,11 +99,42 @@ def test_minatar_gets_a_time_limit_through_the_zoo(argv, expected):
 @pytest.mark.slow
 def test_optimize_writes_beta_and_k(tmp_path):
     storage = str(tmp_path / "study.log")
-    zoo("train", "--algo", "dyna_dqn", "--env", "MinAtar/Breakout-v1", "-conf", CONF, "-n", "300", "-f", str(tmp_path),
-        "-optimize", "--n-trials", "2", "--n-jobs", "1", "--sampler", "tpe", "--pruner", "median",
-        "--n-evaluations", "1", "--eval-episodes", "2", "--storage", storage, "--study-name", "beta_k",
-        "--hyperparams", *FAST, cwd=tmp_path)  # fmt: skip
-    study = optuna.load_study(study_name="beta_k", storage=optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(storage)))
+    zoo(
+        "train",
+        "--algo",
+        "dyna_dqn",
+        "--env",
+        "MinAtar/Breakout-v1",
+        "-conf",
+        CONF,
+        "-n",
+        "300",
+        "-f",
+        str(tmp_path),
+        "-optimize",
+        "--n-trials",
+        "2",
+        "--n-jobs",
+        "1",
+        "--sampler",
+        "tpe",
+        "--pruner",
+        "median",
+        "--n-evaluations",
+        "1",
+        "--eval-episodes",
+        "2",
+        "--storage",
+        storage,
+        "--study-name",
+        "beta_k",
+        "--hyperparams",
+        *FAST,
+        cwd=tmp_path,
+    )
+    study = optuna.load_study(
+        study_name="beta_k", storage=optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(storage))
+    )
     assert len(study.trials) == 2
     for trial in study.trials:
         assert {"sa_beta", "planning_horizon"} <= set(trial.params)
@@ -76,20 +146,53 @@ def test_optimize_writes_beta_and_k(tmp_path):
 @pytest.mark.slow
 def test_two_workers_share_one_study(tmp_path):
     storage = str(tmp_path / "shared.log")
-    args = [sys.executable, "-m", "sb3_dyna.zoo", "train", "--algo", "dyna_dqn", "--env", "MinAtar/Breakout-v1",
-            "-conf", CONF, "-n", "200", "-optimize", "--n-trials", "1", "--n-evaluations", "1", "--eval-episodes", "1",
-            "--storage", storage, "--study-name", "shared", "--hyperparams", *FAST]  # fmt: skip
-    workers = [subprocess.Popen([*args, "-f", str(tmp_path / f"w{i}")], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT) for i in range(2)]
+    args = [
+        sys.executable,
+        "-m",
+        "sb3_dyna.zoo",
+        "train",
+        "--algo",
+        "dyna_dqn",
+        "--env",
+        "MinAtar/Breakout-v1",
+        "-conf",
+        CONF,
+        "-n",
+        "200",
+        "-optimize",
+        "--n-trials",
+        "1",
+        "--n-evaluations",
+        "1",
+        "--eval-episodes",
+        "1",
+        "--storage",
+        storage,
+        "--study-name",
+        "shared",
+        "--hyperparams",
+        *FAST,
+    ]
+    workers = [
+        subprocess.Popen([*args, "-f", str(tmp_path / f"w{i}")], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        for i in range(2)
+    ]
     for worker in workers:
         output = worker.communicate(timeout=600)[0]
         assert worker.returncode == 0, output[-3000:]
-    study = optuna.load_study(study_name="shared", storage=optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(storage)))
+    study = optuna.load_study(
+        study_name="shared", storage=optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(storage))
+    )
     assert len(study.trials) == 2
 
 
 @pytest.mark.parametrize(
     "line, match",
-    [("planning_horizon: -1", "planning_horizon"), ("validator_threshold: 1.5", "validator_threshold"), ("plannnig_horizon: 5", "unknown key 'plannnig_horizon'")],
+    [
+        ("planning_horizon: -1", "planning_horizon"),
+        ("validator_threshold: 1.5", "validator_threshold"),
+        ("plannnig_horizon: 5", "unknown key 'plannnig_horizon'"),
+    ],
 )
 def test_bad_yaml_names_the_key(tmp_path, line, match):
     config = tmp_path / "bad.yml"
@@ -97,8 +200,25 @@ def test_bad_yaml_names_the_key(tmp_path, line, match):
     with pytest.raises(ValueError, match=match) as error:
         check_config(config)
     assert "MinAtar/Breakout-v1" in str(error.value)
-    result = subprocess.run([sys.executable, "-m", "sb3_dyna.zoo", "train", "--algo", "dyna_dqn", "--env", "MinAtar/Breakout-v1",
-                             "-conf", str(config), "-f", str(tmp_path)], capture_output=True, text=True, timeout=300)  # fmt: skip
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sb3_dyna.zoo",
+            "train",
+            "--algo",
+            "dyna_dqn",
+            "--env",
+            "MinAtar/Breakout-v1",
+            "-conf",
+            str(config),
+            "-f",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert result.returncode != 0 and match.split("'")[0] in result.stderr
 
 
@@ -117,9 +237,17 @@ def test_generated_configs_are_what_their_sources_give_and_the_tuned_one_is_the_
     sample_efficiency = pytest.importorskip("sample_efficiency")
     for name, (source, update, _, keep) in variants.VARIANTS.items():
         entries = yaml.safe_load((ROOT / "zoo_configs" / source).read_text())
-        assert yaml.safe_load((ROOT / "zoo_configs" / name).read_text()) == {k: {**v, **update} for k, v in entries.items() if k.startswith(keep)}
+        assert yaml.safe_load((ROOT / "zoo_configs" / name).read_text()) == {
+            k: {**v, **update} for k, v in entries.items() if k.startswith(keep)
+        }
     tuned = yaml.safe_load((ROOT / "zoo_configs" / "dyna_dqn_tuned.yml").read_text())
-    assert sorted(tuned) == ["MinAtar/Asterix-v1", "MinAtar/Breakout-v1", "MinAtar/Freeway-v1", "MinAtar/Seaquest-v1", "MinAtar/SpaceInvaders-v1"]
+    assert sorted(tuned) == [
+        "MinAtar/Asterix-v1",
+        "MinAtar/Breakout-v1",
+        "MinAtar/Freeway-v1",
+        "MinAtar/Seaquest-v1",
+        "MinAtar/SpaceInvaders-v1",
+    ]
     for env_id, entry in tuned.items():
         grid = sample_efficiency.method_settings(env_id, "dyna_validator_tuned")
         assert grid.pop("ground_truth_metrics") is True  # the grid's table-only logging, left out of the zoo entry
@@ -130,9 +258,37 @@ def test_generated_configs_are_what_their_sources_give_and_the_tuned_one_is_the_
 def test_diverged_trials_do_not_kill_the_study(tmp_path):
     """Trials whose Q-network and model losses blow up to NaN (learning rate 1e30) still end as trials of the study."""
     storage = str(tmp_path / "diverged.log")
-    zoo("train", "--algo", "dyna_dqn", "--env", "MinAtar/Breakout-v1", "-conf", CONF, "-n", "300", "-f", str(tmp_path),
-        "-optimize", "--n-trials", "2", "--n-evaluations", "1", "--eval-episodes", "1", "--storage", storage,
-        "--study-name", "diverged", "--hyperparams", *FAST, "learning_rate:1e30", "model_learning_rate:1e30", cwd=tmp_path)  # fmt: skip
-    study = optuna.load_study(study_name="diverged", storage=optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(storage)))
+    zoo(
+        "train",
+        "--algo",
+        "dyna_dqn",
+        "--env",
+        "MinAtar/Breakout-v1",
+        "-conf",
+        CONF,
+        "-n",
+        "300",
+        "-f",
+        str(tmp_path),
+        "-optimize",
+        "--n-trials",
+        "2",
+        "--n-evaluations",
+        "1",
+        "--eval-episodes",
+        "1",
+        "--storage",
+        storage,
+        "--study-name",
+        "diverged",
+        "--hyperparams",
+        *FAST,
+        "learning_rate:1e30",
+        "model_learning_rate:1e30",
+        cwd=tmp_path,
+    )
+    study = optuna.load_study(
+        study_name="diverged", storage=optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(storage))
+    )
     assert len(study.trials) == 2
     assert all(t.state in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED) for t in study.trials)

@@ -1,0 +1,38 @@
+"""The documentation says what the code does: logged metrics, generated pages, links, the README's size."""
+
+import re
+from pathlib import Path
+
+from docs.generate import PAGES
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_every_metric_the_package_logs_is_documented():
+    source = "\n".join(path.read_text() for path in (ROOT / "sb3_dyna").glob("*.py"))
+    logged = set(re.findall(r'logger\.record\(\s*"([a-z]+/[a-z_]+)"', source))
+    # the two f-string families: dyna/{side}_rewarded_fraction and dyna/{side}_terminal_fraction
+    logged |= {f"dyna/{side}_{event}_fraction" for side in ("imagined", "recent") for event in ("rewarded", "terminal")}
+    assert len(logged) > 25  # the scan found the package's keys
+    page = (ROOT / "docs" / "metrics.md").read_text()
+    assert sorted(key for key in logged if f"`{key}`" not in page) == []
+
+
+def test_the_generated_pages_are_current():
+    for name, make in PAGES.items():
+        assert (ROOT / "docs" / name).read_text() == make(), f"docs/{name} is stale: python docs/generate.py"
+
+
+def test_local_links_of_the_readme_and_the_docs_exist():
+    for page in [ROOT / "README.md", *(ROOT / "docs").glob("*.md")]:
+        for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", page.read_text()):
+            if target.startswith(("http://", "https://")):
+                continue
+            assert (page.parent / target).exists(), f"{page.relative_to(ROOT)} links to missing {target}"
+
+
+def test_the_readme_is_a_front_door():
+    readme = (ROOT / "README.md").read_text()
+    assert len(readme.splitlines()) <= 150
+    commands = re.search(r"```bash\n(.*?)```", readme, re.S)
+    assert commands is not None and "make test" in commands.group(1) and "make demo" in commands.group(1)
