@@ -5,7 +5,7 @@ The model is an ensemble of the paper's environment models (PETS, MBPO): each me
 windows from its own initialisation; a rollout follows the members' majority frame, and the rule accepts a step while
 the members agree on it. No validator is trained (``use_validator=False``): the ensemble judges itself.
 
-    python examples/custom_model.py                  # MinAtar Breakout, about 3 CPU minutes; prints one JSON line
+    python examples/custom_model.py                  # MinAtar Breakout, about a CPU minute; prints one JSON line
     python examples/custom_model.py --timesteps 20000 --members 5
 """
 
@@ -89,13 +89,15 @@ def main() -> None:
         n_rollouts=100,
         planning_horizon=5,
         use_validator=False,  # the ensemble judges itself
+        ground_truth_metrics=True,  # and the emulator, stepping beside it, says how often it was right
         model_class=EnsembleModel,
         model_kwargs={"members": args.members},
         model_training_kwargs={
             "learning_starts": 1000,
             "train_freq": 250,
-            "learning_rate": 1e-3,
-            "curriculum": (1,),
+            "learning_rate": 2e-4,  # the default's first stage
+            "batch_size": 32,
+            "curriculum": (1,),  # one-step training throughout
             "curriculum_switch": (),
         },
         acceptance_class=AgreementAcceptance,
@@ -117,6 +119,8 @@ def main() -> None:
                 "model_updates": model.n_model_updates,
                 "imagined_transitions_injected": model.n_imagined,
                 "last_round": {"attempted_steps": attempted, "accepted_steps": accepted},
+                # of the injected rows, the share whose frame chain equals the emulator's
+                "injected_exact_fraction": round(model.validator_truth_totals["injected_exact_fraction"], 3),
             }
         )
     )
