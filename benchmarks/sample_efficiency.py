@@ -124,7 +124,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
 from sb3_dyna.envs import MINATAR_MAX_EPISODE_STEPS
-from sb3_dyna.planner import ImaginedTransitions
+from sb3_dyna.planner import ImaginedTransitions, Planner
 from sb3_dyna.settings import grouped
 from sb3_dyna.zoo import ZOO_KEYS
 
@@ -306,23 +306,42 @@ def method_settings(env_id: str, method: str) -> dict:
     return {**base_settings(env_id, protocol_of(method)), **SWITCHES[method]}
 
 
-def inject_only(model: DynaDQN, rows: str) -> None:
+def filter_rows(imagined: ImaginedTransitions, rows: str) -> ImaginedTransitions:
     """
-    A diagnostic: planning keeps only some of its imagined rows.
+    Keep only some of a planning round's imagined rows.
 
     :param rows: ``"quiet"``: those with reward 0 that do not end the episode; ``"events"``: the others;
         ``"event_rollouts"``: every row of the rollouts that hold at least one of the others
     """
-    rollout = model.planner.rollout
+    quiet = (imagined.rewards == 0) & ~imagined.dones.astype(bool)
+    keep = {"quiet": quiet, "events": ~quiet, "event_rollouts": np.isin(imagined.rollouts, imagined.rollouts[~quiet])}[rows]
+    kept = {name: getattr(imagined, name)[keep] for name in ("obs", "next_obs", "actions", "rewards", "dones", "rollouts", "scores")}
+    return dataclasses.replace(imagined, **kept)
 
-    def filtered_rollout(*args, **kwargs):
-        imagined = rollout(*args, **kwargs)
-        quiet = (imagined.rewards == 0) & ~imagined.dones.astype(bool)
-        keep = {"quiet": quiet, "events": ~quiet, "event_rollouts": np.isin(imagined.rollouts, imagined.rollouts[~quiet])}[rows]
-        kept = {name: getattr(imagined, name)[keep] for name in ("obs", "next_obs", "actions", "rewards", "dones", "rollouts", "scores")}
-        return dataclasses.replace(imagined, **kept)
 
-    model.planner.rollout = filtered_rollout
+class RowFilterPlanner(Planner):
+    """
+    A diagnostic planner (``planner_class``): planning keeps only some of its imagined rows (``filter_rows``). Being
+    the planner's class, it survives the planner's re-creation after a divergence, as a patched method would not.
+
+    :param rows: which rows to keep (``filter_rows``)
+    """
+
+    def __init__(self, *args, rows: str, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.rows = rows
+
+    def rollout(self, *args, **kwargs) -> ImaginedTransitions:
+        return filter_rows(super().rollout(*args, **kwargs), self.rows)
+
+
+def dyna_keywords(settings: dict) -> dict:
+    """A method's DynaDQN keywords: its settings grouped, the benchmark-only ``inject_only`` as its planner class."""
+    keywords = grouped({name: value for name, value in settings.items() if name not in BENCHMARK_SWITCHES})
+    if "inject_only" in settings:
+        keywords["planner_class"] = RowFilterPlanner
+        keywords["planner_kwargs"] = {**(keywords.get("planner_kwargs") or {}), "rows": settings["inject_only"]}
+    return keywords
 
 
 def replay_real_events(model: DynaDQN, per_round: int) -> None:
@@ -521,15 +540,12 @@ def run(game, method, seed, args) -> None:
     # at the surface never ends an episode. Capping training too would need the whole grid rerun.
     train_kwargs = {"max_episode_steps": None} if args.suite == "minatar" else {}
     record["eval_max_episode_steps"] = MINATAR_MAX_EPISODE_STEPS if args.suite == "minatar" else None
-    model_settings = {name: value for name, value in settings.items() if name not in BENCHMARK_SWITCHES}
     # fresh episodes after a resumption: the environments restart (SB3 resets them in learn()), on seeds of their own
     offset = RESUME_SEED_OFFSET * len(record.get("resumed", []))
     if resume:
         model = load_checkpoint(checkpoints / resume["slot"], make_env(env_id, seed=seed + offset, **train_kwargs), seed + offset)
     else:
-        model = DynaDQN(policy, make_env(env_id, seed=seed, **train_kwargs), seed=seed, **grouped(model_settings))
-    if "inject_only" in settings:
-        inject_only(model, settings["inject_only"])
+        model = DynaDQN(policy, make_env(env_id, seed=seed, **train_kwargs), seed=seed, **dyna_keywords(settings))
     if "replay_real_events" in settings:
         replay_real_events(model, settings["replay_real_events"])
     evaluation = Evaluate(

@@ -280,8 +280,8 @@ class DynaDQN(DQN):
             self._setup_model()
 
     def _unchecked_groups(self) -> tuple[str, ...]:
-        """``model_kwargs`` go unchecked to a ``model_class`` of the user's own, which checks them itself."""
-        return () if self.model_class is EnvironmentModel else ("model_kwargs",)
+        """The groups that go as given to a class of the user's own, which checks them itself."""
+        return unchecked_groups(self.model_class, self.planner_class)
 
     def __getattr__(self, name: str) -> Any:
         # the flat names of earlier releases read the grouped settings (only reached when normal lookup fails)
@@ -334,14 +334,13 @@ class DynaDQN(DQN):
         """
         grouped, legacy = settings_module.split_legacy(settings)
         switches = {name: grouped[name] for name in SWITCH_NAMES if name in grouped}
-        model_class = grouped.get("model_class", EnvironmentModel)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
             resolved = settings_module.resolve(
                 switches,
                 {group: grouped.get(group) for group in GROUPS},
                 legacy,
-                unchecked=() if model_class is EnvironmentModel else ("model_kwargs",),
+                unchecked=unchecked_groups(grouped.get("model_class", EnvironmentModel), grouped.get("planner_class", Planner)),
             )
         settings_module.check_dqn_settings(
             resolved,
@@ -453,7 +452,7 @@ class DynaDQN(DQN):
             n_actions,
             self.planning_horizon,
             self._acceptance_threshold,
-            **dataclasses.asdict(self.settings.planner),
+            **(self.planner_kwargs if self.settings.planner is None else dataclasses.asdict(self.settings.planner)),
             emulator=emulator,
             ground_truth_acceptance=self.ground_truth_acceptance,
             acceptance=acceptance,
@@ -813,6 +812,18 @@ class DynaDQN(DQN):
         self.recent_buffer = buffer
         if self.trainer is not None:
             self.trainer.recent_buffer = buffer
+
+
+def unchecked_groups(model_class: type, planner_class: type) -> tuple[str, ...]:
+    """
+    ``model_kwargs`` and ``planner_kwargs`` go as given to a ``model_class`` / ``planner_class`` of the user's own
+    (its declarations are its signature); the defaults' are checked against ``ModelSettings`` / ``PlannerSettings``.
+    """
+    return tuple(
+        group
+        for group, (cls, default) in {"model_kwargs": (model_class, EnvironmentModel), "planner_kwargs": (planner_class, Planner)}.items()
+        if cls is not default
+    )
 
 
 # the constructor's lines for DynaDQN's own settings, made from their declarations

@@ -448,7 +448,7 @@ class DynaSettings:
     model: ModelSettings | None  # None for a model_class of the user's own, whose model_kwargs it checks itself
     model_training: ModelTrainingSettings
     validator_training: ValidatorTrainingSettings
-    planner: PlannerSettings
+    planner: PlannerSettings | None  # None for a planner_class of the user's own
     imagined: ImaginedSettings
     recent_buffer: RecentBufferSettings
 

@@ -1,7 +1,6 @@
 """The emulator (perfect model, ground truth) against MinAtar itself."""
 
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -336,9 +335,8 @@ def test_row_events_count_what_planning_injected_and_the_grid_diagnostics_split_
     )
     counts = {}
     for rows in ("all", "quiet", "events"):
-        model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), **settings)
-        if rows != "all":
-            sample_efficiency.inject_only(model, rows)
+        planner = {} if rows == "all" else {"planner_class": sample_efficiency.RowFilterPlanner, "planner_kwargs": {"rows": rows}}
+        model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), **settings, **planner)
         model.set_logger(memory_logger)
         model.learn(1000)
         store = model.replay_buffer.imagined_store
@@ -439,7 +437,5 @@ def test_the_grid_row_filters_keep_the_rows_they_name(monkeypatch):
 
     kept = {}
     for kind in ("quiet", "events", "event_rollouts"):
-        model = SimpleNamespace(planner=SimpleNamespace(rollout=lambda *args, **kwargs: imagined))
-        sample_efficiency.inject_only(model, kind)
-        kept[kind] = model.planner.rollout().obs.tolist()
+        kept[kind] = sample_efficiency.filter_rows(imagined, kind).obs.tolist()
     assert kept == {"quiet": [0, 1, 2, 3, 5], "events": [4, 6], "event_rollouts": [3, 4, 5, 6]}

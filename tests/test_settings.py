@@ -162,3 +162,17 @@ def test_a_zip_saved_before_the_settings_were_grouped_loads_predicts_and_continu
 def test_the_shipped_yaml_files_pass_the_generated_check():
     for path in sorted((pathlib.Path(__file__).parent.parent / "zoo_configs").glob("*.yml")):
         check_config(path)  # raises, naming file, entry and key
+
+
+@pytest.mark.parametrize("cls, declaration", [("EnvironmentModel", "ModelSettings"), ("Planner", "PlannerSettings")])
+def test_the_default_classes_defaults_are_the_declared_ones(cls, declaration):
+    """A class of the user's own gets its *_kwargs as given, so the default classes' own signature defaults are what
+    a subclass inherits: they must be the declared ones (``arch`` is resolved by DynaDQN before it reaches the model)."""
+    import inspect
+
+    from sb3_dyna.env_model import EnvironmentModel
+    from sb3_dyna.planner import Planner
+
+    signature = inspect.signature({"EnvironmentModel": EnvironmentModel, "Planner": Planner}[cls].__init__).parameters
+    for field in dataclasses.fields(getattr(settings, declaration)):
+        assert signature[field.name].default == field.default, (cls, field.name)
