@@ -2,7 +2,6 @@
 
 import dataclasses
 import io
-import math
 import os
 import pathlib
 import textwrap
@@ -33,14 +32,12 @@ from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import AcceptanceRule, FrameValidator, WorldModel
 from sb3_dyna.planner import ImaginedTransitions, Planner
 from sb3_dyna.policies import CnnPolicy, MinAtarPolicy, MlpPolicy, MultiInputPolicy
-from sb3_dyna.schedules import ImaginedUpdates, SAGreedySchedule, curriculum_stage, estimate_total_episodes, next_planning_horizon
+from sb3_dyna.schedules import ImaginedUpdates, SAGreedySchedule, estimate_total_episodes, next_planning_horizon
 from sb3_dyna.settings import GROUPS, LEGACY_NAMES, SWITCH_NAMES, DynaSettings, Switches
 from sb3_dyna.trainer import DynamicsTrainer
 from sb3_dyna.validator import Validator
 
 SelfDynaDQN = TypeVar("SelfDynaDQN", bound="DynaDQN")
-
-CALIBRATION_FRAMES = 512  # held-out real frames scored per calibration (half set the threshold, half check it)
 
 
 class DynaDQN(DQN):
@@ -573,68 +570,32 @@ class DynaDQN(DQN):
 
     def train_dynamics(self) -> None:
         """One training round of the environment model (eq. 4) and then of the validator (eq. 6)."""
-        training, validator = self.settings.model_training, self.settings.validator_training
         assert self.trainer is not None  # a learned model has one
-        self._next_model_update = self.num_timesteps + training.train_freq
-        # a re-created model starts the curriculum over
-        stage = curriculum_stage(self._n_model_updates - self._curriculum_start, training.curriculum_switch)
-        horizon = training.curriculum[stage]
-        calibrated = self.calibrated_acceptance
-        subset = "train" if calibrated else "all"  # the held-out rows stay unseen by D, to which G lends its batches
-        batch_size = int(self.settings.per_stage(training.batch_size)[stage])
-        model_stats = self.trainer.train_model(
-            training.gradient_steps,
-            batch_size,
-            horizon,
-            float(self.settings.per_stage(training.learning_rate)[stage]),
-            self._dyna_rng,
-            subset=subset,
-            keep_predictions=self.validator is not None and validator.horizon == 1 and validator.batch_size == batch_size,
-        )
-        if model_stats is None:  # no window of this length stored yet
-            return
-        validator_stats = self.trainer.train_validator(
-            validator.gradient_steps,
-            validator.batch_size,
+        self._next_model_update = self.num_timesteps + self.settings.model_training.train_freq
+        result = self.trainer.training_round(
+            self.settings.model_training,
+            self.settings.validator_training,
+            self._n_model_updates - self._curriculum_start,  # a re-created model starts the curriculum over
             self._acceptance_threshold,
+            self.calibrated_acceptance,
             self._dyna_rng,
-            validator.fake_term,
-            subset=subset,
-            horizon=validator.horizon,
         )
-        losses = [model_stats["loss"]] + ([validator_stats["loss"]] if validator_stats else [])
-        # diverged: no step of the round was finite, or the networks themselves hold NaN or inf
-        if not all(math.isfinite(loss) for loss in losses) or not self._dynamics_finite():
+        if result is None:  # no window of the stage's length stored yet
+            return
+        if result.diverged:
             self._recover_dynamics()
             return
-        self._n_model_updates += training.gradient_steps
+        self._n_model_updates += self.settings.model_training.gradient_steps
         self._dynamics_healthy = True
-        self.logger.record("dyna/model_loss", model_stats["loss"])
-        self.logger.record("dyna/frame_loss", model_stats["frame_loss"])
-        self.logger.record("dyna/reward_loss", model_stats["reward_loss"])
-        if self.settings.model is None or self.settings.model.predict_termination:
-            self.logger.record("dyna/termination_loss", model_stats["termination_loss"])
-        self.logger.record("dyna/curriculum_k", horizon)
-        self.logger.record(
-            "dyna/skipped_steps", model_stats["skipped_steps"] + (validator_stats["skipped_steps"] if validator_stats else 0)
-        )
+        if result.threshold is not None:  # the calibrated rule's new T
+            self._acceptance_threshold = self.planner.threshold = result.threshold
+        with_termination = self.settings.model is None or self.settings.model.predict_termination
+        for key, value in result.metrics.items():
+            if key != "termination_loss" or with_termination:
+                self.logger.record(f"dyna/{key}", value)
         self.logger.record("dyna/model_updates", self._n_model_updates)
-        if validator_stats and calibrated:
-            calibration = self.trainer.calibrate_threshold(validator.real_quantile, CALIBRATION_FRAMES, self._dyna_rng)
-            if calibration is not None:
-                self._acceptance_threshold, heldout_acc = calibration
-                self.planner.threshold = self._acceptance_threshold
-                self.logger.record("dyna/validator_heldout_real_acc", heldout_acc)
-        if validator_stats:
+        if "validator_loss" in result.metrics:
             self.logger.record("dyna/validator_threshold", self._acceptance_threshold)
-            self.logger.record("dyna/validator_loss", validator_stats["loss"])
-            self.logger.record("dyna/validator_real_acc", validator_stats["real_acc"])
-            self.logger.record("dyna/validator_fake_acc", validator_stats["fake_acc"])
-
-    def _dynamics_finite(self) -> bool:
-        """Every parameter of G and D is finite (one host sync)."""
-        networks = [network for network in (self.env_model, self.validator) if network is not None]
-        return bool(th.stack([th.isfinite(p).all() for network in networks for p in network.parameters()]).all())
 
     def _recover_dynamics(self) -> None:
         """

@@ -454,7 +454,12 @@ class DynaSettings:
 
     def per_stage(self, value: Any) -> tuple:
         """A setting given once for all curriculum stages or once per stage, as one value per stage."""
-        return tuple(value) if _is_sequence(value) else (value,) * len(self.model_training.curriculum)
+        return values_per_stage(value, len(self.model_training.curriculum))
+
+
+def values_per_stage(value: Any, stages: int) -> tuple:
+    """A setting given once for all ``stages`` curriculum stages or once per stage, as one value per stage."""
+    return tuple(value) if _is_sequence(value) else (value,) * stages
 
 
 def _label(group: str, key: str, legacy_given: set[str]) -> str:

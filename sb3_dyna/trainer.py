@@ -1,12 +1,27 @@
 """Training steps of the environment model (eq. 4, with its curriculum) and of the validator (eq. 6)."""
 
+import math
+from typing import NamedTuple
+
 import numpy as np
 import torch as th
 
 from sb3_dyna.buffers import RecentRealBuffer
 from sb3_dyna.interfaces import FrameValidator, WorldModel
+from sb3_dyna.schedules import curriculum_stage
+from sb3_dyna.settings import ModelTrainingSettings, ValidatorTrainingSettings, values_per_stage
 from sb3_dyna.simulators import roll_along
 from sb3_dyna.validator import validator_loss
+
+CALIBRATION_FRAMES = 512  # held-out real frames scored per calibration (half set the threshold, half check it)
+
+
+class RoundResult(NamedTuple):
+    """What one training round of G and D did."""
+
+    metrics: dict[str, float]  # for the logger's dyna/ group: model_loss, frame_loss, ..., validator_loss, ...
+    diverged: bool  # no step of the round was finite, or the networks themselves hold NaN or inf
+    threshold: float | None  # the calibrated acceptance threshold, when the round calibrated it
 
 
 class DynamicsTrainer:
@@ -50,6 +65,72 @@ class DynamicsTrainer:
         self.device = device
         self.max_grad_norm = max_grad_norm
         self._lent: list[tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]] = []  # (context, real, fake, action) batches
+
+    def training_round(
+        self,
+        training: ModelTrainingSettings,
+        validator: ValidatorTrainingSettings,
+        n_updates: int,
+        threshold: float,
+        calibrated: bool,
+        rng: np.random.Generator,
+    ) -> RoundResult | None:
+        """
+        One round: ``training.gradient_steps`` updates of G at the curriculum stage ``n_updates`` reaches, then D's
+        updates on G's predictions of the same batches, then (``calibrated``) D's threshold from held-out real frames.
+
+        :param n_updates: G's updates so far in its curriculum (since it was created)
+        :param threshold: T, for D's accuracy metrics
+        :param calibrated: the held-out rows stay unseen by D (and by G, which lends D its batches), and calibrate T
+        :return: the round's metrics, or None when no window of the stage's length is stored yet
+        """
+        stage = curriculum_stage(n_updates, training.curriculum_switch)
+        stages = len(training.curriculum)
+        horizon = training.curriculum[stage]
+        subset = "train" if calibrated else "all"
+        batch_size = int(values_per_stage(training.batch_size, stages)[stage])
+        model_stats = self.train_model(
+            training.gradient_steps,
+            batch_size,
+            horizon,
+            float(values_per_stage(training.learning_rate, stages)[stage]),
+            rng,
+            subset=subset,
+            keep_predictions=self.validator is not None and validator.horizon == 1 and validator.batch_size == batch_size,
+        )
+        if model_stats is None:
+            return None
+        validator_stats = self.train_validator(
+            validator.gradient_steps, validator.batch_size, threshold, rng, validator.fake_term, subset=subset, horizon=validator.horizon
+        )
+        losses = [model_stats["loss"]] + ([validator_stats["loss"]] if validator_stats else [])
+        if not all(math.isfinite(loss) for loss in losses) or not self.networks_finite():
+            return RoundResult({}, True, None)
+        metrics = {
+            "model_loss": model_stats["loss"],
+            "frame_loss": model_stats["frame_loss"],
+            "reward_loss": model_stats["reward_loss"],
+            "termination_loss": model_stats["termination_loss"],
+            "curriculum_k": horizon,
+            "skipped_steps": model_stats["skipped_steps"] + (validator_stats["skipped_steps"] if validator_stats else 0),
+        }
+        new_threshold = None
+        if validator_stats and calibrated:
+            calibration = self.calibrate_threshold(validator.real_quantile, CALIBRATION_FRAMES, rng)
+            if calibration is not None:
+                new_threshold, metrics["validator_heldout_real_acc"] = calibration
+        if validator_stats:
+            metrics.update(
+                validator_loss=validator_stats["loss"],
+                validator_real_acc=validator_stats["real_acc"],
+                validator_fake_acc=validator_stats["fake_acc"],
+            )
+        return RoundResult(metrics, False, new_threshold)
+
+    def networks_finite(self) -> bool:
+        """Every parameter of G and D is finite (one host sync)."""
+        networks = [network for network in (self.env_model, self.validator) if network is not None]
+        return bool(th.stack([th.isfinite(p).all() for network in networks for p in network.parameters()]).all())
 
     def _tensors(self, windows):
         return windows._replace(**{name: th.as_tensor(value, device=self.device) for name, value in windows._asdict().items()})
