@@ -1,9 +1,14 @@
 """The documentation says what the code does: logged metrics, generated pages, links, the README's size."""
 
+import dataclasses
 import re
 from pathlib import Path
 
+import numpy as np
+
 from docs.generate import PAGES
+from sb3_dyna import DynaDQN
+from tests.conftest import FAST_DYNA
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -13,7 +18,14 @@ def test_every_metric_the_package_logs_is_documented():
     logged = set(re.findall(r'logger\.record\(\s*"([a-z]+/[a-z_]+)"', source))
     # the two f-string families: dyna/{side}_rewarded_fraction and dyna/{side}_terminal_fraction
     logged |= {f"dyna/{side}_{event}_fraction" for side in ("imagined", "recent") for event in ("rewarded", "terminal")}
-    assert len(logged) > 25  # the scan found the package's keys
+    # and what a training round of G and D reports (DynaDQN logs each key under dyna/), from a real round
+    model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, **{**FAST_DYNA, "model_kwargs": {"predict_termination": True}})
+    model.learn(200)
+    training = dataclasses.replace(model.settings.model_training, gradient_steps=2)
+    result = model.trainer.training_round(training, model.settings.validator_training, 0, 0.5, True, np.random.default_rng(0))
+    assert result is not None and not result.diverged
+    logged |= {f"dyna/{key}" for key in result.metrics}
+    assert len(logged) > 25 and "dyna/validator_heldout_real_acc" in logged  # the scan and the round found the keys
     page = (ROOT / "docs" / "metrics.md").read_text()
     assert sorted(key for key in logged if f"`{key}`" not in page) == []
 
