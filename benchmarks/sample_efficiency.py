@@ -447,7 +447,9 @@ class Evaluate(BaseCallback):
                 "wall_s": round(time.time() - self.record["started"], 1),
             }
             if self.model.planning_enabled and self.model.ground_truth_metrics:
-                point["validator_truth"] = finite_or_none(self.model.validator_truth_totals)  # precision/recall so far, vs the emulator
+                point["validator_truth"] = finite_or_none(
+                    self.model.diagnostics.validator_truth_totals
+                )  # precision/recall so far, vs the emulator
             self.record["curve"].append(point)
             write_atomic(self.path, self.record)
             print(f"  {self.path.stem} step {self.num_timesteps}: return {np.mean(returns):.2f}", flush=True)
@@ -560,11 +562,11 @@ def run(game, method, seed, args) -> None:
         model_updates=int(getattr(model, "n_model_updates", 0)),
     )
     if model.planning_enabled and model.ground_truth_metrics:
-        record["validator_truth"] = finite_or_none(model.validator_truth_totals)
+        record["validator_truth"] = finite_or_none(model.diagnostics.validator_truth_totals)
     if model.planning_enabled:
-        repeats = model.first_action_repeat_fraction
+        repeats = model.diagnostics.first_action_repeat_fraction
         record["first_action_repeat_fraction"] = None if repeats != repeats else repeats  # NaN: it never planned
-        record["row_events"] = finite_or_none(model.row_event_fractions)
+        record["row_events"] = finite_or_none(model.diagnostics.row_event_fractions)
     if model.planning_enabled and model.needs_emulator:
         record["snapshot_bytes_per_recent_transition"] = model.recent_buffer.snapshot_bytes() / max(len(model.recent_buffer), 1)
     # kept (git-ignored) so that pictures and model-quality checks of a grid agent need no retraining

@@ -39,6 +39,6 @@ if __name__ == "__main__":
         if model.planning_enabled:
             line += f", imagined transitions {model.n_imagined}"
         if model.planning_enabled and model.ground_truth_metrics:
-            truth = model.validator_truth_totals
+            truth = model.diagnostics.validator_truth_totals
             line += f", validator precision {truth['precision']:.2f} recall {truth['recall']:.2f} over {truth['judged']} frames"
         print(line, flush=True)

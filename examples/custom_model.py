@@ -120,7 +120,7 @@ def main() -> None:
                 "imagined_transitions_injected": model.n_imagined,
                 "last_round": {"attempted_steps": attempted, "accepted_steps": accepted},
                 # of the injected rows, the share whose frame chain equals the emulator's
-                "injected_exact_fraction": round(model.validator_truth_totals["injected_exact_fraction"], 3),
+                "injected_exact_fraction": round(model.diagnostics.validator_truth_totals["injected_exact_fraction"], 3),
             }
         )
     )

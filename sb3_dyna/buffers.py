@@ -9,6 +9,7 @@ The buffers of paper 2.2:
   and provides planning start states.
 """
 
+import warnings
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -170,6 +171,18 @@ class DynaReplayBuffer(ReplayBuffer):
         self.pos = (self.pos + n_rows) % self.buffer_size
         return count
 
+    def add_imagined_round(self, imagined: Any) -> tuple[int, np.ndarray]:
+        """
+        Store a planning round's ``ImaginedTransitions``, leaving out the rows that are not finite (a diverging model's).
+
+        :return: how many were stored, and which of the round's rows were finite
+        """
+        finite = np.isfinite(imagined.rewards)
+        if imagined.next_obs.dtype.kind == "f":
+            finite &= np.isfinite(imagined.next_obs.reshape(len(finite), -1 if len(finite) else 0)).all(axis=1)
+        rows = (imagined.obs[finite], imagined.next_obs[finite], imagined.actions[finite], imagined.rewards[finite], imagined.dones[finite])
+        return self.add_imagined(*rows), finite
+
     def stored_imagined(self) -> StoredImagined:
         """
         The imagined transitions held now: the imagined buffer's (views of its arrays: read, do not write), or copies
@@ -290,6 +303,7 @@ class RecentRealBuffer:
         self._previous = np.zeros(n_envs, dtype=np.int64)
         self._step = 0
         self.pos = 0
+        self._warned_reward_scale = False  # rewards outside [-1, 1] are clipped here: said once
 
     def __len__(self) -> int:
         return int((self.steps[:, 0] >= 0).sum()) * self.n_envs
@@ -316,7 +330,16 @@ class RecentRealBuffer:
         :param terminations: which of the ``dones`` are terminations rather than time-limit truncations,
             ``(n_envs,)``; None counts every done as a termination
         """
-        clipped = np.clip(np.asarray(rewards, dtype=np.float32).reshape(-1), -1.0, 1.0)
+        raw = np.asarray(rewards, dtype=np.float32).reshape(-1)
+        if not getattr(self, "_warned_reward_scale", False) and raw.size and np.abs(raw).max() > 1.0:  # (older pickles lack it)
+            self._warned_reward_scale = True
+            warnings.warn(
+                f"DynaDQN: a real reward of {float(np.abs(raw).max()):g} reached the replay buffer, but the model "
+                "predicts clipped rewards in [-1, 1]: imagined rows are on another scale than real ones. "
+                "Clip rewards in the environment (AtariWrapper does, as does gymnasium.wrappers.ClipReward).",
+                stacklevel=3,
+            )
+        clipped = np.clip(raw, -1.0, 1.0)
         actions = np.asarray(actions).reshape(-1)
         dones = np.asarray(dones, dtype=bool).reshape(-1)
         terminations = dones if terminations is None else np.asarray(terminations, dtype=bool).reshape(-1) & dones

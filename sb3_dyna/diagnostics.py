@@ -76,6 +76,16 @@ class PlanningDiagnostics:
         if imagined.truth is not None:
             self._record_truth(imagined.truth, logger)
 
+    @staticmethod
+    def log_round(imagined: ImaginedTransitions, epsilon: float, horizon: int, full_steps: int, n_imagined: int, logger: Logger) -> None:
+        """A planning round's shape: epsilon and K inside it, acceptance, depth, compute against m x K, the running total."""
+        logger.record("dyna/planning_exploration_rate", epsilon)
+        logger.record("dyna/planning_horizon", horizon)
+        logger.record("dyna/accept_rate", imagined.accept_rate)
+        logger.record("dyna/mean_rollout_length", float(imagined.rollout_lengths.mean()))
+        logger.record("dyna/imagined_transitions", n_imagined)
+        logger.record("dyna/planning_compute_fraction", imagined.model_steps / full_steps)
+
     def _record_truth(self, truth: GroundTruthCounts, logger: Logger) -> None:
         """The round's frames against the emulator's; precision and recall also accumulate over training."""
         for field in dataclasses.fields(truth):

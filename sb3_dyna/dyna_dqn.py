@@ -1,11 +1,8 @@
 """DynaDQN: SB3's DQN with a learned environment model, validator-controlled planning and SA-greedy exploration."""
 
-import dataclasses
+import inspect
 import io
-import os
 import pathlib
-import textwrap
-import warnings
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -16,24 +13,28 @@ from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, ConvertCallback
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.save_util import save_to_pkl
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.dqn.policies import DQNPolicy
 
 from sb3_dyna import settings as settings_module
 from sb3_dyna.buffers import DynaReplayBuffer, RecentRealBuffer
 from sb3_dyna.callbacks import ModelLearningCallback
+from sb3_dyna.checkpoints import load_recent_buffer, save_atomically
 from sb3_dyna.compat import check_sb3_internals
 from sb3_dyna.diagnostics import PlanningDiagnostics
+from sb3_dyna.dynamics import build_dynamics, check_fits_env
 from sb3_dyna.emulator import Emulator, make_emulator
-from sb3_dyna.env_model import EnvironmentModel, resolve_arch
+from sb3_dyna.env_model import EnvironmentModel
 from sb3_dyna.envs import detect_frame_stack
 from sb3_dyna.frame_buffer import default_replay_buffer, stored_transition
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import AcceptanceRule, FrameValidator, WorldModel
+from sb3_dyna.legacy import check_settings, read_legacy_attribute, restore_saved_settings, unchecked_groups
 from sb3_dyna.planner import ImaginedTransitions, Planner
 from sb3_dyna.policies import CnnPolicy, MinAtarPolicy, MlpPolicy, MultiInputPolicy
 from sb3_dyna.schedules import ImaginedUpdates, SAGreedySchedule, estimate_total_episodes, next_planning_horizon
-from sb3_dyna.settings import GROUPS, LEGACY_NAMES, SWITCH_NAMES, DynaSettings, Switches
+from sb3_dyna.settings import GROUPS, SWITCH_NAMES, DynaSettings, Switches
 from sb3_dyna.trainer import DynamicsTrainer
 from sb3_dyna.validator import Validator
 
@@ -41,77 +42,7 @@ SelfDynaDQN = TypeVar("SelfDynaDQN", bound="DynaDQN")
 
 
 class DynaDQN(DQN):
-    """
-        Dyna-Validator (Zhang et al., IJCCC 2023): DQN whose replay buffer also receives imagined transitions.
-
-        A learned action-conditional model of the next frame and reward (Oh et al. 2015) is rolled out up to
-        ``planning_horizon`` (K) steps from ``n_rollouts`` (m) recent real states; a GAN-style validator stops
-        each rollout at the first frame it judges fake (probability <= ``validator_threshold``, T), and only
-        the accepted prefix enters the replay buffer. Exploration follows SA-greedy (eq. 2).
-
-        The paper's three methods come out of this class by switches, under otherwise identical settings:
-
-        - Dyna-Validator: the defaults;
-        - Rollout-Dyna-DQN (Holland et al. 2018): ``use_validator=False`` (every rollout runs K steps);
-        - DQN: ``planning_horizon=0`` (no model, no planning; SA-greedy or ``exploration_strategy="linear"``).
-
-        Two more switches measure what planning can buy (on MinAtar, ALE Atari, or any simulator given as ``emulator_class``):
-        ``planning_model="emulator"`` plans with the real environment restored to each start state (the perfect-model
-        ceiling), and ``ground_truth_acceptance=True`` keeps the learned model but accepts its frames while they are
-        the emulator's (a perfect validator).
-
-        The method switches are flat keyword arguments; every other setting of DynaDQN's own is grouped, one
-        ``*_kwargs`` dictionary per component as SB3's ``policy_kwargs``, and declared once in ``sb3_dyna.settings``
-        (where this docstring's lines for them come from). The flat names of earlier releases (``model_train_freq=500``)
-        still work and warn, naming the new place (``model_training_kwargs={"train_freq": 500}``).
-
-        The DQN parameters are SB3's (see ``stable_baselines3.DQN``); the defaults below that differ from
-        SB3's follow the paper (``exploration_final_eps=0.01``) or bound memory on CPU (``buffer_size``).
-
-        :param policy: the policy model to use (MlpPolicy, CnnPolicy, MinAtarPolicy, ...)
-        :param env: the environment to learn from (if registered in Gym, can be str)
-        :param learning_rate: learning rate of the Q-network (paper: 1e-4)
-        :param buffer_size: size of the replay buffer (paper: 500k; at the defaults a full 500k Atari buffer peaked at 5.05 GB
-            of resident memory, each frame stored once)
-        :param learning_starts: how many steps of the model to collect transitions for before Q-learning starts
-        :param batch_size: minibatch size of each Q-learning gradient update
-        :param tau: the soft update coefficient ("Polyak update", between 0 and 1), 1 for a hard update
-        :param gamma: the discount factor (paper: 0.95)
-        :param train_freq: update the Q-network every ``train_freq`` real steps
-        :param gradient_steps: how many Q-learning gradient steps to do after each rollout
-        :param replay_buffer_class: replay buffer class; with planning it must subclass ``DynaReplayBuffer``. None picks
-            ``FrameStackReplayBuffer`` (each frame stored once) for image observations a ``VecFrameStack`` stacks, with
-            planning too when ``imagined_kwargs['buffer_size']`` keeps imagined transitions apart; else SB3's (or
-            ``DynaReplayBuffer`` with planning)
-        :param replay_buffer_kwargs: keyword arguments to pass to the replay buffer on creation
-        :param optimize_memory_usage: SB3's memory-efficient buffer; with planning it needs ``imagined_kwargs['buffer_size']``
-        :param n_steps: n-step returns; only 1 with planning (imagined rows would break the n-step sums)
-        :param target_update_interval: update the target network every ``target_update_interval`` environment steps
-        :param exploration_fraction: fraction of training over which epsilon decreases (``"linear"`` strategy only)
-        :param exploration_initial_eps: initial exploration rate (eps_0 of eq. 2)
-        :param exploration_final_eps: final exploration rate (eps_f of eq. 2)
-        :param max_grad_norm: the maximum value for the gradient clipping (Q-network, model and validator)
-    {dyna_settings}
-        :param model_class: the environment model G: ``sb3_dyna.env_model.EnvironmentModel`` (Oh et al. 2015) or a
-            subclass, built as ``model_class(frame_spec, n_actions, **model_kwargs)``
-        :param validator_class: the validator D, built as ``validator_class(frame_spec, n_actions, arch, **validator_kwargs)``
-        :param validator_kwargs: keyword arguments of ``validator_class`` (``Validator``: ``hidden``)
-        :param planner_class: the planner, built as ``planner_class(frame_spec, env_model, validator, q_net, n_actions,
-            horizon, threshold, **planner_kwargs, emulator=..., ground_truth_acceptance=..., acceptance=...)``
-        :param acceptance_class: the ``sb3_dyna.interfaces.AcceptanceRule`` that decides which imagined steps are kept,
-            built as ``acceptance_class(**acceptance_kwargs)``; None: the one the switches name (the validator's verdict,
-            ``sb3_dyna.acceptance.ValidatorAcceptance``, or ``GroundTruthAcceptance`` with ``ground_truth_acceptance``)
-        :param acceptance_kwargs: keyword arguments of ``acceptance_class``
-        :param frame_stack: frames per observation; None reads ``n_stack`` from a ``VecFrameStack`` of ``env`` (else 1)
-        :param stats_window_size: window size for the rollout logging
-        :param tensorboard_log: the log location for tensorboard (if None, no logging)
-        :param policy_kwargs: additional arguments to be passed to the policy on creation
-        :param verbose: verbosity level: 0 no output, 1 info messages (such as device or wrappers used), 2 debug
-        :param seed: seed for the pseudo random generators
-        :param device: device (cpu, cuda, ...) on which the code should be run; "auto" uses the GPU if possible
-        :param _init_setup_model: whether or not to build the network at the creation of the instance
-        :param deprecated_kwargs: the flat names of earlier releases (``sb3_dyna.settings.LEGACY_NAMES``)
-    """
+    """Dyna-Validator (Zhang et al., IJCCC 2023): SB3's DQN with a learned, validated environment model (``DYNADQN_DOC``)."""
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
         "MlpPolicy": MlpPolicy,
@@ -192,25 +123,19 @@ class DynaDQN(DQN):
         self.model_class, self.validator_class, self.planner_class = model_class, validator_class, planner_class
         self.validator_kwargs = dict(validator_kwargs or {})
         self.acceptance_class, self.acceptance_kwargs = acceptance_class, dict(acceptance_kwargs or {})
-        if acceptance_class is not None and not (isinstance(acceptance_class, type) and issubclass(acceptance_class, AcceptanceRule)):
-            raise ValueError(f"acceptance_class={acceptance_class!r} must be a subclass of sb3_dyna.interfaces.AcceptanceRule (or None)")
         # the groups as given, with the deprecated flat keywords moved into them (saved as given, as SB3 saves policy_kwargs)
         grouped, legacy = settings_module.split_legacy(deprecated_kwargs)
         if grouped:
             raise TypeError(f"DynaDQN.__init__() got unexpected keyword arguments {sorted(grouped)}")
-        given = {
-            "model_kwargs": model_kwargs,
-            "model_training_kwargs": model_training_kwargs,
-            "planner_kwargs": planner_kwargs,
-            "validator_training_kwargs": validator_training_kwargs,
-            "imagined_kwargs": imagined_kwargs,
-            "recent_buffer_kwargs": recent_buffer_kwargs,
-        }
+        arguments = locals()
+        given = {group: arguments[group] for group in GROUPS}
+        merged = settings_module.grouped({**given, **legacy})  # each group's dict with its flat names of 0.1 moved in
         for group in GROUPS:
-            merged = dict(given[group] or {})
-            merged.update({key: value for name, value in legacy.items() for g, key in [LEGACY_NAMES[name]] if g == group})
-            setattr(self, group, merged)
-        self.settings = settings_module.resolve(switches, given, legacy, stacklevel=3, unchecked=self._unchecked_groups())
+            setattr(self, group, dict(merged.get(group) or {}))
+        self.settings = settings_module.resolve(
+            switches, given, legacy, stacklevel=3, unchecked=unchecked_groups(model_class, planner_class)
+        )
+        settings_module.check_acceptance_class(acceptance_class)
         settings_module.check_dqn_settings(
             self.settings, exploration_initial_eps, exploration_final_eps, optimize_memory_usage, n_steps, replay_buffer_class
         )
@@ -218,90 +143,32 @@ class DynaDQN(DQN):
             env = maybe_make_env(env, verbose)
             if env is not None and not isinstance(env.action_space, spaces.Discrete):
                 raise TypeError(f"DynaDQN needs a Discrete action space, got {env.action_space}")
-        super().__init__(
-            policy,
-            env,
-            learning_rate=learning_rate,
-            buffer_size=buffer_size,
-            learning_starts=learning_starts,
-            batch_size=batch_size,
-            tau=tau,
-            gamma=gamma,
-            train_freq=train_freq,
-            gradient_steps=gradient_steps,
-            replay_buffer_class=replay_buffer_class,
-            replay_buffer_kwargs=replay_buffer_kwargs,
-            optimize_memory_usage=optimize_memory_usage,
-            n_steps=n_steps,
-            target_update_interval=target_update_interval,
-            exploration_fraction=exploration_fraction,
-            exploration_initial_eps=exploration_initial_eps,
-            exploration_final_eps=exploration_final_eps,
-            max_grad_norm=max_grad_norm,
-            stats_window_size=stats_window_size,
-            tensorboard_log=tensorboard_log,
-            policy_kwargs=policy_kwargs,
-            verbose=verbose,
-            seed=seed,
-            device=device,
-            _init_setup_model=False,
-        )
+        super().__init__(policy, env, **{name: arguments[name] for name in DQN_PARAMETERS}, _init_setup_model=False)
         self.frame_stack = frame_stack if frame_stack is not None else detect_frame_stack(self.env)
         if replay_buffer_class is None:  # chosen now that the frame stack is known; SB3 builds it in _setup_model
-            self.replay_buffer_class, n_stack = self._default_replay_buffer(stacked_by_vec_env=frame_stack is None)
+            self.replay_buffer_class, n_stack = default_replay_buffer(
+                self.observation_space, self.frame_stack, frame_stack is None, self.planning_enabled,
+                self.settings.imagined.buffer_size is not None, optimize_memory_usage, n_steps,
+            )  # fmt: skip
             if n_stack:
                 self.replay_buffer_kwargs = {"n_stack": n_stack, **self.replay_buffer_kwargs}
         # counters of the Dyna loop: plain attributes, so save/load and continuation keep them
-        self._n_model_updates = 0
-        self._n_imagined = 0
+        self._n_model_updates = self._n_imagined = 0
         self.imagined_updates = ImaginedUpdates(imagined_train_freq or 1, self.settings.imagined.update_schedule, planning_freq)
-        self._next_model_update = self.settings.model_training.learning_starts
-        self._next_plan = self.settings.model_training.learning_starts
+        self._next_model_update = self._next_plan = self.settings.model_training.learning_starts
         self._dynamics_healthy = True
-        self._acceptance_threshold = validator_threshold  # T, or the calibrated rule's latest threshold
-        self._round_horizon = planning_horizon  # K of the next planning round (adaptive_horizon moves it)
-        self._curriculum_start = 0  # model updates before the current G was created (a divergence re-creates it)
-        self._warned_reward_scale = False
+        # T (or the calibrated rule's latest), K of the next round (adaptive_horizon moves it), and the model updates
+        # made before the current G was created (a divergence re-creates it)
+        self._acceptance_threshold, self._round_horizon, self._curriculum_start = validator_threshold, planning_horizon, 0
         self._dyna_rng = np.random.default_rng(seed)
         self.diagnostics = PlanningDiagnostics()
-        if self.planning_enabled and _init_setup_model:
-            # checked now, before any training: the frame layout and the model preset fit the observations,
-            # and an emulator exists where one is asked for
-            spec = FrameSpec(self.observation_space, self.frame_stack, frame_loss_clip)
-            if self.settings.model is not None:
-                resolve_arch(self.settings.model.arch, spec)
-            if self.needs_emulator:
-                assert self.env is not None
-                make_emulator(self.env, self.emulator_class)
         if _init_setup_model:
+            if self.planning_enabled:
+                check_fits_env(self)  # before any training: frame layout and preset fit, an emulator exists where asked for
             self._setup_model()
 
-    def _unchecked_groups(self) -> tuple[str, ...]:
-        """The groups that go as given to a class of the user's own, which checks them itself."""
-        return unchecked_groups(self.model_class, self.planner_class)
-
     def __getattr__(self, name: str) -> Any:
-        # the flat names of earlier releases read the grouped settings (only reached when normal lookup fails)
-        if name in LEGACY_NAMES and "settings" in self.__dict__:
-            group, key = LEGACY_NAMES[name]
-            warnings.warn(
-                f"DynaDQN.{name} is deprecated: read settings.{group.removesuffix('_kwargs')}.{key}", DeprecationWarning, stacklevel=2
-            )
-            section = getattr(self.settings, group.removesuffix("_kwargs"))
-            return getattr(self, group)[key] if section is None else getattr(section, key)
-        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
-
-    def _default_replay_buffer(self, stacked_by_vec_env: bool) -> tuple[type[ReplayBuffer] | None, int]:
-        """The replay buffer when none is given, and the ``n_stack`` a frame-once buffer needs (``default_replay_buffer``)."""
-        return default_replay_buffer(
-            getattr(self, "observation_space", None),  # None while load() builds the model without an env
-            self.frame_stack,
-            stacked_by_vec_env,
-            self.planning_enabled,
-            self.settings.imagined.buffer_size is not None,
-            self.optimize_memory_usage,
-            self.n_steps,
-        )
+        return read_legacy_attribute(self, name)  # reached only when normal lookup fails: the flat names of 0.1
 
     @property
     def planning_enabled(self) -> bool:
@@ -323,33 +190,11 @@ class DynaDQN(DQN):
 
     @classmethod
     def check_settings(cls, settings: dict[str, Any]) -> None:
-        """
-        Validate DynaDQN keyword arguments without an environment (used for YAML files before training).
-
-        :param settings: keyword arguments of the constructor; missing ones take their defaults
-        :raises ValueError: naming the first bad setting
-        """
-        grouped, legacy = settings_module.split_legacy(settings)
-        switches = {name: grouped[name] for name in SWITCH_NAMES if name in grouped}
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", DeprecationWarning)
-            resolved = settings_module.resolve(
-                switches,
-                {group: grouped.get(group) for group in GROUPS},
-                legacy,
-                unchecked=unchecked_groups(grouped.get("model_class", EnvironmentModel), grouped.get("planner_class", Planner)),
-            )
-        settings_module.check_dqn_settings(
-            resolved,
-            grouped.get("exploration_initial_eps", 1.0),
-            grouped.get("exploration_final_eps", 0.01),
-            grouped.get("optimize_memory_usage", False),
-            grouped.get("n_steps", 1),
-            None,
-        )
+        """Validate DynaDQN keyword arguments without an environment (YAML files before training); raises naming the first bad one."""
+        check_settings(settings)
 
     def _setup_model(self) -> None:
-        self._restore_legacy_attributes()
+        restore_saved_settings(self)  # the grouped settings from what load() restored (0.1 zips included)
         super()._setup_model()
         self.sa_schedule = SAGreedySchedule(self.exploration_initial_eps, self.exploration_final_eps, self.sa_beta)
         if not self.planning_enabled:
@@ -366,94 +211,9 @@ class DynaDQN(DQN):
         self._build_dynamics()
         self._start_snapshots: list[bytes] | None = None
 
-    def _restore_legacy_attributes(self) -> None:
-        """
-        Settings from what ``load`` restored: the grouped ``*_kwargs`` of this release, or the flat attributes and
-        private diagnostics of a model saved before the settings were grouped (0.1), moved into their groups.
-        """
-        legacy = {name: self.__dict__.pop(name) for name in list(self.__dict__) if name in LEGACY_NAMES}
-        for name, value in legacy.items():
-            group, key = LEGACY_NAMES[name]
-            self.__dict__.setdefault(group, {})[key] = value
-        for group in GROUPS:
-            self.__dict__.setdefault(group, {})
-        defaults: dict[str, Any] = {
-            "model_class": EnvironmentModel,
-            "validator_class": Validator,
-            "planner_class": Planner,
-            "acceptance_class": None,
-            "validator_kwargs": {},
-            "acceptance_kwargs": {},
-        }
-        for name, value in defaults.items():
-            self.__dict__.setdefault(name, value)
-        switches = {name: getattr(self, name) for name in SWITCH_NAMES if name in self.__dict__}
-        self.settings = settings_module.resolve(
-            switches, {group: getattr(self, group) for group in GROUPS}, unchecked=self._unchecked_groups()
-        )
-        if "_imagined_credit" in self.__dict__:  # 0.1 kept the extra-update counters as private attributes
-            saved = {
-                name: self.__dict__.pop(name)
-                for name in list(self.__dict__)
-                if name.startswith(("_imagined_credit", "_pending_extra", "_extra_update", "_last_train"))
-            }
-            self.imagined_updates = ImaginedUpdates.from_legacy(
-                self.imagined_train_freq or 1, self.settings.imagined.update_schedule, self.planning_freq, saved
-            )
-        if "diagnostics" not in self.__dict__ or legacy:
-            self.diagnostics = PlanningDiagnostics.from_legacy(
-                self.__dict__.pop("_truth_totals", None),
-                self.__dict__.pop("_first_action_totals", None),
-                self.__dict__.pop("_row_event_totals", None),
-            )
-
     def _build_dynamics(self) -> None:
-        """
-        G and D with their optimizers, the trainer that fits them and the planner that rolls them out, freshly
-        initialised: at setup, and to start over after a divergence. The recent buffer and the emulator stay
-        (the emulator reads the live environment, so ``_setup_learn`` attaches it, after load or set_env too).
-        """
-        spec, n_actions = self.frame_spec, int(self.action_space.n)  # type: ignore[attr-defined]
-        training = self.settings.model_training
-        self.env_model = self.env_model_optimizer = self.validator = self.validator_optimizer = self.trainer = None
-        if self.uses_learned_model:
-            arch = resolve_arch(self.model_kwargs.get("arch", "auto"), spec)
-            # the default model takes its declared settings (ModelSettings), a user's class its model_kwargs as given
-            model_kwargs = self.model_kwargs if self.settings.model is None else {**dataclasses.asdict(self.settings.model), "arch": arch}
-            self.env_model = self.model_class(spec, n_actions, **model_kwargs).to(self.device)
-            self.env_model_optimizer = self._adam(
-                self.env_model.parameter_groups(training.outcome_learning_rate),
-                lr=float(self.settings.per_stage(training.learning_rate)[0]),
-            )
-            if self.use_validator:
-                self.validator = self.validator_class(spec, n_actions, arch, **self.validator_kwargs).to(self.device)
-                lr = self.settings.validator_training.learning_rate
-                self.validator_optimizer = self._adam(self.validator.parameters(), lr=lr, betas=(0.5, 0.999))  # DCGAN
-            self.trainer = DynamicsTrainer(
-                self.env_model,
-                self.validator,
-                self.env_model_optimizer,
-                self.validator_optimizer,
-                self.recent_buffer,
-                self.device,
-                self.max_grad_norm,
-            )
-        previous = self.__dict__.get("planner")
-        emulator = previous.emulator if previous is not None else None
-        acceptance = None if self.acceptance_class is None else self.acceptance_class(**self.acceptance_kwargs)
-        self.planner = self.planner_class(
-            spec,
-            self.env_model,
-            self.validator,
-            self.q_net,
-            n_actions,
-            self.planning_horizon,
-            self._acceptance_threshold,
-            **(self.planner_kwargs if self.settings.planner is None else dataclasses.asdict(self.settings.planner)),
-            emulator=emulator,
-            ground_truth_acceptance=self.ground_truth_acceptance,
-            acceptance=acceptance,
-        )
+        """G, D, their optimizers, the trainer and the planner, freshly initialised (``sb3_dyna.dynamics``)."""
+        build_dynamics(self)
 
     # --- the training loop ------------------------------------------------------------------------------
     def learn(
@@ -465,18 +225,7 @@ class DynaDQN(DQN):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfDynaDQN:
-        if self.uses_learned_model:
-            # the model-learning callback is internal: created here because callbacks are not saved
-            user_callbacks = callback if isinstance(callback, list) else ([] if callback is None else [callback])
-            callback = [ModelLearningCallback()] + [c if isinstance(c, BaseCallback) else ConvertCallback(c) for c in user_callbacks]
-        return super().learn(
-            total_timesteps=total_timesteps,
-            callback=callback,
-            log_interval=log_interval,
-            tb_log_name=tb_log_name,
-            reset_num_timesteps=reset_num_timesteps,
-            progress_bar=progress_bar,
-        )
+        return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
 
     def _setup_learn(
         self,
@@ -486,6 +235,10 @@ class DynaDQN(DQN):
         tb_log_name: str = "run",
         progress_bar: bool = False,
     ):
+        if self.uses_learned_model:
+            # the model-learning callback is internal, first, and created here because callbacks are not saved
+            user_callbacks = callback if isinstance(callback, list) else ([] if callback is None else [callback])
+            callback = [ModelLearningCallback()] + [c if isinstance(c, BaseCallback) else ConvertCallback(c) for c in user_callbacks]
         if reset_num_timesteps:
             self._next_model_update = self._next_plan = self.settings.model_training.learning_starts
             self.imagined_updates.reset()
@@ -506,15 +259,7 @@ class DynaDQN(DQN):
             # read back the row SB3 just wrote: same terminal-observation and normalisation handling
             row = (replay_buffer.pos - 1) % replay_buffer.buffer_size
             obs, next_obs = stored_transition(replay_buffer, row)
-            rewards = replay_buffer.rewards[row]
-            if not self._warned_reward_scale and np.abs(rewards).max() > 1.0:
-                self._warned_reward_scale = True
-                warnings.warn(
-                    f"DynaDQN: a real reward of {float(np.abs(rewards).max()):g} reached the replay buffer, but the model "
-                    "predicts clipped rewards in [-1, 1]: imagined rows are on another scale than real ones. "
-                    "Clip rewards in the environment (AtariWrapper does, as does gymnasium.wrappers.ClipReward).",
-                    stacklevel=2,
-                )
+            rewards = replay_buffer.rewards[row]  # RecentRealBuffer clips them, and warns once when it had to
             truncated = np.array([info.get("TimeLimit.truncated", False) for info in infos], dtype=bool)
             self.recent_buffer.add(
                 obs,
@@ -611,17 +356,6 @@ class DynaDQN(DQN):
         self._acceptance_threshold, self._round_horizon = self.validator_threshold, self.planning_horizon
         self._build_dynamics()
 
-    def _adam(self, params, lr: float, betas: tuple[float, float] = (0.9, 0.999)) -> th.optim.Adam:
-        """
-        Adam for G or D with the fused kernel where torch has one (one pass over the parameters instead of a loop
-        of small ops: on 2 CPU cores the MinAtar model's step took 3.4 ms instead of 21.9 ms). The Q-network keeps
-        SB3's own optimizer, so the DQN of the switch stays SB3's DQN.
-
-        :param params: parameters or parameter groups, as ``th.optim.Adam`` takes them
-        """
-        fused = True if self.device.type in ("cpu", "cuda") else None
-        return th.optim.Adam(params, lr=lr, betas=betas, fused=fused)
-
     def plan(self) -> ImaginedTransitions | None:
         """
         One planning round: m start states from the recent buffer, batched rollouts of up to K steps,
@@ -640,30 +374,20 @@ class DynaDQN(DQN):
         self.planner.horizon = self._round_horizon
         epsilon = self.planner.exploration_rate(self.exploration_rate)
         imagined = self.planner.rollout(start.obs, start.reward_history, start.previous_actions, epsilon, self._dyna_rng, snapshots)
-        finite = np.isfinite(imagined.rewards)
-        if imagined.next_obs.dtype.kind == "f":
-            finite &= np.isfinite(imagined.next_obs.reshape(len(finite), -1 if len(finite) else 0)).all(axis=1)
-        inserted = self.replay_buffer.add_imagined(  # type: ignore[attr-defined]
-            imagined.obs[finite], imagined.next_obs[finite], imagined.actions[finite], imagined.rewards[finite], imagined.dones[finite]
-        )
+        inserted, finite = self.replay_buffer.add_imagined_round(imagined)  # type: ignore[attr-defined]
         self._n_imagined += inserted
         if self.imagined_train_freq and self.num_timesteps > self.learning_starts:
             self.imagined_updates.owe(inserted)
-        self.logger.record("dyna/planning_exploration_rate", epsilon)
-        recent = self.recent_buffer
+        recent, full = self.recent_buffer, self.n_rollouts * self.planning_horizon
         written = recent.steps >= 0
         self.diagnostics.record_round(
             imagined, start.actions[:, 0], finite, recent.rewards[written], recent.terminations[written], self.logger
         )
-        self.logger.record("dyna/planning_horizon", self.planner.horizon)
+        self.diagnostics.log_round(imagined, epsilon, self.planner.horizon, full, self._n_imagined, self.logger)
         if self.adaptive_horizon:
             depth = imagined.rollout_lengths.copy()
             depth[imagined.rollouts[imagined.dones.astype(bool)]] = self.planner.horizon  # ended by a termination, not rejected
             self._round_horizon = next_planning_horizon(depth, self.planner.horizon, self.planning_horizon)
-        self.logger.record("dyna/accept_rate", imagined.accept_rate)
-        self.logger.record("dyna/mean_rollout_length", float(imagined.rollout_lengths.mean()))
-        self.logger.record("dyna/imagined_transitions", self._n_imagined)
-        self.logger.record("dyna/planning_compute_fraction", imagined.model_steps / (self.n_rollouts * self.planning_horizon))
         return imagined
 
     @property
@@ -681,21 +405,6 @@ class DynaDQN(DQN):
         """Gradient steps of the environment model so far (the curriculum's clock)."""
         return self._n_model_updates
 
-    @property
-    def validator_truth_totals(self) -> dict[str, float]:
-        """``PlanningDiagnostics.validator_truth_totals``: the validator against the emulator over training."""
-        return self.diagnostics.validator_truth_totals
-
-    @property
-    def first_action_repeat_fraction(self) -> float:
-        """``PlanningDiagnostics.first_action_repeat_fraction``."""
-        return self.diagnostics.first_action_repeat_fraction
-
-    @property
-    def row_event_fractions(self) -> dict[str, float]:
-        """``PlanningDiagnostics.row_event_fractions``."""
-        return self.diagnostics.row_event_fractions
-
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         extra_steps = self.imagined_updates.take(self.num_timesteps) if self.planning_enabled else 0
         super().train(gradient_steps + extra_steps, batch_size)
@@ -707,20 +416,7 @@ class DynaDQN(DQN):
 
     # --- save / load ------------------------------------------------------------------------------------
     def _excluded_save_params(self) -> list[str]:
-        return [
-            *super()._excluded_save_params(),
-            "env_model",
-            "validator",
-            "env_model_optimizer",
-            "validator_optimizer",
-            "recent_buffer",
-            "trainer",
-            "planner",
-            "frame_spec",
-            "sa_schedule",
-            "_start_snapshots",
-            "settings",
-        ]
+        return [*super()._excluded_save_params(), *NOT_SAVED]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, tensors = super()._get_torch_save_params()
@@ -731,61 +427,98 @@ class DynaDQN(DQN):
         return state_dicts, tensors
 
     def save(self, path: str | pathlib.Path | io.BufferedIOBase, exclude=None, include=None) -> None:  # type: ignore[override]
-        """
-        Save all the attributes of the object and the model parameters in a zip file, atomically:
-        the file is written under a temporary name and renamed, so a crash never leaves a half-written model.
-
-        :param path: path to the file where the model should be saved (".zip" is added when missing)
-        :param exclude: name of parameters that should be excluded in addition to the default ones
-        :param include: name of parameters that might be excluded but should be included anyway
-        """
-        if isinstance(path, io.BufferedIOBase):
-            super().save(path, exclude=exclude, include=include)
-            return
-        target = pathlib.Path(path)
-        if target.suffix == "":
-            target = target.with_suffix(".zip")
-        target.parent.mkdir(parents=True, exist_ok=True)  # as SB3's save does
-        temporary = target.with_name(f"{target.name}.tmp-{os.getpid()}")
-        try:
-            with open(temporary, "wb") as file:
-                super().save(file, exclude=exclude, include=include)  # type: ignore[arg-type]
-                file.flush()
-                os.fsync(file.fileno())
-            os.replace(temporary, target)
-        finally:
-            if temporary.exists():
-                temporary.unlink()
+        """SB3's ``save``, written atomically (``sb3_dyna.checkpoints.save_atomically``): a crash never leaves half a file."""
+        save_atomically(lambda file: super(DynaDQN, self).save(file, exclude=exclude, include=include), path)
 
     def save_recent_buffer(self, path: str | pathlib.Path) -> None:
         """Save the recent real-state buffer (model training data and planning start states) as a pickle file."""
-        from stable_baselines3.common.save_util import save_to_pkl
-
         save_to_pkl(path, self.recent_buffer, self.verbose)
 
     def load_recent_buffer(self, path: str | pathlib.Path) -> None:
         """Load a recent real-state buffer saved by ``save_recent_buffer``."""
-        from stable_baselines3.common.save_util import load_from_pkl
-
-        buffer = load_from_pkl(path, self.verbose)
-        if not isinstance(buffer, RecentRealBuffer) or buffer.spec.obs_shape != self.frame_spec.obs_shape:
-            raise ValueError(f"{path} does not hold a recent buffer for observations of shape {self.frame_spec.obs_shape}")
-        self.recent_buffer = buffer
+        self.recent_buffer = load_recent_buffer(path, self.frame_spec, self.verbose)
         if self.trainer is not None:
-            self.trainer.recent_buffer = buffer
+            self.trainer.recent_buffer = self.recent_buffer
 
 
-def unchecked_groups(model_class: type, planner_class: type) -> tuple[str, ...]:
-    """
-    ``model_kwargs`` and ``planner_kwargs`` go as given to a ``model_class`` / ``planner_class`` of the user's own
-    (its declarations are its signature); the defaults' are checked against ``ModelSettings`` / ``PlannerSettings``.
-    """
-    return tuple(
-        group
-        for group, (cls, default) in {"model_kwargs": (model_class, EnvironmentModel), "planner_kwargs": (planner_class, Planner)}.items()
-        if cls is not default
-    )
+# rebuilt at setup, not saved: the networks go into the zip as state dicts; settings is derived from the *_kwargs
+NOT_SAVED: tuple[str, ...] = ("env_model", "validator", "env_model_optimizer", "validator_optimizer", "recent_buffer", "trainer")
+NOT_SAVED += ("planner", "frame_spec", "sa_schedule", "_start_snapshots", "settings")
+# the keyword arguments DynaDQN passes on to SB3's DQN unchanged
+DQN_PARAMETERS = tuple(
+    name for name in inspect.signature(DQN.__init__).parameters if name not in ("self", "policy", "env", "_init_setup_model")
+)
 
+# the class docstring, SB3-style; its lines for DynaDQN's own settings are made from their declarations
+DYNADQN_DOC = """
+Dyna-Validator (Zhang et al., IJCCC 2023): DQN whose replay buffer also receives imagined transitions.
 
-# the constructor's lines for DynaDQN's own settings, made from their declarations
-DynaDQN.__doc__ = DynaDQN.__doc__.replace("{dyna_settings}", textwrap.indent(settings_module.param_docs(), "    "))  # type: ignore[union-attr]
+A learned action-conditional model of the next frame and reward (Oh et al. 2015) is rolled out up to
+``planning_horizon`` (K) steps from ``n_rollouts`` (m) recent real states; a GAN-style validator stops
+each rollout at the first frame it judges fake (probability <= ``validator_threshold``, T), and only
+the accepted prefix enters the replay buffer. Exploration follows SA-greedy (eq. 2).
+
+The paper's three methods come out of this class by switches, under otherwise identical settings:
+
+- Dyna-Validator: the defaults;
+- Rollout-Dyna-DQN (Holland et al. 2018): ``use_validator=False`` (every rollout runs K steps);
+- DQN: ``planning_horizon=0`` (no model, no planning; SA-greedy or ``exploration_strategy="linear"``).
+
+Two more switches measure what planning can buy (on MinAtar, ALE Atari, or any simulator given as ``emulator_class``):
+``planning_model="emulator"`` plans with the real environment restored to each start state (the perfect-model
+ceiling), and ``ground_truth_acceptance=True`` keeps the learned model but accepts its frames while they are
+the emulator's (a perfect validator).
+
+The method switches are flat keyword arguments; every other setting of DynaDQN's own is grouped, one
+``*_kwargs`` dictionary per component as SB3's ``policy_kwargs``, and declared once in ``sb3_dyna.settings``
+(where this docstring's lines for them come from). The flat names of earlier releases (``model_train_freq=500``)
+still work and warn, naming the new place (``model_training_kwargs={"train_freq": 500}``).
+
+The DQN parameters are SB3's (see ``stable_baselines3.DQN``); the defaults below that differ from
+SB3's follow the paper (``exploration_final_eps=0.01``) or bound memory on CPU (``buffer_size``).
+
+:param policy: the policy model to use (MlpPolicy, CnnPolicy, MinAtarPolicy, ...)
+:param env: the environment to learn from (if registered in Gym, can be str)
+:param learning_rate: learning rate of the Q-network (paper: 1e-4)
+:param buffer_size: size of the replay buffer (paper: 500k; at the defaults a full 500k Atari buffer peaked at 5.05 GB
+    of resident memory, each frame stored once)
+:param learning_starts: how many steps of the model to collect transitions for before Q-learning starts
+:param batch_size: minibatch size of each Q-learning gradient update
+:param tau: the soft update coefficient ("Polyak update", between 0 and 1), 1 for a hard update
+:param gamma: the discount factor (paper: 0.95)
+:param train_freq: update the Q-network every ``train_freq`` real steps
+:param gradient_steps: how many Q-learning gradient steps to do after each rollout
+:param replay_buffer_class: replay buffer class; with planning it must subclass ``DynaReplayBuffer``. None picks
+    ``FrameStackReplayBuffer`` (each frame stored once) for image observations a ``VecFrameStack`` stacks, with
+    planning too when ``imagined_kwargs['buffer_size']`` keeps imagined transitions apart; else SB3's (or
+    ``DynaReplayBuffer`` with planning)
+:param replay_buffer_kwargs: keyword arguments to pass to the replay buffer on creation
+:param optimize_memory_usage: SB3's memory-efficient buffer; with planning it needs ``imagined_kwargs['buffer_size']``
+:param n_steps: n-step returns; only 1 with planning (imagined rows would break the n-step sums)
+:param target_update_interval: update the target network every ``target_update_interval`` environment steps
+:param exploration_fraction: fraction of training over which epsilon decreases (``"linear"`` strategy only)
+:param exploration_initial_eps: initial exploration rate (eps_0 of eq. 2)
+:param exploration_final_eps: final exploration rate (eps_f of eq. 2)
+:param max_grad_norm: the maximum value for the gradient clipping (Q-network, model and validator)
+{dyna_settings}
+:param model_class: the environment model G: ``sb3_dyna.env_model.EnvironmentModel`` (Oh et al. 2015) or a
+    subclass, built as ``model_class(frame_spec, n_actions, **model_kwargs)``
+:param validator_class: the validator D, built as ``validator_class(frame_spec, n_actions, arch, **validator_kwargs)``
+:param validator_kwargs: keyword arguments of ``validator_class`` (``Validator``: ``hidden``)
+:param planner_class: the planner, built as ``planner_class(frame_spec, env_model, validator, q_net, n_actions,
+    horizon, threshold, **planner_kwargs, emulator=..., ground_truth_acceptance=..., acceptance=...)``
+:param acceptance_class: the ``sb3_dyna.interfaces.AcceptanceRule`` that decides which imagined steps are kept,
+    built as ``acceptance_class(**acceptance_kwargs)``; None: the one the switches name (the validator's verdict,
+    ``sb3_dyna.acceptance.ValidatorAcceptance``, or ``GroundTruthAcceptance`` with ``ground_truth_acceptance``)
+:param acceptance_kwargs: keyword arguments of ``acceptance_class``
+:param frame_stack: frames per observation; None reads ``n_stack`` from a ``VecFrameStack`` of ``env`` (else 1)
+:param stats_window_size: window size for the rollout logging
+:param tensorboard_log: the log location for tensorboard (if None, no logging)
+:param policy_kwargs: additional arguments to be passed to the policy on creation
+:param verbose: verbosity level: 0 no output, 1 info messages (such as device or wrappers used), 2 debug
+:param seed: seed for the pseudo random generators
+:param device: device (cpu, cuda, ...) on which the code should be run; "auto" uses the GPU if possible
+:param _init_setup_model: whether or not to build the network at the creation of the instance
+:param deprecated_kwargs: the flat names of earlier releases (``sb3_dyna.settings.LEGACY_NAMES``)
+"""
+DynaDQN.__doc__ = DYNADQN_DOC.replace("{dyna_settings}", settings_module.param_docs())

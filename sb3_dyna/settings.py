@@ -570,6 +570,14 @@ def _check_across(settings: DynaSettings, label: Callable[[str, str], str]) -> N
         )
 
 
+def check_acceptance_class(acceptance_class: Any) -> None:
+    """``acceptance_class`` is None or an ``AcceptanceRule`` subclass."""
+    from sb3_dyna.interfaces import AcceptanceRule
+
+    if acceptance_class is not None and not (isinstance(acceptance_class, type) and issubclass(acceptance_class, AcceptanceRule)):
+        raise ValueError(f"acceptance_class={acceptance_class!r} must be a subclass of sb3_dyna.interfaces.AcceptanceRule (or None)")
+
+
 def check_dqn_settings(
     settings: DynaSettings, initial_eps: float, final_eps: float, optimize_memory_usage: bool, n_steps: int, replay_buffer_class: Any
 ) -> None:

@@ -622,7 +622,7 @@ def test_validator_truth_tables_finished_runs_with_their_counts(tmp_path, monkey
         curve = [
             {**point, "step": step, "validator_truth": t} for point, step, t in zip(record["curve"], (50_000, 100_000), totals, strict=True)
         ]
-        run_totals = {**totals[-1], "precision": 0.75, "recall": 0.3}  # as DynaDQN.validator_truth_totals writes them
+        run_totals = {**totals[-1], "precision": 0.75, "recall": 0.3}  # as PlanningDiagnostics.validator_truth_totals writes them
         path.write_text(json.dumps({**record, "steps": 100_000, "finished": finished, "curve": curve, "validator_truth": run_totals}))
     out = tmp_path / "truth"
     monkeypatch.setattr(sys, "argv", ["validator_truth.py", "--results", str(tmp_path), "--out", str(out)])

@@ -342,7 +342,7 @@ def test_row_events_count_what_planning_injected_and_the_grid_diagnostics_split_
         store = model.replay_buffer.imagined_store
         assert 0 < len(store) < store.capacity  # nothing overwritten: the store holds every injected row
         rewards, dones = store.rewards[: len(store)], store.dones[: len(store)]
-        fractions = model.row_event_fractions
+        fractions = model.diagnostics.row_event_fractions
         assert fractions["imagined_rewarded_fraction"] == pytest.approx((rewards != 0).mean())
         assert fractions["imagined_terminal_fraction"] == pytest.approx(dones.mean())
         counts[rows] = (int((rewards != 0).sum()), int(dones.sum()), len(store))
@@ -377,7 +377,7 @@ def test_row_events_count_unrounded_imagined_rewards_by_what_they_round_to(memor
     model.learn(600)
     rewards = model.replay_buffer.imagined_store.rewards[: len(model.replay_buffer.imagined_store)]
     assert len(rewards) > 0 and np.all(rewards != 0)  # the regression's rewards: "!= 0" would count every row
-    fraction = model.row_event_fractions["imagined_rewarded_fraction"]
+    fraction = model.diagnostics.row_event_fractions["imagined_rewarded_fraction"]
     assert fraction == pytest.approx((np.abs(rewards) >= 0.5).mean()) and fraction < 0.5
 
 

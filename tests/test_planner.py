@@ -202,11 +202,11 @@ def test_first_action_repeats_count_rollouts_that_begin_as_the_agent_did(counter
         "planning_random_first_action": counterfactual,
     }
     model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, **settings)
-    assert np.isnan(model.first_action_repeat_fraction)
+    assert np.isnan(model.diagnostics.first_action_repeat_fraction)
     model.learn(400)
     rollouts = model.diagnostics.first_action_totals["rollouts"]
     assert rollouts == 64 * 7  # planning at steps 100, 150, ..., 400
     if counterfactual:
-        assert abs(model.first_action_repeat_fraction - 0.5) < 0.08  # uniform over CartPole's 2 actions
+        assert abs(model.diagnostics.first_action_repeat_fraction - 0.5) < 0.08  # uniform over CartPole's 2 actions
     else:
-        assert model.first_action_repeat_fraction == 1.0
+        assert model.diagnostics.first_action_repeat_fraction == 1.0

@@ -320,7 +320,7 @@ def test_at_realistic_settings_the_validator_decides_what_reaches_the_buffer():
     }
     model = DynaDQN("MinAtarPolicy", env, seed=0, ground_truth_metrics=True, **settings)
     model.learn(2000)  # about 1,900 model updates: a third of the frames are exact (seed 0: 71 of 209)
-    totals = model.validator_truth_totals
+    totals = model.diagnostics.validator_truth_totals
     assert 0 < totals["accepted"] < totals["judged"]
     assert totals["precision"] > totals["correct"] / totals["judged"] + 0.1
     wrong, wrong_accepted = totals["judged"] - totals["correct"], totals["accepted"] - totals["accepted_correct"]

@@ -1,0 +1,72 @@
+"""
+The networks of the Dyna loop, built from a DynaDQN's settings: the world model G, the validator D, their
+optimizers, the trainer that fits them and the planner that rolls them out. Built at setup, and again from scratch
+after a divergence; the recent buffer and the emulator stay (the emulator reads the live environment, so
+``DynaDQN._setup_learn`` attaches it, after load or set_env too).
+"""
+
+import dataclasses
+from typing import Any
+
+import torch as th
+
+from sb3_dyna.emulator import make_emulator
+from sb3_dyna.env_model import resolve_arch
+from sb3_dyna.frames import FrameSpec
+from sb3_dyna.trainer import DynamicsTrainer
+
+
+def fused_adam(params: Any, lr: float, device: th.device, betas: tuple[float, float] = (0.9, 0.999)) -> th.optim.Adam:
+    """
+    Adam for G or D with the fused kernel where torch has one (one pass over the parameters instead of a loop of
+    small ops: on 2 CPU cores the MinAtar model's step took 3.4 ms instead of 21.9 ms). The Q-network keeps SB3's
+    own optimizer, so the DQN of the switch stays SB3's DQN.
+
+    :param params: parameters or parameter groups, as ``th.optim.Adam`` takes them
+    """
+    fused = True if device.type in ("cpu", "cuda") else None
+    return th.optim.Adam(params, lr=lr, betas=betas, fused=fused)
+
+
+def check_fits_env(model: Any) -> None:
+    """Raise before training when the frame layout or the model preset does not fit the observations, or no emulator
+    exists where planning asks for one."""
+    spec = FrameSpec(model.observation_space, model.frame_stack, model.frame_loss_clip)
+    if model.settings.model is not None:
+        resolve_arch(model.settings.model.arch, spec)
+    if model.needs_emulator:
+        assert model.env is not None
+        make_emulator(model.env, model.emulator_class)
+
+
+def build_dynamics(model: Any) -> None:
+    """
+    Set ``env_model``, ``env_model_optimizer``, ``validator``, ``validator_optimizer``, ``trainer`` and ``planner`` of
+    a DynaDQN, freshly initialised from its classes and settings.
+    """
+    spec, n_actions, settings = model.frame_spec, int(model.action_space.n), model.settings
+    training = settings.model_training
+    model.env_model = model.env_model_optimizer = model.validator = model.validator_optimizer = model.trainer = None
+    if model.uses_learned_model:
+        arch = resolve_arch(model.model_kwargs.get("arch", "auto"), spec)
+        # the default model takes its declared settings (ModelSettings), a user's class its model_kwargs as given
+        model_kwargs = model.model_kwargs if settings.model is None else {**dataclasses.asdict(settings.model), "arch": arch}
+        model.env_model = model.model_class(spec, n_actions, **model_kwargs).to(model.device)
+        groups = model.env_model.parameter_groups(training.outcome_learning_rate)
+        model.env_model_optimizer = fused_adam(groups, float(settings.per_stage(training.learning_rate)[0]), model.device)
+        if model.use_validator:
+            model.validator = model.validator_class(spec, n_actions, arch, **model.validator_kwargs).to(model.device)
+            lr = settings.validator_training.learning_rate
+            model.validator_optimizer = fused_adam(model.validator.parameters(), lr, model.device, betas=(0.5, 0.999))  # DCGAN
+        model.trainer = DynamicsTrainer(
+            model.env_model, model.validator, model.env_model_optimizer, model.validator_optimizer,
+            model.recent_buffer, model.device, model.max_grad_norm,
+        )  # fmt: skip
+    previous = model.__dict__.get("planner")
+    acceptance = None if model.acceptance_class is None else model.acceptance_class(**model.acceptance_kwargs)
+    planner_kwargs = model.planner_kwargs if settings.planner is None else dataclasses.asdict(settings.planner)
+    model.planner = model.planner_class(
+        spec, model.env_model, model.validator, model.q_net, n_actions, model.planning_horizon, model._acceptance_threshold,
+        **planner_kwargs, emulator=None if previous is None else previous.emulator,
+        ground_truth_acceptance=model.ground_truth_acceptance, acceptance=acceptance,
+    )  # fmt: skip
