@@ -3,6 +3,7 @@ Compatibility with 0.1, where every setting was a flat keyword of DynaDQN and so
 attributes: reading the flat names, restoring a zip saved then, and checking settings given either way.
 """
 
+import warnings
 from typing import Any
 
 from sb3_dyna import settings as settings_module
@@ -37,8 +38,6 @@ def read_legacy_attribute(model: Any, name: str) -> Any:
     """``model.<flat name of 0.1>``: the grouped setting it became, with a ``DeprecationWarning``."""
     if name not in LEGACY_NAMES or "settings" not in model.__dict__:
         raise AttributeError(f"{type(model).__name__!r} object has no attribute {name!r}")
-    import warnings
-
     group, key = LEGACY_NAMES[name]
     section = group.removesuffix("_kwargs")
     warnings.warn(f"DynaDQN.{name} is deprecated: read settings.{section}.{key}", DeprecationWarning, stacklevel=3)
@@ -80,8 +79,6 @@ def check_settings(settings: dict[str, Any]) -> None:
     :param settings: keyword arguments of the constructor; missing ones take their defaults
     :raises ValueError: naming the first bad setting
     """
-    import warnings
-
     grouped, legacy = settings_module.split_legacy(settings)
     switches = {name: grouped[name] for name in SWITCH_NAMES if name in grouped}
     unchecked = unchecked_groups(grouped.get("model_class", EnvironmentModel), grouped.get("planner_class", Planner))

@@ -232,10 +232,8 @@ class Planner:
             alive = alive[going]
             if len(alive) == 0:
                 break
-            rows = th.nonzero(going).squeeze(1)
-            for stepped in (simulator, truth):
-                if stepped is not None:
-                    stepped.keep(rows)
+            if emulated is not None:  # the games on the host follow the rollouts still going (the model's state is indexed below)
+                emulated.keep(th.nonzero(going).squeeze(1))
             state, previous = step.next_state.select(going), actions[going]
 
         obs_, next_obs, actions_, rewards, dones, rollouts, scores = (th.cat(column).cpu().numpy() for column in zip(*kept, strict=True))
