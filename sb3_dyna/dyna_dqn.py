@@ -147,7 +147,7 @@ class DynaDQN(DQN):
         self.frame_stack = frame_stack if frame_stack is not None else detect_frame_stack(self.env)
         if replay_buffer_class is None:  # chosen now that the frame stack is known; SB3 builds it in _setup_model
             self.replay_buffer_class, n_stack = default_replay_buffer(
-                self.observation_space, self.frame_stack, frame_stack is None, self.planning_enabled,
+                getattr(self, "observation_space", None), self.frame_stack, frame_stack is None, self.planning_enabled,
                 self.settings.imagined.buffer_size is not None, optimize_memory_usage, n_steps,
             )  # fmt: skip
             if n_stack:
