@@ -14,6 +14,7 @@ nav:
   - RL Zoo and Optuna: zoo-optuna.md
   - Extending: extending.md
   - Results: results.md
+  - Benchmark methods: methods.md
   - Guarantees: guarantees.md
   - Migrating from flat keywords: migration.md
 exclude_docs: |

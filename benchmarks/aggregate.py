@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 from machine import machines_line
+from methods import UPDATE_MATCHED, X4_BUDGET
 from rliable import library as rly
 from rliable import metrics
-from sample_efficiency import UPDATE_MATCHED, X4_BUDGET
 
 from sb3_dyna import make_minatar_env
 

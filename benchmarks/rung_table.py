@@ -11,7 +11,8 @@ import argparse
 import json
 from pathlib import Path
 
-from sample_efficiency import PROTOCOLS, result_path
+from methods import PROTOCOLS
+from sample_efficiency import result_path
 
 HERE = Path(__file__).resolve().parent
 # the results README's row order: the games where the strong DQN learns first (SUITES["minatar"] lists them otherwise)
@@ -33,7 +34,7 @@ def cell(path: Path) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seed", type=int, required=True)
-    parser.add_argument("--results", default=str(HERE / "results" / PROTOCOLS["strong"][2]["minatar"]))
+    parser.add_argument("--results", default=str(HERE / "results" / PROTOCOLS["strong"][1]["minatar"]))
     args = parser.parse_args()
     results = Path(args.results)
     print(f"| seed {args.seed}: final (curve mean), imagined / Q-updates | " + " | ".join(f"`{m}`" for m in METHODS) + " |")

@@ -7,7 +7,10 @@ import sys
 from sb3_dyna.settings import migration_markdown, settings_markdown
 
 HERE = pathlib.Path(__file__).parent
-PAGES = {"settings.md": settings_markdown, "migration.md": migration_markdown}
+sys.path.insert(0, str(HERE.parent / "benchmarks"))  # the benchmark methods are declared there, beside their scripts
+from methods import methods_markdown  # noqa: E402
+
+PAGES = {"settings.md": settings_markdown, "migration.md": migration_markdown, "methods.md": methods_markdown}
 
 
 def main() -> None:

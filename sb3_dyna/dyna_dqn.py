@@ -437,6 +437,7 @@ class DynaDQN(DQN):
     def load_recent_buffer(self, path: str | pathlib.Path) -> None:
         """Load a recent real-state buffer saved by ``save_recent_buffer``."""
         self.recent_buffer = load_recent_buffer(path, self.frame_spec, self.verbose)
+        self.planner.recent_buffer = self.recent_buffer
         if self.trainer is not None:
             self.trainer.recent_buffer = self.recent_buffer
 

@@ -70,3 +70,4 @@ def build_dynamics(model: Any) -> None:
         **planner_kwargs, emulator=None if previous is None else previous.emulator,
         ground_truth_acceptance=model.ground_truth_acceptance, acceptance=acceptance,
     )  # fmt: skip
+    model.planner.recent_buffer = model.recent_buffer

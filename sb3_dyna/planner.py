@@ -12,6 +12,7 @@ import torch as th
 from torch import nn
 
 from sb3_dyna.acceptance import default_acceptance
+from sb3_dyna.buffers import RecentRealBuffer
 from sb3_dyna.emulator import Emulator
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import AcceptanceRule, FrameValidator, JudgedStep, WorldModel
@@ -93,7 +94,12 @@ class Planner:
     :param acceptance: the acceptance rule, in place of the one ``ground_truth_acceptance`` names
     :param random_first_action: the first action of every rollout is uniformly random (a counterfactual of the
         real agent's choice, so rollouts leave the states the buffer already holds); later ones follow the rule above
+
+    DynaDQN also sets ``recent_buffer``, the recent real transitions the start states are drawn from, for a planner
+    subclass that reads more of them than the starts (``benchmarks/diagnostic_planners.py`` has one).
     """
+
+    recent_buffer: RecentRealBuffer | None = None
 
     def __init__(
         self,

@@ -255,8 +255,9 @@ def test_grid_names_the_accepted_methods_for_an_unknown_one(monkeypatch, capsys)
     error = capsys.readouterr().err
     assert "--methods" in error and "'dqn'" in error and "dyna_validator_t05" in error
     # each ablation changes one setting of Dyna-Validator's
-    assert sample_efficiency.SWITCHES["dyna_validator_t05"] == {"validator_threshold": 0.5}
-    assert [sample_efficiency.SWITCHES[f"dyna_validator_k{k}"] for k in (50, 100)] == [{"planning_horizon": 50}, {"planning_horizon": 100}]
+    methods = pytest.importorskip("methods")
+    assert methods.METHODS["dyna_validator_t05"].switches == {"validator_threshold": 0.5}
+    assert [methods.METHODS[f"dyna_validator_k{k}"].switches for k in (50, 100)] == [{"planning_horizon": 50}, {"planning_horizon": 100}]
 
 
 def test_aggregate_refuses_a_bootstrap_without_resamples(monkeypatch, capsys):
@@ -526,31 +527,53 @@ def test_tuning_trial_zero_takes_unset_settings_from_dynadqn_defaults():
     assert values == {"planning_horizon": 10, "validator_real_quantile": 0.1, "planning_freq": 250}
 
 
-def test_the_tuned_grid_method_runs_the_adopted_trial_of_the_committed_study():
-    """dyna_validator_tuned is the tuned method's settings with the study's best trial over them, and the committed
-    study adopted that trial: editing one without the other fails here."""
-    sample_efficiency = pytest.importorskip("sample_efficiency")
+def test_the_tuned_config_is_the_adopted_trial_of_the_committed_study():
+    """zoo_configs/dyna_dqn_tuned.yml's settings are the tuned method's switches with the study's best trial over them
+    (less the grid's table-only logging), and the committed study adopted that trial: editing one without the other
+    fails here."""
+    methods = pytest.importorskip("methods")
     tune = pytest.importorskip("tune")
+    from sb3_dyna.zoo_variants import TUNED
+
     study = json.loads((tune.RESULTS / "Breakout__dvs_x4_sure_lr4_1step.json").read_text())
     assert study["finished"] and study["adopt"] is True and not study["best"]["defaults"]
-    assert sample_efficiency.SWITCHES["dyna_validator_tuned"] == {
-        **sample_efficiency.SWITCHES["dvs_x4_sure_lr4_1step"],
-        **study["best"]["params"],
-    }
+    tuned_method = {k: v for k, v in methods.METHODS["dvs_x4_sure_lr4_1step"].switches.items() if k != "ground_truth_metrics"}
+    assert TUNED == {**tuned_method, **study["best"]["params"]}
+    assert methods.METHODS["dyna_validator_tuned"].config == "dyna_dqn_tuned.yml"
 
 
 def test_every_grid_method_is_a_valid_dynadqn_configuration_on_every_game():
     """A misspelt or out-of-range switch fails here, not half an hour into a grid run."""
     sample_efficiency = pytest.importorskip("sample_efficiency")
+    methods = pytest.importorskip("methods")
     from sb3_dyna import DynaDQN
 
     for game in ("Breakout", "Freeway", "SpaceInvaders", "Asterix", "Seaquest"):
-        for method in sample_efficiency.SWITCHES:
+        for method in methods.METHODS:
             settings = sample_efficiency.method_settings(f"MinAtar/{game}-v1", method)
-            DynaDQN.check_settings({k: v for k, v in settings.items() if k not in sample_efficiency.BENCHMARK_SWITCHES})
-    bad = {**sample_efficiency.SWITCHES["dvs_x4_sure_lr4_1step"], "model_curriculum_switch": [3000]}
+            DynaDQN.check_settings({k: v for k, v in settings.items() if k not in methods.BENCHMARK_SWITCHES})
+    bad = {**methods.METHODS["dvs_x4_sure_lr4_1step"].switches, "model_curriculum_switch": [3000]}
     with pytest.raises(ValueError, match="model_curriculum_switch"):
         DynaDQN.check_settings(bad)
+
+
+def test_every_method_names_real_relations_and_the_grid_reads_its_settings_from_the_zoo_configs():
+    """A method's update-matched reference and config exist, and its settings are its config's entry with its
+    switches over them, so a zoo config edit reaches the grid (the tuned method runs dyna_dqn_tuned.yml)."""
+    methods = pytest.importorskip("methods")
+    sample_efficiency = pytest.importorskip("sample_efficiency")
+    import yaml
+
+    for name, method in methods.METHODS.items():
+        assert method.matches_updates_of in (None, *methods.METHODS), name
+        assert (sample_efficiency.ROOT / "zoo_configs" / method.config).exists(), name
+        assert method.protocol in methods.PROTOCOLS, name
+    entry = yaml.safe_load((sample_efficiency.ROOT / "zoo_configs" / "dyna_dqn_tuned.yml").read_text())["MinAtar/Asterix-v1"]
+    settings = sample_efficiency.method_settings("MinAtar/Asterix-v1", "dyna_validator_tuned")
+    assert settings.pop("ground_truth_metrics") is True and settings == {k: v for k, v in entry.items() if k in settings}
+    assert settings["planning_horizon"] == 5 and settings["validator_real_quantile"] == pytest.approx(0.1858, abs=1e-4)
+    with pytest.raises(KeyError, match=r"dyna_dqn_tuned\.yml"):
+        sample_efficiency.method_settings("PongNoFrameskip-v4", "dyna_validator_tuned")
 
 
 def test_atari_table_shows_the_validators_ground_truth_where_a_run_measured_it(tmp_path, monkeypatch):

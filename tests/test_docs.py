@@ -35,8 +35,9 @@ def test_the_generated_pages_are_current():
         assert (ROOT / "docs" / name).read_text() == make(), f"docs/{name} is stale: python docs/generate.py"
 
 
-def test_local_links_of_the_readme_and_the_docs_exist():
-    for page in [ROOT / "README.md", *(ROOT / "docs").glob("*.md")]:
+def test_local_links_of_the_readme_the_docs_and_the_results_exist():
+    results = ROOT / "benchmarks" / "results"
+    for page in [ROOT / "README.md", *(ROOT / "docs").glob("*.md"), *results.glob("*.md"), *results.glob("studies/*.md")]:
         for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", page.read_text()):
             if target.startswith(("http://", "https://")):
                 continue
@@ -48,3 +49,22 @@ def test_the_readme_is_a_front_door():
     assert len(readme.splitlines()) <= 150
     commands = re.search(r"```bash\n(.*?)```", readme, re.S)
     assert commands is not None and "make test" in commands.group(1) and "make demo" in commands.group(1)
+
+
+def test_each_study_has_its_page_in_the_results_index_and_its_regenerating_command():
+    results = ROOT / "benchmarks" / "results"
+    index = (results / "README.md").read_text()
+    studies = sorted((results / "studies").glob("*.md"))
+    assert len(studies) >= 14
+    for page in studies:
+        assert f"(studies/{page.name})" in index, f"{page.name} is not in the results index"
+        assert re.search(r"python benchmarks/\w+\.py|make (bench|demo)", page.read_text()), f"{page.name} names no command"
+    # a link to a section of another page names an anchor that page has (a heading, or an <a id>)
+    for page in [*(ROOT / "docs").glob("*.md"), *studies]:
+        for target, anchor in re.findall(r"\]\(([^)#\s]*studies/[\w]+\.md|[\w]+\.md)#([^)\s]+)\)", page.read_text()):
+            linked = (page.parent / target).resolve()
+            if linked.parent != (results / "studies").resolve():
+                continue
+            text = linked.read_text()
+            headings = {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-") for h in re.findall(r"(?m)^#+ (.*)$", text)}
+            assert anchor in headings or f'<a id="{anchor}">' in text, f"{page.name} links to a missing {target}#{anchor}"

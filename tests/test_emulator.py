@@ -321,7 +321,7 @@ def test_row_events_count_what_planning_injected_and_the_grid_diagnostics_split_
     """The shares of injected rows that score or end an episode are the ones in the imagined buffer; the grid's
     quiet-rows diagnostic leaves none of them in, its events-only one nothing else."""
     monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "benchmarks"))
-    sample_efficiency = pytest.importorskip("sample_efficiency")
+    planners = pytest.importorskip("diagnostic_planners")
     settings = dict(
         planning_model="emulator",
         learning_starts=300,
@@ -335,7 +335,7 @@ def test_row_events_count_what_planning_injected_and_the_grid_diagnostics_split_
     )
     counts = {}
     for rows in ("all", "quiet", "events"):
-        planner = {} if rows == "all" else {"planner_class": sample_efficiency.RowFilterPlanner, "planner_kwargs": {"rows": rows}}
+        planner = {} if rows == "all" else {"planner_class": planners.RowFilterPlanner, "planner_kwargs": {"rows": rows}}
         model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), **settings, **planner)
         model.set_logger(memory_logger)
         model.learn(1000)
@@ -384,7 +384,7 @@ def test_row_events_count_unrounded_imagined_rewards_by_what_they_round_to(memor
 def test_the_replayed_real_events_control_copies_real_scoring_and_ending_rows(memory_logger, monkeypatch):
     """The events ceiling's control injects only rows the agent lived: each copied row equals a recent real one."""
     monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "benchmarks"))
-    sample_efficiency = pytest.importorskip("sample_efficiency")
+    planners = pytest.importorskip("diagnostic_planners")
     model = DynaDQN(
         "MinAtarPolicy",
         make_minatar_env("MinAtar/Breakout-v1", seed=0),
@@ -395,8 +395,9 @@ def test_the_replayed_real_events_control_copies_real_scoring_and_ending_rows(me
         buffer_size=5000,
         recent_buffer_size=2000,
         seed=0,
+        planner_class=planners.ReplayRealEventsPlanner,
+        planner_kwargs={"per_round": 40},
     )
-    sample_efficiency.replay_real_events(model, 40)
     model.set_logger(memory_logger)
     model.learn(1000)
     store, recent = model.replay_buffer.imagined_store, model.recent_buffer
@@ -414,7 +415,7 @@ def test_the_replayed_real_events_control_copies_real_scoring_and_ending_rows(me
 def test_the_grid_row_filters_keep_the_rows_they_name(monkeypatch):
     """Three rollouts: one quiet, one that scores at its second step, one that ends at its first."""
     monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "benchmarks"))
-    sample_efficiency = pytest.importorskip("sample_efficiency")
+    planners = pytest.importorskip("diagnostic_planners")
     from sb3_dyna.planner import ImaginedTransitions
 
     rollouts = np.array([0, 0, 0, 1, 1, 1, 2])
@@ -437,5 +438,5 @@ def test_the_grid_row_filters_keep_the_rows_they_name(monkeypatch):
 
     kept = {}
     for kind in ("quiet", "events", "event_rollouts"):
-        kept[kind] = sample_efficiency.filter_rows(imagined, kind).obs.tolist()
+        kept[kind] = planners.filter_rows(imagined, kind).obs.tolist()
     assert kept == {"quiet": [0, 1, 2, 3, 5], "events": [4, 6], "event_rollouts": [3, 4, 5, 6]}

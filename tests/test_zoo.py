@@ -227,31 +227,20 @@ def test_shipped_configs_are_valid():
         check_config(ROOT / "zoo_configs" / f"{name}.yml")
 
 
-def test_generated_configs_are_what_their_sources_give_and_the_tuned_one_is_the_grid_method():
-    """Each derived YAML equals make_zoo_variants.py's output from its committed source (an edit of one without the
-    other fails), and dyna_dqn_tuned.yml's MinAtar entries are the grid's dyna_validator_tuned runs."""
+def test_derived_configs_are_what_their_sources_give():
+    """Each derived YAML is what ``python -m sb3_dyna.zoo_variants`` makes from its committed source (an edit of one
+    without the other fails), the command's --check says so, and the tuned one covers the five MinAtar games."""
     import yaml
 
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    variants = pytest.importorskip("make_zoo_variants")
-    sample_efficiency = pytest.importorskip("sample_efficiency")
-    for name, (source, update, _, keep) in variants.VARIANTS.items():
-        entries = yaml.safe_load((ROOT / "zoo_configs" / source).read_text())
-        assert yaml.safe_load((ROOT / "zoo_configs" / name).read_text()) == {
-            k: {**v, **update} for k, v in entries.items() if k.startswith(keep)
-        }
+    from sb3_dyna import zoo_variants
+
+    for name in zoo_variants.VARIANTS:
+        assert (ROOT / "zoo_configs" / name).read_text() == zoo_variants.variant_text(name), f"{name} is stale"
+    zoo_variants.main(["--check"])  # exits when stale
     tuned = yaml.safe_load((ROOT / "zoo_configs" / "dyna_dqn_tuned.yml").read_text())
-    assert sorted(tuned) == [
-        "MinAtar/Asterix-v1",
-        "MinAtar/Breakout-v1",
-        "MinAtar/Freeway-v1",
-        "MinAtar/Seaquest-v1",
-        "MinAtar/SpaceInvaders-v1",
-    ]
-    for env_id, entry in tuned.items():
-        grid = sample_efficiency.method_settings(env_id, "dyna_validator_tuned")
-        assert grid.pop("ground_truth_metrics") is True  # the grid's table-only logging, left out of the zoo entry
-        assert {k: v for k, v in entry.items() if k in grid} == {k: list(v) if isinstance(v, tuple) else v for k, v in grid.items()}
+    assert sorted(tuned) == [f"MinAtar/{g}-v1" for g in ("Asterix", "Breakout", "Freeway", "Seaquest", "SpaceInvaders")]
+    strong = yaml.safe_load((ROOT / "zoo_configs" / "dyna_dqn_strong.yml").read_text())["MinAtar/Breakout-v1"]
+    assert tuned["MinAtar/Breakout-v1"] == {**strong, **zoo_variants.TUNED}
 
 
 @pytest.mark.slow

@@ -1,5 +1,5 @@
 # DQN baseline of the paper: dyna_dqn.yml with planning off (planning_horizon: 0), same class, same settings otherwise.
-# Generated from dyna_dqn.yml by benchmarks/make_zoo_variants.py; edit dyna_dqn.yml and regenerate.
+# Generated from dyna_dqn.yml by python -m sb3_dyna.zoo_variants; edit dyna_dqn.yml and regenerate.
 atari:
   env_wrapper: &id001
   - stable_baselines3.common.atari_wrappers.AtariWrapper

@@ -1,5 +1,5 @@
 # The strong DQN: dyna_dqn_strong.yml with planning off (planning_horizon: 0), same class, same settings otherwise.
-# Generated from dyna_dqn_strong.yml by benchmarks/make_zoo_variants.py; edit dyna_dqn_strong.yml and regenerate.
+# Generated from dyna_dqn_strong.yml by python -m sb3_dyna.zoo_variants; edit dyna_dqn_strong.yml and regenerate.
 atari_strong:
   env_wrapper: &id001
   - stable_baselines3.common.atari_wrappers.AtariWrapper

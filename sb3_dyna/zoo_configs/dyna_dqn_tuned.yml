@@ -1,5 +1,5 @@
 # Dyna-Validator tuned on MinAtar Breakout at the strong protocol (the grid's dyna_validator_tuned; benchmarks/results/tuning/Breakout__dvs_x4_sure_lr4_1step.md): dyna_dqn_strong.yml with its settings, same class, same settings otherwise.
-# Generated from dyna_dqn_strong.yml by benchmarks/make_zoo_variants.py; edit dyna_dqn_strong.yml and regenerate.
+# Generated from dyna_dqn_strong.yml by python -m sb3_dyna.zoo_variants; edit dyna_dqn_strong.yml and regenerate.
 MinAtar/Breakout-v1:
   env_wrapper: &id001
   - sb3_dyna.envs.MinAtarWrapper

@@ -1,5 +1,5 @@
 # Rollout-Dyna-DQN (Holland et al. 2018): dyna_dqn.yml with the validator off, same class, same settings otherwise.
-# Generated from dyna_dqn.yml by benchmarks/make_zoo_variants.py; edit dyna_dqn.yml and regenerate.
+# Generated from dyna_dqn.yml by python -m sb3_dyna.zoo_variants; edit dyna_dqn.yml and regenerate.
 atari:
   env_wrapper: &id001
   - stable_baselines3.common.atari_wrappers.AtariWrapper

@@ -1,0 +1,99 @@
+"""
+The zoo configs derived from the two written by hand, so each variant shares every other setting with its source:
+``dqn.yml`` and ``rollout_dyna_dqn.yml`` from ``dyna_dqn.yml`` (the paper's protocol), ``dqn_strong.yml`` from
+``dyna_dqn_strong.yml``, and ``dyna_dqn_tuned.yml`` (MinAtar only, where it was tuned) from ``dyna_dqn_strong.yml``
+with the tuned settings. The configs are the single source of the settings the benchmarks run; this is the one
+command that writes the derived ones (``--check`` fails when one is stale, as the test suite does):
+
+    python -m sb3_dyna.zoo_variants [--check]
+"""
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import yaml
+
+CONFIGS = Path(__file__).resolve().parent / "zoo_configs"
+
+
+class Variant(NamedTuple):
+    """A derived config: ``source``'s entries whose id starts with ``keep``, each with ``update`` over it."""
+
+    source: str
+    update: dict[str, Any]
+    title: str
+    keep: str = ""
+
+
+# Dyna-Validator as tuned on MinAtar Breakout with the strong DQN's budget (benchmarks/results/tuning/
+# Breakout__dvs_x4_sure_lr4_1step.md: the grid method dvs_x4_sure_lr4_1step with the study's adopted best trial,
+# planning_horizon, validator_real_quantile and planning_freq, over it; tests/test_benchmarks.py checks both)
+TUNED = {
+    "planning_freq": 250,
+    "imagined_train_freq": 4,
+    "validator_acceptance": "calibrated",
+    "model_predict_termination": True,
+    "model_round_reward": True,
+    "model_termination_weight": 10.0,
+    "model_outcome_margin": 0.2,
+    "model_learning_rate": 0.0001,
+    "model_curriculum": [1],
+    "model_curriculum_switch": [],
+    "model_batch_size": 32,
+    "planning_horizon": 5,
+    "validator_real_quantile": 0.1858095438689481,
+}
+VARIANTS = {
+    "dqn.yml": Variant(
+        "dyna_dqn.yml", {"planning_horizon": 0}, "DQN baseline of the paper: dyna_dqn.yml with planning off (planning_horizon: 0)"
+    ),
+    "rollout_dyna_dqn.yml": Variant(
+        "dyna_dqn.yml", {"use_validator": False}, "Rollout-Dyna-DQN (Holland et al. 2018): dyna_dqn.yml with the validator off"
+    ),
+    "dqn_strong.yml": Variant(
+        "dyna_dqn_strong.yml",
+        {"planning_horizon": 0},
+        "The strong DQN: dyna_dqn_strong.yml with planning off (planning_horizon: 0)",
+    ),
+    "dyna_dqn_tuned.yml": Variant(
+        "dyna_dqn_strong.yml",
+        TUNED,
+        "Dyna-Validator tuned on MinAtar Breakout at the strong protocol (the grid's "
+        "dyna_validator_tuned; benchmarks/results/tuning/Breakout__dvs_x4_sure_lr4_1step.md): dyna_dqn_strong.yml with its settings",
+        "MinAtar/",
+    ),
+}
+
+
+def variant_text(name: str) -> str:
+    """The text of the derived config ``name``, made from its committed source."""
+    source, update, title, keep = VARIANTS[name]
+    entries = yaml.safe_load((CONFIGS / source).read_text())
+    header = (
+        f"# {title}, same class, same settings otherwise.\n"
+        f"# Generated from {source} by python -m sb3_dyna.zoo_variants; edit {source} and regenerate.\n"
+    )
+    return header + yaml.safe_dump({k: {**v, **update} for k, v in entries.items() if k.startswith(keep)}, sort_keys=False)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--check", action="store_true", help="compare instead of writing; exit 1 when one is stale")
+    args = parser.parse_args(argv)
+    stale = []
+    for name in VARIANTS:
+        path, text = CONFIGS / name, variant_text(name)
+        if args.check:
+            if not path.exists() or path.read_text() != text:
+                stale.append(name)
+        else:
+            path.write_text(text)
+            print("wrote", path)
+    if stale:
+        sys.exit(f"stale derived zoo configs: {stale}; run python -m sb3_dyna.zoo_variants")
+
+
+if __name__ == "__main__":
+    main()
