@@ -263,6 +263,15 @@ class Windows(NamedTuple):
     rewards: np.ndarray  # (B, length), clipped to [-1, 1]
     next_frames: np.ndarray  # (B, length, *frame_shape), storage dtype
     terminations: np.ndarray  # (B, length), the transition ended the episode (not by a time limit)
+    # what a model with memory asks for (``WorldModel.context_frames``), None otherwise:
+    history: np.ndarray | None = None  # (B, n, *frame_shape), the n frames before the start's newest, oldest first,
+    # from the same episode (at its start the earliest frame repeats)
+    episode_steps: np.ndarray | None = None  # (B,), real steps since the episode began, at the start observation
+
+    def to(self, device: th.device | str) -> "Windows":
+        """The same windows as tensors on ``device`` (absent fields stay None)."""
+        tensors = {k: th.as_tensor(v, device=device) for k, v in self._asdict().items() if v is not None}
+        return self._replace(**tensors)  # type: ignore[arg-type]  # the same layout, torch instead of numpy
 
 
 class RecentRealBuffer:
@@ -296,12 +305,14 @@ class RecentRealBuffer:
         self.previous_actions = np.zeros((self.capacity, n_envs), dtype=np.int64)
         self.episode_ids = np.zeros((self.capacity, n_envs), dtype=np.int64)
         self.steps = np.full((self.capacity, n_envs), -1, dtype=np.int64)  # -1: never written
+        self.episode_steps = np.zeros((self.capacity, n_envs), dtype=np.int64)  # steps since the episode began
         self.snapshots = np.empty((self.capacity, n_envs), dtype=object) if keep_snapshots else None
         # running per-env state of the episode being recorded
         self._episode = np.arange(n_envs, dtype=np.int64)
         self._history = np.zeros((n_envs, history), dtype=np.float32)
         self._previous = np.zeros(n_envs, dtype=np.int64)
         self._step = 0
+        self._episode_step = np.zeros(n_envs, dtype=np.int64)
         self.pos = 0
         self._warned_reward_scale = False  # rewards outside [-1, 1] are clipped here: said once
 
@@ -353,6 +364,7 @@ class RecentRealBuffer:
         self.previous_actions[p] = self._previous
         self.episode_ids[p] = self._episode
         self.steps[p] = self._step
+        self.episode_steps[p] = self._episode_step
         if self.snapshots is not None:
             self.snapshots[p] = snapshots
         # advance the per-env episode state: the reward joins the history, an episode end resets it
@@ -362,6 +374,8 @@ class RecentRealBuffer:
         self._history[dones] = 0.0
         self._previous[dones] = 0
         self._episode[dones] += self.n_envs  # ids stay unique across envs
+        self._episode_step += 1
+        self._episode_step[dones] = 0
         self._step += 1
         self.pos = (p + 1) % self.capacity
 
@@ -374,6 +388,7 @@ class RecentRealBuffer:
         self._episode += self.n_envs
         self._history[:] = 0.0
         self._previous[:] = 0
+        self._episode_step[:] = 0
 
     def fill_with_random_play(self, env, steps: int, rng: np.random.Generator) -> None:
         """
@@ -419,18 +434,30 @@ class RecentRealBuffer:
             return 0
         return sum(len(snapshot) for snapshot in self.snapshots.reshape(-1) if snapshot is not None)
 
-    def sample(self, batch_size: int, length: int, rng: np.random.Generator, subset: str = "all", replace: bool = True) -> Windows | None:
+    def sample(
+        self,
+        batch_size: int,
+        length: int,
+        rng: np.random.Generator,
+        subset: str = "all",
+        replace: bool = True,
+        context_frames: int = 0,
+    ) -> Windows | None:
         """
         Sample ``batch_size`` windows of ``length`` consecutive transitions.
 
         :param subset: which rows may start a window (see ``valid_starts``)
         :param replace: with replacement; False gives distinct windows, at most as many as are stored
+        :param context_frames: also give each window the frames before its start and its episode step
+            (``Windows.history``, ``Windows.episode_steps``), for a model with memory
         :return: the windows, or None when no window of that length is stored yet
         """
         picked = self._pick(batch_size, length, rng, subset, replace)
-        return None if picked is None else self._windows(*picked, length)
+        return None if picked is None else self._windows(*picked, length, context_frames)
 
-    def sample_starts(self, batch_size: int, rng: np.random.Generator) -> tuple[Windows, list[bytes] | None] | None:
+    def sample_starts(
+        self, batch_size: int, rng: np.random.Generator, context_frames: int = 0
+    ) -> tuple[Windows, list[bytes] | None] | None:
         """
         Planning start states: one-transition windows and, with ``keep_snapshots``, their emulator snapshots.
 
@@ -440,7 +467,7 @@ class RecentRealBuffer:
         if picked is None:
             return None
         snapshots = None if self.snapshots is None else list(self.snapshots[picked])
-        return self._windows(*picked, 1), snapshots
+        return self._windows(*picked, 1, context_frames), snapshots
 
     def _pick(
         self, batch_size: int, length: int, rng: np.random.Generator, subset: str = "all", replace: bool = True
@@ -451,8 +478,11 @@ class RecentRealBuffer:
         pick = rng.integers(0, len(rows), size=batch_size) if replace else rng.permutation(len(rows))[:batch_size]
         return rows[pick], envs[pick]
 
-    def _windows(self, rows: np.ndarray, envs: np.ndarray, length: int) -> Windows:
+    def _windows(self, rows: np.ndarray, envs: np.ndarray, length: int, context_frames: int = 0) -> Windows:
         span = (rows[:, None] + np.arange(length)) % self.capacity
+        history = episode_steps = None
+        if context_frames:
+            history, episode_steps = self._history_frames(rows, envs, context_frames), self.episode_steps[rows, envs]
         return Windows(
             obs=self.obs[rows, envs],
             reward_history=self.reward_history[rows, envs],
@@ -461,4 +491,17 @@ class RecentRealBuffer:
             rewards=self.rewards[span, envs[:, None]],
             next_frames=self.next_frames[span, envs[:, None]],
             terminations=self.terminations[span, envs[:, None]],
+            history=history,
+            episode_steps=episode_steps,
         )
+
+    def _history_frames(self, rows: np.ndarray, envs: np.ndarray, n: int) -> np.ndarray:
+        """The ``n`` frames before each row's newest one, oldest first; before the episode's first row it repeats."""
+        frames = [self.spec.newest(self.obs[rows, envs])]
+        reach = np.minimum(self.episode_steps[rows, envs], self.capacity - 1)  # rows of this episode still stored
+        for back in range(1, n + 1):
+            earlier = (rows - back) % self.capacity
+            inside = (back <= reach) & (self.steps[earlier, envs] == self.steps[rows, envs] - back)
+            frame = self.spec.newest(self.obs[earlier, envs])
+            frames.append(np.where(inside.reshape(-1, *[1] * (frame.ndim - 1)), frame, frames[-1]))
+        return np.stack(frames[:0:-1], axis=1)

@@ -5,6 +5,7 @@ import os
 import pathlib
 from collections.abc import Callable
 
+import numpy as np
 from stable_baselines3.common.save_util import load_from_pkl
 
 from sb3_dyna.buffers import RecentRealBuffer
@@ -43,4 +44,7 @@ def load_recent_buffer(path: str | pathlib.Path, spec: FrameSpec, verbose: int =
     buffer = load_from_pkl(path, verbose)
     if not isinstance(buffer, RecentRealBuffer) or buffer.spec.obs_shape != spec.obs_shape:
         raise ValueError(f"{path} does not hold a recent buffer for observations of shape {spec.obs_shape}")
+    if not hasattr(buffer, "episode_steps"):  # saved before the buffer counted steps within episodes: count from here
+        buffer.episode_steps = np.zeros_like(buffer.steps)
+        buffer._episode_step = np.zeros(buffer.n_envs, dtype=np.int64)
     return buffer

@@ -363,7 +363,8 @@ class DynaDQN(DQN):
 
         :return: the accepted imagined transitions, or None when there are no start states yet
         """
-        starts = self.recent_buffer.sample_starts(self.n_rollouts, self._dyna_rng)
+        context_frames = 0 if self.env_model is None else self.env_model.context_frames
+        starts = self.recent_buffer.sample_starts(self.n_rollouts, self._dyna_rng, context_frames)
         if starts is None:
             return None
         start, snapshots = starts
@@ -373,7 +374,9 @@ class DynaDQN(DQN):
                 network.eval()
         self.planner.horizon = self._round_horizon
         epsilon = self.planner.exploration_rate(self.exploration_rate)
-        imagined = self.planner.rollout(start.obs, start.reward_history, start.previous_actions, epsilon, self._dyna_rng, snapshots)
+        imagined = self.planner.rollout(
+            start.obs, start.reward_history, start.previous_actions, epsilon, self._dyna_rng, snapshots, context=start
+        )
         inserted, finite = self.replay_buffer.add_imagined_round(imagined)  # type: ignore[attr-defined]
         self._n_imagined += inserted
         if self.imagined_train_freq and self.num_timesteps > self.learning_starts:

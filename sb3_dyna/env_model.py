@@ -344,6 +344,7 @@ class EnvironmentModel(WorldModel):
 
     def step(self, state: ModelState, actions: th.Tensor) -> SimulatedStep:
         """One imagined step (``WorldModel``): ``imagine_step`` on the state's stacks and reward histories."""
+        assert isinstance(state.memory, th.Tensor)  # this model's memory is the reward history alone
         step = self.imagine_step(state.obs, state.memory, actions)
         return SimulatedStep(step.frame, step.reward, step.terminated, step.sure, ModelState(step.next_state, step.next_history))
 

@@ -31,17 +31,19 @@ class ModelState(NamedTuple):
     Where a batch of imagined rollouts stands: the observation stacks the agent sees, and the model's own memory.
 
     :param obs: ``(B, *obs_shape)`` in storage form: what the Q-network chooses from and the validator's context
-    :param memory: ``(B, ...)``, whatever the model carries from step to step besides the stack (``EnvironmentModel``:
-        the clipped rewards of the transitions inside the stack, ``(B, n_stack - 1)``; a recurrent model: its hidden
-        state). Indexed along the batch dimension only.
+    :param memory: ``(B, ...)``, or a tuple of such tensors: whatever the model carries from step to step besides
+        the stack (``EnvironmentModel``: the clipped rewards of the transitions inside the stack, ``(B, n_stack - 1)``;
+        ``SampledWorldModel``: its frame history, the previous action and the episode step; a recurrent model: its
+        hidden state). Indexed along the batch dimension only.
     """
 
     obs: th.Tensor
-    memory: th.Tensor
+    memory: th.Tensor | tuple[th.Tensor, ...]
 
     def select(self, rows: th.Tensor) -> "ModelState":
         """The rollouts ``rows`` (a boolean mask or indices) of the batch."""
-        return ModelState(self.obs[rows], self.memory[rows])
+        memory = tuple(part[rows] for part in self.memory) if isinstance(self.memory, tuple) else self.memory[rows]
+        return ModelState(self.obs[rows], memory)
 
 
 class SimulatedStep(NamedTuple):
@@ -78,15 +80,20 @@ class WorldModel(nn.Module, ABC):
     """
 
     spec: FrameSpec
+    #: how many real frames before the newest one of a stack the model reads: the recent buffer then gives every
+    #: window and start its ``history`` and ``episode_steps`` (``Windows``), which reach ``start`` and ``loss``
+    context_frames: int = 0
 
     def __init__(self, spec: FrameSpec, n_actions: int) -> None:
         super().__init__()
         self.spec, self.n_actions = spec, n_actions
 
-    def start(self, obs: th.Tensor, reward_history: th.Tensor) -> ModelState:
+    def start(self, obs: th.Tensor, reward_history: th.Tensor, context: Windows | None = None) -> ModelState:
         """
         Where rollouts from real stacks begin: the recent buffer gives each start's stack and the clipped rewards
-        of the transitions inside it (``(B, n_stack - 1)``); a model with other memory builds it here.
+        of the transitions inside it (``(B, n_stack - 1)``); a model with other memory builds it here, from
+        ``context`` (the start windows as tensors on the device, with ``history``, ``previous_actions`` and
+        ``episode_steps`` when ``context_frames`` asks for them).
         """
         return ModelState(obs, reward_history)
 
@@ -165,7 +172,7 @@ class Simulator(ABC):
     """What planning steps, behind one interface: the learned model (``LearnedSimulator``) or the emulator."""
 
     @abstractmethod
-    def start(self, obs: th.Tensor, reward_history: th.Tensor, snapshots: list[bytes] | None) -> ModelState:
+    def start(self, obs: th.Tensor, reward_history: th.Tensor, snapshots: list[bytes] | None, context: Windows | None = None) -> ModelState:
         """Rollout states at real start stacks (tensors on the device); an emulator restores ``snapshots``."""
 
     @abstractmethod

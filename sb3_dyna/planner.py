@@ -12,7 +12,7 @@ import torch as th
 from torch import nn
 
 from sb3_dyna.acceptance import default_acceptance
-from sb3_dyna.buffers import RecentRealBuffer
+from sb3_dyna.buffers import RecentRealBuffer, Windows
 from sb3_dyna.emulator import Emulator
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import AcceptanceRule, FrameValidator, JudgedStep, WorldModel
@@ -143,6 +143,7 @@ class Planner:
         exploration_rate: float,
         rng: np.random.Generator,
         snapshots: list[bytes] | None = None,
+        context: Windows | None = None,
     ) -> ImaginedTransitions:
         """
         Roll out all start states together, one batched step per depth; rollouts stop independently, at the first
@@ -154,6 +155,7 @@ class Planner:
         :param exploration_rate: epsilon of the epsilon-greedy action choice
         :param rng: the generator for exploration and sticky actions
         :param snapshots: the emulator states of the start observations (needed with an emulator)
+        :param context: the start windows, for a model with memory (``WorldModel.context_frames``)
         """
         learned = self.env_model is not None
         spec, device = self.spec, next((self.env_model if learned else self.q_net).parameters()).device  # type: ignore[union-attr]
@@ -164,7 +166,8 @@ class Planner:
         simulator = LearnedSimulator(self.env_model) if learned else emulated  # type: ignore[arg-type]
         truth = emulated if learned else None  # the emulator steps beside the learned model and judges its frames
         obs_t, history_t = th.as_tensor(obs, device=device), th.as_tensor(reward_history, device=device)
-        state = simulator.start(obs_t, history_t, snapshots)  # type: ignore[union-attr]
+        context_t = None if context is None else context.to(device)
+        state = simulator.start(obs_t, history_t, snapshots, context_t)  # type: ignore[union-attr]
         if truth is not None:
             truth.start(obs_t, history_t, snapshots)
         tallies: list[th.Tensor] = []  # per step, the GroundTruthCounts fields, summed once at the end (no host sync)

@@ -6,6 +6,7 @@ restored to each start state (the perfect-model ceiling, and the ground truth be
 import numpy as np
 import torch as th
 
+from sb3_dyna.buffers import Windows
 from sb3_dyna.emulator import Emulator
 from sb3_dyna.env_model import shift_reward_history
 from sb3_dyna.frames import FrameSpec
@@ -18,8 +19,8 @@ class LearnedSimulator(Simulator):
     def __init__(self, model: WorldModel) -> None:
         self.model = model
 
-    def start(self, obs: th.Tensor, reward_history: th.Tensor, snapshots: list[bytes] | None) -> ModelState:
-        return self.model.start(obs, reward_history)
+    def start(self, obs: th.Tensor, reward_history: th.Tensor, snapshots: list[bytes] | None, context: Windows | None = None) -> ModelState:
+        return self.model.start(obs, reward_history, context)
 
     def step(self, state: ModelState, actions: th.Tensor) -> SimulatedStep:
         return self.model.step(state, actions)
@@ -38,7 +39,7 @@ class EmulatorSimulator(Simulator):
         self.emulator, self.spec = emulator, spec
         self.games: list = []
 
-    def start(self, obs: th.Tensor, reward_history: th.Tensor, snapshots: list[bytes] | None) -> ModelState:
+    def start(self, obs: th.Tensor, reward_history: th.Tensor, snapshots: list[bytes] | None, context: Windows | None = None) -> ModelState:
         if snapshots is None:
             raise ValueError("planning with an emulator needs the snapshots of the start states")
         self.games = [self.emulator.restore(snapshot) for snapshot in snapshots]
@@ -50,6 +51,7 @@ class EmulatorSimulator(Simulator):
         frame = th.as_tensor(real.frames, device=device).to(state.obs.dtype)
         reward = th.as_tensor(real.rewards, device=device)
         terminated = th.as_tensor(real.terminated, device=device)
+        assert isinstance(state.memory, th.Tensor)  # the emulator's rollouts carry the reward history alone
         next_state = ModelState(self.spec.shift(state.obs, frame), shift_reward_history(state.memory, reward.clamp(-1.0, 1.0)))
         return SimulatedStep(frame, reward, terminated, th.ones_like(terminated, dtype=th.bool), next_state)
 

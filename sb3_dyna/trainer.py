@@ -133,7 +133,12 @@ class DynamicsTrainer:
         return bool(th.stack([th.isfinite(p).all() for network in networks for p in network.parameters()]).all())
 
     def _tensors(self, windows):
-        return windows._replace(**{name: th.as_tensor(value, device=self.device) for name, value in windows._asdict().items()})
+        return windows.to(self.device)
+
+    @property
+    def context_frames(self) -> int:
+        """The frames before a window's start the model reads (``WorldModel.context_frames``)."""
+        return self.env_model.context_frames
 
     def train_model(
         self,
@@ -159,7 +164,7 @@ class DynamicsTrainer:
         self._lent = []
         sums, taken = th.zeros(4, device=self.device), 0
         for _ in range(gradient_steps):
-            windows = self.recent_buffer.sample(batch_size, horizon, rng, subset)
+            windows = self.recent_buffer.sample(batch_size, horizon, rng, subset, context_frames=self.context_frames)
             if windows is None:
                 return None
             w = self._tensors(windows)
@@ -217,17 +222,17 @@ class DynamicsTrainer:
             if step < len(lent):
                 context, real, fake, action = lent[step]
             elif horizon > 1:
-                windows = self.recent_buffer.sample(-(-batch_size // horizon), horizon, rng, subset)
+                windows = self.recent_buffer.sample(-(-batch_size // horizon), horizon, rng, subset, context_frames=self.context_frames)
                 if windows is None:
                     return None
                 context, real, fake_context, fake, action, is_fake = self.rollout_pairs(self._tensors(windows))
             else:
-                windows = self.recent_buffer.sample(batch_size, 1, rng, subset)
+                windows = self.recent_buffer.sample(batch_size, 1, rng, subset, context_frames=self.context_frames)
                 if windows is None:
                     return None
                 w = self._tensors(windows)
                 with th.no_grad():
-                    fake = self.env_model.predict_frames(self.env_model.start(w.obs, w.reward_history), w.actions[:, 0])
+                    fake = self.env_model.predict_frames(self.env_model.start(w.obs, w.reward_history, w), w.actions[:, 0])
                 context, real, fake, action = self._one_step_pairs(w, fake)
             loss, real_logits, fake_logits, fake_mask = validator_loss(
                 self.validator, context, real, fake, action, fake_term, fake_context, is_fake
@@ -261,7 +266,7 @@ class DynamicsTrainer:
         :return: real contexts, real frames, imagined contexts, imagined frames, actions, fake marks (depths stacked)
         """
         spec = self.env_model.spec
-        state = self.env_model.start(w.obs, w.reward_history)
+        state = self.env_model.start(w.obs, w.reward_history, w)
         real_state, imagined_obs = w.obs, state.obs
         on_track = th.ones(len(w.obs), dtype=th.bool, device=self.device)
         pairs = []
@@ -282,7 +287,7 @@ class DynamicsTrainer:
 
         :return: the threshold and the held-out acceptance, or None before there are held-out frames
         """
-        windows = self.recent_buffer.sample(n_frames, 1, rng, "held_out", replace=False)
+        windows = self.recent_buffer.sample(n_frames, 1, rng, "held_out", replace=False, context_frames=self.context_frames)
         if windows is None or self.validator is None or len(windows.obs) < 2:
             return None
         w = self._tensors(windows)

@@ -151,3 +151,28 @@ def test_random_play_records_real_ends_and_keeps_time_limits_apart_from_terminat
     assert not buffer.terminations[:, 0][~last][:-1].any()
     # a true last frame differs from the next episode's first (the ball restarts at the top)
     assert (buffer.next_frames[:, 0][last] != buffer.obs[1:, 0][last[:-1]]).any(axis=(1, 2, 3)).mean() > 0.9
+
+
+def test_recent_buffer_gives_each_window_the_frames_before_it_and_its_episode_step():
+    """A frame shows its global step; the history must be the steps before the window's start, in the same episode
+    (the earliest available frame repeated before it), and the episode step the start's offset into its episode, also
+    where the circular buffer has wrapped."""
+    spec = FrameSpec(spaces.Box(0, 255, (1, 2, 2), np.uint8), 1)
+    buffer = RecentRealBuffer(40, spec, n_envs=2)
+    lengths = np.array([7, 5])
+    for step in range(70):
+        obs = np.full((2, 1, 2, 2), step, np.uint8)
+        buffer.add(obs, obs + 1, np.array([step, step]), np.zeros(2), step % lengths == lengths - 1)
+    windows = buffer.sample(400, 2, np.random.default_rng(0), context_frames=3)
+    start = windows.obs[:, 0, 0, 0].astype(int)
+    assert windows.history.shape == (400, 3, 1, 2, 2) and windows.episode_steps.shape == (400,)
+    # the start step's offset into its episode is one of the two envs' (the frames do not say which env)
+    offsets = np.stack([start % lengths[0], start % lengths[1]])
+    assert ((windows.episode_steps == offsets[0]) | (windows.episode_steps == offsets[1])).all()
+    # each history frame is the step `back` before the start, clamped at the episode's first step and at the oldest
+    # step still stored (70 steps into 20 rows per env: step 50)
+    for back in (1, 2, 3):
+        expected = np.maximum(start - np.minimum(back, windows.episode_steps), 70 - buffer.capacity)
+        assert (windows.history[:, 3 - back, 0, 0, 0] == expected).all(), back
+    assert (windows.episode_steps == 0).any() and (windows.episode_steps >= 3).any()  # both cases were drawn
+    assert buffer.sample(4, 2, np.random.default_rng(0)).history is None  # only when asked for

@@ -1,0 +1,384 @@
+"""
+Offline screen of the sampling world model (``sb3_dyna.sampled_model.SampledDynamics``) on one MinAtar game: is
+each drawn step one the emulator can produce?
+
+Random play (uniform actions) of MinAtar's own ``Environment(game, sticky_action_prob=0.1)``: ``--train``
+transitions to fit the model on, then ``--held-out`` further ones, each with a pickle of the environment before
+its step. On the held-out states the model draws one step, and the emulator restored from the snapshot draws
+``--draws`` outcomes of the same action with fresh RandomStates (sticky action and spawns drawn anew):
+
+- ``valid_1step``: the drawn (frame, reward, terminal) is one of the emulator's draws; ``exact_1step``: it is the
+  recorded real step; ``copy_last_exact`` / ``copy_last_valid``: the baselines of repeating the current frame;
+  ``unseen_mass``: the Good-Turing estimate (singletons / draws) of the emulator's outcomes the draws missed, mean
+  over states (where it is large, ``--draws`` is too few to call a miss invalid);
+- ``valid_through_k``: on ``--chains`` held-out states the model is rolled ``--depth`` steps with random actions;
+  each step must be one of the draws of the emulator at the chain's current state, and the emulator chain goes on
+  from the draw that matched, so the whole imagined chain is one the emulator can produce;
+- ``rewarded_share_imagined`` beside ``rewarded_share_emulator``, and ``rewarded_valid``;
+- ``valid_1step_unrewarded``: only the states whose draws hold no reward (on Freeway a rewarded step redraws
+  every car, far more outcomes than 64 draws cover);
+- ``bits_per_frame``: held-out -log2 p(real next frame), importance-sampled.
+
+    python benchmarks/sampled_screen.py --game breakout [--train 10000 --held-out 2000 --updates 6000] [--tag T]
+Writes benchmarks/results/sampled_screen/{game}__{tag}.json (or into --out).
+"""
+
+import argparse
+import json
+import pickle
+import sys
+import time
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from machine import commit, describe_machine
+from minatar import Environment
+
+from sb3_dyna.sampled_model import SampledDynamics
+
+RESULTS = Path(__file__).resolve().parent / "results" / "sampled_screen"
+GAMES = ("breakout", "freeway", "space_invaders", "asterix", "seaquest")
+BATCH = 32
+
+Outcome = tuple[bytes, float, bool]  # (next frame's bytes, clipped reward, terminal): what validity compares
+
+
+class Transitions(NamedTuple):
+    """Recorded transitions of random play; frames channel-first uint8."""
+
+    frames: np.ndarray  # (n, history, C, H, W): the last frames before the step, oldest first
+    previous_actions: np.ndarray  # (n,) int64: the agent's action before (0 at an episode start)
+    actions: np.ndarray  # (n,) int64
+    episode_steps: np.ndarray  # (n,) int64: frames since the episode began
+    next_frames: np.ndarray  # (n, C, H, W)
+    rewards: np.ndarray  # (n,) float32, clipped to [-1, 1]
+    terminated: np.ndarray  # (n,) bool
+    snapshots: list[bytes]  # pickles of the environment before each step (held-out rows only)
+
+
+# the arrays of a Transitions and their dtypes
+ARRAYS = {
+    "frames": np.uint8, "previous_actions": np.int64, "actions": np.int64, "episode_steps": np.int64,
+    "next_frames": np.uint8, "rewards": np.float32, "terminated": np.bool_,
+}  # fmt: skip
+
+
+def frame_of(env: Environment) -> np.ndarray:
+    return np.ascontiguousarray(env.state().transpose(2, 0, 1), dtype=np.uint8)
+
+
+def outcome(frame: np.ndarray, reward: float, terminal: bool) -> Outcome:
+    return frame.astype(np.uint8).tobytes(), float(np.clip(reward, -1.0, 1.0)) + 0.0, bool(terminal)  # + 0.0: no -0.0
+
+
+def collect(game: str, n_train: int, n_held_out: int, history: int, seed: int) -> tuple[Transitions, Transitions, int]:
+    """``n_train`` then ``n_held_out`` steps of uniformly random play, one environment throughout (no time limit
+    but the game's own); the held-out rows keep a snapshot. Returns the two splits and the number of actions."""
+    env = Environment(game, sticky_action_prob=0.1)
+    env.seed(seed)
+    env.reset()
+    n_actions = env.num_actions()
+    rng = np.random.default_rng(seed)
+    frame = frame_of(env)
+    window, previous, step = [frame] * history, 0, 0
+    cols: dict[str, list[Any]] = {name: [] for name in ARRAYS}
+    snapshots: list[bytes] = []
+    for i in range(n_train + n_held_out):
+        action = int(rng.integers(n_actions))
+        if i >= n_train:
+            snapshots.append(pickle.dumps(env, protocol=pickle.HIGHEST_PROTOCOL))
+        reward, done = env.act(action)
+        frame = frame_of(env)
+        row = (np.stack(window), previous, action, step, frame, np.clip(reward, -1, 1), done)
+        for name, value in zip(ARRAYS, row, strict=True):
+            cols[name].append(value)
+        window, previous, step = [*window[1:], frame], action, step + 1
+        if done:
+            env.reset()
+            frame = frame_of(env)
+            window, previous, step = [frame] * history, 0, 0
+    arrays: dict[str, np.ndarray] = {name: np.asarray(cols[name], dtype=dtype) for name, dtype in ARRAYS.items()}
+
+    def rows(part: slice, part_snapshots: list[bytes]) -> Transitions:
+        return Transitions(
+            arrays["frames"][part], arrays["previous_actions"][part], arrays["actions"][part], arrays["episode_steps"][part],
+            arrays["next_frames"][part], arrays["rewards"][part], arrays["terminated"][part], part_snapshots,
+        )  # fmt: skip
+
+    return rows(slice(0, n_train), []), rows(slice(n_train, None), snapshots), n_actions
+
+
+def draw_outcomes(snapshot: bytes, action: int, seeds: np.ndarray) -> dict[Outcome, list[Any]]:
+    """The emulator restored from ``snapshot`` steps ``action`` once per seed, each with a fresh RandomState
+    (MinAtar draws sticky actions and spawns from it). Maps each distinct outcome to [count, the environment after
+    its first draw]."""
+    outcomes: dict[Outcome, list[Any]] = {}
+    for seed in seeds:
+        env = pickle.loads(snapshot)
+        env.random = np.random.RandomState(int(seed))
+        env.env.random = env.random
+        reward, done = env.act(action)
+        key = outcome(frame_of(env), reward, done)
+        if key in outcomes:
+            outcomes[key][0] += 1
+        else:
+            outcomes[key] = [1, env]
+    return outcomes
+
+
+def to_device(data: Transitions, device: th.device) -> dict[str, th.Tensor]:
+    return {name: th.as_tensor(getattr(data, name), device=device) for name in ARRAYS}
+
+
+def train(
+    model: SampledDynamics, data: dict[str, th.Tensor], updates: int, lr: float, seed: int, log_every: int
+) -> tuple[float, list[dict]]:
+    """Adam at ``lr`` on uniform batches of ``BATCH`` training rows; returns the seconds and the loss curve (means
+    over each ``log_every`` updates)."""
+    optimizer = th.optim.Adam(model.parameters(), lr=lr)
+    device, n = data["frames"].device, len(data["frames"])
+    generator = th.Generator().manual_seed(seed)
+    curve, sums = [], None
+    start = time.perf_counter()
+    for update in range(1, updates + 1):
+        rows = th.randint(n, (BATCH,), generator=generator).to(device)
+        parts = model.loss(
+            data["frames"][rows], data["previous_actions"][rows], data["actions"][rows], data["episode_steps"][rows],
+            data["next_frames"][rows], data["rewards"][rows], data["terminated"][rows],
+        )  # fmt: skip
+        optimizer.zero_grad(set_to_none=True)
+        parts["loss"].backward()
+        optimizer.step()
+        detached = th.stack([value.detach() for value in parts.values()])
+        sums = detached if sums is None else sums + detached  # summed on the device: no sync per update
+        if update % log_every == 0 or update == updates:
+            window = log_every if update % log_every == 0 else update % log_every
+            means = dict(zip(parts, (sums / window).tolist(), strict=True))
+            curve.append({"update": update, **{name: round(value, 4) for name, value in means.items()}})
+            print(f"  update {update}: " + ", ".join(f"{name} {value:.3f}" for name, value in means.items()), flush=True)
+            sums = None
+    if device.type == "cuda":
+        th.cuda.synchronize()
+    return time.perf_counter() - start, curve
+
+
+def predict(model: SampledDynamics, data: dict[str, th.Tensor], generator: th.Generator, batch: int) -> tuple[list[Outcome], float]:
+    """One drawn step per held-out row, in batches of ``batch``; returns the outcomes and the seconds of the draws
+    (the transfers to the host included)."""
+    keys: list[Outcome] = []
+    model.sample(
+        data["frames"][:batch], data["previous_actions"][:batch], data["actions"][:batch], data["episode_steps"][:batch]
+    )  # warm-up
+    start = time.perf_counter()
+    for i in range(0, len(data["frames"]), batch):
+        rows = slice(i, i + batch)
+        frame, reward, done = model.sample(
+            data["frames"][rows], data["previous_actions"][rows], data["actions"][rows], data["episode_steps"][rows], generator
+        )
+        keys += [
+            outcome(f, r, d) for f, r, d in zip(frame.to(th.uint8).cpu().numpy(), reward.cpu().numpy(), done.cpu().numpy(), strict=True)
+        ]
+    return keys, time.perf_counter() - start
+
+
+def one_step(held_out: Transitions, keys: list[Outcome], n_draws: int, rng: np.random.Generator) -> dict[str, Any]:
+    """Each drawn step against ``n_draws`` emulator outcomes of its state and action (see the module docstring)."""
+    n = len(keys)
+    valid, exact, frame_valid = np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, bool)
+    copy_exact, copy_valid, any_rewarded = np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, bool)
+    unseen, distinct = np.zeros(n), np.zeros(n)
+    rewarded_draws = terminal_draws = 0
+    for i, key in enumerate(keys):
+        outcomes = draw_outcomes(held_out.snapshots[i], int(held_out.actions[i]), rng.integers(2**32, size=n_draws))
+        current = held_out.frames[i, -1]
+        valid[i] = key in outcomes
+        exact[i] = key == outcome(held_out.next_frames[i], held_out.rewards[i], held_out.terminated[i])
+        frame_valid[i] = any(key[0] == other[0] for other in outcomes)
+        copy_exact[i] = np.array_equal(current, held_out.next_frames[i])
+        copy_valid[i] = outcome(current, 0.0, False) in outcomes
+        any_rewarded[i] = any(other[1] != 0 for other in outcomes)
+        unseen[i] = sum(count == 1 for count, _ in outcomes.values()) / n_draws
+        distinct[i] = len(outcomes)
+        rewarded_draws += sum(count for other, (count, _) in outcomes.items() if other[1] != 0)
+        terminal_draws += sum(count for other, (count, _) in outcomes.items() if other[2])
+    rewarded = np.array([key[1] != 0 for key in keys])
+    terminal = np.array([key[2] for key in keys])
+
+    def share(mask: np.ndarray) -> float | None:
+        return float(mask.mean()) if len(mask) else None
+
+    return {
+        "valid_1step": share(valid),
+        "exact_1step": share(exact),
+        "valid_frame_1step": share(frame_valid),  # the frame alone among the draws' frames: the decoder's part
+        "copy_last_exact": share(copy_exact),
+        "copy_last_valid": share(copy_valid),
+        "unseen_mass": float(unseen.mean()),
+        "distinct_outcomes_mean": float(distinct.mean()),
+        "single_outcome_share": float((distinct == 1).mean()),
+        "valid_1step_unrewarded": share(valid[~any_rewarded]),
+        "states_unrewarded": int((~any_rewarded).sum()),
+        "valid_1step_rewarded_states": share(valid[any_rewarded]),
+        "rewarded_share_imagined": share(rewarded),
+        "rewarded_share_emulator": rewarded_draws / (n * n_draws),
+        "rewarded_valid": share(valid[rewarded]),
+        "rewarded_imagined": int(rewarded.sum()),
+        "terminal_share_imagined": share(terminal),
+        "terminal_share_emulator": terminal_draws / (n * n_draws),
+        "terminal_valid": share(valid[terminal]),
+    }
+
+
+def chains(
+    model: SampledDynamics, held_out: Transitions, n_chains: int, depth: int, n_draws: int, n_actions: int,
+    rng: np.random.Generator, generator: th.Generator, device: th.device,
+) -> dict[str, Any]:  # fmt: skip
+    """
+    Roll the model ``depth`` steps from ``n_chains`` held-out states with uniformly random actions. A chain is
+    valid through step k when each of its first k steps is one of ``n_draws`` emulator outcomes of the emulator at
+    the chain's state with the same action, that state being the one reached by the draw that matched the step
+    before (so the imagined chain is a path the emulator can take). A chain whose valid step is terminal has ended:
+    the planner stops there, and it counts as valid at every later depth.
+    """
+    picked = np.sort(rng.choice(len(held_out.actions), size=min(n_chains, len(held_out.actions)), replace=False))
+    n = len(picked)
+    frames = th.as_tensor(held_out.frames[picked], device=device)
+    previous = th.as_tensor(held_out.previous_actions[picked], device=device)
+    steps = th.as_tensor(held_out.episode_steps[picked], device=device)
+    snapshots = [held_out.snapshots[i] for i in picked]
+    going, ended = np.ones(n, bool), np.zeros(n, bool)  # going: valid so far and not ended
+    through, ended_by = [], []
+    for _ in range(depth):
+        actions = rng.integers(n_actions, size=n)
+        actions_t = th.as_tensor(actions, device=device)
+        frame, reward, done = model.sample(frames, previous, actions_t, steps, generator)
+        drawn = zip(frame.to(th.uint8).cpu().numpy(), reward.cpu().numpy(), done.cpu().numpy(), strict=True)
+        for j, (f, r, d) in enumerate(drawn):
+            if not going[j]:
+                continue
+            outcomes = draw_outcomes(snapshots[j], int(actions[j]), rng.integers(2**32, size=n_draws))
+            key = outcome(f, r, d)
+            if key not in outcomes:
+                going[j] = False
+            elif d:
+                going[j], ended[j] = False, True
+            else:
+                snapshots[j] = pickle.dumps(outcomes[key][1], protocol=pickle.HIGHEST_PROTOCOL)  # the matching draw goes on
+        through.append(float((going | ended).mean()))
+        ended_by.append(float(ended.mean()))
+        frames = th.cat([frames[:, 1:], frame.to(frames.dtype)[:, None]], 1)
+        previous, steps = actions_t, steps + 1
+    return {"chains": n, "valid_through_k": through, "ended_by_k": ended_by}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--game", choices=GAMES, required=True)
+    parser.add_argument("--train", type=int, default=10_000, help="transitions of random play to train on")
+    parser.add_argument("--held-out", type=int, default=2_000, help="further transitions to evaluate on")
+    parser.add_argument("--updates", type=int, default=6_000)
+    parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--draws", type=int, default=64, help="emulator outcomes drawn per state")
+    parser.add_argument("--chains", type=int, default=300, help="held-out states the multi-step chains start from")
+    parser.add_argument("--depth", type=int, default=5)
+    parser.add_argument("--history", type=int, default=4)
+    parser.add_argument("--n-latents", type=int, default=8)
+    parser.add_argument("--n-classes", type=int, default=8)
+    parser.add_argument("--hidden", type=int, default=64)
+    parser.add_argument("--time-bits", type=int, default=12)
+    parser.add_argument("--reward-weight", type=float, default=10.0)
+    parser.add_argument("--termination-weight", type=float, default=10.0)
+    parser.add_argument("--kl-balance", type=float, default=0.8)
+    parser.add_argument("--free-nats", type=float, default=1.0)
+    parser.add_argument("--head-time-bits", type=int, choices=(0, 1), default=1, help="the outcome heads read the step's bit planes")
+    parser.add_argument("--ll-samples", type=int, default=16, help="importance samples of bits_per_frame")
+    parser.add_argument("--sample-batch", type=int, default=256, help="rows per sampling call (the timing's batch)")
+    parser.add_argument("--log-every", type=int, default=1000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--device", default="auto", help="auto: cuda where available")
+    parser.add_argument("--tag", default="default")
+    parser.add_argument("--out", default=str(RESULTS))
+    args = parser.parse_args()
+    th.set_num_threads(args.threads)
+    device = th.device(("cuda" if th.cuda.is_available() else "cpu") if args.device == "auto" else args.device)
+
+    t0 = time.perf_counter()
+    train_rows, held_out, n_actions = collect(args.game, args.train, args.held_out, args.history, args.seed)
+    collect_s = time.perf_counter() - t0
+    _, _, channels, height, width = train_rows.frames.shape
+    print(
+        f"{args.game}: {args.train} + {args.held_out} transitions in {collect_s:.0f} s; train rewarded "
+        f"{(train_rows.rewards != 0).mean():.2%}, terminal {int(train_rows.terminated.sum())}",
+        flush=True,
+    )
+
+    model_kwargs = {
+        "n_channels": channels, "n_actions": n_actions, "height": height, "width": width, "history": args.history,
+        "n_latents": args.n_latents, "n_classes": args.n_classes, "hidden": args.hidden, "time_bits": args.time_bits,
+        "reward_weight": args.reward_weight, "termination_weight": args.termination_weight,
+        "kl_balance": args.kl_balance, "free_nats": args.free_nats, "head_time_bits": bool(args.head_time_bits),
+    }  # fmt: skip
+    th.manual_seed(args.seed)
+    model = SampledDynamics(**model_kwargs).to(device)
+    train_s, curve = train(model, to_device(train_rows, device), args.updates, args.lr, args.seed, args.log_every)
+    print(f"  trained {args.updates} updates in {train_s:.0f} s", flush=True)
+
+    model.eval()
+    data = to_device(held_out, device)
+    generator = th.Generator(device=device).manual_seed(args.seed)
+    keys, sample_s = predict(model, data, generator, args.sample_batch)
+    rng = np.random.default_rng(args.seed + 1)
+    t0 = time.perf_counter()
+    numbers = one_step(held_out, keys, args.draws, rng)
+    numbers.update(chains(model, held_out, args.chains, args.depth, args.draws, n_actions, rng, generator, device))
+    emulator_s = time.perf_counter() - t0
+    bits = th.cat(
+        [
+            model.log_likelihood_bits(
+                data["frames"][i : i + 128], data["previous_actions"][i : i + 128], data["actions"][i : i + 128],
+                data["episode_steps"][i : i + 128], data["next_frames"][i : i + 128], args.ll_samples,
+            )
+            for i in range(0, args.held_out, 128)
+        ]
+    )  # fmt: skip
+    numbers["bits_per_frame"] = float(bits.mean())
+    numbers.update(
+        {
+            "train_seconds": round(train_s, 2),
+            "seconds_per_1000_sampled_steps": round(sample_s / max(len(keys), 1) * 1000, 4),
+            "collect_seconds": round(collect_s, 2),
+            "emulator_check_seconds": round(emulator_s, 2),
+            "train_rewarded_share": float((train_rows.rewards != 0).mean()),
+            "train_terminals": int(train_rows.terminated.sum()),
+            "parameters": sum(p.numel() for p in model.parameters()),
+            "final_losses": curve[-1] if curve else None,
+        }
+    )
+    result = {
+        "game": args.game,
+        "tag": args.tag,
+        "settings": {**vars(args), "device": str(device), "batch": BATCH, "model": model_kwargs},
+        "numbers": numbers,
+        "loss_curve": curve,
+        "machine": describe_machine(),
+        "commit": commit(),
+        "command": " ".join([sys.executable, *sys.argv]),
+        "finished": True,
+    }
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{args.game}__{args.tag}.json"
+    path.write_text(json.dumps(result, indent=1) + "\n")
+    summary = ", ".join(
+        f"{name} {numbers[name]:.3f}" if isinstance(numbers[name], float) else f"{name} {numbers[name]}"
+        for name in ("valid_1step", "exact_1step", "copy_last_exact", "unseen_mass", "valid_1step_unrewarded", "rewarded_share_imagined",
+                     "rewarded_share_emulator", "rewarded_valid", "bits_per_frame")
+    )  # fmt: skip
+    print(f"  {summary}\n  valid_through_k {[round(v, 3) for v in numbers['valid_through_k']]}\n  wrote {path}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
