@@ -284,16 +284,13 @@ def main() -> None:
     parser.add_argument("--chains", type=int, default=300, help="held-out states the multi-step chains start from")
     parser.add_argument("--depth", type=int, default=5)
     parser.add_argument("--history", type=int, default=4)
-    parser.add_argument("--n-latents", type=int, default=8)
-    parser.add_argument("--n-classes", type=int, default=8)
+    parser.add_argument("--n-outcomes", type=int, default=32, help="classes of the latent (1: a deterministic model)")
     parser.add_argument("--hidden", type=int, default=64)
     parser.add_argument("--time-bits", type=int, default=12)
     parser.add_argument("--reward-weight", type=float, default=10.0)
     parser.add_argument("--termination-weight", type=float, default=10.0)
-    parser.add_argument("--kl-balance", type=float, default=0.8)
-    parser.add_argument("--free-nats", type=float, default=1.0)
+    parser.add_argument("--spread", type=float, default=0.01, help="share of the frame loss every outcome gets")
     parser.add_argument("--head-time-bits", type=int, choices=(0, 1), default=1, help="the outcome heads read the step's bit planes")
-    parser.add_argument("--ll-samples", type=int, default=16, help="importance samples of bits_per_frame")
     parser.add_argument("--sample-batch", type=int, default=256, help="rows per sampling call (the timing's batch)")
     parser.add_argument("--log-every", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
@@ -317,9 +314,9 @@ def main() -> None:
 
     model_kwargs = {
         "n_channels": channels, "n_actions": n_actions, "height": height, "width": width, "history": args.history,
-        "n_latents": args.n_latents, "n_classes": args.n_classes, "hidden": args.hidden, "time_bits": args.time_bits,
+        "n_outcomes": args.n_outcomes, "hidden": args.hidden, "time_bits": args.time_bits,
         "reward_weight": args.reward_weight, "termination_weight": args.termination_weight,
-        "kl_balance": args.kl_balance, "free_nats": args.free_nats, "head_time_bits": bool(args.head_time_bits),
+        "head_time_bits": bool(args.head_time_bits), "spread": args.spread,
     }  # fmt: skip
     th.manual_seed(args.seed)
     model = SampledDynamics(**model_kwargs).to(device)
@@ -339,7 +336,7 @@ def main() -> None:
         [
             model.log_likelihood_bits(
                 data["frames"][i : i + 128], data["previous_actions"][i : i + 128], data["actions"][i : i + 128],
-                data["episode_steps"][i : i + 128], data["next_frames"][i : i + 128], args.ll_samples,
+                data["episode_steps"][i : i + 128], data["next_frames"][i : i + 128],
             )
             for i in range(0, args.held_out, 128)
         ]

@@ -441,22 +441,22 @@ class RecentRealBuffer:
         rng: np.random.Generator,
         subset: str = "all",
         replace: bool = True,
-        context_frames: int = 0,
+        context_frames: int | None = None,
     ) -> Windows | None:
         """
         Sample ``batch_size`` windows of ``length`` consecutive transitions.
 
         :param subset: which rows may start a window (see ``valid_starts``)
         :param replace: with replacement; False gives distinct windows, at most as many as are stored
-        :param context_frames: also give each window the frames before its start and its episode step
-            (``Windows.history``, ``Windows.episode_steps``), for a model with memory
+        :param context_frames: also give each window this many frames before its start and its episode step
+            (``Windows.history``, ``Windows.episode_steps``), for a model with memory; None: neither
         :return: the windows, or None when no window of that length is stored yet
         """
         picked = self._pick(batch_size, length, rng, subset, replace)
         return None if picked is None else self._windows(*picked, length, context_frames)
 
     def sample_starts(
-        self, batch_size: int, rng: np.random.Generator, context_frames: int = 0
+        self, batch_size: int, rng: np.random.Generator, context_frames: int | None = None
     ) -> tuple[Windows, list[bytes] | None] | None:
         """
         Planning start states: one-transition windows and, with ``keep_snapshots``, their emulator snapshots.
@@ -478,10 +478,10 @@ class RecentRealBuffer:
         pick = rng.integers(0, len(rows), size=batch_size) if replace else rng.permutation(len(rows))[:batch_size]
         return rows[pick], envs[pick]
 
-    def _windows(self, rows: np.ndarray, envs: np.ndarray, length: int, context_frames: int = 0) -> Windows:
+    def _windows(self, rows: np.ndarray, envs: np.ndarray, length: int, context_frames: int | None = None) -> Windows:
         span = (rows[:, None] + np.arange(length)) % self.capacity
         history = episode_steps = None
-        if context_frames:
+        if context_frames is not None:
             history, episode_steps = self._history_frames(rows, envs, context_frames), self.episode_steps[rows, envs]
         return Windows(
             obs=self.obs[rows, envs],
@@ -504,4 +504,4 @@ class RecentRealBuffer:
             inside = (back <= reach) & (self.steps[earlier, envs] == self.steps[rows, envs] - back)
             frame = self.spec.newest(self.obs[earlier, envs])
             frames.append(np.where(inside.reshape(-1, *[1] * (frame.ndim - 1)), frame, frames[-1]))
-        return np.stack(frames[:0:-1], axis=1)
+        return np.stack(frames[:0:-1], axis=1) if n else np.empty((len(rows), 0, *self.spec.frame_shape), self.obs.dtype)

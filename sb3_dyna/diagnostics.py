@@ -74,7 +74,7 @@ class PlanningDiagnostics:
                 logger.record(f"dyna/{side}_rewarded_fraction", counts[f"{side}_rewarded"] / counts[side])
                 logger.record(f"dyna/{side}_terminal_fraction", counts[f"{side}_terminal"] / counts[side])
         if imagined.truth is not None:
-            self._record_truth(imagined.truth, logger)
+            self._record_truth(imagined.truth, logger, imagined.truth_draws > 1)
 
     @staticmethod
     def log_round(imagined: ImaginedTransitions, epsilon: float, horizon: int, full_steps: int, n_imagined: int, logger: Logger) -> None:
@@ -86,15 +86,19 @@ class PlanningDiagnostics:
         logger.record("dyna/imagined_transitions", n_imagined)
         logger.record("dyna/planning_compute_fraction", imagined.model_steps / full_steps)
 
-    def _record_truth(self, truth: GroundTruthCounts, logger: Logger) -> None:
-        """The round's frames against the emulator's; precision and recall also accumulate over training."""
+    def _record_truth(self, truth: GroundTruthCounts, logger: Logger, validity: bool = False) -> None:
+        """
+        The round's frames against the emulator's; precision and recall also accumulate over training. With
+        ``validity`` (``ground_truth_draws`` > 1) a correct step is a valid one, and its share is logged as such.
+        """
         for field in dataclasses.fields(truth):
             self.truth_totals[field.name] = self.truth_totals.get(field.name, 0) + getattr(truth, field.name)
         if truth.judged:
             logger.record("dyna/validator_precision", truth.precision)
             logger.record("dyna/validator_recall", truth.recall)
         if truth.injected:
-            logger.record("dyna/imagined_exact_fraction", truth.injected_correct / truth.injected)
+            share = "dyna/imagined_valid_fraction" if validity else "dyna/imagined_exact_fraction"
+            logger.record(share, truth.injected_correct / truth.injected)
             logger.record("dyna/imagined_reward_error", truth.injected_reward_error / truth.injected)
             logger.record("dyna/imagined_missed_terminals", truth.injected_past_terminal / truth.injected)
             logger.record("dyna/imagined_false_terminals", truth.injected_false_terminal / truth.injected)

@@ -363,7 +363,7 @@ class DynaDQN(DQN):
 
         :return: the accepted imagined transitions, or None when there are no start states yet
         """
-        context_frames = 0 if self.env_model is None else self.env_model.context_frames
+        context_frames = None if self.env_model is None else self.env_model.context_frames
         starts = self.recent_buffer.sample_starts(self.n_rollouts, self._dyna_rng, context_frames)
         if starts is None:
             return None

@@ -53,6 +53,18 @@ class Emulator(ABC):
     def step(self, states: list[Any], actions: np.ndarray) -> EmulatorStep:
         """Advance each restored state by its action, in place."""
 
+    def capture(self, state: Any) -> bytes:
+        """A snapshot of a restored state as it is now (``restore`` gives it back)."""
+        raise NotImplementedError(f"{type(self).__name__} cannot snapshot a restored state")
+
+    def redraw(self, snapshot: bytes, seed: int) -> Any:
+        """
+        A steppable copy of ``snapshot`` whose future random numbers are drawn afresh from ``seed``: one more draw of
+        what the game can do from that state (``ValidityJudge``). An emulator whose randomness cannot be redrawn
+        raises ``NotImplementedError``; its validity is then exactness.
+        """
+        raise NotImplementedError(f"{type(self).__name__} cannot redraw the random numbers of a state")
+
 
 def _dummy_vec_env(env: VecEnv, setting: str) -> DummyVecEnv:
     base = env.unwrapped
@@ -86,6 +98,16 @@ class MinAtarEmulator(Emulator):
 
     def restore(self, snapshot: bytes) -> Any:
         return pickle.loads(snapshot)
+
+    def capture(self, state: Any) -> bytes:
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    def redraw(self, snapshot: bytes, seed: int) -> Any:
+        game = pickle.loads(snapshot)
+        # the sticky-action draw and the game's spawns share one RandomState (Environment.seed sets both)
+        game.random = np.random.RandomState(seed)
+        game.env.random = game.random
+        return game
 
     def step(self, states: list[Any], actions: np.ndarray) -> EmulatorStep:
         rewards = np.zeros(len(states), dtype=np.float32)

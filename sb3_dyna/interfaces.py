@@ -80,9 +80,10 @@ class WorldModel(nn.Module, ABC):
     """
 
     spec: FrameSpec
-    #: how many real frames before the newest one of a stack the model reads: the recent buffer then gives every
-    #: window and start its ``history`` and ``episode_steps`` (``Windows``), which reach ``start`` and ``loss``
-    context_frames: int = 0
+    #: how many real frames before the newest one of a stack the model reads (0: none, but the episode step): the
+    #: recent buffer then gives every window and start its ``history`` and ``episode_steps`` (``Windows``), which
+    #: reach ``start`` and ``loss``; None (the default): the model reads the stack alone
+    context_frames: int | None = None
 
     def __init__(self, spec: FrameSpec, n_actions: int) -> None:
         super().__init__()

@@ -16,7 +16,7 @@ from sb3_dyna.buffers import RecentRealBuffer, Windows
 from sb3_dyna.emulator import Emulator
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import AcceptanceRule, FrameValidator, JudgedStep, WorldModel
-from sb3_dyna.simulators import EmulatorSimulator, LearnedSimulator
+from sb3_dyna.simulators import EmulatorSimulator, LearnedSimulator, ValidityJudge
 
 
 @dataclass
@@ -35,6 +35,7 @@ class ImaginedTransitions:
     horizon: int  # K
     first_actions: np.ndarray  # (m,), the first action of every rollout, accepted or not
     truth: "GroundTruthCounts | None" = None  # with an emulator in lockstep beside the learned model
+    truth_draws: int = 1  # N of ``ground_truth_draws``: 1, truth's *correct* is exact; more, it is *valid*
 
     @property
     def attempted(self) -> int:
@@ -50,7 +51,8 @@ class GroundTruthCounts:
     """
     The learned model's frames judged against the emulator's over one planning round. A frame is *correct* when
     it and every earlier frame of its rollout match the emulator's (``FrameSpec.frames_match``) and the real
-    episode has not ended before it; *accepted* is the validator's verdict (D > T) on every frame it was asked about.
+    episode has not ended before it, or, with ``ground_truth_draws`` N > 1, when every step of its rollout so far is
+    *valid* (``ValidityJudge``); *accepted* is the validator's verdict (D > T) on every frame it was asked about.
     """
 
     judged: int = 0  # frames the validator scored
@@ -92,6 +94,9 @@ class Planner:
         reward, exactly the true one with ``round_reward``) and the termination (the model's equals the emulator's);
         False asks D (``sb3_dyna.acceptance.GroundTruthAcceptance``)
     :param acceptance: the acceptance rule, in place of the one ``ground_truth_acceptance`` names
+    :param ground_truth_draws: N: with the emulator beside the learned model, a step counts as correct when it is
+        *valid*, equal (frame, reward rounded, termination) to one of N draws of the game with fresh random numbers
+        (``ValidityJudge``); 1 (the default): its frame equals the game's own next frame (exactness)
     :param random_first_action: the first action of every rollout is uniformly random (a counterfactual of the
         real agent's choice, so rollouts leave the states the buffer already holds); later ones follow the rule above
 
@@ -116,6 +121,7 @@ class Planner:
         emulator: Emulator | None = None,
         ground_truth_acceptance: bool | str = False,
         acceptance: AcceptanceRule | None = None,
+        ground_truth_draws: int = 1,
     ) -> None:
         self.spec = spec
         self.env_model = env_model
@@ -128,6 +134,8 @@ class Planner:
         self.exploration_floor = exploration_floor
         self.emulator = emulator
         self.random_first_action = random_first_action
+        self.ground_truth_draws = ground_truth_draws
+        self.judge: ValidityJudge | None = None  # kept across rounds: its tallies of unseen outcomes add up
         self.acceptance = acceptance if acceptance is not None else default_acceptance(ground_truth_acceptance)
 
     def exploration_rate(self, live_rate: float) -> float:
@@ -163,6 +171,10 @@ class Planner:
         if (not learned or self.acceptance.needs_ground_truth) and self.emulator is None:
             raise ValueError("planning without a learned model, or with ground-truth acceptance, needs an emulator")
         emulated = None if self.emulator is None else EmulatorSimulator(self.emulator, spec)
+        if learned and self.emulator is not None and self.ground_truth_draws > 1:
+            if self.judge is None or self.judge.emulator is not self.emulator:
+                self.judge = ValidityJudge(self.emulator, spec, self.ground_truth_draws)
+            emulated = self.judge
         simulator = LearnedSimulator(self.env_model) if learned else emulated  # type: ignore[arg-type]
         truth = emulated if learned else None  # the emulator steps beside the learned model and judges its frames
         obs_t, history_t = th.as_tensor(obs, device=device), th.as_tensor(reward_history, device=device)
@@ -191,8 +203,12 @@ class Planner:
                     actions = random_actions
                 first_actions = actions
 
-            real = truth.step(state, actions) if truth is not None else None  # host side, before the model's step
+            judging = isinstance(truth, ValidityJudge)
+            real = truth.step(state, actions) if truth is not None and not judging else None  # host side, before the model's step
             step = simulator.step(state, actions)  # type: ignore[union-attr]
+            valid = None
+            if judging:
+                valid, real = truth.judge(actions, step)  # type: ignore[union-attr]
             if self.validator is None or not learned:
                 score = th.ones(n_alive, device=device)
             else:
@@ -200,7 +216,8 @@ class Planner:
             verdict = score > self.threshold
             correct = None
             if real is not None:
-                correct = on_track[alive] & spec.frames_match(step.frame, real.frame)
+                matched = spec.frames_match(step.frame, real.frame) if valid is None else valid
+                correct = on_track[alive] & matched
             judged = JudgedStep(
                 step, k, actions, score, verdict, correct, None if real is None else real.reward, None if real is None else real.terminated
             )
@@ -264,4 +281,5 @@ class Planner:
             horizon=self.horizon,
             first_actions=first_actions.cpu().numpy(),
             truth=counts,
+            truth_draws=self.ground_truth_draws if isinstance(truth, ValidityJudge) else 1,
         )

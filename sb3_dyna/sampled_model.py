@@ -4,28 +4,40 @@ not the mean of those outcomes.
 
 A deterministic model of a game with random spawns or hidden timers predicts the average next frame, a frame the
 emulator never produces (half a car, a faint enemy in every free row). Here the randomness of a step lives in a
-small discrete latent (DreamerV2's categoricals): the decoder maps (what the frames say, z) to one coherent frame,
-and different draws of z give different, each self-consistent, outcomes. Hidden timers that are functions of the
-frame count are made readable by the episode step as binary bit planes.
+discrete latent ``z``, one categorical of ``n_outcomes`` classes: the decoder gives one coherent frame per class
+(all classes in one pass, as output channels), a learned prior gives their probabilities, and planning draws ``z``
+from the prior. In training ``z`` is inferred from the real next frame *exactly*: with one categorical, the
+posterior q(z | x) = prior(z) p(x | z) / p(x) is a softmax over the classes, and the loss is the exact negative
+log-likelihood ``-log sum_z prior(z) p(x | z)`` (a mixture of per-cell Bernoulli frames). An amortised posterior
+network with straight-through samples (DreamerV2's) collapsed on these frames within a few hundred updates (its
+gradient was about 1/3000 of the decoder's, and the latent went unused); exact inference cannot collapse that way,
+and the bits per frame are exact, not a bound. Hidden timers that are functions of the frame count are made
+readable by the episode step as binary bit planes; the last ``history`` frames and the previous action (MinAtar's
+sticky actions repeat it) come with the inputs.
 
 Data flow of one step::
 
-    last `history` frames ⊕ one-hot a_{t-1}, a_t ⊕ bits of the episode step ──3x3 convs──► h ──fc──► u ──► planes g
-                                         features = h ⊕ g
-            posterior q(z | features, real next frame) in training,  prior p(z | u) when sampling
-                         z: n_latents one-hot categoricals (straight-through)
-          features ⊕ z broadcast as planes ⊕ fc(u, z) as planes ──3x3 convs──► Bernoulli logits of the next frame
-    outcome heads: (newest frame, next frame, a_t planes, step bits) ──convs──► reward over {-1, 0, +1}, termination
+    last `history` frames + one-hot a_{t-1}, a_t + bits of the episode step --3x3 convs--> h --fc--> u --> planes g
+                                         features = h + g
+               prior(z | u) over n_outcomes classes;  decoder(features, u) --> n_outcomes frames of logits
+    outcome heads: (newest frame, next frame, a_t planes, step bits) --convs--> reward over {-1, 0, +1}, termination
 
-This module is self-contained (plain tensors in, plain tensors out); it does not implement
-``sb3_dyna.interfaces.WorldModel``.
+``SampledDynamics`` is the network (plain tensors in and out, what the offline screen
+``benchmarks/sampled_screen.py`` trains); ``SampledWorldModel`` puts it behind ``sb3_dyna.interfaces.WorldModel``,
+so that ``DynaDQN(..., model_class=SampledWorldModel)`` plans with it. The model keeps its own frame history (from the
+recent real buffer at a rollout's start, from its own draws after), so the Q-network's observation is unchanged.
 """
 
 import math
+from typing import Any
 
 import torch as th
 import torch.nn.functional as F
 from torch import nn
+
+from sb3_dyna.buffers import Windows
+from sb3_dyna.frames import FrameSpec
+from sb3_dyna.interfaces import ModelLoss, ModelState, SimulatedStep, WorldModel
 
 # reward classes of the clipped reward: index 0, 1, 2 <-> -1, 0, +1
 REWARD_VALUES = (-1.0, 0.0, 1.0)
@@ -44,20 +56,16 @@ class SampledDynamics(nn.Module):
     :param height: frame height in cells
     :param width: frame width in cells
     :param history: frames the model sees, oldest first (at an episode start the first frame repeated)
-    :param n_latents: number of categorical latent variables
-    :param n_classes: classes of each categorical
+    :param n_outcomes: classes of the latent, the distinct next frames one input can lead to (MinAtar's measured
+        support: at most 2 on Breakout and SpaceInvaders, at most 32 on Asterix and Seaquest)
     :param hidden: channels of the conv layers (the fc layers have ``4 * hidden`` units)
     :param time_bits: bit planes of the episode step: timers that are functions of the frame count (and their
         moduli) read off the low bits; steps past ``2 ** time_bits`` wrap around
     :param reward_weight: loss weight of transitions with a nonzero reward
     :param termination_weight: loss weight of terminal transitions
-    :param kl_balance: weight of the KL term that trains the prior (DreamerV2's balancing; the posterior's
-        term gets ``1 - kl_balance``), so the prior learns to match the posterior more than the posterior is
-        pulled towards a still-poor prior
-    :param free_nats: no KL penalty below this many nats (batch mean), so a deterministic step need not squeeze
-        the latent to nothing and a random one keeps the room its outcomes need
     :param head_time_bits: the outcome heads also read the step's bit planes (Freeway ends on a hidden time
         limit, which no frame shows)
+    :param spread: the share of the frame loss every outcome gets beside the winner's (``loss``)
     """
 
     def __init__(
@@ -67,24 +75,23 @@ class SampledDynamics(nn.Module):
         height: int = 10,
         width: int = 10,
         history: int = 4,
-        n_latents: int = 8,
-        n_classes: int = 8,
+        n_outcomes: int = 32,
         hidden: int = 64,
         time_bits: int = 12,
         reward_weight: float = 10.0,
         termination_weight: float = 10.0,
-        kl_balance: float = 0.8,
-        free_nats: float = 1.0,
         head_time_bits: bool = True,
+        spread: float = 0.01,
     ) -> None:
         super().__init__()
-        if not 0.0 <= kl_balance <= 1.0:
-            raise ValueError(f"kl_balance must lie in [0, 1], got {kl_balance}")
+        for name, value in (("n_outcomes", n_outcomes), ("hidden", hidden), ("history", history)):
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"model_kwargs['{name}']={value!r} must be an integer >= 1")
         self.n_channels, self.n_actions, self.height, self.width = n_channels, n_actions, height, width
-        self.history, self.n_latents, self.n_classes, self.time_bits = history, n_latents, n_classes, time_bits
-        self.reward_weight, self.termination_weight = reward_weight, termination_weight
-        self.kl_balance, self.free_nats, self.head_time_bits = kl_balance, free_nats, head_time_bits
-        cells, fc, planes, latent = height * width, 4 * hidden, max(hidden // 4, 1), n_latents * n_classes
+        self.history, self.n_outcomes, self.time_bits = history, n_outcomes, time_bits
+        self.reward_weight, self.termination_weight, self.head_time_bits = reward_weight, termination_weight, head_time_bits
+        self.spread = spread
+        cells, fc, planes = height * width, 4 * hidden, max(hidden // 4, 1)
         self.global_planes = planes
 
         # trunk: local 3x3 convs, then an fc path over the whole grid (the probe's best "global" net): a spawn
@@ -98,32 +105,20 @@ class SampledDynamics(nn.Module):
         self.trunk_fc = nn.Sequential(nn.Flatten(), nn.Linear(hidden * cells, fc), nn.ReLU())
         self.trunk_planes = nn.Linear(fc, planes * cells)
         features = hidden + planes
-
-        self.prior = nn.Sequential(nn.Linear(fc, fc), nn.ReLU(), nn.Linear(fc, latent))
-        # the posterior squeezes its maps to `planes` channels before its fc layer: it needs where the real frame
-        # differs from what the features expect, not another full-width fc
-        self.posterior_conv = nn.Sequential(
-            nn.Conv2d(features + n_channels, hidden, 3, padding=1),
-            nn.ReLU(),
-            nn.Conv2d(hidden, planes, 1),
-            nn.ReLU(),
-            nn.Flatten(),
-        )
-        self.posterior_fc = nn.Sequential(nn.Linear(planes * cells + fc, fc), nn.ReLU(), nn.Linear(fc, latent))
-
-        # z as constant planes alone says *what* was drawn but not *where* (3x3 convs barely know absolute
-        # position): an fc of (u, z) lays it out on the grid, e.g. the row of a spawn among the free rows
-        self.latent_fc = nn.Sequential(nn.Linear(fc + latent, fc), nn.ReLU(), nn.Linear(fc, planes * cells))
+        self.prior = nn.Sequential(nn.Linear(fc, fc), nn.ReLU(), nn.Linear(fc, n_outcomes))
+        # every outcome's frame in one pass: outcome k owns channels k*C..(k+1)*C of the last layer, and its own
+        # fc-laid-out planes, so it can put a spawn in a row of its own (3x3 convs barely know absolute position)
+        self.outcome_planes = nn.Linear(fc, planes * cells)
         self.decoder = nn.Sequential(
-            nn.Conv2d(features + latent + planes, hidden, 3, padding=1),
+            nn.Conv2d(features + planes, hidden, 3, padding=1),
             nn.ReLU(),
             nn.Conv2d(hidden, hidden, 3, padding=1),
             nn.ReLU(),
-            nn.Conv2d(hidden, n_channels, 1),
+            nn.Conv2d(hidden, n_outcomes * n_channels, 1),
         )
 
-        # outcome heads read the transition's frames, not the trunk: an exactly drawn frame then comes with the
-        # reward and termination that frame implies (a brick gone, the ball on the floor)
+        # outcome heads read the transition's frames, not the trunk: a drawn frame then comes with the reward and
+        # termination that frame implies (a brick gone, the ball on the floor)
         head_in = 2 * n_channels + n_actions + (time_bits if head_time_bits else 0)
         head_width = max(hidden // 2, 1)
         self.outcome_conv = nn.Sequential(
@@ -153,17 +148,21 @@ class SampledDynamics(nn.Module):
         if frames.dim() != 5 or tuple(frames.shape[1:]) != expected:
             raise ValueError(f"frames must be (B, {', '.join(map(str, expected))}), got {tuple(frames.shape)}")
 
-    def trunk_features(
+    def outcome_frames(
         self, frames: th.Tensor, previous_actions: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor
     ) -> tuple[th.Tensor, th.Tensor]:
         """
-        What the inputs say about the next frame, before the latent.
+        Every outcome the inputs can lead to.
 
-        :return: the feature maps ``(B, hidden + hidden // 4, H, W)`` and the fc vector ``(B, 4 * hidden)``
+        :param frames: ``(B, history, C, H, W)`` the last frames, oldest first
+        :param previous_actions: ``(B,)`` the action before the newest frame (0 at an episode start)
+        :param actions: ``(B,)`` the transition's action
+        :param episode_steps: ``(B,)`` frames since the episode began (of the newest frame)
+        :return: the prior's log-probabilities ``(B, n_outcomes)`` and each outcome's frame logits
+            ``(B, n_outcomes, C, H, W)``
         """
         self._check(frames)
-        frames = frames.float()
-        stack = frames.flatten(1, 2)
+        stack = frames.float().flatten(1, 2)
         x = th.cat(
             [
                 stack,
@@ -176,34 +175,9 @@ class SampledDynamics(nn.Module):
         h = self.trunk(x)
         u = self.trunk_fc(h)
         g = self.trunk_planes(u).view(-1, self.global_planes, self.height, self.width)
-        return th.cat([h, g], 1), u
-
-    # ---- latent ---------------------------------------------------------------------------------------------------
-
-    def prior_logits(self, u: th.Tensor) -> th.Tensor:
-        """``(B, n_latents, n_classes)`` logits of p(z | inputs)."""
-        return self.prior(u).view(-1, self.n_latents, self.n_classes)
-
-    def posterior_logits(self, features: th.Tensor, u: th.Tensor, next_frame: th.Tensor) -> th.Tensor:
-        """``(B, n_latents, n_classes)`` logits of q(z | inputs, the real next frame)."""
-        maps = self.posterior_conv(th.cat([features, next_frame.to(features.dtype)], 1))
-        return self.posterior_fc(th.cat([maps, u], 1)).view(-1, self.n_latents, self.n_classes)
-
-    def _draw(self, logits: th.Tensor, generator: th.Generator | None = None) -> th.Tensor:
-        """One-hot samples ``(B, n_latents, n_classes)`` with straight-through gradients (DreamerV2): the forward
-        value is the hard sample, the gradient that of the probabilities."""
-        probs = logits.softmax(-1)
-        index = th.multinomial(probs.reshape(-1, self.n_classes), 1, generator=generator).view(probs.shape[:-1])
-        hard = F.one_hot(index, self.n_classes).to(probs.dtype)
-        return hard + probs - probs.detach()
-
-    # ---- decoder and outcome heads --------------------------------------------------------------------------------
-
-    def frame_logits(self, features: th.Tensor, u: th.Tensor, z: th.Tensor) -> th.Tensor:
-        """``(B, C, H, W)`` Bernoulli logits of the next frame given the latent ``z`` ``(B, n_latents, n_classes)``."""
-        z = z.flatten(1)
-        laid_out = self.latent_fc(th.cat([u, z], 1)).view(-1, self.global_planes, self.height, self.width)
-        return self.decoder(th.cat([features, self._planes(z, features), laid_out], 1))
+        laid_out = self.outcome_planes(u).view(-1, self.global_planes, self.height, self.width)
+        logits = self.decoder(th.cat([h, g, laid_out], 1)).view(-1, self.n_outcomes, self.n_channels, self.height, self.width)
+        return self.prior(u).log_softmax(-1), logits
 
     def outcome_logits(
         self, newest_frame: th.Tensor, next_frame: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor
@@ -220,12 +194,17 @@ class SampledDynamics(nn.Module):
         out = self.outcome_fc(self.outcome_conv(th.cat(parts, 1)))
         return out[:, : len(REWARD_VALUES)], out[:, -1]
 
-    # ---- training -------------------------------------------------------------------------------------------------
+    @staticmethod
+    def _per_outcome(logits: th.Tensor, next_frame: th.Tensor) -> th.Tensor:
+        """``(B, n_outcomes)`` log p(next_frame | z) = sum over cells of log Bernoulli(x | logits_z), in nats."""
+        target = next_frame.to(logits.dtype)[:, None].expand_as(logits)
+        return -F.binary_cross_entropy_with_logits(logits, target, reduction="none").flatten(2).sum(2)
 
-    def _kl(self, posterior: th.Tensor, prior: th.Tensor) -> th.Tensor:
-        """KL(q || p) of logits ``(B, n_latents, n_classes)``, summed over the latents: ``(B,)`` nats."""
-        log_q, log_p = posterior.log_softmax(-1), prior.log_softmax(-1)
-        return (log_q.exp() * (log_q - log_p)).sum((-2, -1))
+    def _log_likelihood(self, log_prior: th.Tensor, logits: th.Tensor, next_frame: th.Tensor) -> th.Tensor:
+        """``(B,)`` log p(next_frame) = log sum_z prior(z) p(x | z), in nats."""
+        return th.logsumexp(log_prior + self._per_outcome(logits, next_frame), 1)
+
+    # ---- training -------------------------------------------------------------------------------------------------
 
     def loss(
         self,
@@ -238,46 +217,35 @@ class SampledDynamics(nn.Module):
         terminated: th.Tensor,
     ) -> dict[str, th.Tensor]:
         """
-        The training loss of one batch of real transitions.
+        The training loss of one batch of real transitions (inputs as ``outcome_frames``).
 
-        :param frames: ``(B, history, C, H, W)`` the last frames, oldest first
-        :param previous_actions: ``(B,)`` the action before the newest frame (0 at an episode start)
-        :param actions: ``(B,)`` the transition's action
-        :param episode_steps: ``(B,)`` frames since the episode began (of the newest frame)
         :param next_frame: ``(B, C, H, W)`` the real next frame, 0/1
         :param reward: ``(B,)`` the reward (clipped to [-1, 1] here)
         :param terminated: ``(B,)`` whether the step ended the episode
-        :return: ``loss`` (differentiable total), ``frame`` (per-cell BCE summed over cells, batch mean), ``kl``
-            (nats, summed over the latents, batch mean, before free nats), ``reward`` and ``termination``
-            (weighted cross-entropies, batch means); the parts detached
+        :return: ``loss`` (differentiable total), ``frame`` (the winner's negative log-likelihood and the prior's
+            cross-entropy on the winner, nats, batch mean), ``reward`` and ``termination`` (weighted
+            cross-entropies, batch means); the parts detached
         """
-        features, u = self.trunk_features(frames, previous_actions, actions, episode_steps)
-        target = next_frame.to(features.dtype)
-        posterior, prior = self.posterior_logits(features, u, target), self.prior_logits(u)
-        z = self._draw(posterior)
-        frame_loss = (
-            F.binary_cross_entropy_with_logits(self.frame_logits(features, u, z), target, reduction="none").flatten(1).sum(1).mean()
-        )
-
-        # KL balancing: the prior's side (posterior held fixed) weighs kl_balance, the posterior's the rest; free
-        # nats on each side's batch mean, as DreamerV2 with free_avg
-        kl = self._kl(posterior, prior)
-        prior_side = self._kl(posterior.detach(), prior).mean().clamp(min=self.free_nats)
-        posterior_side = self._kl(posterior, prior.detach()).mean().clamp(min=self.free_nats)
-        kl_loss = self.kl_balance * prior_side + (1.0 - self.kl_balance) * posterior_side
-
+        log_prior, logits = self.outcome_frames(frames, previous_actions, actions, episode_steps)
+        per_outcome = self._per_outcome(logits, next_frame)  # (B, n_outcomes) log p(x | z)
+        # the frames learn winner-takes-all (multiple-choice learning): the outcome that explains the real frame best
+        # takes its gradient, so outcomes specialise; under the exact mixture likelihood alone they stay identical
+        # (a symmetric saddle: equal outcomes get equal responsibilities and move together). A small share of the
+        # gradient reaches every outcome so none dies; the prior learns which outcome wins.
+        winner = per_outcome.detach().argmax(1)
+        fit = -per_outcome.gather(1, winner[:, None]).squeeze(1) - self.spread * per_outcome.mean(1)
+        frame_loss = (fit + F.nll_loss(log_prior, winner, reduction="none")).mean()
         # the heads see the real next frame (teacher forcing): they learn what a real transition implies
+        target = next_frame.to(logits.dtype)
         reward_logits, termination_logit = self.outcome_logits(frames[:, -1], target, actions, episode_steps)
-        clipped = reward.to(features.dtype).clamp(-1.0, 1.0)
-        reward_class = (clipped.round() + 1.0).long()
-        reward_w = th.where(reward_class != 1, self.reward_weight, 1.0).to(features.dtype)
+        reward_class = (reward.to(logits.dtype).clamp(-1.0, 1.0).round() + 1.0).long()
+        reward_w = th.where(reward_class != 1, self.reward_weight, 1.0).to(logits.dtype)
         reward_loss = (reward_w * F.cross_entropy(reward_logits, reward_class, reduction="none")).mean()
-        done = terminated.to(features.dtype)
-        termination_w = th.where(terminated.bool(), self.termination_weight, 1.0).to(features.dtype)
+        done = terminated.to(logits.dtype)
+        termination_w = th.where(terminated.bool(), self.termination_weight, 1.0).to(logits.dtype)
         termination_loss = (termination_w * F.binary_cross_entropy_with_logits(termination_logit, done, reduction="none")).mean()
-
-        total = frame_loss + kl_loss + reward_loss + termination_loss
-        parts = {"frame": frame_loss, "kl": kl.mean(), "reward": reward_loss, "termination": termination_loss}
+        total = frame_loss + reward_loss + termination_loss
+        parts = {"frame": frame_loss, "reward": reward_loss, "termination": termination_loss}
         return {"loss": total, **{name: value.detach() for name, value in parts.items()}}  # the parts for logging
 
     # ---- sampling and likelihood ----------------------------------------------------------------------------------
@@ -292,54 +260,95 @@ class SampledDynamics(nn.Module):
         generator: th.Generator | None = None,
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """
-        Draw one next step per row: z from the prior, the frame as the decoder's logits > 0 given z (the cells are
-        not drawn independently: the latent carries the step's randomness, so the frame stays coherent), then the
-        outcome heads on that frame.
+        Draw one next step per row: z from the prior, the frame as z's logits > 0 (the cells are not drawn
+        independently: the latent carries the step's randomness, so the frame stays coherent), then the outcome
+        heads on that frame.
 
         :param generator: torch generator for z, on the inputs' device (None: torch's global one)
         :return: the next frame ``(B, C, H, W)`` float 0/1, the reward ``(B,)`` in {-1, 0, 1}, terminated ``(B,)`` bool
         """
-        features, u = self.trunk_features(frames, previous_actions, actions, episode_steps)
-        z = self._draw(self.prior_logits(u), generator)
-        next_frame = (self.frame_logits(features, u, z) > 0).to(features.dtype)
+        log_prior, logits = self.outcome_frames(frames, previous_actions, actions, episode_steps)
+        z = th.multinomial(log_prior.exp(), 1, generator=generator).squeeze(1)
+        next_frame = (logits[th.arange(len(z), device=z.device), z] > 0).to(logits.dtype)
         reward_logits, termination_logit = self.outcome_logits(frames[:, -1], next_frame, actions, episode_steps)
-        values = th.tensor(REWARD_VALUES, dtype=features.dtype, device=features.device)
+        values = th.tensor(REWARD_VALUES, dtype=logits.dtype, device=logits.device)
         return next_frame, values[reward_logits.argmax(-1)], termination_logit > 0  # p > 0.5 <=> logit > 0
 
     @th.no_grad()
     def log_likelihood_bits(
-        self,
-        frames: th.Tensor,
-        previous_actions: th.Tensor,
-        actions: th.Tensor,
-        episode_steps: th.Tensor,
-        next_frame: th.Tensor,
-        n_samples: int = 16,
+        self, frames: th.Tensor, previous_actions: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor, next_frame: th.Tensor
     ) -> th.Tensor:
-        """
-        An importance-sampled estimate of -log2 p(next_frame | inputs), the posterior as the proposal:
-        p(x) ~= mean_s p(x | z_s) p(z_s) / q(z_s | x), z_s ~ q. By Jensen the estimate of log p is low on
-        average (it tends to the truth as ``n_samples`` grows), so these bits are an upper bound in expectation.
+        """``(B,)`` the exact -log2 p(next_frame | inputs): bits per frame."""
+        log_prior, logits = self.outcome_frames(frames, previous_actions, actions, episode_steps)
+        return -self._log_likelihood(log_prior, logits, next_frame) / math.log(2.0)
 
-        :param next_frame: ``(B, C, H, W)`` the frame to score, 0/1
-        :param n_samples: latent draws per row
-        :return: ``(B,)`` bits per frame
-        """
-        features, u = self.trunk_features(frames, previous_actions, actions, episode_steps)
-        target = next_frame.to(features.dtype)
-        log_q = self.posterior_logits(features, u, target).log_softmax(-1)
-        log_p = self.prior_logits(u).log_softmax(-1)
-        b = features.shape[0]
 
-        # all draws of all rows in one batch of B * S, each row's draws side by side
-        def repeat(x: th.Tensor) -> th.Tensor:
-            return x.repeat_interleave(n_samples, 0)
+class SampledWorldModel(WorldModel):
+    """
+    The sampling world model behind DynaDQN's ``WorldModel`` interface (``model_class=SampledWorldModel``), for
+    binary image frames (MinAtar). Its memory in a rollout (``ModelState.memory``) is the tuple (the frames before
+    the newest ``(B, history - 1, C, H, W)``, the previous action ``(B,)``, the episode step ``(B,)``); the previous
+    action matters because the game itself repeats it with probability 0.1 (sticky actions).
 
-        index = th.multinomial(log_q.exp().reshape(-1, self.n_classes), n_samples, replacement=True)  # (B * L, S)
-        index = index.view(b, self.n_latents, n_samples).transpose(1, 2).reshape(b * n_samples, self.n_latents)
-        z = F.one_hot(index, self.n_classes).to(features.dtype)
-        logits = self.frame_logits(repeat(features), repeat(u), z)
-        log_x = -F.binary_cross_entropy_with_logits(logits, repeat(target), reduction="none").flatten(1).sum(1)
-        log_ratio = (repeat(log_p) - repeat(log_q)).gather(-1, index[..., None]).squeeze(-1).sum(1)
-        log_px = th.logsumexp((log_x + log_ratio).view(b, n_samples), 1) - math.log(n_samples)
-        return -log_px / math.log(2.0)
+    Training (``loss``) is teacher-forced: every step of a real window is one example, its inputs the real frames
+    before it, so a K-step window gives K examples and the curriculum's horizon only sets how many. Rewards and
+    terminations are trained with the weights of ``SampledDynamics``; a window ended by a time limit holds no
+    termination (the recent buffer keeps truncations apart), so truncations are never learned as terminations.
+
+    :param spec: the frame layout (binary frames, one frame per observation)
+    :param n_actions: the number of discrete actions
+    :param history: frames the model reads, the newest included (the recent buffer gives ``history - 1`` earlier ones)
+    :param dynamics_kwargs: the other arguments of ``SampledDynamics`` (
+        ``n_outcomes``, ``hidden``, ``time_bits``, ``reward_weight``, ``termination_weight``, ``head_time_bits``)
+    """
+
+    def __init__(self, spec: FrameSpec, n_actions: int, history: int = 4, **dynamics_kwargs) -> None:
+        super().__init__(spec, n_actions)
+        if spec.kind != "binary" or not spec.is_image or spec.n_stack != 1:
+            raise ValueError(
+                "model_class=SampledWorldModel models binary image frames without a frame stack (MinAtar); got "
+                f"{spec.kind} frames of shape {spec.obs_shape} with frame_stack={spec.n_stack}. Use the default "
+                "model_class (EnvironmentModel) for these observations."
+            )
+        if not isinstance(history, int) or history < 1:
+            raise ValueError(f"model_kwargs['history']={history!r} must be an integer >= 1 (the frames the model reads)")
+        channels, height, width = spec.frame_shape
+        self.context_frames = history - 1
+        self.dynamics = SampledDynamics(channels, n_actions, height, width, history, **dynamics_kwargs)
+
+    def start(self, obs: th.Tensor, reward_history: th.Tensor, context: Windows | None = None) -> ModelState:
+        if context is None or context.history is None or context.episode_steps is None:
+            raise ValueError("SampledWorldModel starts from windows with their history (WorldModel.context_frames)")
+        c: Any = context  # tensors, as the planner and the trainer pass them
+        return ModelState(obs, (c.history, c.previous_actions, c.episode_steps))
+
+    def step(self, state: ModelState, actions: th.Tensor) -> SimulatedStep:
+        history, previous, episode_steps = state.memory
+        frames = th.cat([history, state.obs[:, None]], 1)
+        frame, reward, terminated = self.dynamics.sample(frames, previous, actions, episode_steps)
+        frame = frame.to(state.obs.dtype)
+        memory = (frames[:, 1:], actions, episode_steps + 1)
+        sure = th.ones_like(terminated)  # the outcome is read from the drawn frame: no separate margin to vouch for
+        return SimulatedStep(frame, reward, terminated, sure, ModelState(frame, memory))
+
+    def loss(self, windows: Windows) -> ModelLoss:
+        if windows.history is None or windows.episode_steps is None:
+            raise ValueError("SampledWorldModel trains on windows with their history (WorldModel.context_frames)")
+        w: Any = windows  # tensors, as the trainer passes them
+        horizon = w.actions.shape[1]
+        # the real frames of the window in order: the start's history, its frame, then each next frame
+        sequence = th.cat([w.history, w.obs[:, None], w.next_frames[:, :-1]], 1)
+        n = self.dynamics.history
+        frames = th.stack([sequence[:, k : k + n] for k in range(horizon)], 1).flatten(0, 1)
+        previous = th.cat([w.previous_actions[:, None], w.actions[:, :-1]], 1).flatten()
+        steps = (w.episode_steps[:, None] + th.arange(horizon, device=frames.device)).flatten()
+        parts = self.dynamics.loss(
+            frames,
+            previous,
+            w.actions.flatten(),
+            steps,
+            w.next_frames.flatten(0, 1),
+            w.rewards.flatten(),
+            w.terminations.flatten(),
+        )
+        return ModelLoss(parts["loss"], parts["frame"], parts["reward"], parts["termination"], None)

@@ -383,6 +383,14 @@ class PlannerSettings:
         boolean,
         legacy="planning_random_first_action",
     )
+    ground_truth_draws: int = setting(
+        1,
+        "N: with the emulator beside the learned model (``ground_truth_metrics``, ``ground_truth_acceptance``), an "
+        "imagined step is correct when it is *valid*: equal (frame, rounded reward, termination) to one of N draws of "
+        "the game restored with fresh random numbers (MinAtar; at least 64 to cover its support); 1: its frame equals "
+        "the game's own next frame (exactness)",
+        integer(1, " (1: exactness; 64: validity against 64 draws)"),
+    )
 
 
 @dataclasses.dataclass(frozen=True)

@@ -51,13 +51,89 @@ class EmulatorSimulator(Simulator):
         frame = th.as_tensor(real.frames, device=device).to(state.obs.dtype)
         reward = th.as_tensor(real.rewards, device=device)
         terminated = th.as_tensor(real.terminated, device=device)
-        assert isinstance(state.memory, th.Tensor)  # the emulator's rollouts carry the reward history alone
-        next_state = ModelState(self.spec.shift(state.obs, frame), shift_reward_history(state.memory, reward.clamp(-1.0, 1.0)))
+        memory = state.memory  # the reward history; beside a model with memory of its own (ground truth) only the
+        # step's frame and outcome are read, and the model's memory passes through untouched
+        if isinstance(memory, th.Tensor):
+            memory = shift_reward_history(memory, reward.clamp(-1.0, 1.0))
+        next_state = ModelState(self.spec.shift(state.obs, frame), memory)
         return SimulatedStep(frame, reward, terminated, th.ones_like(terminated, dtype=th.bool), next_state)
 
     def keep(self, rows: th.Tensor) -> None:
         kept = rows.cpu().numpy()
         self.games = [self.games[i] for i in np.asarray(kept).reshape(-1).tolist()]
+
+
+class ValidityJudge(EmulatorSimulator):
+    """
+    Ground truth that fits randomness: an imagined step (frame, reward, termination) is *valid* when the emulator can
+    produce it, i.e. equals one of ``draws`` outcomes of the game restored to the rollout's state with fresh random
+    numbers and stepped with the same action (the first draw is the game's own future, the one exactness compares
+    with). After a valid step the game goes on from the draw that matched, so the next step is judged from a state
+    consistent with the imagined path. Draws stop at the first match: the verdict is the same as after all of them.
+
+    Where the game draws nothing but sticky actions the support is two outcomes at most; where it redraws much at once
+    (Freeway's eight cars on a rewarded step) ``draws`` can miss valid outcomes: ``unseen`` counts, per judged step,
+    the draws whose outcome no other draw of that step gave (Good-Turing: ``unseen / (draws x steps)`` estimates the
+    missed probability mass), computed on the steps that needed every draw.
+
+    :param emulator: restores, redraws and steps the games
+    :param spec: the frame layout
+    :param draws: outcomes drawn per judged step, N >= 1 (N = 1: the game's own future alone, exactness)
+    :param seed: of the draws' random numbers, apart from every generator of the agent
+    """
+
+    def __init__(self, emulator: Emulator, spec: FrameSpec, draws: int, seed: int = 0) -> None:
+        super().__init__(emulator, spec)
+        self.draws = draws
+        self.rng = np.random.default_rng(seed)
+        self.exhausted = self.unseen = 0  # steps that needed all draws, and their outcomes seen once
+
+    def judge(self, actions: th.Tensor, step: SimulatedStep) -> tuple[th.Tensor, SimulatedStep]:
+        """
+        :return: per rollout, whether ``step`` is valid, and the emulator's step to compare it with (the matching
+            draw where valid, the game's own future otherwise); the games advance along it
+        """
+        device = step.frame.device
+        acts = actions.cpu().numpy()
+        frames = step.frame.cpu().numpy()
+        rewards = np.round(step.reward.clamp(-1.0, 1.0).cpu().numpy())  # a reward is valid when it rounds to the true one
+        terminated = step.terminated.cpu().numpy()
+        valid = np.zeros(len(self.games), dtype=bool)
+        true = [np.zeros_like(frames), np.zeros(len(self.games), np.float32), np.zeros(len(self.games), bool)]
+
+        def same(out, i: int) -> bool:
+            return bool(
+                np.array_equal(out.frames[0], frames[i])
+                and np.clip(out.rewards[0], -1, 1) == rewards[i]
+                and out.terminated[0] == terminated[i]
+            )
+
+        for i, game in enumerate(self.games):
+            before = self.emulator.capture(game)
+            out = self.emulator.step([game], acts[i : i + 1])  # the game's own future
+            seen = {(out.frames[0].tobytes(), float(out.rewards[0]), bool(out.terminated[0])): 1}
+            match, draw = same(out, i), 1
+            while not match and draw < self.draws:
+                other = self.emulator.redraw(before, int(self.rng.integers(2**31)))
+                drawn = self.emulator.step([other], acts[i : i + 1])
+                key = (drawn.frames[0].tobytes(), float(drawn.rewards[0]), bool(drawn.terminated[0]))
+                seen[key] = seen.get(key, 0) + 1
+                draw += 1
+                if same(drawn, i):
+                    match, out, self.games[i] = True, drawn, other
+            if not match:
+                self.exhausted += 1
+                self.unseen += sum(count == 1 for count in seen.values())
+            valid[i] = match
+            true[0][i], true[1][i], true[2][i] = out.frames[0], out.rewards[0], out.terminated[0]
+        real = SimulatedStep(
+            th.as_tensor(true[0], device=device),
+            th.as_tensor(true[1], device=device),
+            th.as_tensor(true[2], device=device),
+            th.ones(len(valid), dtype=th.bool, device=device),
+            step.next_state,
+        )
+        return th.as_tensor(valid, device=device), real
 
 
 def roll_along(model: WorldModel, state: ModelState, actions: th.Tensor) -> list[SimulatedStep]:

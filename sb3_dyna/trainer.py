@@ -136,7 +136,7 @@ class DynamicsTrainer:
         return windows.to(self.device)
 
     @property
-    def context_frames(self) -> int:
+    def context_frames(self) -> int | None:
         """The frames before a window's start the model reads (``WorldModel.context_frames``)."""
         return self.env_model.context_frames
 

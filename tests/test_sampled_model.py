@@ -1,0 +1,136 @@
+"""The sampling world model draws one plausible outcome, not their mean; validity is judged against the emulator's
+draws; the model plugs into DynaDQN by class."""
+
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_dyna import DynaDQN, make_minatar_env
+from sb3_dyna.emulator import make_emulator
+from sb3_dyna.frames import FrameSpec
+from sb3_dyna.interfaces import ModelState, SimulatedStep
+from sb3_dyna.sampled_model import SampledDynamics, SampledWorldModel
+from sb3_dyna.simulators import ValidityJudge
+
+
+def test_the_latent_draws_each_outcome_of_a_coin_flip_where_a_deterministic_model_would_draw_neither():
+    """One cell lights up in one of two corners with probability 1/2 each: the mean of the outcomes (either cell
+    half on) is a frame the process never produces, and a per-cell threshold of it is the empty frame. Sampled
+    frames must be one of the two real outcomes, each about half of the time."""
+    th.manual_seed(0)
+    model = SampledDynamics(1, 2, height=4, width=4, history=1, n_latents=1, n_classes=2, hidden=16, free_nats=0.0)
+    optimizer = th.optim.Adam(model.parameters(), 3e-3)
+    outcomes = th.zeros(2, 1, 4, 4)
+    outcomes[0, 0, 0, 0] = outcomes[1, 0, 3, 3] = 1.0
+    zeros = th.zeros(64, dtype=th.long)
+    for _ in range(400):
+        coin = th.randint(0, 2, (64,))
+        parts = model.loss(th.zeros(64, 1, 1, 4, 4), zeros, zeros, zeros, outcomes[coin], th.zeros(64), th.zeros(64, dtype=th.bool))
+        optimizer.zero_grad()
+        parts["loss"].backward()
+        optimizer.step()
+    frames, rewards, terminated = model.sample(th.zeros(2000, 1, 1, 4, 4), zeros[:1].expand(2000), zeros[:1].expand(2000), zeros[:1].expand(2000))
+    first = (frames == outcomes[0]).flatten(1).all(1).float().mean().item()
+    second = (frames == outcomes[1]).flatten(1).all(1).float().mean().item()
+    assert first + second > 0.95  # nearly every draw is a real outcome, none the blurred mean
+    assert 0.3 < first < 0.7 and 0.3 < second < 0.7  # each at about its real frequency
+    assert (rewards == 0).all() and not terminated.any()
+    # the likelihood of a real outcome is about one bit (a fair coin); a frame that never happens is far less likely
+    bits = model.log_likelihood_bits(th.zeros(2, 1, 1, 4, 4), zeros[:2], zeros[:2], zeros[:2], outcomes)
+    never = model.log_likelihood_bits(th.zeros(1, 1, 1, 4, 4), zeros[:1], zeros[:1], zeros[:1], outcomes.sum(0, keepdim=True))
+    assert (bits < 1.6).all() and never.item() > 5.0
+
+
+def random_play_snapshots(env_id: str, n: int, seed: int = 0):
+    """n (snapshot, observation) pairs of uniform random play, one every third step, and an action for each."""
+    env = make_minatar_env(env_id, seed=seed)
+    emulator = make_emulator(env)
+    rng = np.random.default_rng(seed)
+    obs = env.reset()
+    snapshots, observations = [], []
+    while len(snapshots) < n:
+        if rng.random() < 1 / 3:
+            snapshots.append(emulator.snapshot(0))
+            observations.append(obs[0])
+        obs, _, _, _ = env.step(rng.integers(env.action_space.n, size=1))
+    return env, emulator, snapshots, np.stack(observations), rng.integers(env.action_space.n, size=n)
+
+
+def as_step(frames, rewards, terminated) -> SimulatedStep:
+    n = len(rewards)
+    state = ModelState(th.as_tensor(frames), th.zeros(n, 0))
+    return SimulatedStep(th.as_tensor(frames), th.as_tensor(rewards).clamp(-1, 1), th.as_tensor(terminated), th.ones(n, dtype=th.bool), state)
+
+
+def test_validity_accepts_every_outcome_the_game_can_draw_and_exactness_only_its_own_future():
+    """SpaceInvaders draws nothing but sticky actions (at most two outcomes per step): the outcome of another draw
+    is always valid against 64 draws, not always exact against the game's own future; a frame with one cell
+    flipped is never valid; after a valid step the judge's game is the draw that matched."""
+    env, emulator, snapshots, observations, actions = random_play_snapshots("MinAtar/SpaceInvaders-v1", 150)
+    spec = FrameSpec(env.observation_space)
+    others = [emulator.redraw(snapshot, 10_000 + i) for i, snapshot in enumerate(snapshots)]
+    drawn = emulator.step(others, actions)
+    verdicts = {}
+    for draws in (1, 64):
+        judge = ValidityJudge(emulator, spec, draws)
+        judge.start(th.as_tensor(observations), th.zeros(len(actions), 0), snapshots)
+        valid, real = judge.judge(th.as_tensor(actions), as_step(drawn.frames, drawn.rewards, drawn.terminated))
+        verdicts[draws] = valid.numpy()
+        if draws == 64:
+            assert all((game.state().transpose(2, 0, 1) == frame).all() for game, frame in zip(judge.games, drawn.frames, strict=True))
+            assert (real.frame.numpy() == drawn.frames).all()
+    assert verdicts[64].all()
+    assert 0 < (~verdicts[1]).sum() < 0.5 * len(actions)  # sticky actions changed some outcomes, not most
+    flipped = drawn.frames.copy()
+    flipped[:, 0, 0, 0] ^= 1
+    judge = ValidityJudge(emulator, spec, 64)
+    judge.start(th.as_tensor(observations), th.zeros(len(actions), 0), snapshots)
+    valid, _ = judge.judge(th.as_tensor(actions), as_step(flipped, drawn.rewards, drawn.terminated))
+    assert not valid.any() and judge.exhausted == len(actions)
+    # a reward the step did not give makes it invalid even with the right frame
+    judge = ValidityJudge(emulator, spec, 64)
+    judge.start(th.as_tensor(observations), th.zeros(len(actions), 0), snapshots)
+    valid, _ = judge.judge(th.as_tensor(actions), as_step(drawn.frames, 1.0 - np.abs(drawn.rewards), drawn.terminated))
+    assert not valid.any()
+
+
+def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_path, memory_logger):
+    """The model plugs in by class: it trains on windows with their history, plans from the recent buffer's starts,
+    its rows are judged valid against 64 draws (logged as dyna/imagined_valid_fraction), and it saves and loads."""
+    kwargs = dict(
+        seed=0,
+        learning_starts=200,
+        buffer_size=5000,
+        model_class=SampledWorldModel,
+        model_kwargs={"history": 3, "hidden": 16},
+        model_training_kwargs={"learning_starts": 200, "train_freq": 200, "gradient_steps": 30, "learning_rate": 1e-3},
+        validator_training_kwargs={"gradient_steps": 5},
+        use_validator=False,
+        planning_freq=200,
+        n_rollouts=16,
+        planning_horizon=2,
+        ground_truth_metrics=True,
+        planner_kwargs={"ground_truth_draws": 64},
+    )
+    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), **kwargs)
+    model.set_logger(memory_logger)
+    model.learn(1200)
+    assert model.env_model.context_frames == 2 and model.n_model_updates == 30 * 5
+    assert model.n_imagined > 0
+    totals = model.diagnostics.validator_truth_totals
+    assert totals["injected"] == model.n_imagined and 0 < totals["injected_correct"] <= totals["injected"]
+    with open(f"{memory_logger.get_dir()}/progress.csv") as file:
+        logged = file.readline().strip().split(",")
+    assert "dyna/imagined_valid_fraction" in logged and "dyna/imagined_exact_fraction" not in logged
+    model.save(tmp_path / "sampled.zip")
+    loaded = DynaDQN.load(tmp_path / "sampled.zip", env=make_minatar_env("MinAtar/Breakout-v1", seed=1))
+    assert isinstance(loaded.env_model, SampledWorldModel)
+    state = model.env_model.state_dict()
+    assert all(th.equal(state[k], v) for k, v in loaded.env_model.state_dict().items())
+
+
+def test_the_sampling_model_names_what_it_cannot_model():
+    with pytest.raises(ValueError, match="model_class=SampledWorldModel models binary image frames"):
+        DynaDQN("MlpPolicy", "CartPole-v1", model_class=SampledWorldModel)
+    with pytest.raises(ValueError, match=r"model_kwargs\['history'\]=0"):
+        DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), model_class=SampledWorldModel, model_kwargs={"history": 0})
