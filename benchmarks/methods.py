@@ -70,11 +70,20 @@ SCREEN = "Screening ablations of dyna_validator_strong (50k steps)"
 X4 = "The learned model at the ceiling's working point (dyna_emulator_x4's budget)"
 ROWS = "Which of the ceiling's rows pay"
 FINAL = "The final grid"
+SAMPLED = "The sampling world model"
 
 
 def strong(group: str, about: str, switches: dict | None = None, **kwargs: Any) -> Method:
     """A method of the strong protocol: the strong DQN's settings (``zoo_configs/dyna_dqn_strong.yml``)."""
     return Method(group, about, switches or {}, "dyna_dqn_strong.yml", "strong", **kwargs)
+
+
+VALIDITY = {"ground_truth_draws": 64}  # ground truth is validity against 64 emulator draws with fresh random numbers
+
+
+def sampled(about: str, switches: dict, **kwargs: Any) -> Method:
+    """A method of the sampling world model: the strong protocol with ``zoo_configs/dyna_dqn_sampled.yml``."""
+    return Method(SAMPLED, about, {**switches, "planner_kwargs": VALIDITY}, "dyna_dqn_sampled.yml", "strong", **kwargs)
 
 
 METHODS: dict[str, Method] = {
@@ -354,6 +363,30 @@ METHODS: dict[str, Method] = {
         NO_PLANNING,
         matches_updates_of="dyna_validator_tuned",
         controls="the tuned method's extra Q-updates",
+    ),
+    # the sampling world model (issue "a world model that samples"): zoo_configs/dyna_dqn_sampled.yml, the x4 budget;
+    # ground truth is validity, against 64 draws of the emulator with fresh random numbers
+    "dyna_sampled": sampled(
+        "Dyna-Validator with the sampling world model (SampledWorldModel: the last 4 frames, the previous action, the "
+        "episode step; one of 32 outcomes drawn), the validator's calibrated rule; validity logged",
+        {"ground_truth_metrics": True},
+    ),
+    "dyna_sampled_truth": sampled(
+        "the sampling model, each imagined step accepted while it is valid (one of 64 emulator draws); no validator",
+        {"ground_truth_acceptance": True, "use_validator": False},
+        controls="the validator's mistakes on sampled steps: what valid sampled rows can buy",
+    ),
+    "dyna_sampled_all": sampled(
+        "the sampling model, every imagined step accepted (no validator); validity logged",
+        {"use_validator": False, "ground_truth_metrics": True},
+        controls="the validator: does it beat accepting everything?",
+    ),
+    "dqn_strong_sampled_updates": strong(
+        SAMPLED,
+        "the strong DQN with as many Q-updates as dyna_sampled made, on real data only",
+        NO_PLANNING,
+        matches_updates_of="dyna_sampled",
+        controls="the sampling model's extra Q-updates",
     ),
 }
 # protocol -> (default methods, result folder per suite); the first method of a list is the one the update-matched

@@ -255,6 +255,9 @@ def run(game, method, seed, args) -> None:
     )
     if model.planning_enabled and model.ground_truth_metrics:
         record["validator_truth"] = finite_or_none(model.diagnostics.validator_truth_totals)
+    judge = getattr(model.planner, "judge", None) if model.planning_enabled else None
+    if judge is not None and judge.exhausted:  # Good-Turing: outcomes seen once among the draws of the steps found invalid
+        record["ground_truth_unseen_mass"] = judge.unseen / (judge.exhausted * judge.draws)
     if model.planning_enabled:
         repeats = model.diagnostics.first_action_repeat_fraction
         record["first_action_repeat_fraction"] = None if repeats != repeats else repeats  # NaN: it never planned

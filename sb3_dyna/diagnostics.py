@@ -18,6 +18,9 @@ ROW_EVENTS = ("imagined", "imagined_rewarded", "imagined_terminal", "recent", "r
 class PlanningDiagnostics:
     """Running totals over all planning rounds so far; plain attributes, so they survive save and load."""
 
+    truth_is_validity: bool = False  # truth judged validity (ground_truth_draws > 1), not exactness (a class default:
+    # diagnostics saved before it existed read it from here)
+
     def __init__(self) -> None:
         self.truth_totals = {field.name: 0 for field in dataclasses.fields(GroundTruthCounts)}
         self.first_action_totals = {"rollouts": 0, "repeats": 0}  # rollouts begun with the action the agent took there
@@ -91,6 +94,7 @@ class PlanningDiagnostics:
         The round's frames against the emulator's; precision and recall also accumulate over training. With
         ``validity`` (``ground_truth_draws`` > 1) a correct step is a valid one, and its share is logged as such.
         """
+        self.truth_is_validity = validity
         for field in dataclasses.fields(truth):
             self.truth_totals[field.name] = self.truth_totals.get(field.name, 0) + getattr(truth, field.name)
         if truth.judged:
@@ -109,8 +113,8 @@ class PlanningDiagnostics:
         Over all planning rounds so far (``ground_truth_metrics``): the ``GroundTruthCounts`` summed (frames judged,
         correct, accepted; transitions injected, exact, their reward error and terminal mistakes), with the
         validator's precision and recall against the emulator, the share of wrong frames it accepted and, per
-        injected transition, the share that was exact, the mean reward error and the shares of missed and false
-        terminals.
+        injected transition, the share that was exact (``injected_valid_fraction`` instead when ground truth is
+        validity, ``ground_truth_draws`` > 1), the mean reward error and the shares of missed and false terminals.
         """
         totals: dict[str, float] = dict(self.truth_totals)
         totals["precision"] = totals["accepted_correct"] / totals["accepted"] if totals["accepted"] else float("nan")
@@ -119,7 +123,7 @@ class PlanningDiagnostics:
         totals["wrong_accepted_fraction"] = (totals["accepted"] - totals["accepted_correct"]) / wrong if wrong else float("nan")
         injected = totals.get("injected", 0)
         for share, count in (
-            ("injected_exact_fraction", "injected_correct"),
+            ("injected_valid_fraction" if self.truth_is_validity else "injected_exact_fraction", "injected_correct"),
             ("injected_mean_reward_error", "injected_reward_error"),
             ("injected_missed_terminal_fraction", "injected_past_terminal"),
             ("injected_false_terminal_fraction", "injected_false_terminal"),

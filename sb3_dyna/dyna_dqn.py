@@ -23,7 +23,7 @@ from sb3_dyna.callbacks import ModelLearningCallback
 from sb3_dyna.checkpoints import load_recent_buffer, save_atomically
 from sb3_dyna.compat import check_sb3_internals
 from sb3_dyna.diagnostics import PlanningDiagnostics
-from sb3_dyna.dynamics import build_dynamics, check_fits_env
+from sb3_dyna.dynamics import build_dynamics, check_fits_env, resolve_model_class
 from sb3_dyna.emulator import Emulator, make_emulator
 from sb3_dyna.env_model import EnvironmentModel
 from sb3_dyna.envs import detect_frame_stack
@@ -94,7 +94,7 @@ class DynaDQN(DQN):
         exploration_strategy: str = Switches.exploration_strategy,
         sa_beta: float = Switches.sa_beta,
         sa_total_episodes: int | None = Switches.sa_total_episodes,
-        model_class: type[EnvironmentModel] = EnvironmentModel,
+        model_class: type[WorldModel] | str = EnvironmentModel,
         model_kwargs: dict[str, Any] | None = None,
         model_training_kwargs: dict[str, Any] | None = None,
         validator_class: type[Validator] = Validator,
@@ -120,6 +120,7 @@ class DynaDQN(DQN):
         switches = {name: value for name, value in locals().items() if name in SWITCH_NAMES}
         for name, value in switches.items():
             setattr(self, name, value)
+        model_class = resolve_model_class(model_class)
         self.model_class, self.validator_class, self.planner_class = model_class, validator_class, planner_class
         self.validator_kwargs = dict(validator_kwargs or {})
         self.acceptance_class, self.acceptance_kwargs = acceptance_class, dict(acceptance_kwargs or {})
@@ -505,8 +506,10 @@ SB3's follow the paper (``exploration_final_eps=0.01``) or bound memory on CPU (
 :param exploration_final_eps: final exploration rate (eps_f of eq. 2)
 :param max_grad_norm: the maximum value for the gradient clipping (Q-network, model and validator)
 {dyna_settings}
-:param model_class: the environment model G: ``sb3_dyna.env_model.EnvironmentModel`` (Oh et al. 2015) or a
-    subclass, built as ``model_class(frame_spec, n_actions, **model_kwargs)``
+:param model_class: the environment model G, a ``sb3_dyna.interfaces.WorldModel`` built as
+    ``model_class(frame_spec, n_actions, **model_kwargs)``: ``sb3_dyna.env_model.EnvironmentModel`` (Oh et al. 2015,
+    the default; by name ``"oh2015"``), ``sb3_dyna.sampled_model.SampledWorldModel`` (``"sampled"``: draws one
+    plausible next frame, for MinAtar), or a class of one's own
 :param validator_class: the validator D, built as ``validator_class(frame_spec, n_actions, arch, **validator_kwargs)``
 :param validator_kwargs: keyword arguments of ``validator_class`` (``Validator``: ``hidden``)
 :param planner_class: the planner, built as ``planner_class(frame_spec, env_model, validator, q_net, n_actions,

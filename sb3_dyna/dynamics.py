@@ -11,9 +11,27 @@ from typing import Any
 import torch as th
 
 from sb3_dyna.emulator import make_emulator
-from sb3_dyna.env_model import resolve_arch
+from sb3_dyna.env_model import EnvironmentModel, resolve_arch
 from sb3_dyna.frames import FrameSpec
+from sb3_dyna.interfaces import WorldModel
+from sb3_dyna.sampled_model import SampledWorldModel
 from sb3_dyna.trainer import DynamicsTrainer
+
+# the world models shipped, by the names a YAML file can give them (``model_class: sampled``), as SB3 names policies
+MODEL_CLASSES: dict[str, type[WorldModel]] = {"oh2015": EnvironmentModel, "sampled": SampledWorldModel}
+
+
+def resolve_model_class(model_class: type[WorldModel] | str) -> type[WorldModel]:
+    """``model_class`` as a class: one of ``MODEL_CLASSES`` by name, or a ``WorldModel`` subclass as given."""
+    if isinstance(model_class, str):
+        if model_class not in MODEL_CLASSES:
+            raise ValueError(f"model_class={model_class!r} is unknown: use one of {sorted(MODEL_CLASSES)} or a WorldModel subclass")
+        return MODEL_CLASSES[model_class]
+    if not (isinstance(model_class, type) and issubclass(model_class, WorldModel)):
+        raise TypeError(
+            f"model_class must be a subclass of sb3_dyna.interfaces.WorldModel or one of {sorted(MODEL_CLASSES)}, got {model_class!r}"
+        )
+    return model_class
 
 
 def fused_adam(params: Any, lr: float, device: th.device, betas: tuple[float, float] = (0.9, 0.999)) -> th.optim.Adam:

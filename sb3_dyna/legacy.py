@@ -8,6 +8,7 @@ from typing import Any
 
 from sb3_dyna import settings as settings_module
 from sb3_dyna.diagnostics import PlanningDiagnostics
+from sb3_dyna.dynamics import resolve_model_class
 from sb3_dyna.env_model import EnvironmentModel
 from sb3_dyna.planner import Planner
 from sb3_dyna.schedules import ImaginedUpdates
@@ -81,7 +82,7 @@ def check_settings(settings: dict[str, Any]) -> None:
     """
     grouped, legacy = settings_module.split_legacy(settings)
     switches = {name: grouped[name] for name in SWITCH_NAMES if name in grouped}
-    unchecked = unchecked_groups(grouped.get("model_class", EnvironmentModel), grouped.get("planner_class", Planner))
+    unchecked = unchecked_groups(resolve_model_class(grouped.get("model_class", EnvironmentModel)), grouped.get("planner_class", Planner))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
         resolved = settings_module.resolve(switches, {group: grouped.get(group) for group in GROUPS}, legacy, unchecked=unchecked)

@@ -208,7 +208,7 @@ class Planner:
             step = simulator.step(state, actions)  # type: ignore[union-attr]
             valid = None
             if judging:
-                valid, real = truth.judge(actions, step)  # type: ignore[union-attr]
+                valid, real = truth.judge(actions, step, on_track[alive])  # type: ignore[union-attr]
             if self.validator is None or not learned:
                 score = th.ones(n_alive, device=device)
             else:

@@ -298,11 +298,13 @@ class SampledWorldModel(WorldModel):
     :param spec: the frame layout (binary frames, one frame per observation)
     :param n_actions: the number of discrete actions
     :param history: frames the model reads, the newest included (the recent buffer gives ``history - 1`` earlier ones)
+    :param arch: the validator's architecture preset (``Validator`` reads it from ``model_kwargs``); this model has
+        its own architecture
     :param dynamics_kwargs: the other arguments of ``SampledDynamics`` (
         ``n_outcomes``, ``hidden``, ``time_bits``, ``reward_weight``, ``termination_weight``, ``head_time_bits``)
     """
 
-    def __init__(self, spec: FrameSpec, n_actions: int, history: int = 4, **dynamics_kwargs) -> None:
+    def __init__(self, spec: FrameSpec, n_actions: int, history: int = 4, arch: str = "auto", **dynamics_kwargs) -> None:
         super().__init__(spec, n_actions)
         if spec.kind != "binary" or not spec.is_image or spec.n_stack != 1:
             raise ValueError(

@@ -88,10 +88,14 @@ class ValidityJudge(EmulatorSimulator):
         self.rng = np.random.default_rng(seed)
         self.exhausted = self.unseen = 0  # steps that needed all draws, and their outcomes seen once
 
-    def judge(self, actions: th.Tensor, step: SimulatedStep) -> tuple[th.Tensor, SimulatedStep]:
+    def judge(self, actions: th.Tensor, step: SimulatedStep, on_track: th.Tensor | None = None) -> tuple[th.Tensor, SimulatedStep]:
         """
+        :param on_track: which rollouts are still valid so far (None: all); the others are not judged again (a
+            rollout is correct only while every step of it is valid), which bounds the draws spent on invalid steps
+            to one step per rollout
         :return: per rollout, whether ``step`` is valid, and the emulator's step to compare it with (the matching
-            draw where valid, the game's own future otherwise); the games advance along it
+            draw where valid, the game's own future otherwise; the model's own step where not judged); the games
+            advance along it
         """
         device = step.frame.device
         acts = actions.cpu().numpy()
@@ -99,7 +103,8 @@ class ValidityJudge(EmulatorSimulator):
         rewards = np.round(step.reward.clamp(-1.0, 1.0).cpu().numpy())  # a reward is valid when it rounds to the true one
         terminated = step.terminated.cpu().numpy()
         valid = np.zeros(len(self.games), dtype=bool)
-        true = [np.zeros_like(frames), np.zeros(len(self.games), np.float32), np.zeros(len(self.games), bool)]
+        true = [frames.copy(), rewards.astype(np.float32), terminated.copy()]
+        judged = np.ones(len(self.games), bool) if on_track is None else on_track.cpu().numpy()
 
         def same(out, i: int) -> bool:
             return bool(
@@ -108,7 +113,8 @@ class ValidityJudge(EmulatorSimulator):
                 and out.terminated[0] == terminated[i]
             )
 
-        for i, game in enumerate(self.games):
+        for i in np.flatnonzero(judged).tolist():
+            game = self.games[i]
             before = self.emulator.capture(game)
             out = self.emulator.step([game], acts[i : i + 1])  # the game's own future
             seen = {(out.frames[0].tobytes(), float(out.rewards[0]), bool(out.terminated[0])): 1}

@@ -109,7 +109,9 @@ def check_config(path: str | Path) -> None:
             if key not in allowed and key not in ZOO_KEYS:
                 raise ValueError(f"{path}: entry {entry!r}: unknown key {key!r} (not a DynaDQN argument nor an rl_zoo3 key)")
         # rl_zoo3 turns some strings of DQN's settings into objects (schedules, classes): those are left to it
-        literal = {k: v for k, v in settings.items() if k not in ZOO_KEYS and (not isinstance(v, str) or k in DYNA_KEYS)}
+        literal = {
+            k: v for k, v in settings.items() if k not in ZOO_KEYS and (not isinstance(v, str) or k in DYNA_KEYS or k == "model_class")
+        }
         try:
             DynaDQN.check_settings(literal)
         except (TypeError, ValueError) as error:

@@ -1,8 +1,9 @@
 """
 The zoo configs derived from the two written by hand, so each variant shares every other setting with its source:
 ``dqn.yml`` and ``rollout_dyna_dqn.yml`` from ``dyna_dqn.yml`` (the paper's protocol), ``dqn_strong.yml`` from
-``dyna_dqn_strong.yml``, and ``dyna_dqn_tuned.yml`` (MinAtar only, where it was tuned) from ``dyna_dqn_strong.yml``
-with the tuned settings. The configs are the single source of the settings the benchmarks run; this is the one
+``dyna_dqn_strong.yml``, ``dyna_dqn_tuned.yml`` (MinAtar only, where it was tuned) from ``dyna_dqn_strong.yml``
+with the tuned settings, and ``dyna_dqn_sampled.yml`` (MinAtar) from ``dyna_dqn_strong.yml`` with the sampling
+world model. The configs are the single source of the settings the benchmarks run; this is the one
 command that writes the derived ones (``--check`` fails when one is stale, as the test suite does):
 
     python -m sb3_dyna.zoo_variants [--check]
@@ -45,6 +46,23 @@ TUNED = {
     "planning_horizon": 5,
     "validator_real_quantile": 0.1858095438689481,
 }
+# the sampling world model (SampledWorldModel) at the ceiling's working point (dyna_emulator_x4's budget: planning
+# every 250 real steps, one extra Q-update per 4 imagined transitions), 5-step rollouts, trained on 1-step
+# predictions at 1e-3 (the offline screen's rate: benchmarks/results/studies/sampled_model.md), 25 updates every 500
+# real steps, the calibrated acceptance rule
+SAMPLED = {
+    "planning_freq": 250,
+    "imagined_train_freq": 4,
+    "planning_horizon": 5,
+    "model_class": "sampled",
+    "model_train_freq": 500,
+    "model_gradient_steps": 25,
+    "model_learning_rate": 0.001,
+    "model_curriculum": [1],
+    "model_curriculum_switch": [],
+    "model_batch_size": 32,
+    "validator_acceptance": "calibrated",
+}
 VARIANTS = {
     "dqn.yml": Variant(
         "dyna_dqn.yml", {"planning_horizon": 0}, "DQN baseline of the paper: dyna_dqn.yml with planning off (planning_horizon: 0)"
@@ -62,6 +80,13 @@ VARIANTS = {
         TUNED,
         "Dyna-Validator tuned on MinAtar Breakout at the strong protocol (the grid's "
         "dyna_validator_tuned; benchmarks/results/tuning/Breakout__dvs_x4_sure_lr4_1step.md): dyna_dqn_strong.yml with its settings",
+        "MinAtar/",
+    ),
+    "dyna_dqn_sampled.yml": Variant(
+        "dyna_dqn_strong.yml",
+        SAMPLED,
+        "Dyna-Validator with the sampling world model (model_class: sampled) at the x4 ceiling's planning budget, "
+        "MinAtar only: dyna_dqn_strong.yml with its settings",
         "MinAtar/",
     ),
 }

@@ -18,7 +18,7 @@ def test_the_latent_draws_each_outcome_of_a_coin_flip_where_a_deterministic_mode
     half on) is a frame the process never produces, and a per-cell threshold of it is the empty frame. Sampled
     frames must be one of the two real outcomes, each about half of the time."""
     th.manual_seed(0)
-    model = SampledDynamics(1, 2, height=4, width=4, history=1, n_latents=1, n_classes=2, hidden=16, free_nats=0.0)
+    model = SampledDynamics(1, 2, height=4, width=4, history=1, n_outcomes=4, hidden=16)
     optimizer = th.optim.Adam(model.parameters(), 3e-3)
     outcomes = th.zeros(2, 1, 4, 4)
     outcomes[0, 0, 0, 0] = outcomes[1, 0, 3, 3] = 1.0
@@ -29,7 +29,9 @@ def test_the_latent_draws_each_outcome_of_a_coin_flip_where_a_deterministic_mode
         optimizer.zero_grad()
         parts["loss"].backward()
         optimizer.step()
-    frames, rewards, terminated = model.sample(th.zeros(2000, 1, 1, 4, 4), zeros[:1].expand(2000), zeros[:1].expand(2000), zeros[:1].expand(2000))
+    frames, rewards, terminated = model.sample(
+        th.zeros(2000, 1, 1, 4, 4), zeros[:1].expand(2000), zeros[:1].expand(2000), zeros[:1].expand(2000)
+    )
     first = (frames == outcomes[0]).flatten(1).all(1).float().mean().item()
     second = (frames == outcomes[1]).flatten(1).all(1).float().mean().item()
     assert first + second > 0.95  # nearly every draw is a real outcome, none the blurred mean
@@ -59,7 +61,9 @@ def random_play_snapshots(env_id: str, n: int, seed: int = 0):
 def as_step(frames, rewards, terminated) -> SimulatedStep:
     n = len(rewards)
     state = ModelState(th.as_tensor(frames), th.zeros(n, 0))
-    return SimulatedStep(th.as_tensor(frames), th.as_tensor(rewards).clamp(-1, 1), th.as_tensor(terminated), th.ones(n, dtype=th.bool), state)
+    return SimulatedStep(
+        th.as_tensor(frames), th.as_tensor(rewards).clamp(-1, 1), th.as_tensor(terminated), th.ones(n, dtype=th.bool), state
+    )
 
 
 def test_validity_accepts_every_outcome_the_game_can_draw_and_exactness_only_its_own_future():
@@ -103,7 +107,7 @@ def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_pat
         buffer_size=5000,
         model_class=SampledWorldModel,
         model_kwargs={"history": 3, "hidden": 16},
-        model_training_kwargs={"learning_starts": 200, "train_freq": 200, "gradient_steps": 30, "learning_rate": 1e-3},
+        model_training_kwargs={"learning_starts": 200, "train_freq": 200, "gradient_steps": 60, "learning_rate": 2e-3},
         validator_training_kwargs={"gradient_steps": 5},
         use_validator=False,
         planning_freq=200,
@@ -115,7 +119,7 @@ def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_pat
     model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), **kwargs)
     model.set_logger(memory_logger)
     model.learn(1200)
-    assert model.env_model.context_frames == 2 and model.n_model_updates == 30 * 5
+    assert model.env_model.context_frames == 2 and model.n_model_updates == 60 * 6  # rounds at 200, 400, ..., 1200
     assert model.n_imagined > 0
     totals = model.diagnostics.validator_truth_totals
     assert totals["injected"] == model.n_imagined and 0 < totals["injected_correct"] <= totals["injected"]

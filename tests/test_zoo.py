@@ -223,7 +223,7 @@ def test_bad_yaml_names_the_key(tmp_path, line, match):
 
 
 def test_shipped_configs_are_valid():
-    for name in ("dyna_dqn", "dqn", "rollout_dyna_dqn", "dyna_dqn_strong", "dqn_strong", "dyna_dqn_tuned"):
+    for name in ("dyna_dqn", "dqn", "rollout_dyna_dqn", "dyna_dqn_strong", "dqn_strong", "dyna_dqn_tuned", "dyna_dqn_sampled"):
         check_config(ROOT / "zoo_configs" / f"{name}.yml")
 
 
