@@ -120,6 +120,46 @@ class MinAtarEmulator(Emulator):
         return EmulatorStep(np.ascontiguousarray(frames.transpose(0, 3, 1, 2), dtype=np.uint8), rewards, terminated)
 
 
+class ClassicControlEmulator(Emulator):
+    """
+    Gymnasium's classic-control environments (CartPole, Acrobot, MountainCar, Pendulum with discrete actions): the
+    unwrapped environment pickles whole (its state and generator), so a restored copy steps as the original would.
+    Their dynamics draw no random numbers after the reset, so one draw is every draw: validity is equality within the
+    vector tolerance (``FrameSpec.frames_match``). The time limit is a wrapper outside the copy: a copy never
+    truncates, and a truncation is never a termination. A CartPole snapshot takes about 0.5 KB.
+
+    :param env: a VecEnv of classic-control environments in this process (a DummyVecEnv)
+    """
+
+    def __init__(self, env: VecEnv) -> None:
+        super().__init__(env)
+        self.games = [sub_env.unwrapped for sub_env in _dummy_vec_env(env, "planning with the emulator").envs]
+
+    @staticmethod
+    def fits(game: Any) -> bool:
+        return type(game).__module__.startswith("gymnasium.envs.classic_control")
+
+    def snapshot(self, env_index: int) -> bytes:
+        return pickle.dumps(self.games[env_index], protocol=pickle.HIGHEST_PROTOCOL)
+
+    def restore(self, snapshot: bytes) -> Any:
+        return pickle.loads(snapshot)
+
+    def capture(self, state: Any) -> bytes:
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    def redraw(self, snapshot: bytes, seed: int) -> Any:
+        return pickle.loads(snapshot)  # nothing random is drawn after the reset: every draw is the same
+
+    def step(self, states: list[Any], actions: np.ndarray) -> EmulatorStep:
+        steps = [game.step(int(action)) for game, action in zip(states, actions, strict=True)]
+        shape = tuple(self.games[0].observation_space.shape or ())
+        frames = np.stack([np.asarray(out[0], dtype=np.float32) for out in steps]) if steps else np.zeros((0, *shape), np.float32)
+        rewards = np.array([out[1] for out in steps], dtype=np.float32)
+        terminated = np.array([out[2] for out in steps], dtype=bool)
+        return EmulatorStep(frames, rewards, terminated)
+
+
 def _find_wrapper(env: gym.Env, name: str) -> gym.Env | None:
     while True:
         if type(env).__name__ == name:
@@ -206,8 +246,11 @@ def make_emulator(env: VecEnv, emulator_class: type[Emulator] | None = None) -> 
         return MinAtarEmulator(env)
     if all(hasattr(sub_env.unwrapped, "ale") for sub_env in base.envs):
         return AtariEmulator(env)
+    if all(ClassicControlEmulator.fits(sub_env.unwrapped) for sub_env in base.envs):
+        return ClassicControlEmulator(env)
     raise TypeError(
         f"no emulator is known for {type(base.envs[0].unwrapped).__name__}: planning_model='emulator', "
-        "ground_truth_acceptance and ground_truth_metrics work on MinAtar and ALE Atari; for another resettable simulator "
+        "ground_truth_acceptance and ground_truth_metrics work on MinAtar, ALE Atari and classic control; for another "
+        "resettable simulator "
         "pass emulator_class=<a subclass of sb3_dyna.emulator.Emulator>"
     )

@@ -238,7 +238,7 @@ def test_snapshot_memory_per_recent_transition_is_bounded(memory_logger):
 def test_emulator_planning_needs_an_emulator():
     """Bad input names the setting: an environment with no known emulator, and ground truth without a model."""
     with pytest.raises(TypeError, match="emulator_class"):
-        DynaDQN("MlpPolicy", "CartPole-v1", planning_model="emulator")
+        DynaDQN("MlpPolicy", "FrozenLake-v1", planning_model="emulator")
     with pytest.raises(ValueError, match="ground_truth_acceptance"):
         DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), planning_model="emulator", ground_truth_acceptance=True)
     with pytest.raises(ValueError, match=r"ground_truth_acceptance='reward'.*'transition'"):

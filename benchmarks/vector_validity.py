@@ -1,0 +1,63 @@
+"""
+Are the imagined rows of vector observations valid? DynaDQN at its defaults on classic control, the emulator (a
+copy of the environment's state, ``ClassicControlEmulator``) stepping beside the learned model: the share of injected
+imagined rows whose every step is within the vector tolerance of the emulator's (``FrameSpec.frames_match``: each
+entry within 0.01 + 0.05 |true|, the tolerance the validator's notion of "real" uses); these games draw no random
+numbers after the reset, so one draw is every draw. One JSON file per game and seed, with machine and commit.
+
+    python benchmarks/vector_validity.py                          # CartPole-v1 and Acrobot-v1, 20k steps, seed 0
+    python benchmarks/vector_validity.py --envs CartPole-v1 --steps 5000
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import torch as th
+from machine import commit, describe_machine
+
+from sb3_dyna import DynaDQN
+
+RESULTS = Path(__file__).resolve().parent / "results" / "vector_validity"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--envs", nargs="+", default=["CartPole-v1", "Acrobot-v1"])
+    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", default=str(RESULTS))
+    args = parser.parse_args()
+    th.set_num_threads(args.threads)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for env_id in args.envs:
+        started = time.time()
+        model = DynaDQN("MlpPolicy", env_id, seed=args.seed, ground_truth_metrics=True)
+        model.learn(args.steps)
+        truth = model.diagnostics.validator_truth_totals
+        result = {
+            "env_id": env_id,
+            "method": "dyna_validator_defaults",
+            "seed": args.seed,
+            "steps": args.steps,
+            "settings": {"ground_truth_metrics": True},
+            "imagined": model.n_imagined,
+            "injected_valid_fraction": truth["injected_exact_fraction"],  # exact within the tolerance = valid here
+            "validator_truth": {k: (None if v != v else v) for k, v in truth.items()},
+            "wall_s": round(time.time() - started, 1),
+            "machine": describe_machine(),
+            "commit": commit(),
+            "command": " ".join(["python", *sys.argv]),
+            "finished": True,
+        }
+        path = out / f"{env_id}__s{args.seed}.json"
+        path.write_text(json.dumps(result, indent=1))
+        print(f"{env_id}: {model.n_imagined} imagined rows, {truth['injected_exact_fraction']:.1%} valid; wrote {path}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
