@@ -440,3 +440,37 @@ def test_the_grid_row_filters_keep_the_rows_they_name(monkeypatch):
     for kind in ("quiet", "events", "event_rollouts"):
         kept[kind] = planners.filter_rows(imagined, kind).obs.tolist()
     assert kept == {"quiet": [0, 1, 2, 3, 5], "events": [4, 6], "event_rollouts": [3, 4, 5, 6]}
+
+
+def test_classic_control_has_an_emulator_whose_copies_step_as_the_environment_does():
+    """A snapshot of CartPole restored and stepped gives the real next observation, reward and termination, and
+    stepping the copy leaves the training environment alone; planning with it injects only rows of the real dynamics."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_dyna.emulator import ClassicControlEmulator
+
+    env = make_vec_env("CartPole-v1", n_envs=1, seed=0)
+    emulator = make_emulator(env)
+    assert isinstance(emulator, ClassicControlEmulator)
+    env.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        action = rng.integers(2, size=1)
+        copy = emulator.restore(emulator.snapshot(0))
+        predicted = emulator.step([copy], action)
+        obs, reward, done, infos = env.step(action)
+        real = infos[0]["terminal_observation"] if done[0] else obs[0]
+        assert np.allclose(predicted.frames[0], real) and predicted.rewards[0] == reward[0]
+        assert predicted.terminated[0] == (done[0] and not infos[0].get("TimeLimit.truncated", False))
+    model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, planning_model="emulator", learning_starts=200, **{"planning_freq": 200})
+    model.learn(1000)
+    store = model.replay_buffer.imagined_store
+    assert len(store) > 0
+    # each injected row follows CartPole's own dynamics: step a fresh environment from the row's state
+    from gymnasium.envs.classic_control import CartPoleEnv
+
+    game = CartPoleEnv()
+    for obs, action, next_obs in zip(store.observations[:50], store.actions[:50, 0], store.next_observations[:50], strict=True):
+        game.reset()
+        game.state = np.array(obs, dtype=np.float64)
+        assert np.allclose(game.step(int(action))[0], next_obs, atol=1e-5)
