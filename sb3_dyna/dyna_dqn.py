@@ -359,12 +359,10 @@ class DynaDQN(DQN):
 
     def plan(self) -> ImaginedTransitions | None:
         """
-        One planning round: m start states from the recent buffer, batched rollouts of up to K steps,
-        the accepted transitions written into the replay buffer.
-
-        :return: the accepted imagined transitions, or None when there are no start states yet
+        One planning round: m start states from the recent buffer, batched rollouts of up to K steps, the accepted
+        transitions written into the replay buffer and returned (None while there are no start states yet).
         """
-        context_frames = None if self.env_model is None else self.env_model.context_frames
+        context_frames = getattr(self.env_model, "context_frames", None)  # a model with memory asks for earlier frames
         starts = self.recent_buffer.sample_starts(self.n_rollouts, self._dyna_rng, context_frames)
         if starts is None:
             return None
@@ -375,9 +373,7 @@ class DynaDQN(DQN):
                 network.eval()
         self.planner.horizon = self._round_horizon
         epsilon = self.planner.exploration_rate(self.exploration_rate)
-        imagined = self.planner.rollout(
-            start.obs, start.reward_history, start.previous_actions, epsilon, self._dyna_rng, snapshots, context=start
-        )
+        imagined = self.planner.rollout(start.obs, start.reward_history, start.previous_actions, epsilon, self._dyna_rng, snapshots, start)
         inserted, finite = self.replay_buffer.add_imagined_round(imagined)  # type: ignore[attr-defined]
         self._n_imagined += inserted
         if self.imagined_train_freq and self.num_timesteps > self.learning_starts:
