@@ -15,6 +15,7 @@ subclasses ``Emulator`` and passes it as ``emulator_class``.
 """
 
 import pickle
+import warnings
 from abc import ABC, abstractmethod
 from typing import Any, NamedTuple
 
@@ -152,7 +153,10 @@ class ClassicControlEmulator(Emulator):
         return pickle.loads(snapshot)  # nothing random is drawn after the reset: every draw is the same
 
     def step(self, states: list[Any], actions: np.ndarray) -> EmulatorStep:
-        steps = [game.step(int(action)) for game, action in zip(states, actions, strict=True)]
+        with warnings.catch_warnings():
+            # the truth steps on beside a model rollout that missed a real termination; past it nothing is compared
+            warnings.filterwarnings("ignore", message=".*already returned terminated = True")
+            steps = [game.step(int(action)) for game, action in zip(states, actions, strict=True)]
         shape = tuple(self.games[0].observation_space.shape or ())
         frames = np.stack([np.asarray(out[0], dtype=np.float32) for out in steps]) if steps else np.zeros((0, *shape), np.float32)
         rewards = np.array([out[1] for out in steps], dtype=np.float32)
