@@ -13,6 +13,7 @@ nav:
   - Emulator ceiling and ground truth: ceiling.md
   - RL Zoo and Optuna: zoo-optuna.md
   - Extending: extending.md
+  - A world model that samples: sampled-model.md
   - Results: results.md
   - Benchmark methods: methods.md
   - Guarantees: guarantees.md

@@ -73,9 +73,13 @@ def outcome(frame: np.ndarray, reward: float, terminal: bool) -> Outcome:
     return frame.astype(np.uint8).tobytes(), float(np.clip(reward, -1.0, 1.0)) + 0.0, bool(terminal)  # + 0.0: no -0.0
 
 
-def collect(game: str, n_train: int, n_held_out: int, history: int, seed: int) -> tuple[Transitions, Transitions, int]:
+def collect(
+    game: str, n_train: int, n_held_out: int, history: int, seed: int, policy: Any = None, epsilon: float = 0.05
+) -> tuple[Transitions, Transitions, int]:
     """``n_train`` then ``n_held_out`` steps of uniformly random play, one environment throughout (no time limit
-    but the game's own); the held-out rows keep a snapshot. Returns the two splits and the number of actions."""
+    but the game's own); the held-out rows keep a snapshot. With ``policy`` (a trained SB3 model of the gym id),
+    the held-out steps are its epsilon-greedy play instead, on the states a trained agent plans from. Returns the
+    two splits and the number of actions."""
     env = Environment(game, sticky_action_prob=0.1)
     env.seed(seed)
     env.reset()
@@ -85,8 +89,15 @@ def collect(game: str, n_train: int, n_held_out: int, history: int, seed: int) -
     window, previous, step = [frame] * history, 0, 0
     cols: dict[str, list[Any]] = {name: [] for name in ARRAYS}
     snapshots: list[bytes] = []
+    if policy is not None:  # the gym id's action i is MinAtar's action action_set[i] (its minimal set, or all of them)
+        from sb3_dyna import make_minatar_env
+
+        gym_id = "MinAtar/" + "".join(word.capitalize() for word in game.split("_")) + "-v1"
+        action_set = make_minatar_env(gym_id).envs[0].unwrapped.action_set  # type: ignore[attr-defined]
     for i in range(n_train + n_held_out):
         action = int(rng.integers(n_actions))
+        if policy is not None and i >= n_train and rng.random() >= epsilon:
+            action = int(action_set[int(policy.predict(frame[None], deterministic=True)[0][0])])
         if i >= n_train:
             snapshots.append(pickle.dumps(env, protocol=pickle.HIGHEST_PROTOCOL))
         reward, done = env.act(action)
@@ -293,6 +304,8 @@ def main() -> None:
     parser.add_argument("--head-time-bits", type=int, choices=(0, 1), default=1, help="the outcome heads read the step's bit planes")
     parser.add_argument("--sample-batch", type=int, default=256, help="rows per sampling call (the timing's batch)")
     parser.add_argument("--log-every", type=int, default=1000)
+    parser.add_argument("--policy", default=None, help="a trained model's zip: the held-out steps are its play")
+    parser.add_argument("--policy-epsilon", type=float, default=0.05, help="its random actions' share")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--device", default="auto", help="auto: cuda where available")
@@ -303,7 +316,12 @@ def main() -> None:
     device = th.device(("cuda" if th.cuda.is_available() else "cpu") if args.device == "auto" else args.device)
 
     t0 = time.perf_counter()
-    train_rows, held_out, n_actions = collect(args.game, args.train, args.held_out, args.history, args.seed)
+    policy = None
+    if args.policy:
+        from sb3_dyna import DynaDQN
+
+        policy = DynaDQN.load(args.policy, device="cpu")
+    train_rows, held_out, n_actions = collect(args.game, args.train, args.held_out, args.history, args.seed, policy, args.policy_epsilon)
     collect_s = time.perf_counter() - t0
     _, _, channels, height, width = train_rows.frames.shape
     print(
