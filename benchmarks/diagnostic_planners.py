@@ -57,7 +57,7 @@ class ReplayRealEventsPlanner(Planner):
         super().__init__(*args, **kwargs)
         self.per_round = per_round
 
-    def rollout(self, obs, reward_history, previous_actions, exploration_rate, rng, snapshots=None) -> ImaginedTransitions:
+    def rollout(self, obs, reward_history, previous_actions, exploration_rate, rng, snapshots=None, context=None) -> ImaginedTransitions:
         recent = self.recent_buffer
         assert recent is not None, "DynaDQN sets the planner's recent buffer"
         rows, envs = np.nonzero((recent.steps >= 0) & ((recent.rewards != 0) | recent.terminations))

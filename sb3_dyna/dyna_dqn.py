@@ -368,12 +368,13 @@ class DynaDQN(DQN):
             return None
         start, snapshots = starts
         self.policy.set_training_mode(False)
-        for network in (self.env_model, self.validator):
-            if network is not None:
-                network.eval()
+        for network in [network for network in (self.env_model, self.validator) if network is not None]:
+            network.eval()
         self.planner.horizon = self._round_horizon
         epsilon = self.planner.exploration_rate(self.exploration_rate)
-        imagined = self.planner.rollout(start.obs, start.reward_history, start.previous_actions, epsilon, self._dyna_rng, snapshots, start)
+        imagined = self.planner.rollout(
+            start.obs, start.reward_history, start.previous_actions, epsilon, self._dyna_rng, snapshots, context=start
+        )
         inserted, finite = self.replay_buffer.add_imagined_round(imagined)  # type: ignore[attr-defined]
         self._n_imagined += inserted
         if self.imagined_train_freq and self.num_timesteps > self.learning_starts:

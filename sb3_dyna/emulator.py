@@ -21,7 +21,7 @@ from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize, is_vecenv_wrapped
 
 
 class EmulatorStep(NamedTuple):
@@ -123,11 +123,13 @@ class MinAtarEmulator(Emulator):
 
 class ClassicControlEmulator(Emulator):
     """
-    Gymnasium's classic-control environments (CartPole, Acrobot, MountainCar, Pendulum with discrete actions): the
-    unwrapped environment pickles whole (its state and generator), so a restored copy steps as the original would.
-    Their dynamics draw no random numbers after the reset, so one draw is every draw: validity is equality within the
-    vector tolerance (``FrameSpec.frames_match``). The time limit is a wrapper outside the copy: a copy never
-    truncates, and a truncation is never a termination. A CartPole snapshot takes about 0.5 KB.
+    Gymnasium's classic-control environments with discrete actions (CartPole, Acrobot, MountainCar): the unwrapped
+    environment pickles whole (its state and generator), so a restored copy steps as the original would. Their
+    dynamics draw no random numbers after the reset, so there is nothing to redraw: validity is equality with the
+    copy's step within the vector tolerance (``FrameSpec.frames_match``). The time limit is a wrapper outside the
+    copy: a copy never truncates, and a truncation is never a termination. Only unwrapped observations and actions
+    fit (a wrapper that changes either would make the copy's frames differ from the agent's). A CartPole snapshot
+    takes about 0.5 KB.
 
     :param env: a VecEnv of classic-control environments in this process (a DummyVecEnv)
     """
@@ -137,20 +139,21 @@ class ClassicControlEmulator(Emulator):
         self.games = [sub_env.unwrapped for sub_env in _dummy_vec_env(env, "planning with the emulator").envs]
 
     @staticmethod
-    def fits(game: Any) -> bool:
-        return type(game).__module__.startswith("gymnasium.envs.classic_control")
+    def fits(sub_env: gym.Env) -> bool:
+        """A classic-control game whose actions are discrete and whose observations and actions are not wrapped."""
+        game = sub_env.unwrapped
+        return (
+            type(game).__module__.startswith("gymnasium.envs.classic_control")
+            and isinstance(game.action_space, gym.spaces.Discrete)
+            and sub_env.observation_space == game.observation_space
+            and sub_env.action_space == game.action_space
+        )
 
     def snapshot(self, env_index: int) -> bytes:
         return pickle.dumps(self.games[env_index], protocol=pickle.HIGHEST_PROTOCOL)
 
     def restore(self, snapshot: bytes) -> Any:
         return pickle.loads(snapshot)
-
-    def capture(self, state: Any) -> bytes:
-        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
-
-    def redraw(self, snapshot: bytes, seed: int) -> Any:
-        return pickle.loads(snapshot)  # nothing random is drawn after the reset: every draw is the same
 
     def step(self, states: list[Any], actions: np.ndarray) -> EmulatorStep:
         with warnings.catch_warnings():
@@ -245,12 +248,17 @@ def make_emulator(env: VecEnv, emulator_class: type[Emulator] | None = None) -> 
     """
     if emulator_class is not None:
         return emulator_class(env)
+    if is_vecenv_wrapped(env, VecNormalize):
+        raise TypeError(
+            "an emulator reproduces the raw observations, but VecNormalize normalises what the agent sees: planning with "
+            "the emulator and ground truth need the environment without VecNormalize"
+        )
     base = _dummy_vec_env(env, "planning_model='emulator' (or ground_truth_acceptance / ground_truth_metrics)")
     if all(hasattr(sub_env.unwrapped, "game") and hasattr(sub_env.unwrapped, "action_set") for sub_env in base.envs):
         return MinAtarEmulator(env)
     if all(hasattr(sub_env.unwrapped, "ale") for sub_env in base.envs):
         return AtariEmulator(env)
-    if all(ClassicControlEmulator.fits(sub_env.unwrapped) for sub_env in base.envs):
+    if all(ClassicControlEmulator.fits(sub_env) for sub_env in base.envs):
         return ClassicControlEmulator(env)
     raise TypeError(
         f"no emulator is known for {type(base.envs[0].unwrapped).__name__}: planning_model='emulator', "

@@ -61,7 +61,8 @@ class GroundTruthCounts:
     accepted_correct: int = 0
     injected: int = 0  # transitions that reached the replay buffer
     injected_correct: int = 0
-    injected_reward_error: float = 0.0  # sum of |predicted - true clipped reward| over the injected ones
+    injected_reward_error: float = 0.0  # sum of |predicted - true clipped reward| over the injected ones (with
+    # validity, over those judged: a rollout's steps after its first invalid one have no emulator step to compare with)
     injected_past_terminal: int = 0  # injected transitions whose real counterpart ended the episode, without done
     injected_false_terminal: int = 0  # injected transitions marked done whose real counterpart did not end it
 
@@ -228,15 +229,18 @@ class Planner:
                 asked = th.full_like(correct, self.validator is not None)  # the validator's verdicts, where it gave one
                 verdict = verdict & asked
                 reward_error = (step.reward - real.reward.clamp(-1.0, 1.0)).abs()
+                # the outcome's errors count where the emulator's step is the rollout's: every step against the game's
+                # own future, or, with validity, the steps judged (a rollout found invalid is not judged again)
+                outcome_known = accepted if valid is None else accepted & on_track[alive]
                 on_track[alive] = correct & ~real.terminated  # past a real termination there is no ground truth
                 fields = [asked, asked & correct, verdict, verdict & correct, accepted, accepted & correct]
                 tallies.append(
                     th.stack(
                         [
                             *(f.sum().double() for f in fields),
-                            reward_error[accepted].sum().double(),
-                            (accepted & real.terminated & ~step.terminated).sum().double(),
-                            (accepted & step.terminated & ~real.terminated).sum().double(),
+                            reward_error[outcome_known].sum().double(),
+                            (outcome_known & real.terminated & ~step.terminated).sum().double(),
+                            (outcome_known & step.terminated & ~real.terminated).sum().double(),
                         ]
                     )
                 )

@@ -233,8 +233,8 @@ class SampledDynamics(nn.Module):
         # (a symmetric saddle: equal outcomes get equal responsibilities and move together). A small share of the
         # gradient reaches every outcome so none dies; the prior learns which outcome wins.
         winner = per_outcome.detach().argmax(1)
-        fit = -per_outcome.gather(1, winner[:, None]).squeeze(1) - self.spread * per_outcome.mean(1)
-        frame_loss = (fit + F.nll_loss(log_prior, winner, reduction="none")).mean()
+        frame_loss = (-per_outcome.gather(1, winner[:, None]).squeeze(1) + F.nll_loss(log_prior, winner, reduction="none")).mean()
+        spread = -self.spread * per_outcome.mean(1).mean()
         # the heads see the real next frame (teacher forcing): they learn what a real transition implies
         target = next_frame.to(logits.dtype)
         reward_logits, termination_logit = self.outcome_logits(frames[:, -1], target, actions, episode_steps)
@@ -244,7 +244,7 @@ class SampledDynamics(nn.Module):
         done = terminated.to(logits.dtype)
         termination_w = th.where(terminated.bool(), self.termination_weight, 1.0).to(logits.dtype)
         termination_loss = (termination_w * F.binary_cross_entropy_with_logits(termination_logit, done, reduction="none")).mean()
-        total = frame_loss + reward_loss + termination_loss
+        total = frame_loss + spread + reward_loss + termination_loss
         parts = {"frame": frame_loss, "reward": reward_loss, "termination": termination_loss}
         return {"loss": total, **{name: value.detach() for name, value in parts.items()}}  # the parts for logging
 

@@ -9,7 +9,7 @@ import torch as th
 from sb3_dyna.buffers import Windows
 from sb3_dyna.emulator import Emulator
 from sb3_dyna.env_model import shift_reward_history
-from sb3_dyna.frames import FrameSpec
+from sb3_dyna.frames import VECTOR_ATOL, VECTOR_RTOL, FrameSpec
 from sb3_dyna.interfaces import ModelState, SimulatedStep, Simulator, WorldModel
 
 
@@ -20,6 +20,8 @@ class LearnedSimulator(Simulator):
         self.model = model
 
     def start(self, obs: th.Tensor, reward_history: th.Tensor, snapshots: list[bytes] | None, context: Windows | None = None) -> ModelState:
+        if getattr(self.model, "context_frames", None) is None:  # a model without memory: the two-argument start
+            return self.model.start(obs, reward_history)
         return self.model.start(obs, reward_history, context)
 
     def step(self, state: ModelState, actions: th.Tensor) -> SimulatedStep:
@@ -85,6 +87,9 @@ class ValidityJudge(EmulatorSimulator):
     def __init__(self, emulator: Emulator, spec: FrameSpec, draws: int, seed: int = 0) -> None:
         super().__init__(emulator, spec)
         self.draws = draws
+        # an emulator that cannot redraw its random numbers (ALE's console, classic control, which draws none after
+        # the reset) is judged by its own future alone: validity is exactness there
+        self.redraws = type(emulator).redraw is not Emulator.redraw and type(emulator).capture is not Emulator.capture
         self.rng = np.random.default_rng(seed)
         self.exhausted = self.unseen = 0  # steps that needed all draws, and their outcomes seen once
 
@@ -107,19 +112,20 @@ class ValidityJudge(EmulatorSimulator):
         judged = np.ones(len(self.games), bool) if on_track is None else on_track.cpu().numpy()
 
         def same(out, i: int) -> bool:
-            return bool(
-                np.array_equal(out.frames[0], frames[i])
-                and np.clip(out.rewards[0], -1, 1) == rewards[i]
-                and out.terminated[0] == terminated[i]
-            )
+            if self.spec.kind == "vector":  # floats: within the tolerance of FrameSpec.frames_match
+                true = out.frames[0].astype(np.float32)
+                frame_ok = bool(np.all(np.abs(frames[i] - true) <= VECTOR_ATOL + VECTOR_RTOL * np.abs(true)))
+            else:
+                frame_ok = bool(np.array_equal(out.frames[0], frames[i]))
+            return frame_ok and np.clip(out.rewards[0], -1, 1) == rewards[i] and bool(out.terminated[0] == terminated[i])
 
         for i in np.flatnonzero(judged).tolist():
             game = self.games[i]
-            before = self.emulator.capture(game)
+            before = self.emulator.capture(game) if self.redraws else b""
             out = self.emulator.step([game], acts[i : i + 1])  # the game's own future
             seen = {(out.frames[0].tobytes(), float(out.rewards[0]), bool(out.terminated[0])): 1}
             match, draw = same(out, i), 1
-            while not match and draw < self.draws:
+            while not match and self.redraws and draw < self.draws:
                 other = self.emulator.redraw(before, int(self.rng.integers(2**31)))
                 drawn = self.emulator.step([other], acts[i : i + 1])
                 key = (drawn.frames[0].tobytes(), float(drawn.rewards[0]), bool(drawn.terminated[0]))

@@ -135,10 +135,16 @@ class DynamicsTrainer:
     def _tensors(self, windows):
         return windows.to(self.device)
 
+    def _start(self, windows):
+        """Rollout states at real windows; a model with memory (``context_frames``) also gets the windows."""
+        if self.context_frames is None:
+            return self.env_model.start(windows.obs, windows.reward_history)
+        return self.env_model.start(windows.obs, windows.reward_history, windows)
+
     @property
     def context_frames(self) -> int | None:
         """The frames before a window's start the model reads (``WorldModel.context_frames``)."""
-        return self.env_model.context_frames
+        return getattr(self.env_model, "context_frames", None)
 
     def train_model(
         self,
@@ -232,7 +238,7 @@ class DynamicsTrainer:
                     return None
                 w = self._tensors(windows)
                 with th.no_grad():
-                    fake = self.env_model.predict_frames(self.env_model.start(w.obs, w.reward_history, w), w.actions[:, 0])
+                    fake = self.env_model.predict_frames(self._start(w), w.actions[:, 0])
                 context, real, fake, action = self._one_step_pairs(w, fake)
             loss, real_logits, fake_logits, fake_mask = validator_loss(
                 self.validator, context, real, fake, action, fake_term, fake_context, is_fake
@@ -266,7 +272,7 @@ class DynamicsTrainer:
         :return: real contexts, real frames, imagined contexts, imagined frames, actions, fake marks (depths stacked)
         """
         spec = self.env_model.spec
-        state = self.env_model.start(w.obs, w.reward_history, w)
+        state = self._start(w)
         real_state, imagined_obs = w.obs, state.obs
         on_track = th.ones(len(w.obs), dtype=th.bool, device=self.device)
         pairs = []

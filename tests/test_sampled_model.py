@@ -138,3 +138,27 @@ def test_the_sampling_model_names_what_it_cannot_model():
         DynaDQN("MlpPolicy", "CartPole-v1", model_class=SampledWorldModel)
     with pytest.raises(ValueError, match=r"model_kwargs\['history'\]=0"):
         DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), model_class=SampledWorldModel, model_kwargs={"history": 0})
+
+
+def test_validity_of_vector_frames_is_equality_within_the_tolerance_and_classic_control_is_not_redrawn():
+    """CartPole draws nothing after the reset: its judge does not redraw, and a predicted state counts as the
+    emulator's within 0.01 + 0.05 |true| per entry (floats are never exactly equal), not beyond."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    env = make_vec_env("CartPole-v1", n_envs=1, seed=0)
+    emulator = make_emulator(env)
+    obs = env.reset()
+    snapshots, starts = [], []
+    for _ in range(20):
+        snapshots.append(emulator.snapshot(0))
+        starts.append(obs[0])
+        obs, _, _, _ = env.step(np.array([1]))
+    actions = np.ones(20, dtype=np.int64)
+    real = emulator.step([emulator.restore(s) for s in snapshots], actions)
+    spec = FrameSpec(env.observation_space)
+    for offset, expected in ((1e-6, True), (0.5, False)):
+        judge = ValidityJudge(emulator, spec, draws=64)
+        assert not judge.redraws
+        judge.start(th.as_tensor(np.stack(starts)), th.zeros(20, 0), snapshots)
+        valid, _ = judge.judge(th.as_tensor(actions), as_step(real.frames + offset, real.rewards, real.terminated))
+        assert bool(valid.all()) is expected and bool(valid.any()) is expected
