@@ -30,14 +30,17 @@ never cut off is the same as before. Runs can be split over processes with --sha
 """
 
 import argparse
+import hashlib
 import json
 import os
 import shutil
+import subprocess
 import sys
 import time
 from fractions import Fraction
 from pathlib import Path
 
+import grid_engine
 import numpy as np
 import torch as th
 import yaml
@@ -173,14 +176,22 @@ def result_path(folder: Path, game: str, method: str, seed: int) -> Path:
     return folder / f"{game}__{method}__s{seed}.json"
 
 
-def run(game, method, seed, args) -> None:
+def results_folder(method: str, args) -> Path:
+    """Where a method's result files go: ``--out``, or its protocol's folder of the suite."""
+    return Path(
+        args.out or ROOT / "benchmarks" / "results" / (PROTOCOLS[protocol_of(method)][1][args.suite] + ("_quick" if args.quick else ""))
+    )
+
+
+def run(game, method, seed, args) -> bool:
+    """One cell of the grid: run it, or go on from its checkpoint; False when it cannot run yet (its reference first)."""
     protocol = protocol_of(method)
-    out = Path(args.out or ROOT / "benchmarks" / "results" / (PROTOCOLS[protocol][1][args.suite] + ("_quick" if args.quick else "")))
+    out = results_folder(method, args)
     out.mkdir(parents=True, exist_ok=True)
     path = result_path(out, game, method, seed)
     previous = json.loads(path.read_text()) if path.exists() else None
     if previous and previous.get("finished"):
-        return
+        return True
     _, env_pattern, policy, make_env = SUITES[args.suite]
     env_id = env_pattern.format(game)
     settings = method_settings(env_id, method)
@@ -188,7 +199,7 @@ def run(game, method, seed, args) -> None:
         reference = result_path(out, game, UPDATE_MATCHED[method], seed)
         if not reference.exists() or not json.loads(reference.read_text()).get("finished"):
             print(f"skip {path.stem}: needs {reference.name} first", flush=True)
-            return
+            return False
         # the same number of updates, spread evenly: gradient_steps / train_freq = updates per real step
         target_updates = json.loads(reference.read_text())["q_updates"]
         per_step = Fraction(target_updates / max(args.steps - settings["learning_starts"], 1)).limit_denominator(16)
@@ -271,6 +282,7 @@ def run(game, method, seed, args) -> None:
     record.pop("checkpoint", None)
     write_atomic(path, record)
     shutil.rmtree(checkpoints, ignore_errors=True)  # the run is done: its checkpoints are of no further use
+    return True
 
 
 def main() -> None:
@@ -284,7 +296,12 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, default=10_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--checkpoint-every", type=int, default=None, help="real steps between checkpoints (default: --eval-every)")
-    parser.add_argument("--shard", default="0/1", help="I/N: run every N-th job starting at I")
+    parser.add_argument("--shard", default="0/1", help="I/N: run every N-th job starting at I (without the engine)")
+    parser.add_argument("--workers", type=int, default=None, help="run the grid on N worker processes of the engine (0: enqueue only)")
+    parser.add_argument("--worker", action="store_true", help="join a grid as one worker (with --storage from another machine)")
+    parser.add_argument("--storage", default=None, help="the grid's Optuna RDB storage URL (default: SQLite in the results folder)")
+    parser.add_argument("--heartbeat", type=int, default=grid_engine.HEARTBEAT_S, help="seconds between a running cell's heartbeats")
+    parser.add_argument("--grace", type=int, default=grid_engine.GRACE_S, help="seconds without a heartbeat after which a cell is retried")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--out", default=None)
@@ -298,12 +315,58 @@ def main() -> None:
     if unknown:
         parser.error(f"--games {' '.join(unknown)}: not in the {args.suite} suite; choose from {', '.join(games)}")
     th.set_num_threads(args.threads)
-    index, count = (int(x) for x in args.shard.split("/"))
     jobs = [(g, m, s) for s in args.seeds for g in args.games for m in args.methods]
+    if args.workers is not None or args.worker:
+        return run_on_the_engine(jobs, args)
+    index, count = (int(x) for x in args.shard.split("/"))
     for number, job in enumerate(jobs):
         if number % count == index:
             print(f"[{number + 1}/{len(jobs)}]", end=" ", flush=True)
             run(*job, args)
+
+
+def run_on_the_engine(jobs: list[tuple[str, str, int]], args) -> None:
+    """
+    The grid as cells of an Optuna study (``grid_engine``): ``--workers N`` enqueues the cells and starts N worker
+    processes on this machine; ``--worker`` joins a grid as one worker (another machine, the same ``--storage``).
+    """
+    folder = Path(args.out or ROOT / "benchmarks" / "results")
+    folder.mkdir(parents=True, exist_ok=True)
+    storage = args.storage or f"sqlite:///{folder / 'grid.sqlite3'}"
+    # one study per grid: the settings that change what a run computes, and where it writes
+    name = (
+        "grid-"
+        + hashlib.sha1(repr((args.suite, args.steps, args.eval_every, args.eval_episodes, args.quick, args.out)).encode()).hexdigest()[:10]
+    )
+    study = grid_engine.open_study(storage, name, args.heartbeat, args.grace)
+    here = commit()
+    if not args.worker:
+        for game, method, seed in jobs:  # an update-matched control needs its reference in the grid, or finished
+            reference = UPDATE_MATCHED.get(method)
+            done = reference and result_path(results_folder(reference, args), game, reference, seed)
+            if reference and (game, reference, seed) not in jobs and not (done.exists() and json.loads(done.read_text()).get("finished")):
+                sys.exit(f"--methods {method} matches the Q-updates of {reference}: add {reference} to the grid, or run it first")
+        # update-matched controls after the runs they match, so a worker rarely finds one it cannot run yet
+        ordered = sorted(jobs, key=lambda job: job[1] in UPDATE_MATCHED)
+        added = grid_engine.enqueue(study, [f"{g}/{m}/{s}" for g, m, s in ordered], here)
+        print(f"grid {name} on {storage}: {added} cells enqueued, {len(jobs)} in all; commit {here}", flush=True)
+        if not args.workers:
+            return
+        command = [sys.executable, str(Path(__file__).resolve()), *sys.argv[1:], "--worker", "--storage", storage]
+        workers = [subprocess.Popen(command) for _ in range(args.workers)]
+        codes = [worker.wait() for worker in workers]
+        counts = grid_engine.cell_counts(study)
+        missing = sorted(cell for cell, states in counts.items() if not states.get("COMPLETE"))
+        print(f"grid {name}: {len(counts) - len(missing)} of {len(counts)} cells complete, worker exit codes {codes}", flush=True)
+        if missing:
+            sys.exit(f"cells not complete: {missing}; start the grid again to go on")
+        return
+
+    def run_cell(cell: str) -> bool:
+        game, method, seed = cell.split("/")
+        return run(game, method, int(seed), args)
+
+    grid_engine.work(study, run_cell, here)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,73 @@
+"""The grid on Optuna's storage: workers pull cells, each runs exactly once, a dead worker's cell is retried from its
+checkpoint by the next invocation."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
+TINY = ["--games", "Breakout", "--seeds", "0", "--steps", "300", "--eval-every", "150", "--eval-episodes", "1"]
+
+
+@pytest.fixture
+def engine(monkeypatch):
+    monkeypatch.syspath_prepend(str(BENCHMARKS))
+    return pytest.importorskip("grid_engine"), pytest.importorskip("sample_efficiency")
+
+
+def grid(engine, out: Path):
+    grid_engine, sample_efficiency = engine
+    (name,) = [s.study_name for s in grid_engine.optuna.get_all_study_summaries(f"sqlite:///{out / 'grid.sqlite3'}")]
+    return grid_engine.cell_counts(grid_engine.open_study(f"sqlite:///{out / 'grid.sqlite3'}", name))
+
+
+def test_two_workers_finish_a_grid_with_every_cell_run_exactly_once(engine, tmp_path, monkeypatch):
+    _, sample_efficiency = engine
+    argv = ["sample_efficiency.py", *TINY, "--methods", "dqn_sa", "dqn_eps", "rollout_dyna", "--workers", "2", "--out", str(tmp_path)]
+    monkeypatch.setattr(sys, "argv", argv)
+    monkeypatch.setattr(sample_efficiency.th, "set_num_threads", lambda n: None)
+    sample_efficiency.main()
+    counts = grid(engine, tmp_path)
+    assert sorted(counts) == ["Breakout/dqn_eps/0", "Breakout/dqn_sa/0", "Breakout/rollout_dyna/0"]
+    assert all(states.get("COMPLETE") == 1 and not states.get("FAIL") for states in counts.values()), counts
+    for method in ("dqn_sa", "dqn_eps", "rollout_dyna"):
+        record = json.loads((tmp_path / f"Breakout__{method}__s0.json").read_text())
+        assert record["finished"] and "resumed" not in record and [p["step"] for p in record["curve"]] == [150, 300]
+    # a second invocation finds nothing to do: no cell runs twice
+    sample_efficiency.main()
+    assert grid(engine, tmp_path) == counts
+
+
+def test_a_killed_worker_s_cell_is_retried_from_its_checkpoint_by_the_next_invocation(engine, tmp_path, monkeypatch):
+    _, sample_efficiency = engine
+    base = [*TINY[:4], "--steps", "1500", "--eval-every", "300", "--eval-episodes", "1", "--methods", "dqn_sa", "--out", str(tmp_path)]
+    short = ["--heartbeat", "1", "--grace", "3"]
+    monkeypatch.setattr(sys, "argv", ["sample_efficiency.py", *base, *short, "--workers", "0"])
+    sample_efficiency.main()  # enqueue only
+    worker = subprocess.Popen(
+        [sys.executable, str(BENCHMARKS / "sample_efficiency.py"), *base, *short, "--worker", "--threads", "1"],
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    result = tmp_path / "Breakout__dqn_sa__s0.json"
+    deadline = time.time() + 300
+    while time.time() < deadline and not (result.exists() and json.loads(result.read_text()).get("checkpoint")):
+        time.sleep(0.5)
+    assert worker.poll() is None, "the worker finished before it could be killed"
+    worker.send_signal(signal.SIGKILL)  # no goodbye: the trial stays RUNNING, its heartbeat stops
+    worker.wait()
+    cut = json.loads(result.read_text())
+    assert not cut["finished"] and cut["checkpoint"]["step"] >= 300
+    monkeypatch.setattr(sys, "argv", ["sample_efficiency.py", *base, *short, "--workers", "1"])
+    monkeypatch.setattr(sample_efficiency.th, "set_num_threads", lambda n: None)
+    sample_efficiency.main()
+    record = json.loads(result.read_text())
+    assert record["finished"] and len(record["resumed"]) == 1 and record["resumed"][0]["step"] == cut["checkpoint"]["step"]
+    assert grid(engine, tmp_path) == {"Breakout/dqn_sa/0": {"FAIL": 1, "COMPLETE": 1}}
