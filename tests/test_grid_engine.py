@@ -22,7 +22,7 @@ def engine(monkeypatch):
 
 
 def grid(engine, out: Path):
-    grid_engine, sample_efficiency = engine
+    grid_engine, _ = engine
     (name,) = [s.study_name for s in grid_engine.optuna.get_all_study_summaries(f"sqlite:///{out / 'grid.sqlite3'}")]
     return grid_engine.cell_counts(grid_engine.open_study(f"sqlite:///{out / 'grid.sqlite3'}", name))
 
