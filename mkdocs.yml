@@ -16,6 +16,7 @@ nav:
   - A world model that samples: sampled-model.md
   - Results: results.md
   - Benchmark methods: methods.md
+  - Grids on more than one core: grids.md
   - Guarantees: guarantees.md
   - Migrating from flat keywords: migration.md
 exclude_docs: |

@@ -1,5 +1,5 @@
 """The grid on Optuna's storage: workers pull cells, each runs exactly once, a dead worker's cell is retried from its
-checkpoint by the next invocation."""
+checkpoint by the next invocation; the device script runs end to end and resumes."""
 
 import json
 import os
@@ -71,3 +71,20 @@ def test_a_killed_worker_s_cell_is_retried_from_its_checkpoint_by_the_next_invoc
     record = json.loads(result.read_text())
     assert record["finished"] and len(record["resumed"]) == 1 and record["resumed"][0]["step"] == cut["checkpoint"]["step"]
     assert grid(engine, tmp_path) == {"Breakout/dqn_sa/0": {"FAIL": 1, "COMPLETE": 1}}
+
+
+def test_the_device_script_runs_end_to_end_tiny_and_a_second_call_goes_on_where_the_first_stopped(tmp_path):
+    """`device_atari.sh --tiny`: Pong's three runs (strong DQN, x4 ceiling, Dyna-Validator) finish with their result
+    files and the table; called again it reruns nothing."""
+    script = BENCHMARKS / "device_atari.sh"
+    env = {**os.environ, "OUT": str(tmp_path), "OMP_NUM_THREADS": "1"}
+    first = subprocess.run(["bash", str(script), "--tiny"], env=env, capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stderr[-2000:]
+    records = {
+        m: json.loads((tmp_path / f"Pong__{m}__s0.json").read_text()) for m in ("dqn_strong", "dyna_emulator_x4", "dyna_validator_strong")
+    }
+    assert all(r["finished"] and r["suite"] == "atari" and r["steps"] == 300 for r in records.values())
+    assert "| Pong |" in first.stdout
+    again = subprocess.run(["bash", str(script), "--tiny"], env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and "run Pong" not in again.stdout
+    assert all(json.loads((tmp_path / f"Pong__{m}__s0.json").read_text()) == r for m, r in records.items())
