@@ -4,6 +4,7 @@ one row per game and model tag, validity one step ahead and through five steps, 
 baseline, the rewarded rows, bits per frame, the cost.
 
     python benchmarks/sampled_table.py [--results benchmarks/results/sampled_screen]
+    python benchmarks/sampled_table.py --online [--seeds 0]    # the online runs beside the grid's, from strong_minatar/
 """
 
 import argparse
@@ -39,10 +40,51 @@ def table(folder: Path) -> str:
     return "\n".join(lines)
 
 
+ONLINE = Path(__file__).resolve().parent / "results" / "strong_minatar"
+# the sampling model's methods beside the grid's references at the same protocol and budget
+ONLINE_METHODS = (
+    "dqn_strong",
+    "dqn_strong_emulator_x4_updates",
+    "dyna_emulator_x4",
+    "dyna_validator_tuned",
+    "dyna_sampled",
+    "dyna_sampled_all",
+)
+MINATAR = ("Breakout", "Freeway", "SpaceInvaders", "Asterix", "Seaquest")
+
+
+def online_table(folder: Path, seeds: list[int]) -> str:
+    """Final return (the last evaluation's mean) per game and method, for the seeds run; with the injected rows'
+    validity and the wall clock where the run has them."""
+    lines = ["| game | method | seeds | final return | imagined rows | valid rows | wall s |", "|---|---|---|---|---|---|---|"]
+    for game in MINATAR:
+        for method in ONLINE_METHODS:
+            runs = [folder / f"{game}__{method}__s{seed}.json" for seed in seeds]
+            records = [json.loads(path.read_text()) for path in runs if path.exists()]
+            records = [r for r in records if r.get("finished")]
+            if not records or not any((folder / f"{game}__dyna_sampled__s{seed}.json").exists() for seed in seeds):
+                continue
+            final = sum(r["curve"][-1]["mean"] for r in records) / len(records)
+            valid = [r["validator_truth"].get("injected_valid_fraction") for r in records if r.get("validator_truth")]
+            valid_text = ", ".join(percent(v) for v in valid) if valid else "-"
+            imagined = sum(r.get("imagined", 0) for r in records) / len(records)
+            wall = sum(r["wall_s"] for r in records) / len(records)
+            lines.append(
+                f"| {game} | `{method}` | {','.join(str(r['seed']) for r in records)} | {final:.2f} | {imagined / 1000:.0f}k | {valid_text} | {wall:.0f} |"
+            )
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--results", default=str(RESULTS))
-    print(table(Path(parser.parse_args().results)))
+    parser.add_argument("--results", default=None)
+    parser.add_argument("--online", action="store_true")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0])
+    args = parser.parse_args()
+    if args.online:
+        print(online_table(Path(args.results or ONLINE), args.seeds))
+    else:
+        print(table(Path(args.results or RESULTS)))
 
 
 if __name__ == "__main__":
