@@ -44,12 +44,18 @@ def open_study(storage_url: str, name: str, heartbeat_s: int = HEARTBEAT_S, grac
     return optuna.create_study(study_name=name, storage=storage, load_if_exists=True)
 
 
-def enqueue(study: optuna.Study, cells: list[str], commit: str) -> int:
+def enqueue(study: optuna.Study, cells: list[str], commit: str, allow_dirty: bool = False) -> int:
     """
     Put the cells not yet in the study into its queue, in order, and pin the study to ``commit``.
 
+    :param allow_dirty: pin a commit with uncommitted changes to the package (``+dirty``): two such trees with the
+        same commit may differ, so only for trying the engine out
     :return: how many were enqueued
     """
+    if commit.endswith("+dirty") and not allow_dirty:
+        raise RuntimeError(
+            f"the checkout has uncommitted changes to the package ({commit}): commit them, so every worker runs the same code"
+        )
     pinned = study.user_attrs.get("commit")
     if pinned is None:
         study.set_user_attr("commit", commit)

@@ -45,10 +45,11 @@ def machines_line(runs: list[dict]) -> str:
 
 
 def commit() -> str:
-    """Short commit of the checkout, marked ``+dirty`` when the package or the configs have uncommitted changes."""
+    """Short commit of the checkout, marked ``+dirty`` when the package, the configs or the benchmark scripts have uncommitted changes."""
     package = sys.modules.get("sb3_dyna")
     if package is not None and Path(package.__file__).resolve().parent.parent != ROOT:
         raise RuntimeError(f"sb3_dyna was imported from {package.__file__}, not from this checkout ({ROOT}): the commit would be wrong")
     result = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
-    dirty = subprocess.run(["git", "status", "--porcelain", "sb3_dyna", "zoo_configs"], cwd=ROOT, capture_output=True, text=True).stdout
+    # the package, the configs and the benchmark scripts decide what a run computes (result files do not)
+    dirty = subprocess.run(["git", "status", "--porcelain", "sb3_dyna", "zoo_configs", "benchmarks/*.py"], cwd=ROOT, capture_output=True, text=True).stdout
     return result.stdout.strip() + ("+dirty" if dirty.strip() else "")

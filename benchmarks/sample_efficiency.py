@@ -299,6 +299,7 @@ def main() -> None:
     parser.add_argument("--shard", default="0/1", help="I/N: run every N-th job starting at I (without the engine)")
     parser.add_argument("--workers", type=int, default=None, help="run the grid on N worker processes of the engine (0: enqueue only)")
     parser.add_argument("--worker", action="store_true", help="join a grid as one worker (with --storage from another machine)")
+    parser.add_argument("--allow-dirty", action="store_true", help="let the engine run uncommitted package changes")
     parser.add_argument("--storage", default=None, help="the grid's Optuna RDB storage URL (default: SQLite in the results folder)")
     parser.add_argument("--heartbeat", type=int, default=grid_engine.HEARTBEAT_S, help="seconds between a running cell's heartbeats")
     parser.add_argument("--grace", type=int, default=grid_engine.GRACE_S, help="seconds without a heartbeat after which a cell is retried")
@@ -348,7 +349,7 @@ def run_on_the_engine(jobs: list[tuple[str, str, int]], args) -> None:
                 sys.exit(f"--methods {method} matches the Q-updates of {reference}: add {reference} to the grid, or run it first")
         # update-matched controls after the runs they match, so a worker rarely finds one it cannot run yet
         ordered = sorted(jobs, key=lambda job: job[1] in UPDATE_MATCHED)
-        added = grid_engine.enqueue(study, [f"{g}/{m}/{s}" for g, m, s in ordered], here)
+        added = grid_engine.enqueue(study, [f"{g}/{m}/{s}" for g, m, s in ordered], here, args.allow_dirty)
         print(f"grid {name} on {storage}: {added} cells enqueued, {len(jobs)} in all; commit {here}", flush=True)
         if not args.workers:
             return

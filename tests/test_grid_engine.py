@@ -88,3 +88,18 @@ def test_the_device_script_runs_end_to_end_tiny_and_a_second_call_goes_on_where_
     again = subprocess.run(["bash", str(script), "--tiny"], env=env, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0 and "run Pong" not in again.stdout
     assert all(json.loads((tmp_path / f"Pong__{m}__s0.json").read_text()) == r for m, r in records.items())
+
+
+def test_a_grid_runs_one_commit_and_no_uncommitted_code(engine, tmp_path):
+    """The study is pinned to the commit it was enqueued at: a worker of another commit refuses, as does enqueuing
+    from a tree whose package has uncommitted changes (two such trees may differ under one commit)."""
+    grid_engine, _ = engine
+    study = grid_engine.open_study(f"sqlite:///{tmp_path / 'grid.sqlite3'}", "pinned")
+    with pytest.raises(RuntimeError, match="uncommitted"):
+        grid_engine.enqueue(study, ["Breakout/dqn_sa/0"], "abc1234+dirty")
+    assert grid_engine.enqueue(study, ["Breakout/dqn_sa/0", "Breakout/dqn_eps/0"], "abc1234") == 2
+    assert grid_engine.enqueue(study, ["Breakout/dqn_sa/0", "Breakout/dqn_eps/0"], "abc1234") == 0  # enqueued once
+    with pytest.raises(RuntimeError, match="runs commit abc1234"):
+        grid_engine.enqueue(study, ["Breakout/dqn_sa/0"], "def5678")
+    with pytest.raises(RuntimeError, match="runs commit abc1234"):
+        grid_engine.work(study, lambda cell: True, "def5678")
