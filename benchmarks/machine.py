@@ -51,5 +51,7 @@ def commit() -> str:
         raise RuntimeError(f"sb3_dyna was imported from {package.__file__}, not from this checkout ({ROOT}): the commit would be wrong")
     result = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
     # the package, the configs and the benchmark scripts decide what a run computes (result files do not)
-    dirty = subprocess.run(["git", "status", "--porcelain", "sb3_dyna", "zoo_configs", "benchmarks/*.py"], cwd=ROOT, capture_output=True, text=True).stdout
+    dirty = subprocess.run(
+        ["git", "status", "--porcelain", "sb3_dyna", "zoo_configs", "benchmarks/*.py"], cwd=ROOT, capture_output=True, text=True
+    ).stdout
     return result.stdout.strip() + ("+dirty" if dirty.strip() else "")

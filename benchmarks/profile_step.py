@@ -4,7 +4,8 @@ and where DynaDQN's time goes: model training, validator training, planning, Q-l
 
     python benchmarks/profile_step.py [--env MinAtar/Breakout-v1] [--steps 5000] [--protocol strong] [--stage 3] [--threads 1] [--repeats 3]
 Writes benchmarks/results/profile_<env>.json and .md (``profile_<env>_strong.*`` at the strong protocol: both
-methods with zoo_configs/dyna_dqn_strong.yml's settings, learning and model learning from step 1000).
+methods with zoo_configs/dyna_dqn_strong.yml's settings, learning and model learning from step 1000;
+``_sampled`` with zoo_configs/dyna_dqn_sampled.yml's, the sampling world model against the same DQN).
 Both methods run at torch's default thread count (one per core), or at ``--threads N`` (``_threads<N>`` in the names):
 the model's convolutions and 3,200 x 256 layers use a second core, DQN's small Q-updates hardly do.
 5k steps stay in the model curriculum's first stage (1-step predictions); ``--stage 2`` or ``3`` starts the model
@@ -92,7 +93,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--env", default="MinAtar/Breakout-v1")
     parser.add_argument("--steps", type=int, default=5000)
-    parser.add_argument("--protocol", choices=("defaults", "strong"), default="defaults")
+    parser.add_argument("--protocol", choices=("defaults", "strong", "sampled"), default="defaults")
     parser.add_argument("--stage", type=int, choices=(1, 2, 3), default=1, help="the model curriculum stage to train at")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs of each method, alternating (the ratio is of medians)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads for both methods (default: torch's, one per core)")
@@ -105,18 +106,21 @@ def main() -> None:
     make = (lambda: make_minatar_env(args.env, seed=0)) if minatar else (lambda: make_atari_vec_env(args.env, seed=0))
     policy = "MinAtarPolicy" if minatar else "CnnPolicy"
     common = dict(seed=0, buffer_size=50_000, learning_starts=1000)
-    if args.protocol == "strong":
+    if args.protocol in ("strong", "sampled"):
         import yaml
 
         from sb3_dyna.zoo import ZOO_KEYS
 
-        entry = yaml.safe_load((RESULTS.parent.parent / "zoo_configs" / "dyna_dqn_strong.yml").read_text())[args.env]
+        config = "dyna_dqn_strong.yml" if args.protocol == "strong" else "dyna_dqn_sampled.yml"
+        entry = yaml.safe_load((RESULTS.parent.parent / "zoo_configs" / config).read_text())[args.env]
         common = {**{k: v for k, v in entry.items() if k not in ZOO_KEYS}, **common, "model_learning_starts": 1000}
 
     # the stage from the first model update: every earlier switch at 0 updates, every later one never reached
     switches = tuple(0 if index < args.stage - 1 else 10**9 for index in range(2))
     dqn_settings = {**common, "planning_horizon": 0}
     dyna_settings = {"model_learning_starts": 1000, **common, "model_curriculum_switch": switches}
+    if args.protocol == "sampled":  # the sampling model trains on 1-step windows only: no curriculum to start in
+        dyna_settings = {"model_learning_starts": 1000, **common}
     # The process's one-time costs (kernel setup, lazy imports, allocator growth) fall on whichever run comes first:
     # 5k MinAtar steps of DQN took 16.8 s as a process's first run and 10.9 s as its next, so a first, timed DQN run
     # made DynaDQN look cheaper than it is. Both methods run untimed first, through Q-, model and validator
@@ -169,7 +173,7 @@ def main() -> None:
     }
     name = (
         args.env.replace("/", "-")
-        + ("_strong" if args.protocol == "strong" else "")
+        + ({"strong": "_strong", "sampled": "_sampled"}.get(args.protocol, ""))
         + (f"_stage{args.stage}" if args.stage > 1 else "")
         + (f"_threads{args.threads}" if args.threads is not None else "")
     )
