@@ -34,6 +34,7 @@ def main() -> None:
     th.set_num_threads(args.threads)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    code = commit()  # the commit whose code this process loaded, before anything can change the checkout
     for env_id in args.envs:
         started = time.time()
         model = DynaDQN("MlpPolicy", env_id, seed=args.seed, ground_truth_metrics=True)
@@ -50,7 +51,7 @@ def main() -> None:
             "validator_truth": {k: (None if v != v else v) for k, v in truth.items()},
             "wall_s": round(time.time() - started, 1),
             "machine": describe_machine(),
-            "commit": commit(),
+            "commit": code,
             "command": " ".join(["python", *sys.argv]),
             "finished": True,
         }
