@@ -56,7 +56,10 @@ MINATAR = ("Breakout", "Freeway", "SpaceInvaders", "Asterix", "Seaquest")
 def online_table(folder: Path, seeds: list[int]) -> str:
     """Final return (the last evaluation's mean) per game and method, for the seeds run; with the injected rows'
     validity and the wall clock where the run has them."""
-    lines = ["| game | method | seeds | final return | imagined rows | valid rows | wall s |", "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| game | method | seeds | final return | curve mean | imagined rows | rewarded | valid rows | Q-updates | wall s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for game in MINATAR:
         for method in ONLINE_METHODS:
             runs = [folder / f"{game}__{method}__s{seed}.json" for seed in seeds]
@@ -69,8 +72,13 @@ def online_table(folder: Path, seeds: list[int]) -> str:
             valid_text = ", ".join(percent(v) for v in valid) if valid else "-"
             imagined = sum(r.get("imagined", 0) for r in records) / len(records)
             wall = sum(r["wall_s"] for r in records) / len(records)
+            curve = sum(sum(p["mean"] for p in r["curve"]) / len(r["curve"]) for r in records) / len(records)
+            rewarded = [(r.get("row_events") or {}).get("imagined_rewarded_fraction") for r in records]
+            rewarded_text = ", ".join(percent(v) for v in rewarded if v is not None) or "-"
+            updates = sum(r["q_updates"] for r in records) / len(records)
             lines.append(
-                f"| {game} | `{method}` | {','.join(str(r['seed']) for r in records)} | {final:.2f} | {imagined / 1000:.0f}k | {valid_text} | {wall:.0f} |"
+                f"| {game} | `{method}` | {','.join(str(r['seed']) for r in records)} | {final:.2f} | {curve:.2f} | "
+                f"{imagined / 1000:.0f}k | {rewarded_text} | {valid_text} | {updates / 1000:.0f}k | {wall:.0f} |"
             )
     return "\n".join(lines)
 

@@ -695,3 +695,36 @@ def test_a_benchmark_runs_the_package_of_its_own_checkout(tmp_path):
     # sb3_dyna imported before machine: from the editable install, so commit() must not vouch for it
     refused = run("import sb3_dyna, machine; machine.commit()")
     assert refused.returncode != 0 and "not from this checkout" in refused.stderr
+
+
+def test_the_sampled_model_tables_show_each_run_beside_the_references(tmp_path):
+    """The online table lists the games the sampling model ran on, each method's final return and curve mean, the
+    injected rows' validity; the screen table one row per screen with its validity and bits."""
+    sampled_table = pytest.importorskip("sampled_table")
+    write_run(tmp_path, "Asterix", "dqn_strong", 0, 1.2)
+    write_run(tmp_path, "Asterix", "dyna_sampled", 0, 2.0)
+    write_run(tmp_path, "Breakout", "dqn_strong", 0, 5.0)  # no sampled run on Breakout: not shown
+    path = tmp_path / "Asterix__dyna_sampled__s0.json"
+    record = json.loads(path.read_text())
+    record.update(validator_truth={"injected_valid_fraction": 0.7}, row_events={"imagined_rewarded_fraction": 0.003})
+    path.write_text(json.dumps(record))
+    rows = sampled_table.online_table(tmp_path, [0]).splitlines()[2:]
+    assert rows == [
+        "| Asterix | `dqn_strong` | 0 | 1.20 | 0.90 | 0k | - | - | 0k | 1 |",
+        "| Asterix | `dyna_sampled` | 0 | 2.00 | 1.50 | 0k | 0.3% | 70.0% | 0k | 1 |",
+    ]
+    screen = {
+        "game": "asterix",
+        "tag": "mix32",
+        "finished": True,
+        "settings": {"model": {"n_outcomes": 32, "history": 4}},
+        "numbers": {
+            "valid_1step": 0.871, "valid_through_k": [0.9, 0.463], "exact_1step": 0.761, "copy_last_exact": 0.335,
+            "unseen_mass": 0.012, "rewarded_share_imagined": 0.009, "rewarded_share_emulator": 0.006, "rewarded_valid": 0.0,
+            "bits_per_frame": 1.816, "train_seconds": 740.0, "seconds_per_1000_sampled_steps": 0.85,
+        },
+    }  # fmt: skip
+    (tmp_path / "screen").mkdir()
+    (tmp_path / "screen" / "asterix__mix32.json").write_text(json.dumps(screen))
+    (line,) = sampled_table.table(tmp_path / "screen").splitlines()[2:]
+    assert line.startswith("| asterix | mix32 (n_outcomes 32, history 4) | 87.1% | 46.3% | 76.1% | 33.5% | 0.012 |") and "| 1.82 |" in line
