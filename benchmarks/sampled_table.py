@@ -44,6 +44,7 @@ ONLINE = Path(__file__).resolve().parent / "results" / "strong_minatar"
 # the sampling model's methods beside the grid's references at the same protocol and budget
 ONLINE_METHODS = (
     "dqn_strong",
+    "dqn_strong_sampled_updates",
     "dqn_strong_emulator_x4_updates",
     "dyna_emulator_x4",
     "dyna_validator_tuned",
