@@ -112,9 +112,9 @@ def test_calibrated_threshold_passes_the_chosen_share_of_unseen_real_frames():
     trained_on = []
     sample = model.recent_buffer.sample
 
-    def spy(batch_size, length, rng, subset="all", replace=True):
+    def spy(batch_size, length, rng, subset="all", replace=True, **kwargs):
         trained_on.append(subset)
-        return sample(batch_size, length, rng, subset, replace)
+        return sample(batch_size, length, rng, subset, replace, **kwargs)
 
     model.recent_buffer.sample = spy
     model.learn(1000)
