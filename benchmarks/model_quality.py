@@ -27,8 +27,8 @@ from machine import commit, describe_machine
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
-from sb3_dyna.simulators import roll_along
-from sb3_dyna.visualize import imagine_beside_real, rollout_beside_real, save_gif, save_strip
+from sb3_dyna.simulators import LearnedSimulator, roll_along
+from sb3_dyna.visualize import EpisodeContext, imagine_beside_real, rollout_beside_real, save_gif, save_strip
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -68,7 +68,7 @@ def k_step_errors(model: DynaDQN, windows, horizon: int):
     last = spec.newest(obs).float()
     rows = []
     with th.inference_mode():
-        start = model.env_model.start(obs, th.as_tensor(windows.reward_history, device=device))
+        start = LearnedSimulator(model.env_model).start(obs, th.as_tensor(windows.reward_history, device=device), None, windows.to(device))
         for k, step in enumerate(roll_along(model.env_model, start, th.as_tensor(windows.actions[:, :horizon], device=device))):
             truth = th.as_tensor(windows.next_frames[:, k], device=device).float()
             rows.append(
@@ -92,9 +92,13 @@ def lockstep(model: DynaDQN, env_id: str, n_rollouts: int, horizon: int, seed: i
     accepted_err, rejected_err, prefix_vs_truth = [], [], []
     for _ in range(n_rollouts):
         obs = env.reset()
+        context = EpisodeContext(model.frame_spec, getattr(model.env_model, "context_frames", None) or 0)
+        context.reset(obs)
         for _ in range(int(rng.integers(0, 5))):
-            obs, _, _, _ = env.step(model.predict(obs, deterministic=True)[0])
-        rollout = rollout_beside_real(model, env, obs, horizon, epsilon=0.1, rng=rng)
+            action = model.predict(obs, deterministic=True)[0]
+            obs, _, dones, _ = env.step(action)
+            context.step(int(action[0]), obs, bool(dones[0]))
+        rollout = rollout_beside_real(model, env, obs, horizon, epsilon=0.1, rng=rng, context=context)
         accepted = rollout.scores > model.validator_threshold
         prefix = int(np.argmin(accepted)) if not accepted.all() else len(accepted)  # the planner's accepted prefix
         for i, err in enumerate(rollout.squared_error):
@@ -122,13 +126,16 @@ def planning_compute(model: DynaDQN, horizons=(10, 50, 100), rounds: int = 10, s
     """The validator's compute saving: model steps actually run by the early-stopping planner vs the full m*K,
     from the trained model's own recent real states (nothing is injected)."""
     rng, rows = np.random.default_rng(seed), []
+    context_frames = getattr(model.env_model, "context_frames", None)
     full_horizon = model.planner.horizon
     for horizon in horizons:
         model.planner.horizon = horizon
         steps = accepted = 0
         for _ in range(rounds):
-            start = model.recent_buffer.sample(model.n_rollouts, 1, rng)
-            imagined = model.planner.rollout(start.obs, start.reward_history, start.previous_actions, model.exploration_rate, rng)
+            start = model.recent_buffer.sample(model.n_rollouts, 1, rng, context_frames=context_frames)
+            imagined = model.planner.rollout(
+                start.obs, start.reward_history, start.previous_actions, model.exploration_rate, rng, context=start
+            )
             steps, accepted = steps + imagined.model_steps, accepted + len(imagined.actions)
         full = rounds * model.n_rollouts * horizon
         rows.append(
@@ -173,15 +180,17 @@ def main() -> None:
     held_out.learn(5000)
     rng = np.random.default_rng(args.seed)
     ks = [1, 3, 5, 10, 20]
-    windows = held_out.recent_buffer.sample(256, max(ks), rng)
+    context_frames = getattr(model.env_model, "context_frames", None)  # a model with memory reads earlier frames
+    windows = held_out.recent_buffer.sample(256, max(ks), rng, context_frames=context_frames)
     errors = [row for row in k_step_errors(model, windows, max(ks)) if row["k"] in ks]
     print("k-step errors:", errors, flush=True)
-    one = held_out.recent_buffer.sample(1000, 1, rng)
+    one = held_out.recent_buffer.sample(1000, 1, rng, context_frames=context_frames)
     spec = model.frame_spec
     with th.inference_mode():
         obs = th.as_tensor(one.obs, device=model.device)
         actions = th.as_tensor(one.actions[:, 0], device=model.device)
-        fake = model.env_model.predict_frames(model.env_model.start(obs, th.as_tensor(one.reward_history, device=model.device)), actions)
+        start = LearnedSimulator(model.env_model).start(obs, th.as_tensor(one.reward_history, device=model.device), None, one.to(model.device))
+        fake = model.env_model.predict_frames(start, actions)
         real = th.as_tensor(one.next_frames[:, 0], device=model.device)
         real_scores = model.validator.probability(spec.context(obs), real, actions).cpu().numpy()
         fake_scores = model.validator.probability(spec.context(obs), fake, actions).cpu().numpy()

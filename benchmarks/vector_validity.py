@@ -7,6 +7,7 @@ numbers after the reset, so one draw is every draw. One JSON file per game and s
 
     python benchmarks/vector_validity.py                          # CartPole-v1 and Acrobot-v1, 20k steps, seed 0
     python benchmarks/vector_validity.py --envs CartPole-v1 --steps 5000
+    python benchmarks/vector_validity.py --envs CartPole-v1 --kwargs '{"model_predict_termination": true}' --tag term
 """
 
 import argparse
@@ -30,14 +31,17 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", default=str(RESULTS))
+    parser.add_argument("--kwargs", default="{}", help="DynaDQN keyword arguments beside the defaults, as JSON")
+    parser.add_argument("--tag", default="", help="a name for these settings in the file name (``<env>__<tag>__s<seed>.json``)")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    kwargs = json.loads(args.kwargs)
     code = commit()  # the commit whose code this process loaded, before anything can change the checkout
     for env_id in args.envs:
         started = time.time()
-        model = DynaDQN("MlpPolicy", env_id, seed=args.seed, ground_truth_metrics=True)
+        model = DynaDQN("MlpPolicy", env_id, seed=args.seed, ground_truth_metrics=True, **kwargs)
         model.learn(args.steps)
         truth = model.diagnostics.validator_truth_totals
         result = {
@@ -45,7 +49,7 @@ def main() -> None:
             "method": "dyna_validator_defaults",
             "seed": args.seed,
             "steps": args.steps,
-            "settings": {"ground_truth_metrics": True},
+            "settings": {"ground_truth_metrics": True, **kwargs},
             "imagined": model.n_imagined,
             "injected_valid_fraction": truth["injected_exact_fraction"],  # exact within the tolerance = valid here
             "validator_truth": {k: (None if v != v else v) for k, v in truth.items()},
@@ -55,9 +59,9 @@ def main() -> None:
             "command": " ".join(["python", *sys.argv]),
             "finished": True,
         }
-        path = out / f"{env_id}__s{args.seed}.json"
+        path = out / (f"{env_id}__{args.tag}__s{args.seed}.json" if args.tag else f"{env_id}__s{args.seed}.json")
         path.write_text(json.dumps(result, indent=1))
-        print(f"{env_id}: {model.n_imagined} imagined rows, {truth['injected_exact_fraction']:.1%} valid; wrote {path}", flush=True)
+        print(f"{env_id} {args.tag}: {model.n_imagined} imagined rows, {truth['injected_exact_fraction']:.1%} valid; wrote {path}", flush=True)
 
 
 if __name__ == "__main__":

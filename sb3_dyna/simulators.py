@@ -9,7 +9,7 @@ import torch as th
 from sb3_dyna.buffers import Windows
 from sb3_dyna.emulator import Emulator
 from sb3_dyna.env_model import shift_reward_history
-from sb3_dyna.frames import VECTOR_ATOL, VECTOR_RTOL, FrameSpec
+from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import ModelState, SimulatedStep, Simulator, WorldModel
 
 
@@ -111,12 +111,10 @@ class ValidityJudge(EmulatorSimulator):
         true = [frames.copy(), rewards.astype(np.float32), terminated.copy()]
         judged = np.ones(len(self.games), bool) if on_track is None else on_track.cpu().numpy()
 
-        def same(out, i: int) -> bool:
-            if self.spec.kind == "vector":  # floats: within the tolerance of FrameSpec.frames_match
-                true = out.frames[0].astype(np.float32)
-                frame_ok = bool(np.all(np.abs(frames[i] - true) <= VECTOR_ATOL + VECTOR_RTOL * np.abs(true)))
-            else:
-                frame_ok = bool(np.array_equal(out.frames[0], frames[i]))
+        predicted = step.frame.cpu()
+
+        def same(out, i: int) -> bool:  # the frame as FrameSpec.frames_match has it (exact, or within the tolerance)
+            frame_ok = bool(self.spec.frames_match(predicted[i : i + 1], th.as_tensor(out.frames[:1]))[0])
             return frame_ok and np.clip(out.rewards[0], -1, 1) == rewards[i] and bool(out.terminated[0] == terminated[i])
 
         for i in np.flatnonzero(judged).tolist():

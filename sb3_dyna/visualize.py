@@ -1,5 +1,6 @@
 """Pictures of what the model imagines: imagined vs real frames from the same start state (paper Figs. 7-8)."""
 
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -7,7 +8,9 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_dyna.buffers import Windows
 from sb3_dyna.dyna_dqn import DynaDQN
+from sb3_dyna.frames import FrameSpec
 
 
 @dataclass
@@ -19,6 +22,54 @@ class ImaginedVsReal:
     scores: np.ndarray  # (K,), validator probability of each imagined frame (nan without validator)
     actions: np.ndarray  # (K,)
     squared_error: np.ndarray  # (K,), mean squared error per frame on the stored scale
+
+
+class EpisodeContext:
+    """
+    What a model with memory (``WorldModel.context_frames``) reads besides the observation, kept while one real
+    environment plays: its last frames, the previous action and the episode step, as the recent buffer would give
+    them. At an episode start the first frame repeats and the previous action is 0, as in the buffer.
+
+    :param spec: the frame layout
+    :param frames: how many frames before the newest one to keep (the model's ``context_frames``)
+    """
+
+    def __init__(self, spec: FrameSpec, frames: int) -> None:
+        self.spec, self.frames = spec, frames
+        self.history: deque[np.ndarray] = deque(maxlen=frames + 1)
+        self.previous_action, self.episode_step = 0, 0
+
+    def reset(self, obs: np.ndarray) -> None:
+        """The episode begins at ``obs`` (one environment's observation, batch dimension of 1)."""
+        newest = np.asarray(self.spec.newest(np.asarray(obs).reshape(1, *self.spec.obs_shape)))[0]
+        self.history.clear()
+        self.history.extend([newest] * (self.frames + 1))
+        self.previous_action, self.episode_step = 0, 0
+
+    def step(self, action: int, next_obs: np.ndarray, done: bool) -> None:
+        """The environment took ``action`` and is now at ``next_obs`` (after an automatic reset when ``done``)."""
+        if done:
+            self.reset(next_obs)
+            return
+        self.history.append(np.asarray(self.spec.newest(np.asarray(next_obs).reshape(1, *self.spec.obs_shape)))[0])
+        self.previous_action, self.episode_step = int(action), self.episode_step + 1
+
+    def windows(self, device: th.device) -> Windows:
+        """The context of the current state as one start window on ``device`` (its transition fields empty)."""
+        if not self.history:
+            raise ValueError("EpisodeContext.reset(obs) must see the episode's first observation")
+        empty = np.zeros((1, 0), dtype=np.float32)
+        return Windows(
+            obs=np.asarray(self.history[-1])[None],
+            reward_history=np.zeros((1, max(self.spec.n_stack - 1, 0)), dtype=np.float32),
+            previous_actions=np.array([self.previous_action]),
+            actions=empty.astype(np.int64),
+            rewards=empty,
+            next_frames=np.zeros((1, 0, *self.spec.frame_shape), dtype=np.asarray(self.history[-1]).dtype),
+            terminations=empty.astype(bool),
+            history=np.asarray(list(self.history)[:-1]).reshape(1, self.frames, *self.spec.frame_shape),
+            episode_steps=np.array([self.episode_step]),
+        ).to(device)
 
 
 def imagine_beside_real(model: DynaDQN, env: VecEnv, horizon: int, warmup_steps: int = 60) -> ImaginedVsReal:
@@ -33,13 +84,24 @@ def imagine_beside_real(model: DynaDQN, env: VecEnv, horizon: int, warmup_steps:
     """
     env = DynaDQN._wrap_env(env, verbose=0, monitor_wrapper=False)  # channel-first, as in training
     obs = np.asarray(env.reset())
+    context = EpisodeContext(model.frame_spec, getattr(model.env_model, "context_frames", None) or 0)
+    context.reset(obs)
     for _ in range(warmup_steps):
-        obs = np.asarray(env.step(model.predict(obs, deterministic=True)[0])[0])
-    return rollout_beside_real(model, env, obs, horizon)
+        action = model.predict(obs, deterministic=True)[0]
+        obs, _, dones, _ = env.step(action)
+        obs = np.asarray(obs)
+        context.step(int(action[0]), obs, bool(dones[0]))
+    return rollout_beside_real(model, env, obs, horizon, context=context)
 
 
 def rollout_beside_real(
-    model: DynaDQN, env: VecEnv, obs: np.ndarray, horizon: int, epsilon: float = 0.0, rng: np.random.Generator | None = None
+    model: DynaDQN,
+    env: VecEnv,
+    obs: np.ndarray,
+    horizon: int,
+    epsilon: float = 0.0,
+    rng: np.random.Generator | None = None,
+    context: EpisodeContext | None = None,
 ) -> ImaginedVsReal:
     """
     Roll the model out from ``obs``, the current observation of ``env``, while stepping ``env`` with the same
@@ -52,6 +114,8 @@ def rollout_beside_real(
     :param horizon: K
     :param epsilon: probability of a uniformly random action
     :param rng: source of the random actions (needed when ``epsilon > 0``)
+    :param context: the frames, previous action and episode step that led to ``obs``, for a model with memory
+        (``WorldModel.context_frames``, e.g. ``SampledWorldModel``); kept by the caller while it played
     """
     if epsilon > 0 and rng is None:
         raise ValueError(f"epsilon={epsilon}: random actions need rng=np.random.default_rng(seed)")
@@ -60,8 +124,15 @@ def rollout_beside_real(
     world_model, n_actions = model.env_model, int(model.action_space.n)  # type: ignore[attr-defined]
     spec, device = model.frame_spec, model.device
     stack = th.as_tensor(obs, device=device).reshape(1, *spec.obs_shape)
-    # a fresh episode's rollout: no rewards inside the stack yet (the model's own memory starts from them)
-    state = world_model.start(stack, th.zeros(1, max(spec.n_stack - 1, 0), device=device))
+    needs_context = getattr(world_model, "context_frames", None) is not None
+    if needs_context and context is None:
+        raise ValueError(
+            f"{type(world_model).__name__} reads the frames before the observation: pass context=EpisodeContext(...), "
+            "reset at the episode's first observation and stepped with every action since"
+        )
+    # no rewards inside the stack yet (a rollout's own memory starts from them)
+    rewards = th.zeros(1, max(spec.n_stack - 1, 0), device=device)
+    state = world_model.start(stack, rewards, context.windows(device)) if needs_context else world_model.start(stack, rewards)
     real, imagined, scores, actions = [], [], [], []
     world_model.eval()
     with th.inference_mode():

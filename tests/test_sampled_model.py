@@ -4,13 +4,15 @@ draws; the model plugs into DynaDQN by class."""
 import numpy as np
 import pytest
 import torch as th
+from gymnasium import spaces
 
 from sb3_dyna import DynaDQN, make_minatar_env
-from sb3_dyna.emulator import make_emulator
+from sb3_dyna.emulator import Emulator, EmulatorStep, make_emulator
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import ModelState, SimulatedStep
 from sb3_dyna.sampled_model import SampledDynamics, SampledWorldModel
 from sb3_dyna.simulators import ValidityJudge
+from sb3_dyna.visualize import imagine_beside_real, rollout_beside_real
 
 
 def test_the_latent_draws_each_outcome_of_a_coin_flip_where_a_deterministic_model_would_draw_neither():
@@ -126,6 +128,12 @@ def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_pat
     with open(f"{memory_logger.get_dir()}/progress.csv") as file:
         logged = file.readline().strip().split(",")
     assert "dyna/imagined_valid_fraction" in logged and "dyna/imagined_exact_fraction" not in logged
+    # its pictures: the frames it draws beside the real ones, from the context the warm-up kept
+    strip = imagine_beside_real(model, make_minatar_env("MinAtar/Breakout-v1", seed=3), horizon=5, warmup_steps=4)
+    assert strip.imagined.shape == strip.real.shape and set(np.unique(strip.imagined)) <= {0, 1}
+    with pytest.raises(ValueError, match="context=EpisodeContext"):
+        env = DynaDQN._wrap_env(make_minatar_env("MinAtar/Breakout-v1", seed=3), verbose=0, monitor_wrapper=False)
+        rollout_beside_real(model, env, env.reset(), horizon=2)
     model.save(tmp_path / "sampled.zip")
     loaded = DynaDQN.load(tmp_path / "sampled.zip", env=make_minatar_env("MinAtar/Breakout-v1", seed=1))
     assert isinstance(loaded.env_model, SampledWorldModel)
@@ -162,3 +170,36 @@ def test_validity_of_vector_frames_is_equality_within_the_tolerance_and_classic_
         judge.start(th.as_tensor(np.stack(starts)), th.zeros(20, 0), snapshots)
         valid, _ = judge.judge(th.as_tensor(actions), as_step(real.frames + offset, real.rewards, real.terminated))
         assert bool(valid.all()) is expected and bool(valid.any()) is expected
+
+
+class FixedPixels(Emulator):
+    """A stand-in console that always shows one grey frame: ALE's kind of emulator, which cannot redraw."""
+
+    def __init__(self, frame: np.ndarray) -> None:
+        self.frame = frame
+
+    def snapshot(self, env_index: int) -> bytes:
+        return b""
+
+    def restore(self, snapshot: bytes) -> None:
+        return None
+
+    def step(self, states, actions) -> EmulatorStep:
+        n = len(states)
+        return EmulatorStep(np.repeat(self.frame[None], n, 0), np.zeros(n, np.float32), np.zeros(n, bool))
+
+
+def test_validity_of_pixel_frames_is_the_same_match_as_exactness():
+    """On pixels validity is exactness as FrameSpec.frames_match has it: within the clipped loss's tolerance of the
+    console's frame (a squared error of at most C = 15 per pixel on the 0..255 scale: 3.9 grey levels), so a 2-level difference is valid and a flipped pixel
+    is not, whatever N of draws."""
+    spec = FrameSpec(spaces.Box(0, 255, (1, 84, 84), np.uint8))
+    frame = np.full((1, 84, 84), 100, np.uint8)
+    near, flipped = frame + 2, frame.copy()
+    flipped[0, 40, 40] = 255
+    predicted = np.stack([near, flipped, frame])
+    judge = ValidityJudge(FixedPixels(frame), spec, draws=64)
+    judge.start(th.as_tensor(predicted), th.zeros(3, 0), [b""] * 3)
+    valid, _ = judge.judge(th.zeros(3, dtype=th.long), as_step(predicted, np.zeros(3, np.float32), np.zeros(3, bool)))
+    expected = spec.frames_match(th.as_tensor(predicted), th.as_tensor(np.stack([frame] * 3)))
+    assert valid.tolist() == expected.tolist() == [True, False, True]

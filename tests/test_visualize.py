@@ -1,9 +1,12 @@
 import numpy as np
 import pytest
+import torch as th
 from PIL import Image
 
 from sb3_dyna import DynaDQN, make_minatar_env
-from sb3_dyna.visualize import imagine_beside_real, rollout_beside_real, save_gif, save_strip
+from sb3_dyna.buffers import RecentRealBuffer
+from sb3_dyna.frames import FrameSpec
+from sb3_dyna.visualize import EpisodeContext, imagine_beside_real, rollout_beside_real, save_gif, save_strip
 from tests.conftest import FAST_DYNA
 
 
@@ -47,3 +50,29 @@ def test_epsilon_one_takes_the_rng_actions(model):
     draws = np.random.default_rng(7)
     expected = [(draws.random(), int(draws.integers(model.action_space.n)))[1] for _ in result.actions]
     assert list(result.actions) == expected
+
+
+def test_episode_context_is_what_the_recent_buffer_gives_a_model_with_memory():
+    """Pictures of a model with memory start from the context a played episode kept: the same last frames, previous
+    action and episode step as the recent buffer's windows of the same steps, across episode ends."""
+    env = DynaDQN._wrap_env(make_minatar_env("MinAtar/Breakout-v1", seed=5), verbose=0, monitor_wrapper=False)
+    spec = FrameSpec(env.observation_space)
+    buffer = RecentRealBuffer(200, spec, n_envs=1)
+    context = EpisodeContext(spec, frames=3)
+    rng = np.random.default_rng(0)
+    obs = env.reset()
+    context.reset(obs)
+    ends = 0
+    for row in range(60):
+        action = np.array([rng.integers(env.action_space.n)])
+        tracked = context.windows(th.device("cpu"))
+        next_obs, rewards, dones, infos = env.step(action)
+        true_next = infos[0]["terminal_observation"][None] if dones[0] else next_obs
+        buffer.add(obs, true_next, action, rewards, dones)
+        stored = buffer._windows(np.array([row]), np.array([0]), 1, context_frames=3)
+        np.testing.assert_array_equal(tracked.history.numpy(), stored.history)
+        assert int(tracked.previous_actions) == int(stored.previous_actions[0])
+        assert int(tracked.episode_steps) == int(stored.episode_steps[0])
+        context.step(int(action[0]), next_obs, bool(dones[0]))
+        obs, ends = next_obs, ends + int(dones[0])
+    assert ends >= 2  # random Breakout episodes last about 9 steps: the resets were crossed
