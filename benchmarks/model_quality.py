@@ -189,7 +189,9 @@ def main() -> None:
     with th.inference_mode():
         obs = th.as_tensor(one.obs, device=model.device)
         actions = th.as_tensor(one.actions[:, 0], device=model.device)
-        start = LearnedSimulator(model.env_model).start(obs, th.as_tensor(one.reward_history, device=model.device), None, one.to(model.device))
+        start = LearnedSimulator(model.env_model).start(
+            obs, th.as_tensor(one.reward_history, device=model.device), None, one.to(model.device)
+        )
         fake = model.env_model.predict_frames(start, actions)
         real = th.as_tensor(one.next_frames[:, 0], device=model.device)
         real_scores = model.validator.probability(spec.context(obs), real, actions).cpu().numpy()

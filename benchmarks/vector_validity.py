@@ -61,7 +61,9 @@ def main() -> None:
         }
         path = out / (f"{env_id}__{args.tag}__s{args.seed}.json" if args.tag else f"{env_id}__s{args.seed}.json")
         path.write_text(json.dumps(result, indent=1))
-        print(f"{env_id} {args.tag}: {model.n_imagined} imagined rows, {truth['injected_exact_fraction']:.1%} valid; wrote {path}", flush=True)
+        print(
+            f"{env_id} {args.tag}: {model.n_imagined} imagined rows, {truth['injected_exact_fraction']:.1%} valid; wrote {path}", flush=True
+        )
 
 
 if __name__ == "__main__":
