@@ -18,6 +18,8 @@ from pathlib import Path
 
 import torch as th
 from machine import commit, describe_machine
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_dyna import DynaDQN
 
@@ -44,6 +46,9 @@ def main() -> None:
         model = DynaDQN("MlpPolicy", env_id, seed=args.seed, ground_truth_metrics=True, **kwargs)
         model.learn(args.steps)
         truth = model.diagnostics.validator_truth_totals
+        # the agent it trained: 10 greedy episodes on an environment of its own seed
+        eval_env = make_vec_env(env_id, n_envs=1, seed=10_000 + args.seed)
+        mean_return, std_return = evaluate_policy(model, eval_env, n_eval_episodes=10, deterministic=True)
         result = {
             "env_id": env_id,
             "method": "dyna_validator_defaults",
@@ -51,6 +56,8 @@ def main() -> None:
             "steps": args.steps,
             "settings": {"ground_truth_metrics": True, **kwargs},
             "imagined": model.n_imagined,
+            "final_return": float(mean_return),
+            "final_return_std": float(std_return),
             "injected_valid_fraction": truth["injected_exact_fraction"],  # exact within the tolerance = valid here
             "validator_truth": {k: (None if v != v else v) for k, v in truth.items()},
             "wall_s": round(time.time() - started, 1),
@@ -62,7 +69,8 @@ def main() -> None:
         path = out / (f"{env_id}__{args.tag}__s{args.seed}.json" if args.tag else f"{env_id}__s{args.seed}.json")
         path.write_text(json.dumps(result, indent=1))
         print(
-            f"{env_id} {args.tag}: {model.n_imagined} imagined rows, {truth['injected_exact_fraction']:.1%} valid; wrote {path}", flush=True
+            f"{env_id} {args.tag}: {model.n_imagined} imagined rows, {truth['injected_exact_fraction']:.1%} valid, return {mean_return:.1f}; wrote {path}",
+            flush=True,
         )
 
 

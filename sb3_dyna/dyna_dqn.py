@@ -336,7 +336,7 @@ class DynaDQN(DQN):
         self._dynamics_healthy = True
         if result.threshold is not None:  # the calibrated rule's new T
             self._acceptance_threshold = self.planner.threshold = result.threshold
-        with_termination = self.settings.model is None or self.settings.model.predict_termination
+        with_termination = bool(getattr(self.env_model, "predict_termination", True))  # a head of the model's own: logged
         for key, value in result.metrics.items():
             if key != "termination_loss" or with_termination:
                 self.logger.record(f"dyna/{key}", value)

@@ -101,6 +101,23 @@ def resolve_arch(name: str, spec: FrameSpec) -> str:
     return name
 
 
+def outcome_defaults(
+    spec: FrameSpec, predict_termination: bool | None, termination_weight: float | None, outcome_head: str
+) -> tuple[bool, float, str]:
+    """
+    The settings left to the observation (None, ``"auto"``) made concrete: state vectors read their reward and
+    termination from the transition's two states, with a termination head weighted 10x (CartPole, 20k steps, the
+    defaults otherwise: 83% of imagined rows valid against 42% with the paper's heads and no termination);
+    images keep the paper's model (no termination head, the bottleneck's reward head).
+    """
+    vector = spec.kind == "vector"
+    return (
+        vector if predict_termination is None else predict_termination,
+        (10.0 if vector else 1.0) if termination_weight is None else termination_weight,
+        ("frames" if vector else "bottleneck") if outcome_head == "auto" else outcome_head,
+    )
+
+
 def conv_encoder(
     in_channels: int, convs: ConvSpec, height: int, width: int, activation: type[nn.Module] = nn.ReLU
 ) -> tuple[nn.Sequential, list[tuple[int, int]]]:
@@ -213,13 +230,13 @@ class EnvironmentModel(WorldModel):
         False outputs the frame itself, as Oh et al. do
     :param predict_termination: add a head that predicts whether a transition ends the episode (trained on
         terminations, not on time-limit truncations); an imagined step is terminal when its probability is above
-        ``termination_threshold``
+        ``termination_threshold``; None: by observation (``outcome_defaults``)
     :param round_reward: imagined rewards are the prediction rounded to the nearest of -1, 0, 1, the values clipped
         real rewards take (a regression alone leaves small non-zero rewards on every imagined row)
     :param termination_threshold: the head's probability above which an imagined step ends the episode
     :param termination_weight: the weight of terminal transitions in the head's cross-entropy (``pos_weight``):
         terminations are a few % of transitions, and fewer as the agent improves, so an unweighted head can learn
-        "never"
+        "never"; None: by observation (``outcome_defaults``)
     :param outcome_margin: an imagined step is *sure* when its clipped reward lies within this of -1, 0 or 1 (with
         ``outcome_head="frames"``: its reward class has a probability of at least 1 - margin) and (with the
         termination head) its termination probability within this of 0 or 1; planning stops a rollout before a step
@@ -227,7 +244,8 @@ class EnvironmentModel(WorldModel):
         through a real termination, or keeps a reward of 0.5, is wrong however right its frame is
     :param outcome_head: ``"bottleneck"``: reward (and termination) heads on the hidden vector, as Oh et al. and
         Leibfried et al.; ``"frames"``: a ``TransitionOutcome`` reads them from the stack, the predicted next frame and
-        the action, the reward as a class of -1, 0, 1 (imagined rewards then take those values)
+        the action, the reward as a class of -1, 0, 1 (imagined rewards then take those values); ``"auto"``: by
+        observation (``outcome_defaults``)
     """
 
     def __init__(
@@ -236,16 +254,20 @@ class EnvironmentModel(WorldModel):
         n_actions: int,
         arch: str = "auto",
         predict_delta: bool = True,
-        predict_termination: bool = False,
+        predict_termination: bool | None = None,
         round_reward: bool = False,
         termination_threshold: float = 0.5,
-        termination_weight: float = 1.0,
+        termination_weight: float | None = None,
         outcome_margin: float | None = None,
-        outcome_head: str = "bottleneck",
+        outcome_head: str = "auto",
     ) -> None:
         super().__init__(spec, n_actions)
-        if outcome_head not in ("bottleneck", "frames"):
-            raise ValueError(f"model_outcome_head={outcome_head!r} must be 'bottleneck' or 'frames'")
+        if outcome_head not in ("auto", "bottleneck", "frames"):
+            raise ValueError(f"model_outcome_head={outcome_head!r} must be 'auto', 'bottleneck' or 'frames'")
+        predict_termination, termination_weight, outcome_head = outcome_defaults(
+            spec, predict_termination, termination_weight, outcome_head
+        )
+        self.predict_termination = predict_termination
         arch = resolve_arch(arch, spec)
         self.predict_delta = predict_delta and spec.kind in ("pixels", "vector")
         self.round_reward = round_reward

@@ -1,6 +1,6 @@
 """
-A sampling world model for MinAtar-sized binary frames: one next frame *drawn* from what the game can produce,
-not the mean of those outcomes.
+A sampling world model for MinAtar-sized binary frames and for state vectors: one next frame *drawn* from what the
+game can produce, not the mean of those outcomes.
 
 A deterministic model of a game with random spawns or hidden timers predicts the average next frame, a frame the
 emulator never produces (half a car, a faint enemy in every free row). Here the randomness of a step lives in a
@@ -43,13 +43,133 @@ from sb3_dyna.interfaces import ModelLoss, ModelState, SimulatedStep, WorldModel
 REWARD_VALUES = (-1.0, 0.0, 1.0)
 
 
-class SampledDynamics(nn.Module):
+class OutcomeMixture(nn.Module):
     """
-    Action-conditional next-frame model with a discrete latent for the game's randomness.
+    What the frame and the vector networks share: a mixture over ``n_outcomes`` next frames with a learned prior,
+    trained winner-takes-all, drawn by its prior, and the outcome heads read from the transition's frames.
 
     Rare outcomes (a reward, the end of an episode) count through loss weights rather than oversampling: the
     model's training batches are drawn from the recent buffer as they come, and a weight needs no second sampler
     (nor a record of which rows were rewarded) beside it.
+
+    A subclass gives ``outcome_frames`` (the prior and each outcome's parameters), ``_per_outcome`` (each
+    outcome's log-likelihood of a real next frame), ``_draw`` (the frame of a drawn outcome) and ``outcome_logits``.
+    """
+
+    reward_weight: float
+    termination_weight: float
+    spread: float
+
+    def outcome_frames(
+        self, frames: th.Tensor, previous_actions: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor
+    ) -> tuple[th.Tensor, Any]:
+        """The prior's log-probabilities ``(B, n_outcomes)`` and the outcomes' parameters."""
+        raise NotImplementedError
+
+    def outcome_logits(
+        self, newest_frame: th.Tensor, next_frame: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """Reward logits ``(B, 3)`` over the clipped rewards (-1, 0, +1) and the termination logit ``(B,)``."""
+        raise NotImplementedError
+
+    def _per_outcome(self, outcomes: Any, next_frame: th.Tensor) -> th.Tensor:
+        """``(B, n_outcomes)`` log p(next_frame | z), in nats."""
+        raise NotImplementedError
+
+    def _draw(self, outcomes: Any, z: th.Tensor) -> th.Tensor:
+        """The next frame of outcome ``z`` ``(B,)`` of each row, as floats."""
+        raise NotImplementedError
+
+    def head_modules(self) -> list[nn.Module]:
+        """The outcome heads' modules (they train at their own learning rate: ``SampledWorldModel.parameter_groups``)."""
+        raise NotImplementedError
+
+    def _log_likelihood(self, log_prior: th.Tensor, outcomes: Any, next_frame: th.Tensor) -> th.Tensor:
+        """``(B,)`` log p(next_frame) = log sum_z prior(z) p(x | z), in nats."""
+        return th.logsumexp(log_prior + self._per_outcome(outcomes, next_frame), 1)
+
+    # ---- training -------------------------------------------------------------------------------------------------
+
+    def loss(
+        self,
+        frames: th.Tensor,
+        previous_actions: th.Tensor,
+        actions: th.Tensor,
+        episode_steps: th.Tensor,
+        next_frame: th.Tensor,
+        reward: th.Tensor,
+        terminated: th.Tensor,
+    ) -> dict[str, th.Tensor]:
+        """
+        The training loss of one batch of real transitions (inputs as ``outcome_frames``).
+
+        :param next_frame: ``(B, *frame_shape)`` the real next frame
+        :param reward: ``(B,)`` the reward (clipped to [-1, 1] here)
+        :param terminated: ``(B,)`` whether the step ended the episode
+        :return: ``loss`` (differentiable total), ``frame`` (the winner's negative log-likelihood and the prior's
+            cross-entropy on the winner, nats, batch mean), ``reward`` and ``termination`` (weighted
+            cross-entropies, batch means); the parts detached
+        """
+        log_prior, outcomes = self.outcome_frames(frames, previous_actions, actions, episode_steps)
+        per_outcome = self._per_outcome(outcomes, next_frame)  # (B, n_outcomes) log p(x | z)
+        # the frames learn winner-takes-all (multiple-choice learning): the outcome that explains the real frame best
+        # takes its gradient, so outcomes specialise; under the exact mixture likelihood alone they stay identical
+        # (a symmetric saddle: equal outcomes get equal responsibilities and move together). A small share of the
+        # gradient reaches every outcome so none dies; the prior learns which outcome wins.
+        winner = per_outcome.detach().argmax(1)
+        frame_loss = (-per_outcome.gather(1, winner[:, None]).squeeze(1) + F.nll_loss(log_prior, winner, reduction="none")).mean()
+        spread = -self.spread * per_outcome.mean(1).mean()
+        # the heads see the real next frame (teacher forcing): they learn what a real transition implies
+        target = next_frame.to(log_prior.dtype)
+        reward_logits, termination_logit = self.outcome_logits(frames[:, -1], target, actions, episode_steps)
+        reward_class = (reward.to(log_prior.dtype).clamp(-1.0, 1.0).round() + 1.0).long()
+        reward_w = th.where(reward_class != 1, self.reward_weight, 1.0).to(log_prior.dtype)
+        reward_loss = (reward_w * F.cross_entropy(reward_logits, reward_class, reduction="none")).mean()
+        done = terminated.to(log_prior.dtype)
+        termination_w = th.where(terminated.bool(), self.termination_weight, 1.0).to(log_prior.dtype)
+        termination_loss = (termination_w * F.binary_cross_entropy_with_logits(termination_logit, done, reduction="none")).mean()
+        total = frame_loss + spread + reward_loss + termination_loss
+        parts = {"frame": frame_loss, "reward": reward_loss, "termination": termination_loss}
+        return {"loss": total, **{name: value.detach() for name, value in parts.items()}}  # the parts for logging
+
+    # ---- sampling and likelihood ----------------------------------------------------------------------------------
+
+    @th.no_grad()
+    def sample(
+        self,
+        frames: th.Tensor,
+        previous_actions: th.Tensor,
+        actions: th.Tensor,
+        episode_steps: th.Tensor,
+        generator: th.Generator | None = None,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """
+        Draw one next step per row: z from the prior, the frame of that outcome (``_draw``: its mode; the latent
+        carries the step's randomness, so the frame stays coherent), then the outcome heads on that frame.
+
+        :param generator: torch generator for z, on the inputs' device (None: torch's global one)
+        :return: the next frame ``(B, *frame_shape)`` as floats, the reward ``(B,)`` in {-1, 0, 1}, terminated ``(B,)`` bool
+        """
+        log_prior, outcomes = self.outcome_frames(frames, previous_actions, actions, episode_steps)
+        z = th.multinomial(log_prior.exp(), 1, generator=generator).squeeze(1)
+        next_frame = self._draw(outcomes, z)
+        reward_logits, termination_logit = self.outcome_logits(frames[:, -1], next_frame, actions, episode_steps)
+        values = th.tensor(REWARD_VALUES, dtype=next_frame.dtype, device=next_frame.device)
+        return next_frame, values[reward_logits.argmax(-1)], termination_logit > 0  # p > 0.5 <=> logit > 0
+
+    @th.no_grad()
+    def log_likelihood_bits(
+        self, frames: th.Tensor, previous_actions: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor, next_frame: th.Tensor
+    ) -> th.Tensor:
+        """``(B,)`` the exact -log2 p(next_frame | inputs): bits per frame (a density's, for vectors)."""
+        log_prior, outcomes = self.outcome_frames(frames, previous_actions, actions, episode_steps)
+        return -self._log_likelihood(log_prior, outcomes, next_frame) / math.log(2.0)
+
+
+class SampledDynamics(OutcomeMixture):
+    """
+    Action-conditional next-frame model with a discrete latent for the game's randomness, for binary frames: each
+    outcome a frame of per-cell Bernoulli logits.
 
     :param n_channels: channels of a frame (MinAtar: one per object kind)
     :param n_actions: number of discrete actions
@@ -200,123 +320,176 @@ class SampledDynamics(nn.Module):
         target = next_frame.to(logits.dtype)[:, None].expand_as(logits)
         return -F.binary_cross_entropy_with_logits(logits, target, reduction="none").flatten(2).sum(2)
 
-    def _log_likelihood(self, log_prior: th.Tensor, logits: th.Tensor, next_frame: th.Tensor) -> th.Tensor:
-        """``(B,)`` log p(next_frame) = log sum_z prior(z) p(x | z), in nats."""
-        return th.logsumexp(log_prior + self._per_outcome(logits, next_frame), 1)
+    def _draw(self, outcomes: th.Tensor, z: th.Tensor) -> th.Tensor:
+        """The frame of outcome ``z``: its cells' logits > 0 (not drawn apart: the latent carries the randomness)."""
+        return (outcomes[th.arange(len(z), device=z.device), z] > 0).float()
 
-    # ---- training -------------------------------------------------------------------------------------------------
+    def head_modules(self) -> list[nn.Module]:
+        return [self.outcome_conv, self.outcome_fc]
 
-    def loss(
+
+class VectorSampledDynamics(OutcomeMixture):
+    """
+    The same model for state vectors (classic control): a mixture of ``n_outcomes`` diagonal Gaussians over the
+    next state, each mean the newest state plus a learned change, one standard deviation per entry and outcome.
+    A draw takes ``z`` from the prior and the mean of its Gaussian (the mode: as the binary model thresholds its
+    cells, the latent carries the step's randomness and the entries are not drawn apart). The outcome heads read the
+    transition's two states, as on frames: CartPole's end (the pole past 12 degrees, the cart past 2.4) is a
+    function of the next state, which the trunk's bottleneck would have to learn on the side.
+
+    Same methods, inputs and weights as ``SampledDynamics`` (``frames`` is ``(B, history, n)``); the likelihood is a
+    density, so its "bits per frame" are differential (they can be negative: a precise model of a deterministic game).
+
+    :param size: entries of a state
+    :param n_actions: number of discrete actions
+    :param history: states the model sees, oldest first
+    :param n_outcomes: classes of the latent. Classic control draws nothing after the reset, and there one outcome is
+        right: with 4, outcomes that won a few batches by chance kept some prior mass, and their draws were invalid
+        (offline CartPole, random play, 2,000 updates at 1e-3: 12.8% of next states within the tolerance, 99.8% with 1)
+    :param hidden: width of the two hidden layers
+    :param time_bits: bits of the episode step in the input (0: none; classic control shows its whole state)
+    :param reward_weight: loss weight of transitions with a nonzero clipped reward
+    :param termination_weight: loss weight of terminal transitions
+    :param spread: the share of the likelihood every outcome gets beside the winner's
+    :param min_std: the smallest standard deviation (in the observation's units), so the density stays finite
+    """
+
+    def __init__(
         self,
-        frames: th.Tensor,
-        previous_actions: th.Tensor,
-        actions: th.Tensor,
-        episode_steps: th.Tensor,
-        next_frame: th.Tensor,
-        reward: th.Tensor,
-        terminated: th.Tensor,
-    ) -> dict[str, th.Tensor]:
+        size: int,
+        n_actions: int,
+        history: int = 1,
+        n_outcomes: int = 1,
+        hidden: int = 256,
+        time_bits: int = 0,
+        reward_weight: float = 10.0,
+        termination_weight: float = 10.0,
+        spread: float = 0.01,
+        min_std: float = 1e-3,
+    ) -> None:
+        super().__init__()
+        for name, value in (("n_outcomes", n_outcomes), ("hidden", hidden), ("history", history)):
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"model_kwargs['{name}']={value!r} must be an integer >= 1")
+        self.size, self.n_actions, self.history, self.n_outcomes, self.time_bits = size, n_actions, history, n_outcomes, time_bits
+        self.reward_weight, self.termination_weight, self.spread = reward_weight, termination_weight, spread
+        self.log_min_std = math.log(min_std)
+        inputs = history * size + 2 * n_actions + time_bits
+        self.trunk = nn.Sequential(nn.Linear(inputs, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU())
+        self.prior = nn.Linear(hidden, n_outcomes)
+        self.change = nn.Linear(hidden, n_outcomes * size)
+        self.log_std = nn.Linear(hidden, n_outcomes * size)
+        self.outcome_net = nn.Sequential(
+            nn.Linear(2 * size + n_actions, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, len(REWARD_VALUES) + 1),
+        )
+
+    def outcome_frames(
+        self, frames: th.Tensor, previous_actions: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor
+    ) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
         """
-        The training loss of one batch of real transitions (inputs as ``outcome_frames``).
-
-        :param next_frame: ``(B, C, H, W)`` the real next frame, 0/1
-        :param reward: ``(B,)`` the reward (clipped to [-1, 1] here)
-        :param terminated: ``(B,)`` whether the step ended the episode
-        :return: ``loss`` (differentiable total), ``frame`` (the winner's negative log-likelihood and the prior's
-            cross-entropy on the winner, nats, batch mean), ``reward`` and ``termination`` (weighted
-            cross-entropies, batch means); the parts detached
+        :return: the prior's log-probabilities ``(B, n_outcomes)`` and each outcome's Gaussian, as the means and
+            the log standard deviations ``(B, n_outcomes, size)``
         """
-        log_prior, logits = self.outcome_frames(frames, previous_actions, actions, episode_steps)
-        per_outcome = self._per_outcome(logits, next_frame)  # (B, n_outcomes) log p(x | z)
-        # the frames learn winner-takes-all (multiple-choice learning): the outcome that explains the real frame best
-        # takes its gradient, so outcomes specialise; under the exact mixture likelihood alone they stay identical
-        # (a symmetric saddle: equal outcomes get equal responsibilities and move together). A small share of the
-        # gradient reaches every outcome so none dies; the prior learns which outcome wins.
-        winner = per_outcome.detach().argmax(1)
-        frame_loss = (-per_outcome.gather(1, winner[:, None]).squeeze(1) + F.nll_loss(log_prior, winner, reduction="none")).mean()
-        spread = -self.spread * per_outcome.mean(1).mean()
-        # the heads see the real next frame (teacher forcing): they learn what a real transition implies
-        target = next_frame.to(logits.dtype)
-        reward_logits, termination_logit = self.outcome_logits(frames[:, -1], target, actions, episode_steps)
-        reward_class = (reward.to(logits.dtype).clamp(-1.0, 1.0).round() + 1.0).long()
-        reward_w = th.where(reward_class != 1, self.reward_weight, 1.0).to(logits.dtype)
-        reward_loss = (reward_w * F.cross_entropy(reward_logits, reward_class, reduction="none")).mean()
-        done = terminated.to(logits.dtype)
-        termination_w = th.where(terminated.bool(), self.termination_weight, 1.0).to(logits.dtype)
-        termination_loss = (termination_w * F.binary_cross_entropy_with_logits(termination_logit, done, reduction="none")).mean()
-        total = frame_loss + spread + reward_loss + termination_loss
-        parts = {"frame": frame_loss, "reward": reward_loss, "termination": termination_loss}
-        return {"loss": total, **{name: value.detach() for name, value in parts.items()}}  # the parts for logging
+        if frames.dim() != 3 or tuple(frames.shape[1:]) != (self.history, self.size):
+            raise ValueError(f"frames must be (B, {self.history}, {self.size}), got {tuple(frames.shape)}")
+        frames = frames.float()
+        parts = [
+            frames.flatten(1),
+            F.one_hot(previous_actions.long(), self.n_actions).float(),
+            F.one_hot(actions.long(), self.n_actions).float(),
+        ]
+        if self.time_bits:
+            bits = th.arange(self.time_bits, device=episode_steps.device)
+            parts.append(((episode_steps.long()[:, None] >> bits) & 1).float())
+        u = self.trunk(th.cat(parts, 1))
+        means = frames[:, -1, None] + self.change(u).view(-1, self.n_outcomes, self.size)
+        log_std = self.log_std(u).view(-1, self.n_outcomes, self.size).clamp(self.log_min_std, 2.0)
+        return self.prior(u).log_softmax(-1), (means, log_std)
 
-    # ---- sampling and likelihood ----------------------------------------------------------------------------------
+    def outcome_logits(
+        self, newest_frame: th.Tensor, next_frame: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """Reward logits ``(B, 3)`` and the termination logit ``(B,)`` of ``newest_frame`` -> ``next_frame``."""
+        one_hot = F.one_hot(actions.long(), self.n_actions).float()
+        out = self.outcome_net(th.cat([newest_frame.float(), next_frame.float(), one_hot], 1))
+        return out[:, : len(REWARD_VALUES)], out[:, -1]
 
-    @th.no_grad()
-    def sample(
-        self,
-        frames: th.Tensor,
-        previous_actions: th.Tensor,
-        actions: th.Tensor,
-        episode_steps: th.Tensor,
-        generator: th.Generator | None = None,
-    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-        """
-        Draw one next step per row: z from the prior, the frame as z's logits > 0 (the cells are not drawn
-        independently: the latent carries the step's randomness, so the frame stays coherent), then the outcome
-        heads on that frame.
+    @staticmethod
+    def _per_outcome(gaussians: tuple[th.Tensor, th.Tensor], next_frame: th.Tensor) -> th.Tensor:
+        """``(B, n_outcomes)`` log N(next_frame | mean_z, std_z), summed over the entries, in nats."""
+        means, log_std = gaussians
+        z = (next_frame.float()[:, None] - means) * th.exp(-log_std)
+        return (-0.5 * z**2 - log_std - 0.5 * math.log(2 * math.pi)).sum(2)
 
-        :param generator: torch generator for z, on the inputs' device (None: torch's global one)
-        :return: the next frame ``(B, C, H, W)`` float 0/1, the reward ``(B,)`` in {-1, 0, 1}, terminated ``(B,)`` bool
-        """
-        log_prior, logits = self.outcome_frames(frames, previous_actions, actions, episode_steps)
-        z = th.multinomial(log_prior.exp(), 1, generator=generator).squeeze(1)
-        next_frame = (logits[th.arange(len(z), device=z.device), z] > 0).to(logits.dtype)
-        reward_logits, termination_logit = self.outcome_logits(frames[:, -1], next_frame, actions, episode_steps)
-        values = th.tensor(REWARD_VALUES, dtype=logits.dtype, device=logits.device)
-        return next_frame, values[reward_logits.argmax(-1)], termination_logit > 0  # p > 0.5 <=> logit > 0
+    def _draw(self, outcomes: tuple[th.Tensor, th.Tensor], z: th.Tensor) -> th.Tensor:
+        """The state of outcome ``z``: its Gaussian's mean."""
+        return outcomes[0][th.arange(len(z), device=z.device), z]
 
-    @th.no_grad()
-    def log_likelihood_bits(
-        self, frames: th.Tensor, previous_actions: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor, next_frame: th.Tensor
-    ) -> th.Tensor:
-        """``(B,)`` the exact -log2 p(next_frame | inputs): bits per frame."""
-        log_prior, logits = self.outcome_frames(frames, previous_actions, actions, episode_steps)
-        return -self._log_likelihood(log_prior, logits, next_frame) / math.log(2.0)
+    def head_modules(self) -> list[nn.Module]:
+        return [self.outcome_net]
 
 
 class SampledWorldModel(WorldModel):
     """
     The sampling world model behind DynaDQN's ``WorldModel`` interface (``model_class=SampledWorldModel``), for
-    binary image frames (MinAtar). Its memory in a rollout (``ModelState.memory``) is the tuple (the frames before
-    the newest ``(B, history - 1, C, H, W)``, the previous action ``(B,)``, the episode step ``(B,)``); the previous
-    action matters because the game itself repeats it with probability 0.1 (sticky actions).
+    binary image frames (MinAtar: ``SampledDynamics``) and state vectors (classic control: ``VectorSampledDynamics``).
+    Its memory in a rollout (``ModelState.memory``) is the tuple (the frames before the newest
+    ``(B, history - 1, *frame_shape)``, the previous action ``(B,)``, the episode step ``(B,)``); the previous action
+    matters because MinAtar itself repeats it with probability 0.1 (sticky actions).
 
     Training (``loss``) is teacher-forced: every step of a real window is one example, its inputs the real frames
     before it, so a K-step window gives K examples and the curriculum's horizon only sets how many. Rewards and
-    terminations are trained with the weights of ``SampledDynamics``; a window ended by a time limit holds no
+    terminations are trained with the weights of ``OutcomeMixture``; a window ended by a time limit holds no
     termination (the recent buffer keeps truncations apart), so truncations are never learned as terminations.
 
-    :param spec: the frame layout (binary frames, one frame per observation)
+    :param spec: the frame layout (binary image frames or vectors, one frame per observation)
     :param n_actions: the number of discrete actions
-    :param history: frames the model reads, the newest included (the recent buffer gives ``history - 1`` earlier ones)
+    :param history: frames the model reads, the newest included (the recent buffer gives ``history - 1`` earlier
+        ones); None: 4 for images (MinAtar's timers and moving objects), 1 for vectors (a classic-control state is
+        the whole state)
     :param arch: the validator's architecture preset (``Validator`` reads it from ``model_kwargs``); this model has
         its own architecture
-    :param dynamics_kwargs: the other arguments of ``SampledDynamics`` (
-        ``n_outcomes``, ``hidden``, ``time_bits``, ``reward_weight``, ``termination_weight``, ``head_time_bits``)
+    :param dynamics_kwargs: the other arguments of ``SampledDynamics`` (``n_outcomes``, ``hidden``, ``time_bits``,
+        ``reward_weight``, ``termination_weight``, ``head_time_bits``, ``spread``) or of ``VectorSampledDynamics``
+        (the same but ``head_time_bits``, and ``min_std``)
     """
 
-    def __init__(self, spec: FrameSpec, n_actions: int, history: int = 4, arch: str = "auto", **dynamics_kwargs) -> None:
+    def __init__(self, spec: FrameSpec, n_actions: int, history: int | None = None, arch: str = "auto", **dynamics_kwargs) -> None:
         super().__init__(spec, n_actions)
-        if spec.kind != "binary" or not spec.is_image or spec.n_stack != 1:
+        binary_frames = spec.kind == "binary" and spec.is_image
+        if not (binary_frames or spec.kind == "vector") or spec.n_stack != 1:
             raise ValueError(
-                "model_class=SampledWorldModel models binary image frames without a frame stack (MinAtar); got "
-                f"{spec.kind} frames of shape {spec.obs_shape} with frame_stack={spec.n_stack}. Use the default "
-                "model_class (EnvironmentModel) for these observations."
+                "model_class=SampledWorldModel models binary image frames (MinAtar) or state vectors, without a frame "
+                f"stack; got {spec.kind} frames of shape {spec.obs_shape} with frame_stack={spec.n_stack}. Use the "
+                "default model_class (EnvironmentModel) for these observations."
             )
+        history = (4 if binary_frames else 1) if history is None else history
         if not isinstance(history, int) or history < 1:
             raise ValueError(f"model_kwargs['history']={history!r} must be an integer >= 1 (the frames the model reads)")
-        channels, height, width = spec.frame_shape
+        self.history = history
         self.context_frames = history - 1
-        self.dynamics = SampledDynamics(channels, n_actions, height, width, history, **dynamics_kwargs)
+        self.dynamics: OutcomeMixture
+        if binary_frames:
+            channels, height, width = spec.frame_shape
+            self.dynamics = SampledDynamics(channels, n_actions, height, width, history, **dynamics_kwargs)
+        else:
+            self.dynamics = VectorSampledDynamics(spec.frame_size, n_actions, history, **dynamics_kwargs)
+
+    def parameter_groups(self, outcome_learning_rate: float) -> list[dict[str, Any]]:
+        """
+        The frames' parameters first (the curriculum's learning rate), then the outcome heads' at
+        ``outcome_learning_rate``, as ``EnvironmentModel``'s ``TransitionOutcome``: on CartPole at the default 2e-4
+        for everything the termination head lagged (35% of the true terminations missed, 9 return after 20k steps).
+        """
+        heads = {id(p) for module in self.dynamics.head_modules() for p in module.parameters()}
+        return [
+            {"params": [p for p in self.parameters() if id(p) not in heads]},
+            {"params": [p for p in self.parameters() if id(p) in heads], "lr": outcome_learning_rate},
+        ]
 
     def start(self, obs: th.Tensor, reward_history: th.Tensor, context: Windows | None = None) -> ModelState:
         if context is None or context.history is None or context.episode_steps is None:
@@ -340,7 +513,7 @@ class SampledWorldModel(WorldModel):
         horizon = w.actions.shape[1]
         # the real frames of the window in order: the start's history, its frame, then each next frame
         sequence = th.cat([w.history, w.obs[:, None], w.next_frames[:, :-1]], 1)
-        n = self.dynamics.history
+        n = self.history
         frames = th.stack([sequence[:, k : k + n] for k in range(horizon)], 1).flatten(0, 1)
         previous = th.cat([w.previous_actions[:, None], w.actions[:, :-1]], 1).flatten()
         steps = (w.episode_steps[:, None] + th.arange(horizon, device=frames.device)).flatten()

@@ -222,12 +222,13 @@ class ModelSettings:
         boolean,
         legacy="model_predict_delta",
     )
-    predict_termination: bool = setting(
-        False,
+    predict_termination: bool | None = setting(
+        None,
         "a termination head, trained on real terminations (time-limit truncations are not terminations); an imagined step "
         "it predicts terminal enters the replay buffer with ``done=True`` and ends its rollout. False: imagined rows never "
-        "end an episode (the paper's model)",
-        boolean,
+        "end an episode (the paper's model). None: by observation, True for state vectors (without it half of the imagined "
+        "CartPole rows ran past the pole's fall: 42% valid at 20k steps), False for images (the paper's)",
+        optional(boolean, "must be True, False or None (by observation: True for vectors, False for images)"),
         legacy="model_predict_termination",
     )
     round_reward: bool = setting(
@@ -244,11 +245,12 @@ class ModelSettings:
         number(0.0, 1.0, example=", e.g. 0.5"),
         legacy="model_termination_threshold",
     )
-    termination_weight: float = setting(
-        1.0,
+    termination_weight: float | None = setting(
+        None,
         "the weight of terminal transitions in the termination head's cross-entropy (1: unweighted); an unweighted head "
-        "flagged no real termination in two of four 100k-step Breakout runs",
-        number(0.0, example=" (1: unweighted), e.g. 10"),
+        "flagged no real termination in two of four 100k-step Breakout runs, and on CartPole its imagined rows were 76% "
+        "valid against 83% at 10. None: by observation, 10 for state vectors, 1 for images",
+        optional(number(0.0, example=" (1: unweighted), e.g. 10"), "must be None (by observation) or a number > 0, e.g. 10"),
         legacy="model_termination_weight",
     )
     outcome_margin: float | None = setting(
@@ -260,11 +262,17 @@ class ModelSettings:
         legacy="model_outcome_margin",
     )
     outcome_head: str = setting(
-        "bottleneck",
+        "auto",
         'where the model reads the reward and the termination from: ``"bottleneck"``, heads on its hidden vector (Oh et '
         'al., Leibfried et al.; the paper), or ``"frames"``, a small network of the stack, the next frame and the action '
-        "(``TransitionOutcome``), the reward as a class of -1, 0, 1",
-        one_of("bottleneck", "frames", why="must be 'bottleneck' (the paper's heads) or 'frames' (read from the transition's frames)"),
+        '(``TransitionOutcome``), the reward as a class of -1, 0, 1. ``"auto"``: ``"frames"`` for state vectors '
+        '(CartPole ends on a function of its next state), ``"bottleneck"`` for images',
+        one_of(
+            "auto",
+            "bottleneck",
+            "frames",
+            why="must be 'auto' (by observation), 'bottleneck' (the paper's heads) or 'frames' (read from the transition's frames)",
+        ),
         legacy="model_outcome_head",
     )
 

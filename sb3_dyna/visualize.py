@@ -88,8 +88,8 @@ def imagine_beside_real(model: DynaDQN, env: VecEnv, horizon: int, warmup_steps:
     context.reset(obs)
     for _ in range(warmup_steps):
         action = model.predict(obs, deterministic=True)[0]
-        obs, _, dones, _ = env.step(action)
-        obs = np.asarray(obs)
+        stepped, _, dones, _ = env.step(action)
+        obs = np.asarray(stepped)
         context.step(int(action[0]), obs, bool(dones[0]))
     return rollout_beside_real(model, env, obs, horizon, context=context)
 
@@ -132,7 +132,11 @@ def rollout_beside_real(
         )
     # no rewards inside the stack yet (a rollout's own memory starts from them)
     rewards = th.zeros(1, max(spec.n_stack - 1, 0), device=device)
-    state = world_model.start(stack, rewards, context.windows(device)) if needs_context else world_model.start(stack, rewards)
+    state = (
+        world_model.start(stack, rewards, context.windows(device))
+        if context is not None and needs_context
+        else world_model.start(stack, rewards)
+    )
     real, imagined, scores, actions = [], [], [], []
     world_model.eval()
     with th.inference_mode():

@@ -24,7 +24,8 @@ from tests.helpers import MovingBlockEnv
 )
 def test_model_output_shapes(space, n_stack, arch):
     spec = FrameSpec(space, n_stack)
-    model = EnvironmentModel(spec, n_actions=5, arch=resolve_arch(arch, spec))
+    # the paper's heads on the bottleneck (vectors default to reading the outcome from the states: outcome_defaults)
+    model = EnvironmentModel(spec, n_actions=5, arch=resolve_arch(arch, spec), predict_termination=False, outcome_head="bottleneck")
     obs = th.as_tensor(np.stack([space.sample() for _ in range(3)])).reshape(3, *spec.obs_shape)
     raw, reward, termination = model(spec.to_float(obs), th.zeros(3, max(n_stack - 1, 0)), th.tensor([0, 2, 4]))
     frame = spec.decode(raw)
@@ -105,7 +106,7 @@ def test_multi_step_loss_is_eq4(termination_head):
     """
     th.manual_seed(0)
     spec = FrameSpec(spaces.Box(-10, 10, (3,), np.float32), 1)
-    model = EnvironmentModel(spec, 2, "mlp", predict_termination=termination_head)
+    model = EnvironmentModel(spec, 2, "mlp", predict_termination=termination_head, termination_weight=1.0, outcome_head="bottleneck")
     obs, actions = th.randn(4, 3), th.randint(0, 2, (4, 2))
     rewards, next_frames = th.rand(4, 2), th.randn(4, 2, 3)
     terminations = th.tensor([[False, True], [False, False], [False, True], [False, False]])
@@ -128,7 +129,7 @@ def test_termination_weight_multiplies_the_terminal_terms_of_the_cross_entropy()
     """model_termination_weight w: -[w d log p + (1 - d) log(1 - p)], by hand, on a one-step window."""
     th.manual_seed(0)
     spec = FrameSpec(spaces.Box(-10, 10, (3,), np.float32), 1)
-    model = EnvironmentModel(spec, 2, "mlp", predict_termination=True, termination_weight=4.0)
+    model = EnvironmentModel(spec, 2, "mlp", predict_termination=True, termination_weight=4.0, outcome_head="bottleneck")
     obs, actions, rewards, next_frames = th.randn(6, 3), th.randint(0, 2, (6, 1)), th.rand(6, 1), th.randn(6, 1, 3)
     terminations = th.tensor([[True], [False], [False], [True], [False], [False]])
     termination_loss = multi_step_loss(model, obs, th.zeros(6, 0), actions, rewards, next_frames, terminations).termination
@@ -140,7 +141,7 @@ def test_termination_weight_multiplies_the_terminal_terms_of_the_cross_entropy()
 def test_a_step_is_sure_when_its_reward_and_termination_are_near_their_values():
     """outcome_margin 0.2: |r - round(r)| <= 0.2 and min(p, 1 - p) <= 0.2; the stored reward is still the rounded one."""
     spec = FrameSpec(spaces.Box(-10, 10, (3,), np.float32), 1)
-    model = EnvironmentModel(spec, 2, "mlp", predict_termination=True, round_reward=True, outcome_margin=0.2)
+    model = EnvironmentModel(spec, 2, "mlp", predict_termination=True, round_reward=True, outcome_margin=0.2, outcome_head="bottleneck")
     rewards = th.tensor([0.1, 0.3, 0.85, -0.95, 0.05])
     probabilities = th.tensor([0.05, 0.1, 0.7, 0.99, 0.85])
     model.forward = lambda x, history, actions: Prediction(th.zeros(5, 3), rewards, th.logit(probabilities))

@@ -70,7 +70,7 @@ def test_a_user_model_validator_and_rule_plug_in_by_class():
         seed=0,
         **{**FAST_DYNA, "validator_acceptance": "threshold"},
         model_class=CountingModel,
-        model_kwargs={"tag": "mine", "arch": "mlp"},
+        model_kwargs={"tag": "mine", "arch": "mlp", "predict_termination": False},
         validator_class=LinearValidator,
         validator_kwargs={"scale": 2.0},
         acceptance_class=FirstSteps,
@@ -81,7 +81,7 @@ def test_a_user_model_validator_and_rule_plug_in_by_class():
     assert isinstance(model.planner.acceptance, FirstSteps)
     model.learn(400)
     assert CALLS["loss"] > 0 and CALLS["step"] > 0 and CALLS["validator"] > 0
-    # the rule decided: every rollout kept exactly its first two steps (CartPole's model predicts no terminations)
+    # the rule decided: every rollout kept exactly its first two steps (this model predicts no terminations)
     imagined = model.plan()
     assert imagined is not None and (imagined.rollout_lengths == 2).all()
     assert len(imagined.actions) == 2 * FAST_DYNA["n_rollouts"]

@@ -10,7 +10,7 @@ from sb3_dyna import DynaDQN, make_minatar_env
 from sb3_dyna.emulator import Emulator, EmulatorStep, make_emulator
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import ModelState, SimulatedStep
-from sb3_dyna.sampled_model import SampledDynamics, SampledWorldModel
+from sb3_dyna.sampled_model import SampledDynamics, SampledWorldModel, VectorSampledDynamics
 from sb3_dyna.simulators import ValidityJudge
 from sb3_dyna.visualize import imagine_beside_real, rollout_beside_real
 
@@ -43,6 +43,34 @@ def test_the_latent_draws_each_outcome_of_a_coin_flip_where_a_deterministic_mode
     bits = model.log_likelihood_bits(th.zeros(2, 1, 1, 4, 4), zeros[:2], zeros[:2], zeros[:2], outcomes)
     never = model.log_likelihood_bits(th.zeros(1, 1, 1, 4, 4), zeros[:1], zeros[:1], zeros[:1], outcomes.sum(0, keepdim=True))
     assert (bits < 1.6).all() and never.item() > 5.0
+
+
+def test_the_vector_latent_draws_each_branch_of_a_fork_where_a_regression_would_draw_their_mean():
+    """A state steps to x + 1 or x - 1 with probability 1/2 each: a regression's prediction, x, is valid for neither
+    branch (the tolerance is 0.01 + 0.05 |true|). Draws of the Gaussian mixture must land within the tolerance of
+    one branch, each about half of the time, and the termination head reads the next state (x > 2 ends)."""
+    th.manual_seed(0)
+    model = VectorSampledDynamics(1, 2, history=1, n_outcomes=4, hidden=32)
+    optimizer = th.optim.Adam(model.parameters(), 3e-3)
+    zeros = th.zeros(128, dtype=th.long)
+    for _ in range(600):
+        x = th.rand(128, 1, 1) * 4 - 2
+        branch = th.randint(0, 2, (128, 1)).float() * 2 - 1
+        nxt = x[:, 0] + branch
+        parts = model.loss(x, zeros, zeros, zeros, nxt, th.zeros(128), nxt[:, 0] > 2)
+        optimizer.zero_grad()
+        parts["loss"].backward()
+        optimizer.step()
+    x = th.full((2000, 1, 1), 1.5)
+    drawn, rewards, terminated = model.sample(x, zeros[:1].expand(2000), zeros[:1].expand(2000), zeros[:1].expand(2000))
+    spec = FrameSpec(spaces.Box(-np.inf, np.inf, (1,), np.float32))
+    up = spec.frames_match(drawn, th.full((2000, 1), 2.5)).float().mean().item()
+    down = spec.frames_match(drawn, th.full((2000, 1), 0.5)).float().mean().item()
+    assert up + down > 0.95 and 0.3 < up < 0.7  # real branches, each at about its frequency
+    assert not spec.frames_match(x[:, 0], th.full((2000, 1), 2.5)).any()  # the mean of the branches is neither
+    is_up = spec.frames_match(drawn, th.full((2000, 1), 2.5))
+    assert terminated[is_up].float().mean() > 0.95 and terminated[~is_up].float().mean() < 0.05
+    assert (rewards == 0).all()
 
 
 def random_play_snapshots(env_id: str, n: int, seed: int = 0):
@@ -142,8 +170,8 @@ def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_pat
 
 
 def test_the_sampling_model_names_what_it_cannot_model():
-    with pytest.raises(ValueError, match="model_class=SampledWorldModel models binary image frames"):
-        DynaDQN("MlpPolicy", "CartPole-v1", model_class=SampledWorldModel)
+    with pytest.raises(ValueError, match=r"model_class=SampledWorldModel models binary image frames \(MinAtar\) or state vectors"):
+        SampledWorldModel(FrameSpec(spaces.Box(0, 255, (1, 84, 84), np.uint8)), 6)  # grey Atari frames: no likelihood yet
     with pytest.raises(ValueError, match=r"model_kwargs\['history'\]=0"):
         DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), model_class=SampledWorldModel, model_kwargs={"history": 0})
 
