@@ -62,7 +62,8 @@ def model_update_compute(model: DynaDQN, stage: int, seconds_per_update: float) 
         model.settings.model_training.curriculum[stage - 1],
         int(model.settings.per_stage(model.settings.model_training.batch_size)[stage - 1]),
     )
-    w = model.trainer._tensors(model.trainer.recent_buffer.sample(batch_size, horizon, np.random.default_rng(0)))
+    trainer = model.trainer
+    w = trainer._tensors(trainer.recent_buffer.sample(batch_size, horizon, np.random.default_rng(0), context_frames=trainer.context_frames))
     with FlopCounterMode(display=False) as counter:
         model.env_model.loss(w).loss.backward()
     model.env_model.zero_grad()
