@@ -14,8 +14,9 @@ from pathlib import Path
 RESULTS = Path(__file__).resolve().parent / "results" / "sampled_screen"
 GAMES = ("breakout", "space_invaders", "freeway", "asterix", "seaquest")
 COLUMNS = (
-    "game | model | valid 1 step | valid through 5 | exact 1 step | copy-last exact | unseen mass of 64 draws | "
-    "rewarded rows: imagined / emulator | rewarded rows valid | bits per frame | train s | s per 1k samples"
+    "game | model | held-out play | valid 1 step | valid through 5 | exact 1 step | copy-last exact | unseen mass of 64 draws | "
+    "rewarded rows: imagined / emulator | rewarded rows valid | terminal rows: imagined / emulator | terminal rows valid | "
+    "bits per frame | train s | s per 1k samples"
 )
 
 
@@ -31,10 +32,12 @@ def table(folder: Path) -> str:
     for run in runs:
         n, model = run["numbers"], run["settings"]["model"]
         name = f"{run['tag']} (n_outcomes {model['n_outcomes']}, history {model['history']})"
+        play = "trained agent" if run["settings"].get("policy") else "random"
         lines.append(
-            f"| {run['game']} | {name} | {percent(n['valid_1step'])} | {percent(n['valid_through_k'][-1])} | "
+            f"| {run['game']} | {name} | {play} | {percent(n['valid_1step'])} | {percent(n['valid_through_k'][-1])} | "
             f"{percent(n['exact_1step'])} | {percent(n['copy_last_exact'])} | {n['unseen_mass']:.3f} | "
             f"{percent(n['rewarded_share_imagined'])} / {percent(n['rewarded_share_emulator'])} | {percent(n['rewarded_valid'])} | "
+            f"{percent(n['terminal_share_imagined'])} / {percent(n['terminal_share_emulator'])} | {percent(n['terminal_valid'])} | "
             f"{n['bits_per_frame']:.2f} | {n['train_seconds']:.0f} | {n['seconds_per_1000_sampled_steps']:.2f} |"
         )
     return "\n".join(lines)

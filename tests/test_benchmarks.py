@@ -721,10 +721,11 @@ def test_the_sampled_model_tables_show_each_run_beside_the_references(tmp_path):
         "numbers": {
             "valid_1step": 0.871, "valid_through_k": [0.9, 0.463], "exact_1step": 0.761, "copy_last_exact": 0.335,
             "unseen_mass": 0.012, "rewarded_share_imagined": 0.009, "rewarded_share_emulator": 0.006, "rewarded_valid": 0.0,
-            "bits_per_frame": 1.816, "train_seconds": 740.0, "seconds_per_1000_sampled_steps": 0.85,
+            "terminal_share_imagined": 0.041, "terminal_share_emulator": 0.0148, "terminal_valid": 0.195, "bits_per_frame": 1.816, "train_seconds": 740.0, "seconds_per_1000_sampled_steps": 0.85,
         },
     }  # fmt: skip
     (tmp_path / "screen").mkdir()
     (tmp_path / "screen" / "asterix__mix32.json").write_text(json.dumps(screen))
     (line,) = sampled_table.table(tmp_path / "screen").splitlines()[2:]
-    assert line.startswith("| asterix | mix32 (n_outcomes 32, history 4) | 87.1% | 46.3% | 76.1% | 33.5% | 0.012 |") and "| 1.82 |" in line
+    assert line.startswith("| asterix | mix32 (n_outcomes 32, history 4) | random | 87.1% | 46.3% | 76.1% | 33.5% | 0.012 |")
+    assert "| 4.1% / 1.5% | 19.5% | 1.82 |" in line
