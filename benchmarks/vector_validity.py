@@ -7,7 +7,8 @@ numbers after the reset, so one draw is every draw. One JSON file per game and s
 
     python benchmarks/vector_validity.py                          # CartPole-v1 and Acrobot-v1, 20k steps, seed 0
     python benchmarks/vector_validity.py --envs CartPole-v1 --steps 5000
-    python benchmarks/vector_validity.py --envs CartPole-v1 --kwargs '{"model_predict_termination": true}' --tag term
+    python benchmarks/vector_validity.py --envs CartPole-v1 --kwargs '{"model_class": "sampled"}' --tag sampled
+    python benchmarks/vector_validity.py --table                  # the runs in the results folder as a table
 """
 
 import argparse
@@ -26,6 +27,41 @@ from sb3_dyna import DynaDQN
 RESULTS = Path(__file__).resolve().parent / "results" / "vector_validity"
 
 
+def share(values: list[float | None]) -> str:
+    """The mean of fractions as a percentage; "-" where a run has none (no termination head: nothing to miss)."""
+    return "-" if any(v is None for v in values) else f"{sum(values) / len(values):.1%}"  # type: ignore[arg-type]
+
+
+def table(folder: Path) -> str:
+    """One row per settings tag and environment: the seeds, the imagined rows, their validity (mean and range over
+    seeds), the missed and false terminations, the greedy return."""
+    runs: dict[tuple[str, str], list[dict]] = {}
+    for path in sorted(folder.glob("*.json")):
+        run = json.loads(path.read_text())
+        if run.get("finished"):
+            tag = path.stem.split("__")[1] if path.stem.count("__") == 2 else "defaults"
+            runs.setdefault((tag, run["env_id"]), []).append(run)
+    lines = [
+        "| tag | env | settings beside the defaults | seeds | imagined rows | valid | missed terminations | false terminations | greedy return |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for (tag, env_id), group in sorted(runs.items(), key=lambda item: (item[0][0] != "defaults", item[0])):
+        if any(run["injected_valid_fraction"] in (None, float("nan")) or run["imagined"] == 0 for run in group):  # planning off
+            continue
+        valid = [run["injected_valid_fraction"] for run in group]
+        truth = [run["validator_truth"] for run in group]
+        spread = f" [{min(valid):.1%}, {max(valid):.1%}]" if len(group) > 1 else ""
+        beside = {k: v for k, v in group[0]["settings"].items() if k != "ground_truth_metrics"}
+        lines.append(
+            f"| {tag} | {env_id} | `{json.dumps(beside)}` | {', '.join(str(run['seed']) for run in group)} | "
+            f"{sum(run['imagined'] for run in group) / len(group):,.0f} | {sum(valid) / len(valid):.1%}{spread} | "
+            f"{share([t['injected_missed_terminal_fraction'] for t in truth])} | "
+            f"{share([t['injected_false_terminal_fraction'] for t in truth])} | "
+            f"{', '.join(format(run['final_return'], '.1f') if 'final_return' in run else '-' for run in group)} |"
+        )
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--envs", nargs="+", default=["CartPole-v1", "Acrobot-v1"])
@@ -35,7 +71,11 @@ def main() -> None:
     parser.add_argument("--out", default=str(RESULTS))
     parser.add_argument("--kwargs", default="{}", help="DynaDQN keyword arguments beside the defaults, as JSON")
     parser.add_argument("--tag", default="", help="a name for these settings in the file name (``<env>__<tag>__s<seed>.json``)")
+    parser.add_argument("--table", action="store_true", help="print the results folder's runs as a table, run nothing")
     args = parser.parse_args()
+    if args.table:
+        print(table(Path(args.out)))
+        return
     th.set_num_threads(args.threads)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
