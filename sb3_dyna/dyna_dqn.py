@@ -31,7 +31,7 @@ from sb3_dyna.envs import detect_frame_stack
 from sb3_dyna.frame_buffer import default_replay_buffer, stored_transition
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import AcceptanceRule, FrameValidator, WorldModel
-from sb3_dyna.legacy import check_settings, read_legacy_attribute, restore_saved_settings, unchecked_groups
+from sb3_dyna.legacy import check_settings, read_legacy_attribute, regroup_optimizer_state, restore_saved_settings, unchecked_groups
 from sb3_dyna.planner import ImaginedTransitions, Planner
 from sb3_dyna.policies import CnnPolicy, MinAtarPolicy, MlpPolicy, MultiInputPolicy
 from sb3_dyna.schedules import ImaginedUpdates, SAGreedySchedule, estimate_total_episodes, next_planning_horizon
@@ -263,15 +263,8 @@ class DynaDQN(DQN):
             obs, next_obs = stored_transition(replay_buffer, row)
             rewards = replay_buffer.rewards[row]  # RecentRealBuffer clips them, and warns once when it had to
             truncated = np.array([info.get("TimeLimit.truncated", False) for info in infos], dtype=bool)
-            self.recent_buffer.add(
-                obs,
-                next_obs,
-                replay_buffer.actions[row],
-                rewards,
-                dones,
-                self._start_snapshots,
-                terminations=dones & ~truncated,  # what the termination head learns
-            )
+            actions, terminations = replay_buffer.actions[row], dones & ~truncated  # what the termination head learns
+            self.recent_buffer.add(obs, next_obs, actions, rewards, dones, self._start_snapshots, terminations=terminations)
             if self._start_snapshots is not None:  # after the step (and any reset): the states of new_obs
                 emulator = self.planner.emulator
                 assert emulator is not None
@@ -419,6 +412,11 @@ class DynaDQN(DQN):
     # --- save / load ------------------------------------------------------------------------------------
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), *NOT_SAVED]
+
+    def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto") -> None:
+        if isinstance(load_path_or_dict, dict):  # load(): the state dicts of the zip
+            regroup_optimizer_state(self, load_path_or_dict)
+        super().set_parameters(load_path_or_dict, exact_match, device)
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, tensors = super()._get_torch_save_params()

@@ -90,3 +90,30 @@ def check_settings(settings: dict[str, Any]) -> None:
         resolved, grouped.get("exploration_initial_eps", 1.0), grouped.get("exploration_final_eps", 0.01),
         grouped.get("optimize_memory_usage", False), grouped.get("n_steps", 1), None,
     )  # fmt: skip
+
+
+def regroup_optimizer_state(model: Any, params: dict[str, Any]) -> None:
+    """
+    A world model's optimizer state saved in one parameter group, loaded into a class that now makes several (the
+    sampling model's outcome heads train at their own rate since after its first zips were saved): each
+    parameter's Adam moments move to where that parameter sits now, and the one saved group's settings go to the
+    first group (the frames', whose learning rate the curriculum sets), the other groups keep their own. Any other
+    mismatch is left to torch's own error.
+
+    :param model: the DynaDQN being loaded, its networks built
+    :param params: the state dicts ``load`` is about to set, changed in place
+    """
+    optimizer, saved = model.__dict__.get("env_model_optimizer"), params.get("env_model_optimizer")
+    if optimizer is None or saved is None or len(saved["param_groups"]) != 1 or len(optimizer.param_groups) == 1:
+        return
+    parameters = list(model.env_model.parameters())
+    if len(saved["param_groups"][0]["params"]) != len(parameters):
+        return
+    position = {id(p): k for k, p in enumerate(parameters)}  # a single group held them in parameters() order
+    now = [position[id(p)] for group in optimizer.param_groups for p in group["params"]]
+    current = optimizer.state_dict()["param_groups"]
+    first = {**saved["param_groups"][0], "params": current[0]["params"]}
+    params["env_model_optimizer"] = {
+        "state": {index: saved["state"][old] for index, old in enumerate(now) if old in saved["state"]},
+        "param_groups": [first, *current[1:]],
+    }

@@ -1,5 +1,6 @@
 import os
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
@@ -116,3 +117,30 @@ def test_recent_buffer_shape_check(tmp_path):
     other.save_recent_buffer(tmp_path / "other.pkl")
     with pytest.raises(ValueError, match="recent buffer"):
         model.load_recent_buffer(tmp_path / "other.pkl")
+
+
+def test_a_zip_whose_model_optimizer_had_one_group_loads_with_its_moments_where_the_parameters_are_now(tmp_path):
+    """The sampling model's outcome heads got a parameter group of their own after its first zips were saved with
+    one: such a zip loads, each parameter's Adam moments move with it, and the heads keep their own rate."""
+    from sb3_dyna.sampled_model import SampledWorldModel
+
+    kwargs = dict(model_class=SampledWorldModel, model_kwargs={"history": 2, "hidden": 8}, **FAST_DYNA)
+    model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, **kwargs).learn(300)
+    assert model.n_model_updates > 0 and len(model.env_model_optimizer.param_groups) == 2
+    # what the first release saved: one Adam over parameters() in their order, its moments those of this run
+    parameters = list(model.env_model.parameters())
+    single = th.optim.Adam(parameters, lr=1e-3)
+    now = model.env_model_optimizer.state_dict()
+    order = [p for group in model.env_model_optimizer.param_groups for p in group["params"]]
+    moments = {id(p): now["state"][i] for i, p in enumerate(order)}
+    single.load_state_dict(
+        {"state": {k: moments[id(p)] for k, p in enumerate(parameters)}, "param_groups": [{**single.state_dict()["param_groups"][0]}]}
+    )
+    model.env_model_optimizer = single
+    model.save(tmp_path / "one_group.zip")
+    loaded = DynaDQN.load(tmp_path / "one_group.zip", env=gym.make("CartPole-v1"))
+    groups = loaded.env_model_optimizer.param_groups
+    assert len(groups) == 2 and groups[1]["lr"] == loaded.settings.model_training.outcome_learning_rate
+    state = loaded.env_model_optimizer.state
+    for saved, restored in zip(parameters, loaded.env_model.parameters(), strict=True):
+        th.testing.assert_close(state[restored]["exp_avg"], moments[id(saved)]["exp_avg"])
