@@ -29,7 +29,7 @@ RESULTS = Path(__file__).resolve().parent / "results" / "vector_validity"
 
 def share(values: list[float | None]) -> str:
     """The mean of fractions as a percentage; "-" where a run has none (no termination head: nothing to miss)."""
-    return "-" if any(v is None for v in values) else f"{sum(values) / len(values):.1%}"  # type: ignore[arg-type]
+    return "-" if not values or any(v is None for v in values) else f"{sum(values) / len(values):.1%}"  # type: ignore[arg-type]
 
 
 def table(folder: Path) -> str:
@@ -46,17 +46,16 @@ def table(folder: Path) -> str:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for (tag, env_id), group in sorted(runs.items(), key=lambda item: (item[0][0] != "defaults", item[0])):
-        if any(run["injected_valid_fraction"] in (None, float("nan")) or run["imagined"] == 0 for run in group):  # planning off
-            continue
-        valid = [run["injected_valid_fraction"] for run in group]
-        truth = [run["validator_truth"] for run in group]
-        spread = f" [{min(valid):.1%}, {max(valid):.1%}]" if len(group) > 1 else ""
+        planned = all(run["imagined"] > 0 for run in group)  # planning off (planning_horizon 0): the return alone
+        valid = [run["injected_valid_fraction"] for run in group] if planned else []
+        truth = [run["validator_truth"] for run in group] if planned else [{}]
+        spread = f" [{min(valid):.1%}, {max(valid):.1%}]" if len(valid) > 1 else ""
         beside = {k: v for k, v in group[0]["settings"].items() if k != "ground_truth_metrics"}
         lines.append(
             f"| {tag} | {env_id} | `{json.dumps(beside)}` | {', '.join(str(run['seed']) for run in group)} | "
-            f"{sum(run['imagined'] for run in group) / len(group):,.0f} | {sum(valid) / len(valid):.1%}{spread} | "
-            f"{share([t['injected_missed_terminal_fraction'] for t in truth])} | "
-            f"{share([t['injected_false_terminal_fraction'] for t in truth])} | "
+            f"{sum(run['imagined'] for run in group) / len(group):,.0f} | {share(valid)}{spread} | "
+            f"{share([t.get('injected_missed_terminal_fraction') for t in truth])} | "
+            f"{share([t.get('injected_false_terminal_fraction') for t in truth])} | "
             f"{', '.join(format(run['final_return'], '.1f') if 'final_return' in run else '-' for run in group)} |"
         )
     return "\n".join(lines)

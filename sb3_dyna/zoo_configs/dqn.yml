@@ -387,8 +387,32 @@ MinAtar/Seaquest-v1:
 CartPole-v1:
   policy: MlpPolicy
   n_timesteps: 50000.0
+  learning_rate: 0.0023
+  batch_size: 64
+  buffer_size: 100000
+  learning_starts: 1000
+  gamma: 0.99
+  target_update_interval: 10
+  train_freq: 256
+  gradient_steps: 128
+  exploration_strategy: linear
+  exploration_fraction: 0.16
+  exploration_final_eps: 0.04
+  policy_kwargs: dict(net_arch=[256, 256])
   planning_horizon: 0
 Acrobot-v1:
   policy: MlpPolicy
   n_timesteps: 100000.0
+  learning_rate: 0.00063
+  batch_size: 128
+  buffer_size: 50000
+  learning_starts: 0
+  gamma: 0.99
+  target_update_interval: 250
+  train_freq: 4
+  gradient_steps: -1
+  exploration_strategy: linear
+  exploration_fraction: 0.12
+  exploration_final_eps: 0.1
+  policy_kwargs: dict(net_arch=[256, 256])
   planning_horizon: 0

@@ -99,12 +99,37 @@ MinAtar/SpaceInvaders-v1:
 MinAtar/Seaquest-v1:
   <<: *minatar
 
-# Classic control (vector observations): the class defaults, with the MLP world model and MlpPolicy. The threshold
-# is calibrated on held-out real states there (validator_acceptance: auto), so imagined states D cannot tell from
-# real ones are injected (about 1.3k of them in the first 5k CartPole steps)
+# Classic control (vector observations): RL Zoo's tuned DQN settings (rl_zoo3 hyperparams/dqn.yml), the Dyna
+# loop at the class defaults: the MLP world model reading reward and termination from the transition's two states,
+# the threshold calibrated on held-out real states (validator_acceptance: auto). SB3's DQN defaults learn nothing
+# here in 20k steps (greedy return 9.4 on CartPole, with and without planning; 150 with these at 20k steps)
 CartPole-v1:
   policy: MlpPolicy
   n_timesteps: !!float 5e4
+  learning_rate: !!float 2.3e-3
+  batch_size: 64
+  buffer_size: 100000
+  learning_starts: 1000
+  gamma: 0.99
+  target_update_interval: 10
+  train_freq: 256
+  gradient_steps: 128
+  exploration_strategy: linear
+  exploration_fraction: 0.16
+  exploration_final_eps: 0.04
+  policy_kwargs: "dict(net_arch=[256, 256])"
 Acrobot-v1:
   policy: MlpPolicy
   n_timesteps: !!float 1e5
+  learning_rate: !!float 6.3e-4
+  batch_size: 128
+  buffer_size: 50000
+  learning_starts: 0
+  gamma: 0.99
+  target_update_interval: 250
+  train_freq: 4
+  gradient_steps: -1
+  exploration_strategy: linear
+  exploration_fraction: 0.12
+  exploration_final_eps: 0.1
+  policy_kwargs: "dict(net_arch=[256, 256])"
