@@ -100,16 +100,18 @@ def test_a_bad_acceptance_class_is_named():
         DynaDQN("MlpPolicy", "CartPole-v1", acceptance_class=Validator)
 
 
-def cartpole_truth(obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """CartPole's own physics from each stored state: the ground truth of an imagined next state."""
+def cartpole_truth(obs: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """CartPole's own physics from each stored state: the ground truth of an imagined next state and termination."""
     sim = gym.make("CartPole-v1").unwrapped
     sim.reset(seed=0)
-    out = []
+    states, terminated = [], []
     for state, action in zip(obs, actions, strict=True):
         sim.state = np.asarray(state, dtype=np.float64)
         sim.steps_beyond_terminated = None
-        out.append(sim.step(int(action))[0])
-    return np.asarray(out)
+        next_state, _, ends, _, _ = sim.step(int(action))
+        states.append(next_state)
+        terminated.append(ends)
+    return np.asarray(states), np.asarray(terminated)
 
 
 @pytest.mark.slow
@@ -125,8 +127,17 @@ def test_vector_observations_plan_at_the_defaults(env_id):
     assert model.calibrated_acceptance and model.n_imagined > 100
     if env_id == "CartPole-v1":
         stored = model.replay_buffer.stored_imagined()  # every injected row (the first rounds' model is the weakest)
-        truth = cartpole_truth(stored.obs, stored.actions[:, 0])
+        truth, terminated = cartpole_truth(stored.obs, stored.actions[:, 0])
         model_error = np.abs(stored.next_obs - truth).max(axis=1)
         copy_error = np.abs(stored.obs - truth).max(axis=1)
         # measured at seed 0: 0.031 against 0.311 over 3,927 rows
         assert np.median(model_error) < 0.2 * np.median(copy_error), (np.median(model_error), np.median(copy_error))
+        # the outcome is read from the two states (outcome_defaults): imagined rows end where the physics ends them.
+        # A model without a termination head catches none of the ends (and half of its rows at 20k steps ran past
+        # one); measured at seed 0: 64 of 124, with 302 false alarms (the 10x weight errs towards ending)
+        done = stored.dones.reshape(-1).astype(bool)
+        assert terminated.sum() > 20 and (done & terminated).sum() > terminated.sum() / 3, (
+            (done & terminated).sum(),
+            done.sum(),
+            terminated.sum(),
+        )
