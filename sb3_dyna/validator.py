@@ -78,9 +78,10 @@ def validator_loss(
     The conditioned GAN objective of eq. (6), as a loss to minimise:
     ``-1/m sum [ log D(f_5 | f_2..4, a) + log(1 - D(G(f_1..4, a) | f_2..4, a)) ]``.
 
-    A prediction identical to the real frame is a real frame, not a fake one: it is left out of the
-    fake term (this happens often with MinAtar's binary frames, never in practice with Atari pixels). Vector
-    predictions are never identical: one within ``FrameSpec.frames_match``'s tolerance counts as real.
+    A prediction that is the real frame is a real frame, not a fake one: it is left out of the fake term (this
+    happens often with MinAtar's binary frames, rarely with Atari pixels). "Is" as the ground truth has it
+    (``FrameSpec.frames_match``): exactly for binary frames, within the clipped loss's tolerance for pixels and
+    within the vector tolerance for vectors, whose predictions are never identical.
     How the remaining fake terms are averaged (``fake_term``):
 
     - ``"per_fake"``: over the wrong predictions only. As the model improves, the few wrong ones weigh as much as
@@ -102,11 +103,8 @@ def validator_loss(
     """
     real_logits = validator(context, real_frames, actions)
     fake_logits = validator(context if fake_context is None else fake_context, fake_frames, actions)
-    if is_fake is None:
-        if validator.spec.kind == "vector":  # continuous predictions: fake when outside the frames' tolerance
-            is_fake = ~validator.spec.frames_match(fake_frames, real_frames)
-        else:
-            is_fake = (fake_frames != real_frames).flatten(1).any(dim=1)
+    if is_fake is None:  # the ground truth's notion of a right frame: exact, or within the frames' tolerance
+        is_fake = ~validator.spec.frames_match(fake_frames, real_frames)
     is_fake = is_fake.float()
     real_term = F.binary_cross_entropy_with_logits(real_logits, th.ones_like(real_logits))
     fake_terms = F.binary_cross_entropy_with_logits(fake_logits, th.zeros_like(fake_logits), reduction="none")
