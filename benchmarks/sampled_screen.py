@@ -14,7 +14,9 @@ its step. On the held-out states the model draws one step, and the emulator rest
 - ``valid_through_k``: on ``--chains`` held-out states the model is rolled ``--depth`` steps with random actions;
   each step must be one of the draws of the emulator at the chain's current state, and the emulator chain goes on
   from the draw that matched, so the whole imagined chain is one the emulator can produce;
-- ``rewarded_share_imagined`` beside ``rewarded_share_emulator``, and ``rewarded_valid``;
+- ``rewarded_share_imagined`` beside ``rewarded_share_emulator``, and ``rewarded_valid``; ``rewarded_frame_valid``
+  (of the rewarded rows, those whose frame alone is one of the draws': the reward, not the frame, is then wrong) and
+  ``rewarded_recall`` (of the recorded rewarded steps, those drawn rewarded); the same for terminal rows;
 - ``valid_1step_unrewarded``: only the states whose draws hold no reward (on Freeway a rewarded step redraws
   every car, far more outcomes than 64 draws cover);
 - ``bits_per_frame``: held-out -log2 p(real next frame), importance-sampled.
@@ -235,10 +237,15 @@ def one_step(held_out: Transitions, keys: list[Outcome], n_draws: int, rng: np.r
         "rewarded_share_imagined": share(rewarded),
         "rewarded_share_emulator": rewarded_draws / (n * n_draws),
         "rewarded_valid": share(valid[rewarded]),
+        # which part of a rewarded row is wrong: its frame (then the heads read a wrong transition), or the reward
+        "rewarded_frame_valid": share(frame_valid[rewarded]),
+        "rewarded_recall": share(rewarded[held_out.rewards[:n] != 0]),  # recorded rewarded steps drawn rewarded
         "rewarded_imagined": int(rewarded.sum()),
         "terminal_share_imagined": share(terminal),
         "terminal_share_emulator": terminal_draws / (n * n_draws),
         "terminal_valid": share(valid[terminal]),
+        "terminal_frame_valid": share(frame_valid[terminal]),
+        "terminal_recall": share(terminal[held_out.terminated[:n]]),  # recorded terminations drawn terminal
     }
 
 
