@@ -306,6 +306,7 @@ def main() -> None:
     parser.add_argument("--hidden", type=int, default=64)
     parser.add_argument("--time-bits", type=int, default=12)
     parser.add_argument("--reward-weight", type=float, default=10.0)
+    parser.add_argument("--event-frame-weight", type=float, default=1.0, help="weight of rewarded and terminal rows' frames")
     parser.add_argument("--termination-weight", type=float, default=10.0)
     parser.add_argument("--spread", type=float, default=0.01, help="share of the frame loss every outcome gets")
     parser.add_argument("--head-time-bits", type=int, choices=(0, 1), default=1, help="the outcome heads read the step's bit planes")
@@ -341,7 +342,7 @@ def main() -> None:
         "n_channels": channels, "n_actions": n_actions, "height": height, "width": width, "history": args.history,
         "n_outcomes": args.n_outcomes, "hidden": args.hidden, "time_bits": args.time_bits,
         "reward_weight": args.reward_weight, "termination_weight": args.termination_weight,
-        "head_time_bits": bool(args.head_time_bits), "spread": args.spread,
+        "head_time_bits": bool(args.head_time_bits), "spread": args.spread, "event_frame_weight": args.event_frame_weight,
     }  # fmt: skip
     th.manual_seed(args.seed)
     model = SampledDynamics(**model_kwargs).to(device)

@@ -59,6 +59,7 @@ class OutcomeMixture(nn.Module):
     reward_weight: float
     termination_weight: float
     spread: float
+    event_frame_weight: float = 1.0
 
     def outcome_frames(
         self, frames: th.Tensor, previous_actions: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor
@@ -117,7 +118,11 @@ class OutcomeMixture(nn.Module):
         # (a symmetric saddle: equal outcomes get equal responsibilities and move together). A small share of the
         # gradient reaches every outcome so none dies; the prior learns which outcome wins.
         winner = per_outcome.detach().argmax(1)
-        frame_loss = (-per_outcome.gather(1, winner[:, None]).squeeze(1) + F.nll_loss(log_prior, winner, reduction="none")).mean()
+        frame_terms = -per_outcome.gather(1, winner[:, None]).squeeze(1) + F.nll_loss(log_prior, winner, reduction="none")
+        # the frames of rare events (a reward, an episode's end) can weigh more too: a rewarded row is only valid
+        # when its frame is (Asterix offline: none of the drawn rewarded frames was one the game could produce)
+        event = (reward.to(log_prior.dtype).clamp(-1.0, 1.0).round() != 0) | terminated.bool()
+        frame_loss = (th.where(event, self.event_frame_weight, 1.0).to(log_prior.dtype) * frame_terms).mean()
         spread = -self.spread * per_outcome.mean(1).mean()
         # the heads see the real next frame (teacher forcing): they learn what a real transition implies
         target = next_frame.to(log_prior.dtype)
@@ -186,6 +191,7 @@ class SampledDynamics(OutcomeMixture):
     :param head_time_bits: the outcome heads also read the step's bit planes (Freeway ends on a hidden time
         limit, which no frame shows)
     :param spread: the share of the frame loss every outcome gets beside the winner's (``loss``)
+    :param event_frame_weight: loss weight of the frames of rewarded and terminal transitions (1: as any frame)
     """
 
     def __init__(
@@ -202,6 +208,7 @@ class SampledDynamics(OutcomeMixture):
         termination_weight: float = 10.0,
         head_time_bits: bool = True,
         spread: float = 0.01,
+        event_frame_weight: float = 1.0,
     ) -> None:
         super().__init__()
         for name, value in (("n_outcomes", n_outcomes), ("hidden", hidden), ("history", history)):
@@ -210,7 +217,7 @@ class SampledDynamics(OutcomeMixture):
         self.n_channels, self.n_actions, self.height, self.width = n_channels, n_actions, height, width
         self.history, self.n_outcomes, self.time_bits = history, n_outcomes, time_bits
         self.reward_weight, self.termination_weight, self.head_time_bits = reward_weight, termination_weight, head_time_bits
-        self.spread = spread
+        self.spread, self.event_frame_weight = spread, event_frame_weight
         cells, fc, planes = height * width, 4 * hidden, max(hidden // 4, 1)
         self.global_planes = planes
 
@@ -454,7 +461,7 @@ class SampledWorldModel(WorldModel):
     :param arch: the validator's architecture preset (``Validator`` reads it from ``model_kwargs``); this model has
         its own architecture
     :param dynamics_kwargs: the other arguments of ``SampledDynamics`` (``n_outcomes``, ``hidden``, ``time_bits``,
-        ``reward_weight``, ``termination_weight``, ``head_time_bits``, ``spread``) or of ``VectorSampledDynamics``
+        ``reward_weight``, ``termination_weight``, ``head_time_bits``, ``spread``, ``event_frame_weight``) or of ``VectorSampledDynamics``
         (the same but ``head_time_bits``, and ``min_std``)
     """
 
