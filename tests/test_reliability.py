@@ -35,7 +35,8 @@ def test_same_seed_same_run(tmp_path):
 
 
 def test_divergence_is_contained(tmp_path):
-    model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, **FAST_DYNA)
+    # the paper's reward head (a regression, whose output can go NaN; the class read from the frames cannot)
+    model = DynaDQN("MlpPolicy", "CartPole-v1", seed=0, model_kwargs={"outcome_head": "bottleneck"}, **FAST_DYNA)
     model.set_logger(configure(str(tmp_path), ["csv"]))
     model.learn(300)
     good = {k: v.clone() for k, v in model.env_model.state_dict().items()}
