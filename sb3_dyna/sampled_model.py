@@ -43,6 +43,13 @@ from sb3_dyna.interfaces import ModelLoss, ModelState, SimulatedStep, WorldModel
 REWARD_VALUES = (-1.0, 0.0, 1.0)
 
 
+def check_sizes(**sizes: Any) -> None:
+    """Each of ``model_kwargs``' sizes an integer >= 1, or an error naming it."""
+    for name, value in sizes.items():
+        if not isinstance(value, int) or value < 1:
+            raise ValueError(f"model_kwargs['{name}']={value!r} must be an integer >= 1")
+
+
 class OutcomeMixture(nn.Module):
     """
     What the frame and the vector networks share: a mixture over ``n_outcomes`` next frames with a learned prior,
@@ -211,9 +218,7 @@ class SampledDynamics(OutcomeMixture):
         event_frame_weight: float = 1.0,
     ) -> None:
         super().__init__()
-        for name, value in (("n_outcomes", n_outcomes), ("hidden", hidden), ("history", history)):
-            if not isinstance(value, int) or value < 1:
-                raise ValueError(f"model_kwargs['{name}']={value!r} must be an integer >= 1")
+        check_sizes(n_outcomes=n_outcomes, hidden=hidden, history=history)
         self.n_channels, self.n_actions, self.height, self.width = n_channels, n_actions, height, width
         self.history, self.n_outcomes, self.time_bits = history, n_outcomes, time_bits
         self.reward_weight, self.termination_weight, self.head_time_bits = reward_weight, termination_weight, head_time_bits
@@ -375,9 +380,7 @@ class VectorSampledDynamics(OutcomeMixture):
         min_std: float = 1e-3,
     ) -> None:
         super().__init__()
-        for name, value in (("n_outcomes", n_outcomes), ("hidden", hidden), ("history", history)):
-            if not isinstance(value, int) or value < 1:
-                raise ValueError(f"model_kwargs['{name}']={value!r} must be an integer >= 1")
+        check_sizes(n_outcomes=n_outcomes, hidden=hidden, history=history)
         self.size, self.n_actions, self.history, self.n_outcomes, self.time_bits = size, n_actions, history, n_outcomes, time_bits
         self.reward_weight, self.termination_weight, self.spread = reward_weight, termination_weight, spread
         self.log_min_std = math.log(min_std)

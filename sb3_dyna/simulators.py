@@ -104,14 +104,13 @@ class ValidityJudge(EmulatorSimulator):
         """
         device = step.frame.device
         acts = actions.cpu().numpy()
-        frames = step.frame.cpu().numpy()
+        predicted = step.frame.cpu()  # one transfer: compared as tensors (frames_match), stored as arrays
+        frames = predicted.numpy()
         rewards = np.round(step.reward.clamp(-1.0, 1.0).cpu().numpy())  # a reward is valid when it rounds to the true one
         terminated = step.terminated.cpu().numpy()
         valid = np.zeros(len(self.games), dtype=bool)
         true = [frames.copy(), rewards.astype(np.float32), terminated.copy()]
         judged = np.ones(len(self.games), bool) if on_track is None else on_track.cpu().numpy()
-
-        predicted = step.frame.cpu()
 
         def same(out, i: int) -> bool:  # the frame as FrameSpec.frames_match has it (exact, or within the tolerance)
             frame_ok = bool(self.spec.frames_match(predicted[i : i + 1], th.as_tensor(out.frames[:1]))[0])

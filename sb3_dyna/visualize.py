@@ -11,6 +11,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from sb3_dyna.buffers import Windows
 from sb3_dyna.dyna_dqn import DynaDQN
 from sb3_dyna.frames import FrameSpec
+from sb3_dyna.simulators import LearnedSimulator
 
 
 @dataclass
@@ -132,11 +133,7 @@ def rollout_beside_real(
         )
     # no rewards inside the stack yet (a rollout's own memory starts from them)
     rewards = th.zeros(1, max(spec.n_stack - 1, 0), device=device)
-    state = (
-        world_model.start(stack, rewards, context.windows(device))
-        if context is not None and needs_context
-        else world_model.start(stack, rewards)
-    )
+    state = LearnedSimulator(world_model).start(stack, rewards, None, None if context is None else context.windows(device))
     real, imagined, scores, actions = [], [], [], []
     world_model.eval()
     with th.inference_mode():
