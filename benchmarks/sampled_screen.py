@@ -146,17 +146,23 @@ def to_device(data: Transitions, device: th.device) -> dict[str, th.Tensor]:
 
 
 def train(
-    model: SampledDynamics, data: dict[str, th.Tensor], updates: int, lr: float, seed: int, log_every: int
+    model: SampledDynamics, data: dict[str, th.Tensor], updates: int, lr: float, seed: int, log_every: int, event_share: float = 0.0
 ) -> tuple[float, list[dict]]:
-    """Adam at ``lr`` on uniform batches of ``BATCH`` training rows; returns the seconds and the loss curve (means
+    """Adam at ``lr`` on batches of ``BATCH`` training rows, uniform, or with ``event_share`` of each batch drawn
+    from the rewarded and terminal rows (oversampling the events); returns the seconds and the loss curve (means
     over each ``log_every`` updates)."""
     optimizer = th.optim.Adam(model.parameters(), lr=lr)
     device, n = data["frames"].device, len(data["frames"])
     generator = th.Generator().manual_seed(seed)
+    events = th.nonzero((data["rewards"] != 0) | data["terminated"]).squeeze(1).cpu()
+    n_events = round(BATCH * event_share) if len(events) else 0
     curve, sums = [], None
     start = time.perf_counter()
     for update in range(1, updates + 1):
-        rows = th.randint(n, (BATCH,), generator=generator).to(device)
+        rows = th.randint(n, (BATCH,), generator=generator)
+        if n_events:
+            rows[:n_events] = events[th.randint(len(events), (n_events,), generator=generator)]
+        rows = rows.to(device)
         parts = model.loss(
             data["frames"][rows], data["previous_actions"][rows], data["actions"][rows], data["episode_steps"][rows],
             data["next_frames"][rows], data["rewards"][rows], data["terminated"][rows],
@@ -203,8 +209,17 @@ def one_step(held_out: Transitions, keys: list[Outcome], n_draws: int, rng: np.r
     copy_exact, copy_valid, any_rewarded = np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, bool)
     unseen, distinct = np.zeros(n), np.zeros(n)
     rewarded_draws = terminal_draws = 0
+    channels = held_out.next_frames.shape[1]
+    # per channel, the cells a drawn frame has on where its nearest draw has them off (extra), and the reverse (missing)
+    extra_cells, missing_cells = np.zeros((n, channels)), np.zeros((n, channels))
     for i, key in enumerate(keys):
         outcomes = draw_outcomes(held_out.snapshots[i], int(held_out.actions[i]), rng.integers(2**32, size=n_draws))
+        drawn = np.frombuffer(key[0], np.uint8).reshape(held_out.next_frames.shape[1:]).astype(bool)
+        nearest = min(
+            (np.frombuffer(other[0], np.uint8).reshape(drawn.shape).astype(bool) for other in outcomes),
+            key=lambda frame: int((frame != drawn).sum()),
+        )
+        extra_cells[i], missing_cells[i] = (drawn & ~nearest).sum((1, 2)), (~drawn & nearest).sum((1, 2))
         current = held_out.frames[i, -1]
         valid[i] = key in outcomes
         exact[i] = key == outcome(held_out.next_frames[i], held_out.rewards[i], held_out.terminated[i])
@@ -221,6 +236,17 @@ def one_step(held_out: Transitions, keys: list[Outcome], n_draws: int, rng: np.r
 
     def share(mask: np.ndarray) -> float | None:
         return float(mask.mean()) if len(mask) else None
+
+    def misses(mask: np.ndarray) -> dict[str, Any] | None:
+        """Of the rows in ``mask`` whose frame is no draw's: how many, and per channel the mean cells on that the
+        nearest draw has off (``extra``) and off that it has on (``missing``)."""
+        wrong = mask & ~frame_valid
+        if not wrong.any():
+            return None
+        mean = {
+            name: [round(float(v), 3) for v in cells[wrong].mean(0)] for name, cells in (("extra", extra_cells), ("missing", missing_cells))
+        }
+        return {"rows": int(wrong.sum()), **mean}
 
     return {
         "valid_1step": share(valid),
@@ -246,6 +272,10 @@ def one_step(held_out: Transitions, keys: list[Outcome], n_draws: int, rng: np.r
         "terminal_valid": share(valid[terminal]),
         "terminal_frame_valid": share(frame_valid[terminal]),
         "terminal_recall": share(terminal[held_out.terminated[:n]]),  # recorded terminations drawn terminal
+        # where the wrong frames are wrong (cells off the nearest draw, per channel): at events and elsewhere
+        "rewarded_frame_misses": misses(rewarded),
+        "terminal_frame_misses": misses(terminal),
+        "other_frame_misses": misses(~rewarded & ~terminal),
     }
 
 
@@ -308,6 +338,7 @@ def main() -> None:
     parser.add_argument("--reward-weight", type=float, default=10.0)
     parser.add_argument("--event-frame-weight", type=float, default=1.0, help="weight of rewarded and terminal rows' frames")
     parser.add_argument("--termination-weight", type=float, default=10.0)
+    parser.add_argument("--event-share", type=float, default=0.0, help="share of each batch drawn from rewarded and terminal rows")
     parser.add_argument("--spread", type=float, default=0.01, help="share of the frame loss every outcome gets")
     parser.add_argument("--head-time-bits", type=int, choices=(0, 1), default=1, help="the outcome heads read the step's bit planes")
     parser.add_argument("--sample-batch", type=int, default=256, help="rows per sampling call (the timing's batch)")
@@ -318,6 +349,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--device", default="auto", help="auto: cuda where available")
     parser.add_argument("--tag", default="default")
+    parser.add_argument("--save-model", default=None, help="also save the trained network's state_dict and kwargs here (torch.save)")
     parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args()
     th.set_num_threads(args.threads)
@@ -346,18 +378,28 @@ def main() -> None:
     }  # fmt: skip
     th.manual_seed(args.seed)
     model = SampledDynamics(**model_kwargs).to(device)
-    train_s, curve = train(model, to_device(train_rows, device), args.updates, args.lr, args.seed, args.log_every)
+    train_s, curve = train(model, to_device(train_rows, device), args.updates, args.lr, args.seed, args.log_every, args.event_share)
     print(f"  trained {args.updates} updates in {train_s:.0f} s", flush=True)
+    if args.save_model:
+        th.save({"kwargs": model_kwargs, "state_dict": model.state_dict()}, args.save_model)
 
     model.eval()
     data = to_device(held_out, device)
-    generator = th.Generator(device=device).manual_seed(args.seed)
-    keys, sample_s = predict(model, data, generator, args.sample_batch)
-    rng = np.random.default_rng(args.seed + 1)
-    t0 = time.perf_counter()
-    numbers = one_step(held_out, keys, args.draws, rng)
-    numbers.update(chains(model, held_out, args.chains, args.depth, args.draws, n_actions, rng, generator, device))
-    emulator_s = time.perf_counter() - t0
+
+    def judged(calibrated: bool) -> tuple[dict[str, Any], float, float]:
+        """The draws of the trained model against the emulator, its heads deciding with or without the loss weights
+        undone (``OutcomeMixture.decide``); the same latent draws and actions either way."""
+        model.calibrated_outcomes = calibrated
+        generator = th.Generator(device=device).manual_seed(args.seed)
+        keys, sample_s = predict(model, data, generator, args.sample_batch)
+        rng = np.random.default_rng(args.seed + 1)
+        t0 = time.perf_counter()
+        numbers = one_step(held_out, keys, args.draws, rng)
+        numbers.update(chains(model, held_out, args.chains, args.depth, args.draws, n_actions, rng, generator, device))
+        return numbers, sample_s / max(len(keys), 1), time.perf_counter() - t0
+
+    numbers, sample_s, emulator_s = judged(False)
+    numbers["calibrated"] = judged(True)[0]  # the same model, the weights' shift of the decision undone
     bits = th.cat(
         [
             model.log_likelihood_bits(
@@ -371,7 +413,7 @@ def main() -> None:
     numbers.update(
         {
             "train_seconds": round(train_s, 2),
-            "seconds_per_1000_sampled_steps": round(sample_s / max(len(keys), 1) * 1000, 4),
+            "seconds_per_1000_sampled_steps": round(sample_s * 1000, 4),
             "collect_seconds": round(collect_s, 2),
             "emulator_check_seconds": round(emulator_s, 2),
             "train_rewarded_share": float((train_rows.rewards != 0).mean()),
@@ -400,6 +442,9 @@ def main() -> None:
         for name in ("valid_1step", "exact_1step", "copy_last_exact", "unseen_mass", "valid_1step_unrewarded", "rewarded_share_imagined",
                      "rewarded_share_emulator", "rewarded_valid", "bits_per_frame")
     )  # fmt: skip
+    calibrated = numbers["calibrated"]
+    print(f"  calibrated heads: valid_1step {calibrated['valid_1step']:.3f}, rewarded_valid {calibrated['rewarded_valid']}, "
+          f"terminal_share {calibrated['terminal_share_imagined']:.4f}", flush=True)  # fmt: skip
     print(f"  {summary}\n  valid_through_k {[round(v, 3) for v in numbers['valid_through_k']]}\n  wrote {path}", flush=True)
 
 

@@ -67,6 +67,7 @@ class OutcomeMixture(nn.Module):
     termination_weight: float
     spread: float
     event_frame_weight: float = 1.0
+    calibrated_outcomes: bool = False
 
     def outcome_frames(
         self, frames: th.Tensor, previous_actions: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor
@@ -165,9 +166,29 @@ class OutcomeMixture(nn.Module):
         log_prior, outcomes = self.outcome_frames(frames, previous_actions, actions, episode_steps)
         z = th.multinomial(log_prior.exp(), 1, generator=generator).squeeze(1)
         next_frame = self._draw(outcomes, z)
-        reward_logits, termination_logit = self.outcome_logits(frames[:, -1], next_frame, actions, episode_steps)
-        values = th.tensor(REWARD_VALUES, dtype=next_frame.dtype, device=next_frame.device)
-        return next_frame, values[reward_logits.argmax(-1)], termination_logit > 0  # p > 0.5 <=> logit > 0
+        reward, terminated = self.decide(*self.outcome_logits(frames[:, -1], next_frame, actions, episode_steps))
+        return next_frame, reward, terminated
+
+    def decide(self, reward_logits: th.Tensor, termination_logit: th.Tensor, calibrated: bool | None = None) -> tuple[th.Tensor, th.Tensor]:
+        """
+        The reward (the likeliest clipped reward) and whether the step ends the episode (probability above 1/2).
+
+        A head trained with weight ``w`` on a class states it at ``w`` times its odds (the weighted cross-entropy's
+        optimum), so at 1/2 the weighted termination head calls a step terminal once its true probability passes
+        1 / (1 + w). ``calibrated`` subtracts ``log w`` from the weighted classes' logits first (logit adjustment):
+        the weights then shape what the heads learn, not where they decide.
+
+        :param calibrated: None: ``calibrated_outcomes``
+        :return: rewards ``(B,)`` in {-1, 0, 1} and terminated ``(B,)`` bool
+        """
+        if self.calibrated_outcomes if calibrated is None else calibrated:
+            shift = th.tensor([math.log(self.reward_weight), 0.0, math.log(self.reward_weight)], device=reward_logits.device)
+            reward_logits, termination_logit = (
+                reward_logits - shift.to(reward_logits.dtype),
+                termination_logit - math.log(self.termination_weight),
+            )
+        values = th.tensor(REWARD_VALUES, dtype=reward_logits.dtype, device=reward_logits.device)
+        return values[reward_logits.argmax(-1)], termination_logit > 0  # p > 0.5 <=> logit > 0
 
     @th.no_grad()
     def log_likelihood_bits(
@@ -199,6 +220,7 @@ class SampledDynamics(OutcomeMixture):
         limit, which no frame shows)
     :param spread: the share of the frame loss every outcome gets beside the winner's (``loss``)
     :param event_frame_weight: loss weight of the frames of rewarded and terminal transitions (1: as any frame)
+    :param calibrated_outcomes: the heads decide on their probabilities with the loss weights undone (``decide``)
     """
 
     def __init__(
@@ -216,13 +238,14 @@ class SampledDynamics(OutcomeMixture):
         head_time_bits: bool = True,
         spread: float = 0.01,
         event_frame_weight: float = 1.0,
+        calibrated_outcomes: bool = False,
     ) -> None:
         super().__init__()
         check_sizes(n_outcomes=n_outcomes, hidden=hidden, history=history)
         self.n_channels, self.n_actions, self.height, self.width = n_channels, n_actions, height, width
         self.history, self.n_outcomes, self.time_bits = history, n_outcomes, time_bits
         self.reward_weight, self.termination_weight, self.head_time_bits = reward_weight, termination_weight, head_time_bits
-        self.spread, self.event_frame_weight = spread, event_frame_weight
+        self.spread, self.event_frame_weight, self.calibrated_outcomes = spread, event_frame_weight, calibrated_outcomes
         cells, fc, planes = height * width, 4 * hidden, max(hidden // 4, 1)
         self.global_planes = planes
 
@@ -364,6 +387,7 @@ class VectorSampledDynamics(OutcomeMixture):
     :param termination_weight: loss weight of terminal transitions
     :param spread: the share of the likelihood every outcome gets beside the winner's
     :param min_std: the smallest standard deviation (in the observation's units), so the density stays finite
+    :param calibrated_outcomes: the heads decide on their probabilities with the loss weights undone (``decide``)
     """
 
     def __init__(
@@ -378,11 +402,13 @@ class VectorSampledDynamics(OutcomeMixture):
         termination_weight: float = 10.0,
         spread: float = 0.01,
         min_std: float = 1e-3,
+        calibrated_outcomes: bool = False,
     ) -> None:
         super().__init__()
         check_sizes(n_outcomes=n_outcomes, hidden=hidden, history=history)
         self.size, self.n_actions, self.history, self.n_outcomes, self.time_bits = size, n_actions, history, n_outcomes, time_bits
         self.reward_weight, self.termination_weight, self.spread = reward_weight, termination_weight, spread
+        self.calibrated_outcomes = calibrated_outcomes
         self.log_min_std = math.log(min_std)
         inputs = history * size + 2 * n_actions + time_bits
         self.trunk = nn.Sequential(nn.Linear(inputs, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU())

@@ -73,6 +73,31 @@ def test_the_vector_latent_draws_each_branch_of_a_fork_where_a_regression_would_
     assert (rewards == 0).all()
 
 
+def test_weighted_heads_decide_at_the_true_probability_once_the_weights_are_undone():
+    """Every step ends the episode with probability 0.3 and is rewarded with probability 0.3, whatever the state.
+    Trained with weight 10 on those rows, the heads' optimum states them at 10 times their odds (p' = 3 / 3.7 = 0.81),
+    so deciding at p' > 1/2 calls every step terminal and rewarded. With the weights undone (``decide(calibrated=
+    True)``) the heads' probability is the data's 0.3, and no step is called either."""
+    th.manual_seed(0)
+    model = VectorSampledDynamics(1, 2, history=1, n_outcomes=1, hidden=32, reward_weight=10.0, termination_weight=10.0)
+    optimizer = th.optim.Adam(model.parameters(), 3e-3)
+    zeros = th.zeros(256, dtype=th.long)
+    for _ in range(400):
+        x = th.rand(256, 1, 1) * 2 - 1
+        parts = model.loss(x, zeros, zeros, zeros, x[:, 0], (th.rand(256) < 0.3).float(), th.rand(256) < 0.3)
+        optimizer.zero_grad()
+        parts["loss"].backward()
+        optimizer.step()
+    x = th.rand(1000, 1) * 2 - 1
+    with th.no_grad():
+        reward_logits, termination_logit = model.outcome_logits(x, x, zeros[:1].expand(1000), zeros[:1].expand(1000))
+    rewards, terminated = model.decide(reward_logits, termination_logit, calibrated=False)
+    assert terminated.float().mean() > 0.9 and (rewards == 1).float().mean() > 0.9  # the weights moved the decision
+    rewards, terminated = model.decide(reward_logits, termination_logit, calibrated=True)
+    assert not terminated.any() and (rewards == 0).all()
+    assert abs(th.sigmoid(termination_logit - np.log(10.0)).mean().item() - 0.3) < 0.05  # the data's probability
+
+
 def random_play_snapshots(env_id: str, n: int, seed: int = 0):
     """n (snapshot, observation) pairs of uniform random play, one every third step, and an action for each."""
     env = make_minatar_env(env_id, seed=seed)
