@@ -55,9 +55,10 @@ class OutcomeMixture(nn.Module):
     What the frame and the vector networks share: a mixture over ``n_outcomes`` next frames with a learned prior,
     trained winner-takes-all, drawn by its prior, and the outcome heads read from the transition's frames.
 
-    Rare outcomes (a reward, the end of an episode) count through loss weights rather than oversampling: the
-    model's training batches are drawn from the recent buffer as they come, and a weight needs no second sampler
-    (nor a record of which rows were rewarded) beside it.
+    Rare outcomes (a reward, the end of an episode) count through loss weights on the heads rather than through
+    oversampling: batches with a quarter of events taught the prior that events are common (Asterix offline: 17
+    points of one-step validity lost, six times too many rewards drawn), while the heads' weights move only their
+    decision, which ``decide`` can undo.
 
     A subclass gives ``outcome_frames`` (the prior and each outcome's parameters), ``_per_outcome`` (each
     outcome's log-likelihood of a real next frame), ``_draw`` (the frame of a drawn outcome) and ``outcome_logits``.
