@@ -52,6 +52,7 @@ ONLINE_METHODS = (
     "dyna_emulator_x4",
     "dyna_validator_tuned",
     "dyna_sampled",
+    "dyna_sampled_truth",
     "dyna_sampled_all",
 )
 MINATAR = ("Breakout", "Freeway", "SpaceInvaders", "Asterix", "Seaquest")
