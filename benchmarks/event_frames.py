@@ -1,0 +1,65 @@
+"""
+What a trained sampling model (``sampled_screen.py --save-model``) draws at the held-out steps where the game
+rewards or ends, against the real next frame, channel by channel.
+
+For each kind of step (rewarded, terminal, other): the prior's mass on the outcomes whose frame is the real one,
+and the prior-weighted cells each channel has on where the real frame has them off (extra) and the reverse
+(missing). The held-out steps are the screen's own (the same game, seed and split sizes give the same play).
+
+    python benchmarks/sampled_screen.py --game asterix --tag mix32_diag --save-model asterix_mix32.pt
+    python benchmarks/event_frames.py --game asterix --model asterix_mix32.pt [--train 10000 --held-out 2000]
+"""
+
+import argparse
+
+import torch as th
+from minatar import Environment
+from sampled_screen import GAMES, collect
+
+from sb3_dyna.sampled_model import SampledDynamics
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--game", choices=GAMES, required=True)
+    parser.add_argument("--model", required=True, help="the screen's --save-model file")
+    parser.add_argument("--train", type=int, default=10_000, help="as the screen's --train")
+    parser.add_argument("--held-out", type=int, default=2_000, help="as the screen's --held-out")
+    parser.add_argument("--seed", type=int, default=0, help="as the screen's --seed")
+    args = parser.parse_args()
+    th.set_num_threads(1)
+    saved = th.load(args.model)
+    model = SampledDynamics(**saved["kwargs"])
+    model.load_state_dict(saved["state_dict"])
+    model.eval()
+    _, held, _ = collect(args.game, args.train, args.held_out, model.history, args.seed)
+    channels = sorted(Environment(args.game).env.channels.items(), key=lambda item: item[1])
+    with th.inference_mode():
+        inputs = (
+            th.as_tensor(held.frames),
+            th.as_tensor(held.previous_actions),
+            th.as_tensor(held.actions),
+            th.as_tensor(held.episode_steps),
+        )
+        log_prior, logits = model.outcome_frames(*inputs)
+    prior, frames, real = log_prior.exp(), logits > 0, th.as_tensor(held.next_frames).bool()[:, None]
+    mass = (prior * (frames == real).flatten(2).all(2)).sum(1)  # the prior's mass on the real frame
+
+    def expected(cells: th.Tensor) -> th.Tensor:  # (n, K, C, H, W) -> (n, C), weighted by the prior
+        return (prior[:, :, None] * cells.flatten(3).sum(3).float()).sum(1)
+
+    extra, missing = expected(frames & ~real), expected(~frames & real)
+    rewarded, terminal = th.as_tensor(held.rewards) != 0, th.as_tensor(held.terminated)
+    for label, rows in (("rewarded", rewarded), ("terminal", terminal), ("other", ~rewarded & ~terminal)):
+        if not rows.any():
+            continue
+        per_channel = [
+            f"{name} +{e:.2f}/-{m:.2f}" for (name, _), e, m in zip(channels, extra[rows].mean(0), missing[rows].mean(0), strict=True)
+        ]
+        print(
+            f"{label}: {int(rows.sum())} steps, prior mass on the real frame {mass[rows].mean():.3f}; cells extra/missing: {', '.join(per_channel)}"
+        )
+
+
+if __name__ == "__main__":
+    main()
