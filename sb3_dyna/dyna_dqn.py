@@ -1,8 +1,6 @@
 """DynaDQN: SB3's DQN with a learned environment model, validator-controlled planning and SA-greedy exploration."""
 
 import inspect
-import io
-import pathlib
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -13,14 +11,13 @@ from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, ConvertCallback
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.save_util import save_to_pkl
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.dqn.policies import DQNPolicy
 
 from sb3_dyna import settings as settings_module
 from sb3_dyna.buffers import DynaReplayBuffer, RecentRealBuffer
 from sb3_dyna.callbacks import ModelLearningCallback
-from sb3_dyna.checkpoints import load_recent_buffer, save_atomically
+from sb3_dyna.checkpoints import CheckpointedDQN
 from sb3_dyna.compat import check_sb3_internals
 from sb3_dyna.diagnostics import PlanningDiagnostics
 from sb3_dyna.dyna_dqn_doc import DYNADQN_DOC
@@ -31,7 +28,7 @@ from sb3_dyna.envs import detect_frame_stack
 from sb3_dyna.frame_buffer import default_replay_buffer, stored_transition
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import AcceptanceRule, FrameValidator, WorldModel
-from sb3_dyna.legacy import check_settings, read_legacy_attribute, regroup_optimizer_state, restore_saved_settings, unchecked_groups
+from sb3_dyna.legacy import check_settings, read_legacy_attribute, restore_saved_settings, unchecked_groups
 from sb3_dyna.planner import ImaginedTransitions, Planner
 from sb3_dyna.policies import CnnPolicy, MinAtarPolicy, MlpPolicy, MultiInputPolicy
 from sb3_dyna.schedules import ImaginedUpdates, SAGreedySchedule, estimate_total_episodes, next_planning_horizon
@@ -42,7 +39,7 @@ from sb3_dyna.validator import Validator
 SelfDynaDQN = TypeVar("SelfDynaDQN", bound="DynaDQN")
 
 
-class DynaDQN(DQN):
+class DynaDQN(CheckpointedDQN):
     """Dyna-Validator (Zhang et al., IJCCC 2023): SB3's DQN with a learned, validated environment model (``sb3_dyna.dyna_dqn_doc``)."""
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -409,42 +406,7 @@ class DynaDQN(DQN):
                 self.logger.record("dyna/imagined_fraction_sampled", fraction)
             self.logger.record("dyna/extra_gradient_steps", extra_steps)
 
-    # --- save / load ------------------------------------------------------------------------------------
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), *NOT_SAVED]
 
-    def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto") -> None:
-        if isinstance(load_path_or_dict, dict):  # load(): the state dicts of the zip
-            regroup_optimizer_state(self, load_path_or_dict)
-        super().set_parameters(load_path_or_dict, exact_match, device)
-
-    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        state_dicts, tensors = super()._get_torch_save_params()
-        if self.uses_learned_model:
-            state_dicts += ["env_model", "env_model_optimizer"]
-            if self.validator is not None:
-                state_dicts += ["validator", "validator_optimizer"]
-        return state_dicts, tensors
-
-    def save(self, path: str | pathlib.Path | io.BufferedIOBase, exclude=None, include=None) -> None:  # type: ignore[override]
-        """SB3's ``save``, written atomically (``sb3_dyna.checkpoints.save_atomically``): a crash never leaves half a file."""
-        save_atomically(lambda file: super(DynaDQN, self).save(file, exclude=exclude, include=include), path)
-
-    def save_recent_buffer(self, path: str | pathlib.Path) -> None:
-        """Save the recent real-state buffer (model training data and planning start states) as a pickle file."""
-        save_to_pkl(path, self.recent_buffer, self.verbose)
-
-    def load_recent_buffer(self, path: str | pathlib.Path) -> None:
-        """Load a recent real-state buffer saved by ``save_recent_buffer``."""
-        self.recent_buffer = load_recent_buffer(path, self.frame_spec, self.verbose)
-        self.planner.recent_buffer = self.recent_buffer
-        if self.trainer is not None:
-            self.trainer.recent_buffer = self.recent_buffer
-
-
-# rebuilt at setup, not saved: the networks go into the zip as state dicts; settings is derived from the *_kwargs
-NOT_SAVED: tuple[str, ...] = ("env_model", "validator", "env_model_optimizer", "validator_optimizer", "recent_buffer", "trainer")
-NOT_SAVED += ("planner", "frame_spec", "sa_schedule", "_start_snapshots", "settings")
 # the keyword arguments DynaDQN passes on to SB3's DQN unchanged
 DQN_PARAMETERS = tuple(
     name for name in inspect.signature(DQN.__init__).parameters if name not in ("self", "policy", "env", "_init_setup_model")
