@@ -128,15 +128,15 @@ class OutcomeMixture(nn.Module):
         # gradient reaches every outcome so none dies; the prior learns which outcome wins.
         winner = per_outcome.detach().argmax(1)
         frame_terms = -per_outcome.gather(1, winner[:, None]).squeeze(1) + F.nll_loss(log_prior, winner, reduction="none")
+        reward_class = (reward.to(log_prior.dtype).clamp(-1.0, 1.0).round() + 1.0).long()  # -1, 0, +1 -> 0, 1, 2
         # the frames of rare events (a reward, an episode's end) can weigh more too: a rewarded row is only valid
         # when its frame is (Asterix offline: none of the drawn rewarded frames was one the game could produce)
-        event = (reward.to(log_prior.dtype).clamp(-1.0, 1.0).round() != 0) | terminated.bool()
+        event = (reward_class != 1) | terminated.bool()
         frame_loss = (th.where(event, self.event_frame_weight, 1.0).to(log_prior.dtype) * frame_terms).mean()
         spread = -self.spread * per_outcome.mean(1).mean()
         # the heads see the real next frame (teacher forcing): they learn what a real transition implies
         target = next_frame.to(log_prior.dtype)
         reward_logits, termination_logit = self.outcome_logits(frames[:, -1], target, actions, episode_steps)
-        reward_class = (reward.to(log_prior.dtype).clamp(-1.0, 1.0).round() + 1.0).long()
         reward_w = th.where(reward_class != 1, self.reward_weight, 1.0).to(log_prior.dtype)
         reward_loss = (reward_w * F.cross_entropy(reward_logits, reward_class, reduction="none")).mean()
         done = terminated.to(log_prior.dtype)
