@@ -222,6 +222,10 @@ class SampledDynamics(OutcomeMixture):
     :param spread: the share of the frame loss every outcome gets beside the winner's (``loss``)
     :param event_frame_weight: loss weight of the frames of rewarded and terminal transitions (1: as any frame)
     :param calibrated_outcomes: the heads decide on their probabilities with the loss weights undone (``decide``)
+    :param refine: channels of a second decoder pass per outcome that reads its own first-pass frame beside the
+        newest frame and the action (0: none). The first pass decides each channel from shared features; a
+        collision is a rule *between* an outcome's channels (the player lands on a gold cell, the gold goes), which
+        the second pass can read off that outcome's own frame
     """
 
     def __init__(
@@ -240,9 +244,12 @@ class SampledDynamics(OutcomeMixture):
         spread: float = 0.01,
         event_frame_weight: float = 1.0,
         calibrated_outcomes: bool = False,
+        refine: int = 0,
     ) -> None:
         super().__init__()
         check_sizes(n_outcomes=n_outcomes, hidden=hidden, history=history)
+        if not isinstance(refine, int) or refine < 0:
+            raise ValueError(f"model_kwargs['refine']={refine!r} must be an integer >= 0 (0: no second decoder pass)")
         self.n_channels, self.n_actions, self.height, self.width = n_channels, n_actions, height, width
         self.history, self.n_outcomes, self.time_bits = history, n_outcomes, time_bits
         self.reward_weight, self.termination_weight, self.head_time_bits = reward_weight, termination_weight, head_time_bits
@@ -272,6 +279,20 @@ class SampledDynamics(OutcomeMixture):
             nn.ReLU(),
             nn.Conv2d(hidden, n_outcomes * n_channels, 1),
         )
+        self.refiner: nn.Sequential | None = None
+        if refine:
+            self.refiner = nn.Sequential(
+                nn.Conv2d(2 * n_channels + n_actions, refine, 3, padding=1),
+                nn.ReLU(),
+                nn.Conv2d(refine, refine, 1),
+                nn.ReLU(),
+                nn.Conv2d(refine, n_channels, 1),
+            )
+            # a correction of the first pass, zero at the start: the model begins as the one-pass decoder
+            last = self.refiner[-1]
+            assert isinstance(last, nn.Conv2d) and last.bias is not None
+            nn.init.zeros_(last.weight)
+            nn.init.zeros_(last.bias)
 
         # outcome heads read the transition's frames, not the trunk: a drawn frame then comes with the reward and
         # termination that frame implies (a brick gone, the ball on the floor)
@@ -333,7 +354,18 @@ class SampledDynamics(OutcomeMixture):
         g = self.trunk_planes(u).view(-1, self.global_planes, self.height, self.width)
         laid_out = self.outcome_planes(u).view(-1, self.global_planes, self.height, self.width)
         logits = self.decoder(th.cat([h, g, laid_out], 1)).view(-1, self.n_outcomes, self.n_channels, self.height, self.width)
+        if self.refiner is not None:
+            logits = logits + self._refine(logits, stack[:, -self.n_channels :], actions)
         return self.prior(u).log_softmax(-1), logits
+
+    def _refine(self, logits: th.Tensor, newest_frame: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """The second pass's correction ``(B, n_outcomes, C, H, W)`` of each outcome's first-pass logits."""
+        assert self.refiner is not None
+        batch, k = logits.shape[:2]
+        context = th.cat([newest_frame, self._action_planes(actions, newest_frame)], 1)  # (B, C + n_actions, H, W)
+        context = context[:, None].expand(-1, k, -1, -1, -1)
+        x = th.cat([logits.sigmoid(), context], 2).flatten(0, 1)
+        return self.refiner(x).view(batch, k, self.n_channels, self.height, self.width)
 
     def outcome_logits(
         self, newest_frame: th.Tensor, next_frame: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor

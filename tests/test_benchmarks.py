@@ -729,3 +729,22 @@ def test_the_sampled_model_tables_show_each_run_beside_the_references(tmp_path):
     (line,) = sampled_table.table(tmp_path / "screen").splitlines()[2:]
     assert line.startswith("| asterix | mix32 (n_outcomes 32, history 4) | random | 87.1% | 46.3% | 76.1% | 33.5% | 0.012 |")
     assert "| 4.1% / 1.5% | 19.5% | 1.82 |" in line
+
+
+def test_the_offline_screens_ground_truth_holds_the_real_step_and_not_another_states():
+    """``sampled_screen.py`` calls a drawn step valid when the emulator, restored to the held-out state with fresh
+    random numbers, produces it. The step the game really took must then be among 64 draws (MinAtar's randomness
+    per step is a sticky action and a spawn: the unseen mass of 64 draws is at most about 0.016 per state), and the
+    real next step of a state 30 steps later almost never is."""
+    sampled_screen = pytest.importorskip("sampled_screen")
+    _, held, n_actions = sampled_screen.collect("asterix", 2000, 90, 2, seed=0)
+    assert n_actions == 6 and held.frames.shape == (90, 2, 4, 10, 10) and len(held.snapshots) == 90
+    real_found = other_found = 0
+    for i in range(60):
+        outcomes = sampled_screen.draw_outcomes(held.snapshots[i], int(held.actions[i]), np.arange(64))
+        assert sum(count for count, _ in outcomes.values()) == 64
+        real_found += sampled_screen.outcome(held.next_frames[i], held.rewards[i], held.terminated[i]) in outcomes
+        j = i + 30
+        other_found += sampled_screen.outcome(held.next_frames[j], held.rewards[j], held.terminated[j]) in outcomes
+    assert real_found >= 57
+    assert other_found <= 3
