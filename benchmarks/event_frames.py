@@ -2,12 +2,14 @@
 What a trained sampling model (``sampled_screen.py --save-model``) draws at the held-out steps where the game
 rewards or ends, against the real next frame, channel by channel.
 
-For each kind of step (rewarded, terminal, other): the prior's mass on the outcomes whose frame is the real one,
-and the prior-weighted cells each channel has on where the real frame has them off (extra) and the reverse
-(missing). The held-out steps are the screen's own (the same game, seed and split sizes give the same play).
+For each kind of step (rewarded, terminal, other): the share of steps where *some* outcome's frame is the real one
+(the decoder can draw it), the prior's mass on those outcomes (it does draw it), and the prior-weighted cells each
+channel has on where the real frame has them off (extra) and the reverse (missing). The held-out steps are the
+screen's own (the same game, seed and split sizes give the same play); ``--split train`` reads the steps the model
+was trained on instead.
 
     python benchmarks/sampled_screen.py --game asterix --tag mix32_diag --save-model asterix_mix32.pt
-    python benchmarks/event_frames.py --game asterix --model asterix_mix32.pt [--train 10000 --held-out 2000]
+    python benchmarks/event_frames.py --game asterix --model asterix_mix32.pt [--train 10000 --held-out 2000] [--split train]
 """
 
 import argparse
@@ -26,13 +28,15 @@ def main() -> None:
     parser.add_argument("--train", type=int, default=10_000, help="as the screen's --train")
     parser.add_argument("--held-out", type=int, default=2_000, help="as the screen's --held-out")
     parser.add_argument("--seed", type=int, default=0, help="as the screen's --seed")
+    parser.add_argument("--split", choices=("held-out", "train"), default="held-out", help="the steps to read")
     args = parser.parse_args()
     th.set_num_threads(1)
     saved = th.load(args.model)
     model = SampledDynamics(**saved["kwargs"])
     model.load_state_dict(saved["state_dict"])
     model.eval()
-    _, held, _ = collect(args.game, args.train, args.held_out, model.history, args.seed)
+    train, held_out, _ = collect(args.game, args.train, args.held_out, model.history, args.seed)
+    held = held_out if args.split == "held-out" else train
     channels = sorted(Environment(args.game).env.channels.items(), key=lambda item: item[1])
     with th.inference_mode():
         inputs = (
@@ -43,7 +47,8 @@ def main() -> None:
         )
         log_prior, logits = model.outcome_frames(*inputs)
     prior, frames, real = log_prior.exp(), logits > 0, th.as_tensor(held.next_frames).bool()[:, None]
-    mass = (prior * (frames == real).flatten(2).all(2)).sum(1)  # the prior's mass on the real frame
+    is_real = (frames == real).flatten(2).all(2)  # (n, K): outcome k's frame is the real one
+    mass, drawable = (prior * is_real).sum(1), is_real.any(1).float()  # the prior's mass on it; whether any outcome has it
 
     def expected(cells: th.Tensor) -> th.Tensor:  # (n, K, C, H, W) -> (n, C), weighted by the prior
         return (prior[:, :, None] * cells.flatten(3).sum(3).float()).sum(1)
@@ -57,7 +62,8 @@ def main() -> None:
             f"{name} +{e:.2f}/-{m:.2f}" for (name, _), e, m in zip(channels, extra[rows].mean(0), missing[rows].mean(0), strict=True)
         ]
         print(
-            f"{label}: {int(rows.sum())} steps, prior mass on the real frame {mass[rows].mean():.3f}; cells extra/missing: {', '.join(per_channel)}"
+            f"{label}: {int(rows.sum())} steps, some outcome's frame real {drawable[rows].mean():.3f}, the prior's mass on "
+            f"the real frame {mass[rows].mean():.3f}; cells extra/missing: {', '.join(per_channel)}"
         )
 
 

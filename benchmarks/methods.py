@@ -381,6 +381,12 @@ METHODS: dict[str, Method] = {
         {"use_validator": False, "ground_truth_metrics": True},
         controls="the validator: does it beat accepting everything?",
     ),
+    "dyna_sampled_frame_prior": sampled(
+        "dyna_sampled with the prior also reading each outcome's frame (model_kwargs frame_prior=32: a conv net scores "
+        "every outcome's drawn frame beside the newest frame and the action)",
+        {"ground_truth_metrics": True, "model_kwargs": {"frame_prior": 32}},
+        controls="the prior's reading of the outcome frames: collisions learned in outcomes the prior did not pick",
+    ),
     "dqn_strong_sampled_updates": strong(
         SAMPLED,
         "the strong DQN with as many Q-updates as dyna_sampled made, on real data only",

@@ -222,10 +222,12 @@ class SampledDynamics(OutcomeMixture):
     :param spread: the share of the frame loss every outcome gets beside the winner's (``loss``)
     :param event_frame_weight: loss weight of the frames of rewarded and terminal transitions (1: as any frame)
     :param calibrated_outcomes: the heads decide on their probabilities with the loss weights undone (``decide``)
-    :param refine: channels of a second decoder pass per outcome that reads its own first-pass frame beside the
-        newest frame and the action (0: none). The first pass decides each channel from shared features; a
-        collision is a rule *between* an outcome's channels (the player lands on a gold cell, the gold goes), which
-        the second pass can read off that outcome's own frame
+    :param frame_prior: channels of a conv net that reads each outcome's frame (beside the newest frame and the
+        action) and adds its score to the prior's logit for that outcome (0: the prior reads the trunk only). A
+        collision is deterministic, yet the decoder learns it in an outcome of its own (Asterix offline: a rewarded
+        step's real frame was some outcome's on 86% of the training steps, but the prior gave those outcomes 0.08);
+        the prior then has to learn from a global feature vector where on the grid the player meets the gold, while
+        a frame with the gold left under the player is wrong the same way in every cell
     """
 
     def __init__(
@@ -244,12 +246,12 @@ class SampledDynamics(OutcomeMixture):
         spread: float = 0.01,
         event_frame_weight: float = 1.0,
         calibrated_outcomes: bool = False,
-        refine: int = 0,
+        frame_prior: int = 0,
     ) -> None:
         super().__init__()
         check_sizes(n_outcomes=n_outcomes, hidden=hidden, history=history)
-        if not isinstance(refine, int) or refine < 0:
-            raise ValueError(f"model_kwargs['refine']={refine!r} must be an integer >= 0 (0: no second decoder pass)")
+        if not isinstance(frame_prior, int) or frame_prior < 0:
+            raise ValueError(f"model_kwargs['frame_prior']={frame_prior!r} must be an integer >= 0 (0: the prior reads no frame)")
         self.n_channels, self.n_actions, self.height, self.width = n_channels, n_actions, height, width
         self.history, self.n_outcomes, self.time_bits = history, n_outcomes, time_bits
         self.reward_weight, self.termination_weight, self.head_time_bits = reward_weight, termination_weight, head_time_bits
@@ -279,17 +281,15 @@ class SampledDynamics(OutcomeMixture):
             nn.ReLU(),
             nn.Conv2d(hidden, n_outcomes * n_channels, 1),
         )
-        self.refiner: nn.Sequential | None = None
-        if refine:
-            self.refiner = nn.Sequential(
-                nn.Conv2d(2 * n_channels + n_actions, refine, 3, padding=1),
-                nn.ReLU(),
-                nn.Conv2d(refine, refine, 1),
-                nn.ReLU(),
-                nn.Conv2d(refine, n_channels, 1),
-            )
-            # a correction of the first pass, zero at the start: the model begins as the one-pass decoder
-            last = self.refiner[-1]
+        self.frame_scorer: nn.Sequential | None = None
+        if frame_prior:
+            # the first layer is a 3x3 conv over (outcome frame, newest frame, action planes), split in two: the
+            # context's part is the same for every outcome, so it runs once per row rather than once per outcome
+            self.scorer_frame = nn.Conv2d(n_channels, frame_prior, 3, padding=1, bias=False)
+            self.scorer_context = nn.Conv2d(n_channels + n_actions, frame_prior, 3, padding=1)
+            self.frame_scorer = nn.Sequential(nn.ReLU(), nn.Conv2d(frame_prior, frame_prior, 1), nn.ReLU(), nn.Conv2d(frame_prior, 1, 1))
+            # zero at the start: the prior begins as the trunk's alone
+            last = self.frame_scorer[-1]
             assert isinstance(last, nn.Conv2d) and last.bias is not None
             nn.init.zeros_(last.weight)
             nn.init.zeros_(last.bias)
@@ -354,18 +354,22 @@ class SampledDynamics(OutcomeMixture):
         g = self.trunk_planes(u).view(-1, self.global_planes, self.height, self.width)
         laid_out = self.outcome_planes(u).view(-1, self.global_planes, self.height, self.width)
         logits = self.decoder(th.cat([h, g, laid_out], 1)).view(-1, self.n_outcomes, self.n_channels, self.height, self.width)
-        if self.refiner is not None:
-            logits = logits + self._refine(logits, stack[:, -self.n_channels :], actions)
-        return self.prior(u).log_softmax(-1), logits
+        prior_logits = self.prior(u)
+        if self.frame_scorer is not None:
+            prior_logits = prior_logits + self._frame_scores(logits, stack[:, -self.n_channels :], actions)
+        return prior_logits.log_softmax(-1), logits
 
-    def _refine(self, logits: th.Tensor, newest_frame: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        """The second pass's correction ``(B, n_outcomes, C, H, W)`` of each outcome's first-pass logits."""
-        assert self.refiner is not None
+    def _frame_scores(self, logits: th.Tensor, newest_frame: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """``(B, n_outcomes)`` the frame scorer's sum over cells for each outcome's drawn frame (its logits > 0).
+
+        The frames are what a draw emits, so the scorer learns nothing into the decoder: the frames stay trained by
+        their likelihood alone, and the prior learns which of them the game produces."""
+        assert self.frame_scorer is not None
         batch, k = logits.shape[:2]
-        context = th.cat([newest_frame, self._action_planes(actions, newest_frame)], 1)  # (B, C + n_actions, H, W)
-        context = context[:, None].expand(-1, k, -1, -1, -1)
-        x = th.cat([logits.sigmoid(), context], 2).flatten(0, 1)
-        return self.refiner(x).view(batch, k, self.n_channels, self.height, self.width)
+        context = self.scorer_context(th.cat([newest_frame, self._action_planes(actions, newest_frame)], 1))
+        drawn = (logits.detach() > 0).to(newest_frame.dtype).flatten(0, 1)
+        x = self.scorer_frame(drawn).view(batch, k, -1, self.height, self.width) + context[:, None]
+        return self.frame_scorer(x.flatten(0, 1)).view(batch, k, -1).sum(2)
 
     def outcome_logits(
         self, newest_frame: th.Tensor, next_frame: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor
@@ -523,8 +527,9 @@ class SampledWorldModel(WorldModel):
     :param arch: the validator's architecture preset (``Validator`` reads it from ``model_kwargs``); this model has
         its own architecture
     :param dynamics_kwargs: the other arguments of ``SampledDynamics`` (``n_outcomes``, ``hidden``, ``time_bits``,
-        ``reward_weight``, ``termination_weight``, ``head_time_bits``, ``spread``, ``event_frame_weight``) or of ``VectorSampledDynamics``
-        (the same but ``head_time_bits``, and ``min_std``)
+        ``reward_weight``, ``termination_weight``, ``head_time_bits``, ``spread``, ``event_frame_weight``,
+        ``calibrated_outcomes``, ``frame_prior``) or of ``VectorSampledDynamics`` (the same but ``head_time_bits``,
+        ``event_frame_weight`` and ``frame_prior``; ``min_std``)
     """
 
     def __init__(self, spec: FrameSpec, n_actions: int, history: int | None = None, arch: str = "auto", **dynamics_kwargs) -> None:
