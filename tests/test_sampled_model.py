@@ -155,13 +155,14 @@ def test_validity_accepts_every_outcome_the_game_can_draw_and_exactness_only_its
 
 def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_path, memory_logger):
     """The model plugs in by class: it trains on windows with their history, plans from the recent buffer's starts,
-    its rows are judged valid against 64 draws (logged as dyna/imagined_valid_fraction), and it saves and loads."""
+    its rows are judged valid against 64 draws (logged as dyna/imagined_valid_fraction), and it saves and loads,
+    with the prior's frame scorer (``frame_prior``) trained from its zero start and kept."""
     kwargs = dict(
         seed=0,
         learning_starts=200,
         buffer_size=5000,
         model_class=SampledWorldModel,
-        model_kwargs={"history": 3, "hidden": 16},
+        model_kwargs={"history": 3, "hidden": 16, "frame_prior": 8},
         model_training_kwargs={"learning_starts": 200, "train_freq": 200, "gradient_steps": 60, "learning_rate": 2e-3},
         validator_training_kwargs={"gradient_steps": 5},
         use_validator=False,
@@ -176,6 +177,8 @@ def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_pat
     model.learn(1200)
     assert model.env_model.context_frames == 2 and model.n_model_updates == 60 * 6  # rounds at 200, 400, ..., 1200
     assert model.n_imagined > 0
+    scorer = model.env_model.dynamics.frame_scorer
+    assert scorer is not None and scorer[-1].weight.abs().sum() > 0  # the prior's CE reached it
     totals = model.diagnostics.validator_truth_totals
     assert totals["injected"] == model.n_imagined and 0 < totals["injected_correct"] <= totals["injected"]
     with open(f"{memory_logger.get_dir()}/progress.csv") as file:
@@ -192,6 +195,7 @@ def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_pat
     assert isinstance(loaded.env_model, SampledWorldModel)
     state = model.env_model.state_dict()
     assert all(th.equal(state[k], v) for k, v in loaded.env_model.state_dict().items())
+    assert any(k.startswith("dynamics.frame_scorer") for k in state)
 
 
 def test_the_sampling_model_names_what_it_cannot_model():
