@@ -5,6 +5,7 @@ baseline, the rewarded rows, bits per frame, the cost.
 
     python benchmarks/sampled_table.py [--results benchmarks/results/sampled_screen]
     python benchmarks/sampled_table.py --online [--seeds 0]    # the online runs beside the grid's, from strong_minatar/
+    python benchmarks/sampled_table.py --online --seeds 0 1 2 --at-step 50000   # every run's curve up to 50k steps
 """
 
 import argparse
@@ -54,13 +55,22 @@ ONLINE_METHODS = (
     "dyna_sampled",
     "dyna_sampled_truth",
     "dyna_sampled_all",
+    "dyna_sampled_frame_prior",
 )
 MINATAR = ("Breakout", "Freeway", "SpaceInvaders", "Asterix", "Seaquest")
 
 
-def online_table(folder: Path, seeds: list[int]) -> str:
+def mean_of(records: list[dict], key: str, form: str, unit: float = 1.0) -> str:
+    """The runs' mean of ``key`` formatted, or "-" where a run still going has not written it."""
+    values = [r.get(key) for r in records]
+    return "-" if None in values else form.format(sum(values) / len(values) / unit)
+
+
+def online_table(folder: Path, seeds: list[int], at_step: int | None = None) -> str:
     """Final return (the last evaluation's mean) per game and method, for the seeds run; with the injected rows'
-    validity and the wall clock where the run has them."""
+    validity and the wall clock where the run has them. With ``at_step``, every run's curve up to that real step,
+    unfinished runs included once they reached it ("final return" is then the evaluation at that step; the counts
+    and the wall clock stay the whole run's)."""
     lines = [
         "| game | method | seeds | final return | curve mean | imagined rows | rewarded | valid rows | Q-updates | wall s |",
         "|---|---|---|---|---|---|---|---|---|---|",
@@ -69,21 +79,25 @@ def online_table(folder: Path, seeds: list[int]) -> str:
         for method in ONLINE_METHODS:
             runs = [folder / f"{game}__{method}__s{seed}.json" for seed in seeds]
             records = [json.loads(path.read_text()) for path in runs if path.exists()]
-            records = [r for r in records if r.get("finished")]
+            if at_step is None:
+                records = [r for r in records if r.get("finished")]
+            else:  # the curve up to at_step, of each run that reached it
+                records = [{**r, "curve": [p for p in r["curve"] if p["step"] <= at_step]} for r in records]
+                records = [r for r in records if r["curve"] and r["curve"][-1]["step"] == at_step]
             if not records or not any((folder / f"{game}__dyna_sampled__s{seed}.json").exists() for seed in seeds):
                 continue
             final = sum(r["curve"][-1]["mean"] for r in records) / len(records)
             valid = [r["validator_truth"].get("injected_valid_fraction") for r in records if r.get("validator_truth")]
             valid_text = ", ".join(percent(v) for v in valid) if valid else "-"
             imagined = sum(r.get("imagined", 0) for r in records) / len(records)
-            wall = sum(r["wall_s"] for r in records) / len(records)
+            wall = mean_of(records, "wall_s", "{:.0f}")
             curve = sum(sum(p["mean"] for p in r["curve"]) / len(r["curve"]) for r in records) / len(records)
             rewarded = [(r.get("row_events") or {}).get("imagined_rewarded_fraction") for r in records]
             rewarded_text = ", ".join(percent(v) for v in rewarded if v is not None) or "-"
-            updates = sum(r["q_updates"] for r in records) / len(records)
+            updates = mean_of(records, "q_updates", "{:.0f}k", 1000)
             lines.append(
                 f"| {game} | `{method}` | {','.join(str(r['seed']) for r in records)} | {final:.2f} | {curve:.2f} | "
-                f"{imagined / 1000:.0f}k | {rewarded_text} | {valid_text} | {updates / 1000:.0f}k | {wall:.0f} |"
+                f"{imagined / 1000:.0f}k | {rewarded_text} | {valid_text} | {updates} | {wall} |"
             )
     return "\n".join(lines)
 
@@ -93,9 +107,10 @@ def main() -> None:
     parser.add_argument("--results", default=None)
     parser.add_argument("--online", action="store_true")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
+    parser.add_argument("--at-step", type=int, default=None, help="--online: compare the curves up to this real step")
     args = parser.parse_args()
     if args.online:
-        print(online_table(Path(args.results or ONLINE), args.seeds))
+        print(online_table(Path(args.results or ONLINE), args.seeds, args.at_step))
     else:
         print(table(Path(args.results or RESULTS)))
 
