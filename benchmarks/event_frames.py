@@ -38,14 +38,13 @@ def main() -> None:
     train, held_out, _ = collect(args.game, args.train, args.held_out, model.history, args.seed)
     held = held_out if args.split == "held-out" else train
     channels = sorted(Environment(args.game).env.channels.items(), key=lambda item: item[1])
-    with th.inference_mode():
-        inputs = (
-            th.as_tensor(held.frames),
-            th.as_tensor(held.previous_actions),
-            th.as_tensor(held.actions),
-            th.as_tensor(held.episode_steps),
-        )
-        log_prior, logits = model.outcome_frames(*inputs)
+    with th.inference_mode():  # in chunks: a frame scorer's activations are rows x outcomes x channels x cells
+        names = ("frames", "previous_actions", "actions", "episode_steps")
+        chunks = [
+            model.outcome_frames(*(th.as_tensor(getattr(held, name)[i : i + 512]) for name in names))
+            for i in range(0, len(held.actions), 512)
+        ]
+        log_prior, logits = th.cat([c[0] for c in chunks]), th.cat([c[1] for c in chunks])
     prior, frames, real = log_prior.exp(), logits > 0, th.as_tensor(held.next_frames).bool()[:, None]
     is_real = (frames == real).flatten(2).all(2)  # (n, K): outcome k's frame is the real one
     mass, drawable = (prior * is_real).sum(1), is_real.any(1).float()  # the prior's mass on it; whether any outcome has it

@@ -20,6 +20,7 @@ Data flow of one step::
     last `history` frames + one-hot a_{t-1}, a_t + bits of the episode step --3x3 convs--> h --fc--> u --> planes g
                                          features = h + g
                prior(z | u) over n_outcomes classes;  decoder(features, u) --> n_outcomes frames of logits
+               (frame_prior: + a conv net's score of each outcome's drawn frame beside the newest frame and a_t)
     outcome heads: (newest frame, next frame, a_t planes, step bits) --convs--> reward over {-1, 0, +1}, termination
 
 ``SampledDynamics`` is the network (plain tensors in and out, what the offline screen
@@ -250,7 +251,7 @@ class SampledDynamics(OutcomeMixture):
     ) -> None:
         super().__init__()
         check_sizes(n_outcomes=n_outcomes, hidden=hidden, history=history)
-        if not isinstance(frame_prior, int) or frame_prior < 0:
+        if isinstance(frame_prior, bool) or not isinstance(frame_prior, int) or frame_prior < 0:
             raise ValueError(f"model_kwargs['frame_prior']={frame_prior!r} must be an integer >= 0 (0: the prior reads no frame)")
         self.n_channels, self.n_actions, self.height, self.width = n_channels, n_actions, height, width
         self.history, self.n_outcomes, self.time_bits = history, n_outcomes, time_bits

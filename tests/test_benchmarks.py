@@ -751,12 +751,14 @@ def test_the_offline_screens_ground_truth_holds_the_real_step_and_not_another_st
     sampled_screen = pytest.importorskip("sampled_screen")
     _, held, n_actions = sampled_screen.collect("asterix", 2000, 90, 2, seed=0)
     assert n_actions == 6 and held.frames.shape == (90, 2, 4, 10, 10) and len(held.snapshots) == 90
-    real_found = other_found = 0
+    real_found = other_found = distinct = 0
     for i in range(60):
         outcomes = sampled_screen.draw_outcomes(held.snapshots[i], int(held.actions[i]), np.arange(64))
         assert sum(count for count, _ in outcomes.values()) == 64
+        distinct += len(outcomes)
         real_found += sampled_screen.outcome(held.next_frames[i], held.rewards[i], held.terminated[i]) in outcomes
         j = i + 30
         other_found += sampled_screen.outcome(held.next_frames[j], held.rewards[j], held.terminated[j]) in outcomes
     assert real_found >= 57
     assert other_found <= 3
+    assert distinct / 60 > 1.5  # the draws are fresh (the screen measures 3.76 outcomes per Asterix state)

@@ -45,6 +45,32 @@ def test_the_latent_draws_each_outcome_of_a_coin_flip_where_a_deterministic_mode
     assert (bits < 1.6).all() and never.item() > 5.0
 
 
+def test_the_frame_scorer_starts_at_zero_and_moves_the_prior_by_what_an_outcome_draws():
+    """With ``frame_prior`` the prior begins as the trunk's alone (the scorer's last layer is zero); once the scorer
+    scores a drawn cell, an outcome that draws more cells gains prior mass over one that draws fewer."""
+    th.manual_seed(0)
+    plain = SampledDynamics(2, 3, height=5, width=5, history=2, n_outcomes=4, hidden=8)
+    th.manual_seed(0)
+    scored = SampledDynamics(2, 3, height=5, width=5, history=2, n_outcomes=4, hidden=8, frame_prior=4)
+    inputs = (th.randint(0, 2, (6, 2, 2, 5, 5)).float(), th.randint(0, 3, (6,)), th.randint(0, 3, (6,)), th.arange(6))
+    (plain_prior, plain_frames), (scored_prior, scored_frames) = plain.outcome_frames(*inputs), scored.outcome_frames(*inputs)
+    assert th.equal(plain_frames, scored_frames) and th.allclose(plain_prior, scored_prior)
+    assert scored.frame_scorer is not None
+    with th.no_grad():  # the scorer adds 1 per drawn cell of channel 0 (its frame conv's centre tap, through the ReLUs)
+        scored.scorer_frame.weight.zero_()
+        scored.scorer_frame.weight[0, 0, 1, 1] = 1.0
+        scored.scorer_context.weight.zero_()
+        scored.scorer_context.bias.zero_()
+        scored.frame_scorer[1].weight.zero_()
+        scored.frame_scorer[1].weight[0, 0] = 1.0
+        scored.frame_scorer[1].bias.zero_()
+        scored.frame_scorer[-1].weight[0, 0] = 1.0
+    moved_prior, _ = scored.outcome_frames(*inputs)
+    drawn = (scored_frames[:, :, 0] > 0).flatten(2).sum(2).float()  # (B, K) cells of channel 0 each outcome draws
+    assert (drawn.max(1).values > drawn.min(1).values).all()  # the outcomes draw different numbers of cells
+    assert th.allclose(moved_prior, (plain_prior + drawn).log_softmax(1), atol=1e-5)
+
+
 def test_the_vector_latent_draws_each_branch_of_a_fork_where_a_regression_would_draw_their_mean():
     """A state steps to x + 1 or x - 1 with probability 1/2 each: a regression's prediction, x, is valid for neither
     branch (the tolerance is 0.01 + 0.05 |true|). Draws of the Gaussian mixture must land within the tolerance of
@@ -153,7 +179,8 @@ def test_validity_accepts_every_outcome_the_game_can_draw_and_exactness_only_its
     assert not valid.any()
 
 
-def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_path, memory_logger):
+@pytest.mark.parametrize("frame_prior", [0, 8])
+def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_path, memory_logger, frame_prior):
     """The model plugs in by class: it trains on windows with their history, plans from the recent buffer's starts,
     its rows are judged valid against 64 draws (logged as dyna/imagined_valid_fraction), and it saves and loads,
     with the prior's frame scorer (``frame_prior``) trained from its zero start and kept."""
@@ -162,7 +189,7 @@ def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_pat
         learning_starts=200,
         buffer_size=5000,
         model_class=SampledWorldModel,
-        model_kwargs={"history": 3, "hidden": 16, "frame_prior": 8},
+        model_kwargs={"history": 3, "hidden": 16, "frame_prior": frame_prior},
         model_training_kwargs={"learning_starts": 200, "train_freq": 200, "gradient_steps": 60, "learning_rate": 2e-3},
         validator_training_kwargs={"gradient_steps": 5},
         use_validator=False,
@@ -178,7 +205,7 @@ def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_pat
     assert model.env_model.context_frames == 2 and model.n_model_updates == 60 * 6  # rounds at 200, 400, ..., 1200
     assert model.n_imagined > 0
     scorer = model.env_model.dynamics.frame_scorer
-    assert scorer is not None and scorer[-1].weight.abs().sum() > 0  # the prior's CE reached it
+    assert (scorer is not None and scorer[-1].weight.abs().sum() > 0) if frame_prior else scorer is None  # CE reached it
     totals = model.diagnostics.validator_truth_totals
     assert totals["injected"] == model.n_imagined and 0 < totals["injected_correct"] <= totals["injected"]
     with open(f"{memory_logger.get_dir()}/progress.csv") as file:
@@ -194,8 +221,8 @@ def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_pat
     loaded = DynaDQN.load(tmp_path / "sampled.zip", env=make_minatar_env("MinAtar/Breakout-v1", seed=1))
     assert isinstance(loaded.env_model, SampledWorldModel)
     state = model.env_model.state_dict()
+    assert loaded.env_model.state_dict().keys() == state.keys()
     assert all(th.equal(state[k], v) for k, v in loaded.env_model.state_dict().items())
-    assert any(k.startswith("dynamics.frame_scorer") for k in state)
 
 
 def test_the_sampling_model_names_what_it_cannot_model():
