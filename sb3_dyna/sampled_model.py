@@ -29,6 +29,7 @@ so that ``DynaDQN(..., model_class=SampledWorldModel)`` plans with it. The model
 recent real buffer at a rollout's start, from its own draws after), so the Q-network's observation is unchanged.
 """
 
+import inspect
 import math
 from typing import Any
 
@@ -547,6 +548,16 @@ class SampledWorldModel(WorldModel):
             raise ValueError(f"model_kwargs['history']={history!r} must be an integer >= 1 (the frames the model reads)")
         self.history = history
         self.context_frames = history - 1
+        dynamics_class = SampledDynamics if binary_frames else VectorSampledDynamics
+        fixed = {"self", "n_channels", "n_actions", "height", "width", "history", "size"}  # given by the spec
+        accepted = sorted(set(inspect.signature(dynamics_class.__init__).parameters) - fixed)
+        unknown = sorted(set(dynamics_kwargs) - set(accepted))
+        if unknown:
+            raise ValueError(
+                f"model_kwargs {unknown} are not settings of model_class=SampledWorldModel's {dynamics_class.__name__} "
+                f"(for {'binary image frames' if binary_frames else 'state vectors'}); accepted: "
+                f"{', '.join(['history', 'arch', *accepted])}"
+            )
         self.dynamics: OutcomeMixture
         if binary_frames:
             channels, height, width = spec.frame_shape

@@ -230,6 +230,8 @@ def test_the_sampling_model_names_what_it_cannot_model():
         SampledWorldModel(FrameSpec(spaces.Box(0, 255, (1, 84, 84), np.uint8)), 6)  # grey Atari frames: no likelihood yet
     with pytest.raises(ValueError, match=r"model_kwargs\['history'\]=0"):
         DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), model_class=SampledWorldModel, model_kwargs={"history": 0})
+    with pytest.raises(ValueError, match=r"model_kwargs \['frame_prior'\] are not settings of .*VectorSampledDynamics .*accepted: history"):
+        SampledWorldModel(FrameSpec(spaces.Box(-1.0, 1.0, (4,), np.float32)), 2, frame_prior=8)  # an image-only setting
     with pytest.raises(ValueError, match=r"model_kwargs\['frame_prior'\]=-1 must be an integer >= 0"):
         DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), model_class=SampledWorldModel, model_kwargs={"frame_prior": -1})
 
