@@ -289,12 +289,10 @@ class SampledDynamics(OutcomeMixture):
             # context's part is the same for every outcome, so it runs once per row rather than once per outcome
             self.scorer_frame = nn.Conv2d(n_channels, frame_prior, 3, padding=1, bias=False)
             self.scorer_context = nn.Conv2d(n_channels + n_actions, frame_prior, 3, padding=1)
-            self.frame_scorer = nn.Sequential(nn.ReLU(), nn.Conv2d(frame_prior, frame_prior, 1), nn.ReLU(), nn.Conv2d(frame_prior, 1, 1))
-            # zero at the start: the prior begins as the trunk's alone
-            last = self.frame_scorer[-1]
-            assert isinstance(last, nn.Conv2d) and last.bias is not None
-            nn.init.zeros_(last.weight)
-            nn.init.zeros_(last.bias)
+            # no bias on the score: a constant added to every outcome's logit cancels in the softmax
+            score = nn.Conv2d(frame_prior, 1, 1, bias=False)
+            nn.init.zeros_(score.weight)  # zero at the start: the prior begins as the trunk's alone
+            self.frame_scorer = nn.Sequential(nn.ReLU(), nn.Conv2d(frame_prior, frame_prior, 1), nn.ReLU(), score)
 
         # outcome heads read the transition's frames, not the trunk: a drawn frame then comes with the reward and
         # termination that frame implies (a brick gone, the ball on the floor)
@@ -342,15 +340,8 @@ class SampledDynamics(OutcomeMixture):
         """
         self._check(frames)
         stack = frames.float().flatten(1, 2)
-        x = th.cat(
-            [
-                stack,
-                self._action_planes(previous_actions, stack),
-                self._action_planes(actions, stack),
-                self._time_planes(episode_steps, stack),
-            ],
-            1,
-        )
+        action_planes = self._action_planes(actions, stack)
+        x = th.cat([stack, self._action_planes(previous_actions, stack), action_planes, self._time_planes(episode_steps, stack)], 1)
         h = self.trunk(x)
         u = self.trunk_fc(h)
         g = self.trunk_planes(u).view(-1, self.global_planes, self.height, self.width)
@@ -358,18 +349,22 @@ class SampledDynamics(OutcomeMixture):
         logits = self.decoder(th.cat([h, g, laid_out], 1)).view(-1, self.n_outcomes, self.n_channels, self.height, self.width)
         prior_logits = self.prior(u)
         if self.frame_scorer is not None:
-            prior_logits = prior_logits + self._frame_scores(logits, stack[:, -self.n_channels :], actions)
+            prior_logits = prior_logits + self._frame_scores(logits, th.cat([stack[:, -self.n_channels :], action_planes], 1))
         return prior_logits.log_softmax(-1), logits
 
-    def _frame_scores(self, logits: th.Tensor, newest_frame: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        """``(B, n_outcomes)`` the frame scorer's sum over cells for each outcome's drawn frame (its logits > 0).
+    def _frame_scores(self, logits: th.Tensor, context: th.Tensor) -> th.Tensor:
+        """
+        ``(B, n_outcomes)`` the frame scorer's sum over cells for each outcome's drawn frame (its logits > 0).
 
-        The frames are what a draw emits, so the scorer learns nothing into the decoder: the frames stay trained by
-        their likelihood alone, and the prior learns which of them the game produces."""
+        The frames are what a draw emits (a threshold passes no gradient), so the scorer learns nothing into the
+        decoder: the frames stay trained by their likelihood alone, and the prior learns which of them the game produces.
+
+        :param context: ``(B, C + n_actions, H, W)`` the newest frame and the action's planes
+        """
         assert self.frame_scorer is not None
         batch, k = logits.shape[:2]
-        context = self.scorer_context(th.cat([newest_frame, self._action_planes(actions, newest_frame)], 1))
-        drawn = (logits.detach() > 0).to(newest_frame.dtype).flatten(0, 1)
+        drawn = (logits > 0).to(context.dtype).flatten(0, 1)
+        context = self.scorer_context(context)
         x = self.scorer_frame(drawn).view(batch, k, -1, self.height, self.width) + context[:, None]
         return self.frame_scorer(x.flatten(0, 1)).view(batch, k, -1).sum(2)
 
