@@ -72,8 +72,8 @@ def online_table(folder: Path, seeds: list[int], at_step: int | None = None) -> 
     unfinished runs included once they reached it ("final return" is then the evaluation at that step; the counts
     and the wall clock stay the whole run's)."""
     lines = [
-        "| game | method | seeds | final return | curve mean | imagined rows | rewarded | valid rows | Q-updates | wall s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| game | method | seeds | final return | curve mean | imagined rows | rewarded | rewarded rows valid | valid rows | Q-updates | wall s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for game in MINATAR:
         for method in ONLINE_METHODS:
@@ -89,6 +89,9 @@ def online_table(folder: Path, seeds: list[int], at_step: int | None = None) -> 
             final = sum(r["curve"][-1]["mean"] for r in records) / len(records)
             valid = [r["validator_truth"].get("injected_valid_fraction") for r in records if r.get("validator_truth")]
             valid_text = ", ".join(percent(v) for v in valid) if valid else "-"
+            # counted since the rewarded rows' own tally was added (older runs have none)
+            rewarded_valid = [r["validator_truth"].get("injected_rewarded_valid_fraction") for r in records if r.get("validator_truth")]
+            rewarded_valid_text = ", ".join(percent(v) for v in rewarded_valid if v is not None) or "-"
             imagined = sum(r.get("imagined", 0) for r in records) / len(records)
             wall = mean_of(records, "wall_s", "{:.0f}")
             curve = sum(sum(p["mean"] for p in r["curve"]) / len(r["curve"]) for r in records) / len(records)
@@ -97,7 +100,7 @@ def online_table(folder: Path, seeds: list[int], at_step: int | None = None) -> 
             updates = mean_of(records, "q_updates", "{:.0f}k", 1000)
             lines.append(
                 f"| {game} | `{method}` | {','.join(str(r['seed']) for r in records)} | {final:.2f} | {curve:.2f} | "
-                f"{imagined / 1000:.0f}k | {rewarded_text} | {valid_text} | {updates} | {wall} |"
+                f"{imagined / 1000:.0f}k | {rewarded_text} | {rewarded_valid_text} | {valid_text} | {updates} | {wall} |"
             )
     return "\n".join(lines)
 

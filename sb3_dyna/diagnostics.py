@@ -106,6 +106,9 @@ class PlanningDiagnostics:
             logger.record("dyna/imagined_reward_error", truth.injected_reward_error / truth.injected)
             logger.record("dyna/imagined_missed_terminals", truth.injected_past_terminal / truth.injected)
             logger.record("dyna/imagined_false_terminals", truth.injected_false_terminal / truth.injected)
+        if truth.injected_rewarded:
+            share = "dyna/imagined_rewarded_valid_fraction" if validity else "dyna/imagined_rewarded_exact_fraction"
+            logger.record(share, truth.injected_rewarded_correct / truth.injected_rewarded)
 
     @property
     def validator_truth_totals(self) -> dict[str, float]:
@@ -114,7 +117,8 @@ class PlanningDiagnostics:
         correct, accepted; transitions injected, exact, their reward error and terminal mistakes), with the
         validator's precision and recall against the emulator, the share of wrong frames it accepted and, per
         injected transition, the share that was exact (``injected_valid_fraction`` instead when ground truth is
-        validity, ``ground_truth_draws`` > 1), the mean reward error and the shares of missed and false terminals.
+        validity, ``ground_truth_draws`` > 1), the mean reward error, the shares of missed and false terminals, and the
+        share of the injected rewarded transitions that was exact (valid).
         """
         totals: dict[str, float] = dict(self.truth_totals)
         totals["precision"] = totals["accepted_correct"] / totals["accepted"] if totals["accepted"] else float("nan")
@@ -129,6 +133,9 @@ class PlanningDiagnostics:
             ("injected_false_terminal_fraction", "injected_false_terminal"),
         ):
             totals[share] = totals.get(count, 0) / injected if injected else float("nan")
+        rewarded = totals.get("injected_rewarded", 0)
+        share = "injected_rewarded_valid_fraction" if self.truth_is_validity else "injected_rewarded_exact_fraction"
+        totals[share] = totals.get("injected_rewarded_correct", 0) / rewarded if rewarded else float("nan")
         return totals
 
     @property

@@ -706,12 +706,13 @@ def test_the_sampled_model_tables_show_each_run_beside_the_references(tmp_path):
     write_run(tmp_path, "Breakout", "dqn_strong", 0, 5.0)  # no sampled run on Breakout: not shown
     path = tmp_path / "Asterix__dyna_sampled__s0.json"
     record = json.loads(path.read_text())
-    record.update(validator_truth={"injected_valid_fraction": 0.7}, row_events={"imagined_rewarded_fraction": 0.003})
+    truth = {"injected_valid_fraction": 0.7, "injected_rewarded_valid_fraction": 0.25}
+    record.update(validator_truth=truth, row_events={"imagined_rewarded_fraction": 0.003})
     path.write_text(json.dumps(record))
     rows = sampled_table.online_table(tmp_path, [0]).splitlines()[2:]
     assert rows == [
-        "| Asterix | `dqn_strong` | 0 | 1.20 | 0.90 | 0k | - | - | 0k | 1 |",
-        "| Asterix | `dyna_sampled` | 0 | 2.00 | 1.50 | 0k | 0.3% | 70.0% | 0k | 1 |",
+        "| Asterix | `dqn_strong` | 0 | 1.20 | 0.90 | 0k | - | - | - | 0k | 1 |",
+        "| Asterix | `dyna_sampled` | 0 | 2.00 | 1.50 | 0k | 0.3% | 25.0% | 70.0% | 0k | 1 |",
     ]
     # at equal real steps: a run still going counts once its curve reached the step, the others are cut there
     write_run(tmp_path, "Asterix", "dyna_sampled_frame_prior", 0, 3.0)
@@ -723,7 +724,7 @@ def test_the_sampled_model_tables_show_each_run_beside_the_references(tmp_path):
     assert "dyna_sampled_frame_prior" not in sampled_table.online_table(tmp_path, [0])
     rows = sampled_table.online_table(tmp_path, [0], at_step=50).splitlines()[2:]
     assert rows[1].startswith("| Asterix | `dyna_sampled` | 0 | 1.00 | 1.00 |")
-    assert rows[2] == "| Asterix | `dyna_sampled_frame_prior` | 0 | 1.50 | 1.50 | 0k | - | - | - | - |"
+    assert rows[2] == "| Asterix | `dyna_sampled_frame_prior` | 0 | 1.50 | 1.50 | 0k | - | - | - | - | - |"
     assert sampled_table.online_table(tmp_path, [0], at_step=70).splitlines()[2:] == []  # no evaluation at 70
     screen = {
         "game": "asterix",

@@ -158,12 +158,12 @@ def test_ground_truth_acceptance_equals_lockstep_labels():
 
 class RightFramesNoOutcomes(th.nn.Module):
     """A model whose frames are the emulator's (looked up from a recorded greedy run; a blank frame past its end)
-    but whose reward is always 0 and which never predicts a termination: right frames, wrong outcomes, what a frame
-    validator cannot see."""
+    but whose reward is always ``reward`` (0: never scores) and which never predicts a termination: right frames,
+    wrong outcomes, what a frame validator cannot see."""
 
-    def __init__(self, spec, table):
+    def __init__(self, spec, table, reward=0.0):
         super().__init__()
-        self.spec, self.table = spec, table
+        self.spec, self.table, self.reward = spec, table, reward
         self.dummy = th.nn.Parameter(th.zeros(1))
 
     step, start = EnvironmentModel.step, EnvironmentModel.start  # the WorldModel interface, over imagine_step below
@@ -172,14 +172,16 @@ class RightFramesNoOutcomes(th.nn.Module):
         blank = np.zeros_like(self.spec.newest(state)[0].numpy())
         frames = th.as_tensor(np.stack([self.table.get((s.tobytes(), int(a)), blank) for s, a in zip(state.numpy(), actions, strict=True)]))
         zeros = th.zeros(len(state))
-        return ImaginedStep(frames, zeros, self.spec.shift(state, frames), reward_history, zeros.bool(), ~zeros.bool())
+        rewards = th.full((len(state),), self.reward)
+        return ImaginedStep(frames, rewards, self.spec.shift(state, frames), reward_history, zeros.bool(), ~zeros.bool())
 
 
 def test_transition_ground_truth_rejects_wrong_rewards_and_terminations():
     """
     With every frame right and every outcome wrong (reward 0, never done), frame ground truth injects rows whose real
     reward was not 0 or that ended the episode; transition ground truth stops each rollout just before the first such
-    step, at exactly the length a greedy emulator run gives.
+    step, at exactly the length a greedy emulator run gives. A model that scores on every step has every injected
+    row rewarded, and exactly those whose real step scored right.
     """
     env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
     emulator, record = play(env, 300, np.random.default_rng(3))
@@ -192,7 +194,7 @@ def test_transition_ground_truth_rejects_wrong_rewards_and_terminations():
             for _ in range(horizon):
                 action = q_net(state).argmax(1)
                 true = emulator.step([game], action.numpy())
-                steps.append(((state[0].numpy().tobytes(), int(action[0])), true.frames[0]))
+                steps.append(((state[0].numpy().tobytes(), int(action[0])), true.frames[0], float(np.clip(true.rewards[0], -1, 1))))
                 ended = ended or true.rewards[0] != 0 or true.terminated[0]
                 length += not ended
                 if true.terminated[0]:
@@ -202,12 +204,12 @@ def test_transition_ground_truth_rejects_wrong_rewards_and_terminations():
     # MinAtar's state is more than its frame (a key can lead to two frames): keep the starts a table can serve
     frames_of = {}
     for _, steps, _ in runs:
-        for key, frame in steps:
+        for key, frame, _ in steps:
             frames_of.setdefault(key, set()).add(frame.tobytes())
-    runs = [run for run in runs if all(len(frames_of[key]) == 1 for key, _ in run[1])]
+    runs = [run for run in runs if all(len(frames_of[key]) == 1 for key, _, _ in run[1])]
     assert len(runs) > 50
     starts, expected = [run[0] for run in runs], [run[2] for run in runs]
-    table = {key: frame for _, steps, _ in runs for key, frame in steps}
+    table = {key: frame for _, steps, _ in runs for key, frame, _ in steps}
     model = RightFramesNoOutcomes(spec, table)
     obs, history = np.stack([s[0] for s in starts]), np.zeros((len(starts), 0), np.float32)
     results = {}
@@ -222,6 +224,13 @@ def test_transition_ground_truth_rejects_wrong_rewards_and_terminations():
     assert list(results["transition"].rollout_lengths) == expected
     assert transition.injected_reward_error == 0 and transition.injected_past_terminal == 0
     assert 0 < transition.injected < frame.injected
+    assert frame.injected_rewarded == transition.injected_rewarded == 0  # a model that never scores has no rewarded rows
+    scorer = RightFramesNoOutcomes(spec, table, reward=1.0)
+    planner = Planner(spec, scorer, None, q_net, env.action_space.n, horizon, 0.8, 0.0, emulator=emulator, ground_truth_acceptance="frame")
+    scoring = planner.rollout(obs, history, np.zeros(len(starts), np.int64), 0.0, np.random.default_rng(4), [s[1] for s in starts]).truth
+    real_rewards = [reward for _, steps, _ in runs for _, _, reward in steps]  # every step of every run is injected
+    assert scoring.injected == len(real_rewards) == scoring.injected_rewarded
+    assert 0 < scoring.injected_rewarded_correct == sum(r == 1.0 for r in real_rewards) < scoring.injected
 
 
 def test_snapshot_memory_per_recent_transition_is_bounded(memory_logger):

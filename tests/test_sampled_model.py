@@ -208,6 +208,8 @@ def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_pat
     assert (scorer is not None and scorer[-1].weight.abs().sum() > 0) if frame_prior else scorer is None  # CE reached it
     totals = model.diagnostics.validator_truth_totals
     assert totals["injected"] == model.n_imagined and 0 < totals["injected_correct"] <= totals["injected"]
+    rewarded = totals["injected_rewarded"]  # the rows that score, and the share of them the emulator can produce
+    assert 0 <= totals["injected_rewarded_correct"] <= rewarded and "injected_rewarded_valid_fraction" in totals
     with open(f"{memory_logger.get_dir()}/progress.csv") as file:
         logged = file.readline().strip().split(",")
     assert "dyna/imagined_valid_fraction" in logged and "dyna/imagined_exact_fraction" not in logged
