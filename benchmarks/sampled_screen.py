@@ -341,6 +341,9 @@ def main() -> None:
     parser.add_argument("--event-share", type=float, default=0.0, help="share of each batch drawn from rewarded and terminal rows")
     parser.add_argument("--spread", type=float, default=0.01, help="share of the frame loss every outcome gets")
     parser.add_argument("--frame-prior", type=int, default=0, help="channels of the prior's scorer of each outcome's frame (0: none)")
+    parser.add_argument(
+        "--event-first", action="store_true", help="draw the step's reward and termination first, then the frame given them"
+    )
     parser.add_argument("--head-time-bits", type=int, choices=(0, 1), default=1, help="the outcome heads read the step's bit planes")
     parser.add_argument("--sample-batch", type=int, default=256, help="rows per sampling call (the timing's batch)")
     parser.add_argument("--log-every", type=int, default=1000)
@@ -376,7 +379,7 @@ def main() -> None:
         "n_outcomes": args.n_outcomes, "hidden": args.hidden, "time_bits": args.time_bits,
         "reward_weight": args.reward_weight, "termination_weight": args.termination_weight,
         "head_time_bits": bool(args.head_time_bits), "spread": args.spread, "event_frame_weight": args.event_frame_weight,
-        "frame_prior": args.frame_prior,
+        "frame_prior": args.frame_prior, "event_first": args.event_first,
     }  # fmt: skip
     th.manual_seed(args.seed)
     model = SampledDynamics(**model_kwargs).to(device)

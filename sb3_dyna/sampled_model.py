@@ -22,6 +22,7 @@ Data flow of one step::
                prior(z | u) over n_outcomes classes;  decoder(features, u) --> n_outcomes frames of logits
                (frame_prior: + a conv net's score of each outcome's drawn frame beside the newest frame and a_t)
     outcome heads: (newest frame, next frame, a_t planes, step bits) --convs--> reward over {-1, 0, +1}, termination
+    (event_first: h --conv, fc--> the event e = (reward, termination) drawn first; the prior and the decoder read e)
 
 ``SampledDynamics`` is the network (plain tensors in and out, what the offline screen
 ``benchmarks/sampled_screen.py`` trains); ``SampledWorldModel`` puts it behind ``sb3_dyna.interfaces.WorldModel``,
@@ -43,6 +44,8 @@ from sb3_dyna.interfaces import ModelLoss, ModelState, SimulatedStep, WorldModel
 
 # reward classes of the clipped reward: index 0, 1, 2 <-> -1, 0, +1
 REWARD_VALUES = (-1.0, 0.0, 1.0)
+# a step's event (``event_first``): its reward class and whether it ends the episode, index 2 * reward class + terminated
+N_EVENTS = 2 * len(REWARD_VALUES)
 
 
 def check_sizes(**sizes: Any) -> None:
@@ -71,6 +74,7 @@ class OutcomeMixture(nn.Module):
     spread: float
     event_frame_weight: float = 1.0
     calibrated_outcomes: bool = False
+    event_first: bool = False  # SampledDynamics: the event drawn first, then the frame (``_event_first_*``)
 
     def outcome_frames(
         self, frames: th.Tensor, previous_actions: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor
@@ -92,6 +96,17 @@ class OutcomeMixture(nn.Module):
         """The next frame of outcome ``z`` ``(B,)`` of each row, as floats."""
         raise NotImplementedError
 
+    def _event_first_loss(
+        self, inputs: tuple[th.Tensor, ...], next_frame: th.Tensor, reward: th.Tensor, terminated: th.Tensor
+    ) -> dict[str, th.Tensor]:
+        raise NotImplementedError
+
+    def _event_first_sample(self, inputs: tuple[th.Tensor, ...], generator: th.Generator | None) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        raise NotImplementedError
+
+    def _event_first_bits(self, inputs: tuple[th.Tensor, ...], next_frame: th.Tensor) -> th.Tensor:
+        raise NotImplementedError
+
     def head_modules(self) -> list[nn.Module]:
         """The outcome heads' modules (they train at their own learning rate: ``SampledWorldModel.parameter_groups``)."""
         raise NotImplementedError
@@ -99,6 +114,25 @@ class OutcomeMixture(nn.Module):
     def _log_likelihood(self, log_prior: th.Tensor, outcomes: Any, next_frame: th.Tensor) -> th.Tensor:
         """``(B,)`` log p(next_frame) = log sum_z prior(z) p(x | z), in nats."""
         return th.logsumexp(log_prior + self._per_outcome(outcomes, next_frame), 1)
+
+    def _frame_loss(self, log_prior: th.Tensor, outcomes: Any, next_frame: th.Tensor, event: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """
+        The frames' loss (the winner's negative log-likelihood and the prior's cross-entropy on it, nats, batch
+        mean) and the spread term.
+
+        :param event: ``(B,)`` whether the transition scored or ended the episode (``event_frame_weight``)
+        """
+        per_outcome = self._per_outcome(outcomes, next_frame)  # (B, n_outcomes) log p(x | z)
+        # the frames learn winner-takes-all (multiple-choice learning): the outcome that explains the real frame best
+        # takes its gradient, so outcomes specialise; under the exact mixture likelihood alone they stay identical
+        # (a symmetric saddle: equal outcomes get equal responsibilities and move together). A small share of the
+        # gradient reaches every outcome so none dies; the prior learns which outcome wins.
+        winner = per_outcome.detach().argmax(1)
+        frame_terms = -per_outcome.gather(1, winner[:, None]).squeeze(1) + F.nll_loss(log_prior, winner, reduction="none")
+        # the frames of rare events (a reward, an episode's end) can weigh more too: a rewarded row is only valid
+        # when its frame is (Asterix offline: none of the drawn rewarded frames was one the game could produce)
+        frame_loss = (th.where(event, self.event_frame_weight, 1.0).to(log_prior.dtype) * frame_terms).mean()
+        return frame_loss, -self.spread * per_outcome.mean(1).mean()
 
     # ---- training -------------------------------------------------------------------------------------------------
 
@@ -122,20 +156,11 @@ class OutcomeMixture(nn.Module):
             cross-entropy on the winner, nats, batch mean), ``reward`` and ``termination`` (weighted
             cross-entropies, batch means); the parts detached
         """
+        if self.event_first:
+            return self._event_first_loss((frames, previous_actions, actions, episode_steps), next_frame, reward, terminated)
         log_prior, outcomes = self.outcome_frames(frames, previous_actions, actions, episode_steps)
-        per_outcome = self._per_outcome(outcomes, next_frame)  # (B, n_outcomes) log p(x | z)
-        # the frames learn winner-takes-all (multiple-choice learning): the outcome that explains the real frame best
-        # takes its gradient, so outcomes specialise; under the exact mixture likelihood alone they stay identical
-        # (a symmetric saddle: equal outcomes get equal responsibilities and move together). A small share of the
-        # gradient reaches every outcome so none dies; the prior learns which outcome wins.
-        winner = per_outcome.detach().argmax(1)
-        frame_terms = -per_outcome.gather(1, winner[:, None]).squeeze(1) + F.nll_loss(log_prior, winner, reduction="none")
         reward_class = (reward.to(log_prior.dtype).clamp(-1.0, 1.0).round() + 1.0).long()  # -1, 0, +1 -> 0, 1, 2
-        # the frames of rare events (a reward, an episode's end) can weigh more too: a rewarded row is only valid
-        # when its frame is (Asterix offline: none of the drawn rewarded frames was one the game could produce)
-        event = (reward_class != 1) | terminated.bool()
-        frame_loss = (th.where(event, self.event_frame_weight, 1.0).to(log_prior.dtype) * frame_terms).mean()
-        spread = -self.spread * per_outcome.mean(1).mean()
+        frame_loss, spread = self._frame_loss(log_prior, outcomes, next_frame, (reward_class != 1) | terminated.bool())
         # the heads see the real next frame (teacher forcing): they learn what a real transition implies
         target = next_frame.to(log_prior.dtype)
         reward_logits, termination_logit = self.outcome_logits(frames[:, -1], target, actions, episode_steps)
@@ -166,6 +191,8 @@ class OutcomeMixture(nn.Module):
         :param generator: torch generator for z, on the inputs' device (None: torch's global one)
         :return: the next frame ``(B, *frame_shape)`` as floats, the reward ``(B,)`` in {-1, 0, 1}, terminated ``(B,)`` bool
         """
+        if self.event_first:
+            return self._event_first_sample((frames, previous_actions, actions, episode_steps), generator)
         log_prior, outcomes = self.outcome_frames(frames, previous_actions, actions, episode_steps)
         z = th.multinomial(log_prior.exp(), 1, generator=generator).squeeze(1)
         next_frame = self._draw(outcomes, z)
@@ -198,6 +225,8 @@ class OutcomeMixture(nn.Module):
         self, frames: th.Tensor, previous_actions: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor, next_frame: th.Tensor
     ) -> th.Tensor:
         """``(B,)`` the exact -log2 p(next_frame | inputs): bits per frame (a density's, for vectors)."""
+        if self.event_first:
+            return self._event_first_bits((frames, previous_actions, actions, episode_steps), next_frame)
         log_prior, outcomes = self.outcome_frames(frames, previous_actions, actions, episode_steps)
         return -self._log_likelihood(log_prior, outcomes, next_frame) / math.log(2.0)
 
@@ -230,6 +259,11 @@ class SampledDynamics(OutcomeMixture):
         step's real frame was some outcome's on 86% of the training steps, but the prior gave those outcomes 0.08);
         the prior then has to learn from a global feature vector where on the grid the player meets the gold, while
         a frame with the gold left under the player is wrong the same way in every cell
+    :param event_first: draw the step's event (its clipped reward and whether it ends the episode) first, from a
+        head on the trunk, then the frame given the event: the decoder and the prior read the event, and the
+        reward and termination are the event's, not read from the drawn frame afterwards. A collision then has its
+        own frame in every outcome (trained on the real event), instead of an outcome of its own that the prior
+        must find (False: the outcome heads read the drawn frame)
     """
 
     def __init__(
@@ -249,11 +283,16 @@ class SampledDynamics(OutcomeMixture):
         event_frame_weight: float = 1.0,
         calibrated_outcomes: bool = False,
         frame_prior: int = 0,
+        event_first: bool = False,
     ) -> None:
         super().__init__()
         check_sizes(n_outcomes=n_outcomes, hidden=hidden, history=history)
         if isinstance(frame_prior, bool) or not isinstance(frame_prior, int) or frame_prior < 0:
             raise ValueError(f"model_kwargs['frame_prior']={frame_prior!r} must be an integer >= 0 (0: the prior reads no frame)")
+        if not isinstance(event_first, bool):
+            raise ValueError(f"model_kwargs['event_first']={event_first!r} must be True or False")
+        self.event_first = event_first
+        events = N_EVENTS if event_first else 0  # the event's one-hot, read by the decoder (as planes) and the prior
         self.n_channels, self.n_actions, self.height, self.width = n_channels, n_actions, height, width
         self.history, self.n_outcomes, self.time_bits = history, n_outcomes, time_bits
         self.reward_weight, self.termination_weight, self.head_time_bits = reward_weight, termination_weight, head_time_bits
@@ -272,12 +311,12 @@ class SampledDynamics(OutcomeMixture):
         self.trunk_fc = nn.Sequential(nn.Flatten(), nn.Linear(hidden * cells, fc), nn.ReLU())
         self.trunk_planes = nn.Linear(fc, planes * cells)
         features = hidden + planes
-        self.prior = nn.Sequential(nn.Linear(fc, fc), nn.ReLU(), nn.Linear(fc, n_outcomes))
+        self.prior = nn.Sequential(nn.Linear(fc + events, fc), nn.ReLU(), nn.Linear(fc, n_outcomes))
         # every outcome's frame in one pass: outcome k owns channels k*C..(k+1)*C of the last layer, and its own
         # fc-laid-out planes, so it can put a spawn in a row of its own (3x3 convs barely know absolute position)
         self.outcome_planes = nn.Linear(fc, planes * cells)
         self.decoder = nn.Sequential(
-            nn.Conv2d(features + planes, hidden, 3, padding=1),
+            nn.Conv2d(features + planes + events, hidden, 3, padding=1),
             nn.ReLU(),
             nn.Conv2d(hidden, hidden, 3, padding=1),
             nn.ReLU(),
@@ -294,18 +333,33 @@ class SampledDynamics(OutcomeMixture):
             nn.init.zeros_(score.weight)  # zero at the start: the prior begins as the trunk's alone
             self.frame_scorer = nn.Sequential(nn.ReLU(), nn.Conv2d(frame_prior, frame_prior, 1), nn.ReLU(), score)
 
-        # outcome heads read the transition's frames, not the trunk: a drawn frame then comes with the reward and
-        # termination that frame implies (a brick gone, the ball on the floor)
-        head_in = 2 * n_channels + n_actions + (time_bits if head_time_bits else 0)
         head_width = max(hidden // 2, 1)
-        self.outcome_conv = nn.Sequential(
-            nn.Conv2d(head_in, head_width, 3, padding=1),
-            nn.ReLU(),
-            nn.Conv2d(head_width, head_width, 3, padding=1),
-            nn.ReLU(),
-            nn.Flatten(),
-        )
-        self.outcome_fc = nn.Sequential(nn.Linear(head_width * cells, 2 * hidden), nn.ReLU(), nn.Linear(2 * hidden, len(REWARD_VALUES) + 1))
+        self.event_head: nn.Sequential | None = None
+        if event_first:
+            # the event from the trunk's local features (a collision is where the player meets the gold) and a
+            # global layer over the grid; the trunk learns what an event needs from it too
+            self.event_head = nn.Sequential(
+                nn.Conv2d(hidden, head_width, 3, padding=1),
+                nn.ReLU(),
+                nn.Flatten(),
+                nn.Linear(head_width * cells, 2 * hidden),
+                nn.ReLU(),
+                nn.Linear(2 * hidden, N_EVENTS),
+            )
+        else:
+            # outcome heads read the transition's frames, not the trunk: a drawn frame then comes with the reward
+            # and termination that frame implies (a brick gone, the ball on the floor)
+            head_in = 2 * n_channels + n_actions + (time_bits if head_time_bits else 0)
+            self.outcome_conv = nn.Sequential(
+                nn.Conv2d(head_in, head_width, 3, padding=1),
+                nn.ReLU(),
+                nn.Conv2d(head_width, head_width, 3, padding=1),
+                nn.ReLU(),
+                nn.Flatten(),
+            )
+            self.outcome_fc = nn.Sequential(
+                nn.Linear(head_width * cells, 2 * hidden), nn.ReLU(), nn.Linear(2 * hidden, len(REWARD_VALUES) + 1)
+            )
 
     # ---- inputs -------------------------------------------------------------------------------------------------
 
@@ -326,7 +380,12 @@ class SampledDynamics(OutcomeMixture):
             raise ValueError(f"frames must be (B, {', '.join(map(str, expected))}), got {tuple(frames.shape)}")
 
     def outcome_frames(
-        self, frames: th.Tensor, previous_actions: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor
+        self,
+        frames: th.Tensor,
+        previous_actions: th.Tensor,
+        actions: th.Tensor,
+        episode_steps: th.Tensor,
+        events: th.Tensor | None = None,
     ) -> tuple[th.Tensor, th.Tensor]:
         """
         Every outcome the inputs can lead to.
@@ -335,9 +394,17 @@ class SampledDynamics(OutcomeMixture):
         :param previous_actions: ``(B,)`` the action before the newest frame (0 at an episode start)
         :param actions: ``(B,)`` the transition's action
         :param episode_steps: ``(B,)`` frames since the episode began (of the newest frame)
+        :param events: ``(B,)`` the step's event (``event_first`` only: the outcomes given it)
         :return: the prior's log-probabilities ``(B, n_outcomes)`` and each outcome's frame logits
             ``(B, n_outcomes, C, H, W)``
         """
+        return self._decode(self._encode(frames, previous_actions, actions, episode_steps), events)
+
+    def _encode(
+        self, frames: th.Tensor, previous_actions: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """The trunk's local features ``h``, its global vector ``u``, the decoder's input features, and the newest
+        frame with the action's planes (the frame scorer's context)."""
         self._check(frames)
         stack = frames.float().flatten(1, 2)
         action_planes = self._action_planes(actions, stack)
@@ -346,10 +413,20 @@ class SampledDynamics(OutcomeMixture):
         u = self.trunk_fc(h)
         g = self.trunk_planes(u).view(-1, self.global_planes, self.height, self.width)
         laid_out = self.outcome_planes(u).view(-1, self.global_planes, self.height, self.width)
-        logits = self.decoder(th.cat([h, g, laid_out], 1)).view(-1, self.n_outcomes, self.n_channels, self.height, self.width)
+        return h, u, th.cat([h, g, laid_out], 1), th.cat([stack[:, -self.n_channels :], action_planes], 1)
+
+    def _decode(self, encoded: tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor], events: th.Tensor | None) -> tuple[th.Tensor, th.Tensor]:
+        """The prior's log-probabilities and the outcomes' frame logits from ``_encode``'s features (given the events)."""
+        _, u, features, context = encoded
+        if self.event_first:
+            if events is None:
+                raise ValueError("event_first=True: the outcomes are the event's, pass events")
+            one_hot = F.one_hot(events.long(), N_EVENTS).to(u.dtype)
+            features, u = th.cat([features, self._planes(one_hot, features)], 1), th.cat([u, one_hot], 1)
+        logits = self.decoder(features).view(-1, self.n_outcomes, self.n_channels, self.height, self.width)
         prior_logits = self.prior(u)
         if self.frame_scorer is not None:
-            prior_logits = prior_logits + self._frame_scores(logits, th.cat([stack[:, -self.n_channels :], action_planes], 1))
+            prior_logits = prior_logits + self._frame_scores(logits, context)
         return prior_logits.log_softmax(-1), logits
 
     def _frame_scores(self, logits: th.Tensor, context: th.Tensor) -> th.Tensor:
@@ -368,6 +445,77 @@ class SampledDynamics(OutcomeMixture):
         x = self.scorer_frame(drawn).view(batch, k, -1, self.height, self.width) + context[:, None]
         return self.frame_scorer(x.flatten(0, 1)).view(batch, k, -1).sum(2)
 
+    # ---- event first: the step's reward and termination, then its frame ----------------------------------------
+
+    def _event_log_probs(self, h: th.Tensor, calibrated: bool) -> tuple[th.Tensor, th.Tensor]:
+        """
+        ``(B, 3)`` log p(reward class) and ``(B, 3, 2)`` log p(terminated | reward class) of the event head; with
+        ``calibrated`` the loss weights' shift undone in each (``decide``'s logit adjustment).
+        """
+        assert self.event_head is not None
+        joint = self.event_head(h).view(-1, len(REWARD_VALUES), 2)
+        reward_logits = th.logsumexp(joint, 2)
+        termination_logits = joint - reward_logits[:, :, None]
+        if calibrated:
+            reward_w, termination_w = self._event_weights(joint)
+            reward_logits, termination_logits = reward_logits - reward_w.log(), termination_logits - termination_w.log()
+        return reward_logits.log_softmax(1), termination_logits.log_softmax(2)
+
+    def _event_weights(self, like: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """The loss weights of the reward classes ``(3,)`` and of not ending / ending ``(2,)``."""
+        reward = th.tensor([self.reward_weight, 1.0, self.reward_weight], dtype=like.dtype, device=like.device)
+        return reward, th.tensor([1.0, self.termination_weight], dtype=like.dtype, device=like.device)
+
+    def _event_loss(self, h: th.Tensor, reward_class: th.Tensor, terminated: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """
+        The event head's weighted losses, -log p(reward) and -log p(terminated | reward) (the joint's two factors,
+        each with its class weight: rare events count as ``reward_weight`` and ``termination_weight`` say).
+        """
+        log_reward, log_termination = self._event_log_probs(h, calibrated=False)
+        reward_w, termination_w = self._event_weights(log_reward)
+        done = terminated.long()
+        reward_nll = -log_reward.gather(1, reward_class[:, None]).squeeze(1)
+        termination_nll = -log_termination[th.arange(len(done), device=done.device), reward_class, done]
+        return (reward_w[reward_class] * reward_nll).mean(), (termination_w[done] * termination_nll).mean()
+
+    def _event_first_loss(
+        self, inputs: tuple[th.Tensor, ...], next_frame: th.Tensor, reward: th.Tensor, terminated: th.Tensor
+    ) -> dict[str, th.Tensor]:
+        """``loss`` with ``event_first``: the outcomes are the real event's (teacher forcing), and the event head
+        learns the event from the inputs."""
+        encoded = self._encode(*inputs)
+        reward_class = (reward.clamp(-1.0, 1.0).round() + 1.0).long()  # -1, 0, +1 -> 0, 1, 2
+        log_prior, outcomes = self._decode(encoded, 2 * reward_class + terminated.long())
+        frame_loss, spread = self._frame_loss(log_prior, outcomes, next_frame, (reward_class != 1) | terminated.bool())
+        reward_loss, termination_loss = self._event_loss(encoded[0], reward_class, terminated)
+        parts = {"frame": frame_loss, "reward": reward_loss, "termination": termination_loss}
+        return {"loss": frame_loss + spread + reward_loss + termination_loss, **{k: v.detach() for k, v in parts.items()}}
+
+    def _event_first_sample(self, inputs: tuple[th.Tensor, ...], generator: th.Generator | None) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """``sample`` with ``event_first``: the event drawn first (at its calibrated probabilities with
+        ``calibrated_outcomes``), then z from the prior given it, then that outcome's frame."""
+        encoded = self._encode(*inputs)
+        log_reward, log_termination = self._event_log_probs(encoded[0], self.calibrated_outcomes)
+        reward_class = th.multinomial(log_reward.exp(), 1, generator=generator).squeeze(1)
+        rows = th.arange(len(reward_class), device=reward_class.device)
+        terminated = th.multinomial(log_termination[rows, reward_class].exp(), 1, generator=generator).squeeze(1)
+        log_prior, outcomes = self._decode(encoded, 2 * reward_class + terminated)
+        z = th.multinomial(log_prior.exp(), 1, generator=generator).squeeze(1)
+        values = th.tensor(REWARD_VALUES, dtype=log_prior.dtype, device=log_prior.device)
+        return self._draw(outcomes, z), values[reward_class], terminated.bool()
+
+    def _event_first_bits(self, inputs: tuple[th.Tensor, ...], next_frame: th.Tensor) -> th.Tensor:
+        """``log_likelihood_bits`` with ``event_first``: the frame's likelihood summed over the six events, each at
+        the probability ``sample`` draws it with."""
+        encoded = self._encode(*inputs)
+        log_reward, log_termination = self._event_log_probs(encoded[0], self.calibrated_outcomes)
+        per_event = []
+        for event in range(N_EVENTS):
+            events = th.full((len(next_frame),), event, dtype=th.long, device=next_frame.device)
+            log_event = log_reward[:, event // 2] + log_termination[:, event // 2, event % 2]
+            per_event.append(log_event + self._log_likelihood(*self._decode(encoded, events), next_frame))
+        return -th.logsumexp(th.stack(per_event, 1), 1) / math.log(2.0)
+
     def outcome_logits(
         self, newest_frame: th.Tensor, next_frame: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor
     ) -> tuple[th.Tensor, th.Tensor]:
@@ -376,6 +524,8 @@ class SampledDynamics(OutcomeMixture):
 
         :return: reward logits ``(B, 3)`` over the clipped rewards (-1, 0, +1) and the termination logit ``(B,)``
         """
+        if self.event_first:
+            raise ValueError("event_first=True: the reward and termination are the drawn event's (sample), not read from frames")
         newest_frame = newest_frame.float()
         parts = [newest_frame, next_frame.to(newest_frame.dtype), self._action_planes(actions, newest_frame)]
         if self.head_time_bits:
@@ -394,7 +544,7 @@ class SampledDynamics(OutcomeMixture):
         return (outcomes[th.arange(len(z), device=z.device), z] > 0).float()
 
     def head_modules(self) -> list[nn.Module]:
-        return [self.outcome_conv, self.outcome_fc]
+        return [self.event_head] if self.event_head is not None else [self.outcome_conv, self.outcome_fc]
 
 
 class VectorSampledDynamics(OutcomeMixture):
@@ -525,8 +675,8 @@ class SampledWorldModel(WorldModel):
         its own architecture
     :param dynamics_kwargs: the other arguments of ``SampledDynamics`` (``n_outcomes``, ``hidden``, ``time_bits``,
         ``reward_weight``, ``termination_weight``, ``head_time_bits``, ``spread``, ``event_frame_weight``,
-        ``calibrated_outcomes``, ``frame_prior``) or of ``VectorSampledDynamics`` (the same but ``head_time_bits``,
-        ``event_frame_weight`` and ``frame_prior``; ``min_std``)
+        ``calibrated_outcomes``, ``frame_prior``, ``event_first``) or of ``VectorSampledDynamics`` (the same but
+        ``head_time_bits``, ``event_frame_weight``, ``frame_prior`` and ``event_first``; ``min_std``)
     """
 
     def __init__(self, spec: FrameSpec, n_actions: int, history: int | None = None, arch: str = "auto", **dynamics_kwargs) -> None:

@@ -45,6 +45,58 @@ def test_the_latent_draws_each_outcome_of_a_coin_flip_where_a_deterministic_mode
     assert (bits < 1.6).all() and never.item() > 5.0
 
 
+def test_event_first_draws_the_event_at_its_calibrated_probability_and_the_frame_that_goes_with_it():
+    """Action 1 collects the cell (reward +1, the episode ends, the frame empties) with probability 0.7 and does
+    nothing otherwise (a sticky action); action 0 never does. Trained with weight 4 on the events, the event head's
+    own probability is at 4 times the odds (2.8 / 3.1 = 0.90); ``event_first`` draws the event at the data's 0.7
+    once the weights are undone (``calibrated_outcomes``), and each drawn frame is its event's: empty with the
+    reward, the cell kept without it."""
+    th.manual_seed(0)
+    weights = {"reward_weight": 4.0, "termination_weight": 4.0}
+    model = SampledDynamics(1, 2, height=4, width=4, history=1, n_outcomes=4, hidden=16, event_first=True, **weights)
+    optimizer = th.optim.Adam(model.parameters(), 3e-3)
+    cell = th.zeros(1, 1, 4, 4)
+    cell[0, 0, 1, 2] = 1.0
+    zeros = th.zeros(256, dtype=th.long)
+    for update in range(500):  # large batches, a lower rate at the end: near 1 SGD's noise is amplified in the odds
+        if update == 350:
+            optimizer.param_groups[0]["lr"] = 3e-4
+        actions = th.randint(0, 2, (256,))
+        collected = (actions == 1) & (th.rand(256) < 0.7)
+        next_frames = th.where(collected[:, None, None, None], 0.0, cell.expand(256, -1, -1, -1))
+        parts = model.loss(cell[:, None].expand(256, -1, -1, -1, -1), zeros, actions, zeros, next_frames, collected.float(), collected)
+        optimizer.zero_grad()
+        parts["loss"].backward()
+        optimizer.step()
+    n = 4000
+    inputs = (cell[:, None].expand(n, -1, -1, -1, -1), zeros[:1].expand(n), th.arange(n) % 2, zeros[:1].expand(n))
+    shares = {}
+    for calibrated in (False, True):
+        model.calibrated_outcomes = calibrated
+        frames, rewards, terminated = model.sample(*inputs, generator=th.Generator().manual_seed(1))
+        act = inputs[2] == 1
+        shares[calibrated] = (rewards[act] == 1).float().mean().item()
+        assert not (rewards[~act] != 0).any() and th.equal(terminated, rewards == 1)  # the joint event, as trained
+        empty = (frames == 0).flatten(1).all(1)
+        kept = (frames == cell).flatten(1).all(1)
+        # each frame is its event's (the exceptions, 1% here: outcomes whose frame under the rarer event is still learning)
+        assert (empty == (rewards == 1)).float().mean() > 0.98 and (kept == (rewards == 0)).float().mean() > 0.98
+    assert shares[False] > 0.85  # the weights moved the head's probability ...
+    assert abs(shares[True] - 0.7) < 0.05  # ... and undone, the event comes at the data's rate
+    # the likelihood sums over the events: a real outcome costs about -log2 of its probability, a never-seen frame far more
+    bits = model.log_likelihood_bits(
+        *(x[:2] for x in inputs[:2]), th.ones(2, dtype=th.long), zeros[:2], th.cat([th.zeros_like(cell), cell])
+    )
+    assert bits[0] < 1.0 and bits[1] < 2.5  # -log2 0.7 = 0.51, -log2 0.3 = 1.74
+    other = th.zeros_like(cell)
+    other[0, 0, 3, 3] = 1.0
+    assert model.log_likelihood_bits(cell[:, None], zeros[:1], th.ones(1, dtype=th.long), zeros[:1], other).item() > 5.0
+    with pytest.raises(ValueError, match="event_first"):
+        model.outcome_frames(*(x[:1] for x in inputs))  # the outcomes are an event's: it must be given
+    with pytest.raises(ValueError, match=r"model_kwargs\['event_first'\]=1 must be True or False"):
+        SampledDynamics(1, 2, height=4, width=4, event_first=1)
+
+
 def test_the_frame_scorer_starts_at_zero_and_moves_the_prior_by_what_an_outcome_draws():
     """With ``frame_prior`` the prior begins as the trunk's alone (the scorer's last layer is zero); once the scorer
     scores a drawn cell, an outcome that draws more cells gains prior mass over one that draws fewer."""
@@ -179,17 +231,17 @@ def test_validity_accepts_every_outcome_the_game_can_draw_and_exactness_only_its
     assert not valid.any()
 
 
-@pytest.mark.parametrize("frame_prior", [0, 8])
-def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_path, memory_logger, frame_prior):
+@pytest.mark.parametrize("variant", [{}, {"frame_prior": 8}, {"event_first": True}], ids=["default", "frame_prior", "event_first"])
+def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_path, memory_logger, variant):
     """The model plugs in by class: it trains on windows with their history, plans from the recent buffer's starts,
     its rows are judged valid against 64 draws (logged as dyna/imagined_valid_fraction), and it saves and loads,
-    with the prior's frame scorer (``frame_prior``) trained from its zero start and kept."""
+    with the prior's frame scorer (``frame_prior``) trained from its zero start and kept, or its events drawn first."""
     kwargs = dict(
         seed=0,
         learning_starts=200,
         buffer_size=5000,
         model_class=SampledWorldModel,
-        model_kwargs={"history": 3, "hidden": 16, "frame_prior": frame_prior},
+        model_kwargs={"history": 3, "hidden": 16, **variant},
         model_training_kwargs={"learning_starts": 200, "train_freq": 200, "gradient_steps": 60, "learning_rate": 2e-3},
         validator_training_kwargs={"gradient_steps": 5},
         use_validator=False,
@@ -205,7 +257,8 @@ def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_pat
     assert model.env_model.context_frames == 2 and model.n_model_updates == 60 * 6  # rounds at 200, 400, ..., 1200
     assert model.n_imagined > 0
     scorer = model.env_model.dynamics.frame_scorer
-    assert (scorer is not None and scorer[-1].weight.abs().sum() > 0) if frame_prior else scorer is None  # CE reached it
+    assert (scorer is not None and scorer[-1].weight.abs().sum() > 0) if "frame_prior" in variant else scorer is None  # CE reached it
+    assert (model.env_model.dynamics.event_head is not None) == ("event_first" in variant)
     totals = model.diagnostics.validator_truth_totals
     assert totals["injected"] == model.n_imagined and 0 < totals["injected_correct"] <= totals["injected"]
     rewarded = totals["injected_rewarded"]  # the rows that score, and the share of them the emulator can produce
