@@ -387,6 +387,12 @@ METHODS: dict[str, Method] = {
         {"ground_truth_metrics": True, "model_kwargs": {"frame_prior": 32}},
         controls="the prior's reading of the outcome frames: collisions learned in outcomes the prior did not pick",
     ),
+    "dyna_sampled_event_first": sampled(
+        "dyna_sampled with each step's event drawn first (model_kwargs event_first=True: the reward and termination from "
+        "a head on the trunk, at their calibrated probabilities; the frame given the event)",
+        {"ground_truth_metrics": True, "model_kwargs": {"event_first": True, "calibrated_outcomes": True}},
+        controls="where a rare event's frame and reward come from: drawn from the inputs first, or read off a drawn frame",
+    ),
     "dqn_strong_sampled_updates": strong(
         SAMPLED,
         "the strong DQN with as many Q-updates as dyna_sampled made, on real data only",

@@ -56,6 +56,7 @@ ONLINE_METHODS = (
     "dyna_sampled_truth",
     "dyna_sampled_all",
     "dyna_sampled_frame_prior",
+    "dyna_sampled_event_first",
 )
 MINATAR = ("Breakout", "Freeway", "SpaceInvaders", "Asterix", "Seaquest")
 
