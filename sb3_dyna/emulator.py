@@ -94,6 +94,12 @@ class MinAtarEmulator(Emulator):
             raise TypeError("MinAtarEmulator needs MinAtar environments (minatar.gym.BaseEnv inside each sub-environment)")
         self.action_set = np.asarray(self.games[0].action_set)
 
+    @property
+    def channel_names(self) -> list[str]:
+        """What each frame channel shows (the game's object kinds, e.g. Asterix: player, enemy, trail, gold)."""
+        channels: dict[str, int] = self.games[0].game.env.channels
+        return sorted(channels, key=channels.__getitem__)
+
     def snapshot(self, env_index: int) -> bytes:
         return pickle.dumps(self.games[env_index].game, protocol=pickle.HIGHEST_PROTOCOL)
 

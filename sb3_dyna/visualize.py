@@ -1,8 +1,12 @@
-"""Pictures of what the model imagines: imagined vs real frames from the same start state (paper Figs. 7-8)."""
+"""
+Pictures of what the model imagines: imagined vs real frames from the same start state (paper Figs. 7-8), and for
+a sampling model, the next steps it draws from one state beside the ones the game can produce.
+"""
 
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -10,6 +14,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_dyna.buffers import Windows
 from sb3_dyna.dyna_dqn import DynaDQN
+from sb3_dyna.emulator import make_emulator
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.simulators import LearnedSimulator
 
@@ -84,15 +89,21 @@ def imagine_beside_real(model: DynaDQN, env: VecEnv, horizon: int, warmup_steps:
     :param warmup_steps: real steps before the start state, so that the start is not a reset screen
     """
     env = DynaDQN._wrap_env(env, verbose=0, monitor_wrapper=False)  # channel-first, as in training
+    obs, context = _warm_up(model, env, warmup_steps)
+    return rollout_beside_real(model, env, obs, horizon, context=context)
+
+
+def _warm_up(model: DynaDQN, env: VecEnv, steps: int) -> tuple[np.ndarray, EpisodeContext]:
+    """``steps`` greedy steps from a reset of the wrapped ``env``: the observation reached and its context."""
     obs = np.asarray(env.reset())
     context = EpisodeContext(model.frame_spec, getattr(model.env_model, "context_frames", None) or 0)
     context.reset(obs)
-    for _ in range(warmup_steps):
+    for _ in range(steps):
         action = model.predict(obs, deterministic=True)[0]
         stepped, _, dones, _ = env.step(action)
         obs = np.asarray(stepped)
         context.step(int(action[0]), obs, bool(dones[0]))
-    return rollout_beside_real(model, env, obs, horizon, context=context)
+    return obs, context
 
 
 def rollout_beside_real(
@@ -159,6 +170,150 @@ def rollout_beside_real(
     return ImaginedVsReal(real_arr, imagined_arr, np.array(scores), np.array(actions), error)
 
 
+@dataclass
+class Outcome:
+    """One distinct next step (frame, clipped reward, termination) and its share of the draws."""
+
+    frame: np.ndarray  # (*frame_shape) uint8
+    reward: float
+    terminated: bool
+    share: float
+    valid: bool  # a model's outcome: one of the emulator's draws (the emulator's own: True)
+
+
+@dataclass
+class DrawnOutcomes:
+    """A sampling model's next steps from one real state beside the game's, the same action for all draws."""
+
+    start: np.ndarray  # (*frame_shape) the newest real frame
+    action: int
+    model: list[Outcome]  # distinct outcomes, the most drawn first
+    emulator: list[Outcome]
+    valid_share: float  # share of the model's draws that are one of the emulator's outcomes
+    unseen_mass: float  # the emulator's outcomes drawn once, over its draws (Good-Turing: what the draws missed)
+    channel_names: list[str]  # what each frame channel shows (the game's object kinds)
+
+
+def _grouped(frames: np.ndarray, rewards: np.ndarray, terminated: np.ndarray, known: set | None) -> list[Outcome]:
+    counts: dict[tuple[bytes, float, bool], int] = {}
+    first: dict[tuple[bytes, float, bool], int] = {}
+    for i, key in enumerate(zip((f.tobytes() for f in frames), rewards.tolist(), terminated.tolist(), strict=True)):
+        counts[key] = counts.get(key, 0) + 1
+        first.setdefault(key, i)
+    ordered = sorted(counts, key=lambda key: -counts[key])
+    return [Outcome(frames[first[key]], key[1], key[2], counts[key] / len(frames), known is None or key in known) for key in ordered]
+
+
+def draw_outcomes(model: DynaDQN, env: VecEnv, draws: int = 64, warmup_steps: int = 60, seed: int = 0) -> DrawnOutcomes:
+    """
+    Play ``warmup_steps`` greedy steps in ``env`` (one MinAtar environment), then take the greedy action from the
+    reached state ``draws`` times in the model (one batch, fresh latent draws) and ``draws`` times in the emulator
+    restored to the state with fresh random numbers (``Emulator.redraw``), and group both into distinct outcomes.
+    A model's outcome is valid when the emulator drew it (``ValidityJudge``'s rule, frames compared exactly).
+
+    :param model: a trained DynaDQN whose model samples (``model_class=SampledWorldModel``), on binary frames
+    :param env: a VecEnv with one MinAtar environment, wrapped like the training env
+    :param draws: draws of each side (the emulator's unseen mass says whether they cover its outcomes)
+    :param seed: seeds the model's latent draws (torch's global generator is left as it was) and the emulator's
+    """
+    spec = model.frame_spec
+    if model.env_model is None or spec.kind != "binary" or not spec.is_image:
+        raise ValueError("draw_outcomes compares a learned model's binary image frames (MinAtar) with the emulator's exactly")
+    env = DynaDQN._wrap_env(env, verbose=0, monitor_wrapper=False)
+    emulator = make_emulator(env)
+    obs, context = _warm_up(model, env, warmup_steps)
+    act = int(model.predict(obs, deterministic=True)[0][0])
+    snapshot, rng = emulator.snapshot(0), np.random.default_rng(seed)
+    real = [emulator.step([emulator.redraw(snapshot, int(rng.integers(2**31)))], np.array([act])) for _ in range(draws)]
+    real_frames, real_rewards = np.concatenate([r.frames for r in real]), np.clip(np.concatenate([r.rewards for r in real]), -1, 1)
+    emulator_outcomes = _grouped(real_frames, real_rewards, np.concatenate([r.terminated for r in real]), None)
+
+    device, world_model = model.device, model.env_model
+    one = context.windows(device)
+    windows = one._replace(**{k: v.repeat_interleave(draws, 0) for k, v in one._asdict().items() if v is not None})
+    stack = th.as_tensor(obs, device=device).reshape(1, *spec.obs_shape).repeat_interleave(draws, 0)
+    rewards = th.zeros(draws, max(spec.n_stack - 1, 0), device=device)
+    world_model.eval()
+    with th.random.fork_rng(devices=[device] if device.type == "cuda" else []), th.inference_mode():
+        th.manual_seed(seed)
+        state = LearnedSimulator(world_model).start(stack, rewards, None, windows)
+        step = world_model.step(state, th.full((draws,), act, device=device))
+    frames = step.frame.to(th.uint8).cpu().numpy()
+    known = {(o.frame.tobytes(), o.reward, o.terminated) for o in emulator_outcomes}
+    model_outcomes = _grouped(frames, step.reward.clamp(-1, 1).round().cpu().numpy(), step.terminated.cpu().numpy(), known)
+    valid = sum(o.share for o in model_outcomes if o.valid)
+    singletons = sum(o.share * draws == 1 for o in emulator_outcomes) / draws
+    newest = np.asarray(spec.newest(obs.reshape(1, *spec.obs_shape)))[0]
+    names = getattr(emulator, "channel_names", [f"channel {c}" for c in range(spec.frame_shape[0])])
+    return DrawnOutcomes(newest, act, model_outcomes, emulator_outcomes, valid, singletons, names)
+
+
+def _palette() -> np.ndarray:
+    import matplotlib
+
+    return matplotlib.colormaps["tab10"](np.arange(10))[:, :3]
+
+
+def _coloured(frame: np.ndarray) -> np.ndarray:
+    """A binary (C, H, W) frame as an RGB image, one colour per channel (MinAtar's object kinds), black where empty."""
+    palette, image = _palette(), np.zeros((*frame.shape[1:], 3))
+    for channel in reversed(range(frame.shape[0])):  # the first channels on top (the player, the paddle)
+        image[frame[channel] > 0] = palette[channel % len(palette)]
+    return image
+
+
+def save_outcomes(result: DrawnOutcomes, path: str | Path, top: int = 8, title: str = "") -> Path:
+    """
+    Write a PNG: the start frame, then the emulator's distinct next steps (top row) and the model's (bottom row),
+    each with its share of the draws, its reward and termination; the model's in green where the game can produce
+    them, red where it cannot. At most ``top`` outcomes per row.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    k = max(min(top, max(len(result.model), len(result.emulator))), 1)
+    fig, axes = plt.subplots(2, k + 1, figsize=(1.5 * (k + 1), 3.9), squeeze=False)
+    for ax in axes.flat:
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_frame_on(False)
+    axes[0, 0].imshow(_coloured(result.start))
+    axes[0, 0].set_title(f"start, a={result.action}", fontsize=8)
+    for row, (outcomes, label) in enumerate(((result.emulator, "game"), (result.model, "model"))):
+        axes[row, 1].set_ylabel(label)
+        for i, outcome in enumerate(outcomes[:k]):
+            ax = axes[row, i + 1]
+            ax.imshow(_coloured(outcome.frame))
+            ax.set_frame_on(True)
+            colour = "black" if row == 0 else ("green" if outcome.valid else "red")
+            for spine in ax.spines.values():
+                spine.set_color(colour)
+            events = (f" r={outcome.reward:+.0f}" if outcome.reward else "") + (" end" if outcome.terminated else "")
+            ax.set_xlabel(f"{outcome.share:.0%}{events}", fontsize=8, color=colour)
+    fig.suptitle(
+        title or f"next steps drawn: the game's (unseen mass {result.unseen_mass:.2f}) and the model's ({result.valid_share:.0%} valid)",
+        fontsize=9,
+    )
+    palette = _palette()
+    handles = [matplotlib.patches.Patch(color=palette[c % len(palette)], label=name) for c, name in enumerate(result.channel_names)]
+    axes[1, 0].legend(handles=handles, loc="center", fontsize=7, frameon=False)
+    return _saved(fig, path)
+
+
+def _saved(fig: Any, path: str | Path) -> Path:
+    """Lay out ``fig``, write it as a PNG at ``path`` (its folder made) and close it."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _as_image(frame: np.ndarray) -> np.ndarray:
     """A (C, H, W) frame as a grey image: the first channel of pixels, or the max over binary channels."""
     if frame.ndim != 3:
@@ -190,12 +345,7 @@ def save_strip(result: ImaginedVsReal, path: str | Path, threshold: float = 0.8,
     axes[0, 0].set_ylabel("real")
     axes[1, 0].set_ylabel("imagined")
     fig.suptitle(title or "imagined vs real frames from the same start state", fontsize=10)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _saved(fig, path)
 
 
 def save_gif(result: ImaginedVsReal, path: str | Path, scale: int = 3, duration_s: float = 0.3) -> Path:

@@ -12,7 +12,7 @@ from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import ModelState, SimulatedStep
 from sb3_dyna.sampled_model import SampledDynamics, SampledWorldModel, VectorSampledDynamics
 from sb3_dyna.simulators import ValidityJudge
-from sb3_dyna.visualize import imagine_beside_real, rollout_beside_real
+from sb3_dyna.visualize import draw_outcomes, imagine_beside_real, rollout_beside_real
 
 
 def test_the_latent_draws_each_outcome_of_a_coin_flip_where_a_deterministic_model_would_draw_neither():
@@ -269,6 +269,11 @@ def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_pat
     # its pictures: the frames it draws beside the real ones, from the context the warm-up kept
     strip = imagine_beside_real(model, make_minatar_env("MinAtar/Breakout-v1", seed=3), horizon=5, warmup_steps=4)
     assert strip.imagined.shape == strip.real.shape and set(np.unique(strip.imagined)) <= {0, 1}
+    # and its draws from one state beside the game's: seeded, and torch's own generator left as it was
+    before = th.random.get_rng_state()
+    drawn = [draw_outcomes(model, make_minatar_env("MinAtar/Breakout-v1", seed=3), draws=32, warmup_steps=4) for _ in range(2)]
+    assert th.equal(th.random.get_rng_state(), before)
+    assert [(o.frame.tobytes(), o.share) for o in drawn[0].model] == [(o.frame.tobytes(), o.share) for o in drawn[1].model]
     with pytest.raises(ValueError, match="context=EpisodeContext"):
         env = DynaDQN._wrap_env(make_minatar_env("MinAtar/Breakout-v1", seed=3), verbose=0, monitor_wrapper=False)
         rollout_beside_real(model, env, env.reset(), horizon=2)
