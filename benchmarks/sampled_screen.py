@@ -393,7 +393,8 @@ def main() -> None:
 
     def judged(calibrated: bool) -> tuple[dict[str, Any], float, float]:
         """The draws of the trained model against the emulator, its heads deciding with or without the loss weights
-        undone (``OutcomeMixture.decide``); the same latent draws and actions either way."""
+        undone (``OutcomeMixture.decide``); the same latent draws and actions either way (with ``--event-first``
+        the events are drawn, at those probabilities, so the draws differ)."""
         model.calibrated_outcomes = calibrated
         generator = th.Generator(device=device).manual_seed(args.seed)
         keys, sample_s = predict(model, data, generator, args.sample_batch)
@@ -405,6 +406,7 @@ def main() -> None:
 
     numbers, sample_s, emulator_s = judged(False)
     numbers["calibrated"] = judged(True)[0]  # the same model, the weights' shift of the decision undone
+    # the bits below are the model's with calibrated_outcomes left True: only --event-first's likelihood reads it
     bits = th.cat(
         [
             model.log_likelihood_bits(

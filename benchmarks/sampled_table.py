@@ -92,7 +92,7 @@ def online_table(folder: Path, seeds: list[int], at_step: int | None = None) -> 
             valid_text = ", ".join(percent(v) for v in valid) if valid else "-"
             # counted since the rewarded rows' own tally was added (older runs have none)
             rewarded_valid = [r["validator_truth"].get("injected_rewarded_valid_fraction") for r in records if r.get("validator_truth")]
-            rewarded_valid_text = ", ".join(percent(v) for v in rewarded_valid if v is not None) or "-"
+            rewarded_valid_text = ", ".join(percent(v) for v in rewarded_valid) if any(v is not None for v in rewarded_valid) else "-"
             imagined = sum(r.get("imagined", 0) for r in records) / len(records)
             wall = mean_of(records, "wall_s", "{:.0f}")
             curve = sum(sum(p["mean"] for p in r["curve"]) / len(r["curve"]) for r in records) / len(records)

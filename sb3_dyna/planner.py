@@ -66,7 +66,7 @@ class GroundTruthCounts:
     injected_past_terminal: int = 0  # injected transitions whose real counterpart ended the episode, without done
     injected_false_terminal: int = 0  # injected transitions marked done whose real counterpart did not end it
     injected_rewarded: int = 0  # injected transitions whose reward rounds to -1 or 1
-    injected_rewarded_correct: int = 0  # those also correct, their reward the emulator's: what a rare event's value comes from
+    injected_rewarded_correct: int = 0  # those also correct, reward and termination the emulator's: what a rare event's value comes from
 
     @property
     def precision(self) -> float:
@@ -232,9 +232,10 @@ class Planner:
                 verdict = verdict & asked
                 reward_error = (step.reward - real.reward.clamp(-1.0, 1.0)).abs()
                 rewarded = step.reward.abs() >= 0.5  # as the row counts (Diagnostics): un-rounded rewards are never 0
-                # a rewarded row is right when its frame chain is (exact, or valid, which includes the reward) and its
-                # rounded reward is the emulator's
-                rewarded_right = rewarded & correct & (step.reward.clamp(-1.0, 1.0).round() == real.reward.clamp(-1.0, 1.0))
+                # a rewarded row is right when its frame chain is (exact, or valid, which includes the outcome) and its
+                # rounded reward and its termination are the emulator's
+                same_outcome = (step.reward.clamp(-1.0, 1.0).round() == real.reward.clamp(-1.0, 1.0)) & (step.terminated == real.terminated)
+                rewarded_right = rewarded & correct & same_outcome
                 # the outcome's errors count where the emulator's step is the rollout's: every step against the game's
                 # own future, or, with validity, the steps judged (a rollout found invalid is not judged again)
                 outcome_known = accepted if valid is None else accepted & on_track[alive]
@@ -278,9 +279,15 @@ class Planner:
         counts = None
         if tallies:
             *totals, reward_error, past_terminal, false_terminal, rewarded, rewarded_correct = th.stack(tallies).sum(0).tolist()
-            n = [int(c) for c in totals]  # judged, correct, accepted, accepted_correct, injected, injected_correct
-            counts = GroundTruthCounts(n[0], n[1], n[2], n[3], n[4], n[5], reward_error, int(past_terminal), int(false_terminal))
-            counts.injected_rewarded, counts.injected_rewarded_correct = int(rewarded), int(rewarded_correct)
+            names = ("judged", "correct", "accepted", "accepted_correct", "injected", "injected_correct")
+            counts = GroundTruthCounts(
+                **{name: int(c) for name, c in zip(names, totals, strict=True)},
+                injected_reward_error=reward_error,
+                injected_past_terminal=int(past_terminal),
+                injected_false_terminal=int(false_terminal),
+                injected_rewarded=int(rewarded),
+                injected_rewarded_correct=int(rewarded_correct),
+            )
         return ImaginedTransitions(
             obs=obs_,
             next_obs=next_obs,

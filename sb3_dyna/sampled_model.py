@@ -48,6 +48,11 @@ REWARD_VALUES = (-1.0, 0.0, 1.0)
 N_EVENTS = 2 * len(REWARD_VALUES)
 
 
+def reward_classes(reward: th.Tensor) -> th.Tensor:
+    """The clipped reward's class index: -1, 0, +1 -> 0, 1, 2 (``REWARD_VALUES``)."""
+    return (reward.float().clamp(-1.0, 1.0).round() + 1.0).long()
+
+
 def check_sizes(**sizes: Any) -> None:
     """Each of ``model_kwargs``' sizes an integer >= 1, or an error naming it."""
     for name, value in sizes.items():
@@ -99,12 +104,15 @@ class OutcomeMixture(nn.Module):
     def _event_first_loss(
         self, inputs: tuple[th.Tensor, ...], next_frame: th.Tensor, reward: th.Tensor, terminated: th.Tensor
     ) -> dict[str, th.Tensor]:
+        """``loss`` of a subclass that draws the event first (``event_first``; the inputs as ``outcome_frames``')."""
         raise NotImplementedError
 
     def _event_first_sample(self, inputs: tuple[th.Tensor, ...], generator: th.Generator | None) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """``sample`` of a subclass that draws the event first."""
         raise NotImplementedError
 
     def _event_first_bits(self, inputs: tuple[th.Tensor, ...], next_frame: th.Tensor) -> th.Tensor:
+        """``log_likelihood_bits`` of a subclass that draws the event first."""
         raise NotImplementedError
 
     def head_modules(self) -> list[nn.Module]:
@@ -159,7 +167,7 @@ class OutcomeMixture(nn.Module):
         if self.event_first:
             return self._event_first_loss((frames, previous_actions, actions, episode_steps), next_frame, reward, terminated)
         log_prior, outcomes = self.outcome_frames(frames, previous_actions, actions, episode_steps)
-        reward_class = (reward.to(log_prior.dtype).clamp(-1.0, 1.0).round() + 1.0).long()  # -1, 0, +1 -> 0, 1, 2
+        reward_class = reward_classes(reward)
         frame_loss, spread = self._frame_loss(log_prior, outcomes, next_frame, (reward_class != 1) | terminated.bool())
         # the heads see the real next frame (teacher forcing): they learn what a real transition implies
         target = next_frame.to(log_prior.dtype)
@@ -249,10 +257,12 @@ class SampledDynamics(OutcomeMixture):
     :param reward_weight: loss weight of transitions with a nonzero reward
     :param termination_weight: loss weight of terminal transitions
     :param head_time_bits: the outcome heads also read the step's bit planes (Freeway ends on a hidden time
-        limit, which no frame shows)
+        limit, which no frame shows; with ``event_first`` there are no such heads, and the trunk reads the bits)
     :param spread: the share of the frame loss every outcome gets beside the winner's (``loss``)
     :param event_frame_weight: loss weight of the frames of rewarded and terminal transitions (1: as any frame)
-    :param calibrated_outcomes: the heads decide on their probabilities with the loss weights undone (``decide``)
+    :param calibrated_outcomes: the heads decide on their probabilities with the loss weights undone (``decide``);
+        with ``event_first`` the events are *drawn* at those probabilities (without it, at the weighted ones:
+        rewards about ``reward_weight`` times too often), and the bits per frame read them too
     :param frame_prior: channels of a conv net that reads each outcome's frame (beside the newest frame and the
         action) and adds its score to the prior's logit for that outcome (0: the prior reads the trunk only). A
         collision is deterministic, yet the decoder learns it in an outcome of its own (Asterix offline: a rewarded
@@ -263,7 +273,7 @@ class SampledDynamics(OutcomeMixture):
         head on the trunk, then the frame given the event: the decoder and the prior read the event, and the
         reward and termination are the event's, not read from the drawn frame afterwards. A collision then has its
         own frame in every outcome (trained on the real event), instead of an outcome of its own that the prior
-        must find (False: the outcome heads read the drawn frame)
+        must find (False: the outcome heads read the drawn frame). Use it with ``calibrated_outcomes=True``
     """
 
     def __init__(
@@ -456,15 +466,11 @@ class SampledDynamics(OutcomeMixture):
         joint = self.event_head(h).view(-1, len(REWARD_VALUES), 2)
         reward_logits = th.logsumexp(joint, 2)
         termination_logits = joint - reward_logits[:, :, None]
-        if calibrated:
-            reward_w, termination_w = self._event_weights(joint)
-            reward_logits, termination_logits = reward_logits - reward_w.log(), termination_logits - termination_w.log()
+        if calibrated:  # log w off each weighted class: the reward classes -1 and +1, and "ends"
+            classes = th.arange(len(REWARD_VALUES), device=joint.device)
+            reward_logits = reward_logits - th.where(classes != 1, math.log(self.reward_weight), 0.0).to(joint.dtype)
+            termination_logits = termination_logits - th.arange(2, device=joint.device).to(joint.dtype) * math.log(self.termination_weight)
         return reward_logits.log_softmax(1), termination_logits.log_softmax(2)
-
-    def _event_weights(self, like: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        """The loss weights of the reward classes ``(3,)`` and of not ending / ending ``(2,)``."""
-        reward = th.tensor([self.reward_weight, 1.0, self.reward_weight], dtype=like.dtype, device=like.device)
-        return reward, th.tensor([1.0, self.termination_weight], dtype=like.dtype, device=like.device)
 
     def _event_loss(self, h: th.Tensor, reward_class: th.Tensor, terminated: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """
@@ -472,11 +478,12 @@ class SampledDynamics(OutcomeMixture):
         each with its class weight: rare events count as ``reward_weight`` and ``termination_weight`` say).
         """
         log_reward, log_termination = self._event_log_probs(h, calibrated=False)
-        reward_w, termination_w = self._event_weights(log_reward)
         done = terminated.long()
         reward_nll = -log_reward.gather(1, reward_class[:, None]).squeeze(1)
         termination_nll = -log_termination[th.arange(len(done), device=done.device), reward_class, done]
-        return (reward_w[reward_class] * reward_nll).mean(), (termination_w[done] * termination_nll).mean()
+        reward_w = th.where(reward_class != 1, self.reward_weight, 1.0).to(reward_nll.dtype)
+        termination_w = th.where(terminated.bool(), self.termination_weight, 1.0).to(termination_nll.dtype)
+        return (reward_w * reward_nll).mean(), (termination_w * termination_nll).mean()
 
     def _event_first_loss(
         self, inputs: tuple[th.Tensor, ...], next_frame: th.Tensor, reward: th.Tensor, terminated: th.Tensor
@@ -484,7 +491,7 @@ class SampledDynamics(OutcomeMixture):
         """``loss`` with ``event_first``: the outcomes are the real event's (teacher forcing), and the event head
         learns the event from the inputs."""
         encoded = self._encode(*inputs)
-        reward_class = (reward.clamp(-1.0, 1.0).round() + 1.0).long()  # -1, 0, +1 -> 0, 1, 2
+        reward_class = reward_classes(reward)
         log_prior, outcomes = self._decode(encoded, 2 * reward_class + terminated.long())
         frame_loss, spread = self._frame_loss(log_prior, outcomes, next_frame, (reward_class != 1) | terminated.bool())
         reward_loss, termination_loss = self._event_loss(encoded[0], reward_class, terminated)
@@ -501,8 +508,7 @@ class SampledDynamics(OutcomeMixture):
         terminated = th.multinomial(log_termination[rows, reward_class].exp(), 1, generator=generator).squeeze(1)
         log_prior, outcomes = self._decode(encoded, 2 * reward_class + terminated)
         z = th.multinomial(log_prior.exp(), 1, generator=generator).squeeze(1)
-        values = th.tensor(REWARD_VALUES, dtype=log_prior.dtype, device=log_prior.device)
-        return self._draw(outcomes, z), values[reward_class], terminated.bool()
+        return self._draw(outcomes, z), (reward_class - 1).to(log_prior.dtype), terminated.bool()  # classes 0, 1, 2 -> -1, 0, +1
 
     def _event_first_bits(self, inputs: tuple[th.Tensor, ...], next_frame: th.Tensor) -> th.Tensor:
         """``log_likelihood_bits`` with ``event_first``: the frame's likelihood summed over the six events, each at
@@ -734,7 +740,7 @@ class SampledWorldModel(WorldModel):
         frame, reward, terminated = self.dynamics.sample(frames, previous, actions, episode_steps)
         frame = frame.to(state.obs.dtype)
         memory = (frames[:, 1:], actions, episode_steps + 1)
-        sure = th.ones_like(terminated)  # the outcome is read from the drawn frame: no separate margin to vouch for
+        sure = th.ones_like(terminated)  # the outcome is drawn with the frame (read from it, or its event): no margin to vouch for
         return SimulatedStep(frame, reward, terminated, sure, ModelState(frame, memory))
 
     def loss(self, windows: Windows) -> ModelLoss:

@@ -14,7 +14,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_dyna.buffers import Windows
 from sb3_dyna.dyna_dqn import DynaDQN
-from sb3_dyna.emulator import make_emulator
+from sb3_dyna.emulator import MinAtarEmulator, make_emulator
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.simulators import LearnedSimulator
 
@@ -177,6 +177,7 @@ class Outcome:
     frame: np.ndarray  # (*frame_shape) uint8
     reward: float
     terminated: bool
+    count: int  # draws that gave it
     share: float
     valid: bool  # a model's outcome: one of the emulator's draws (the emulator's own: True)
 
@@ -195,13 +196,17 @@ class DrawnOutcomes:
 
 
 def _grouped(frames: np.ndarray, rewards: np.ndarray, terminated: np.ndarray, known: set | None) -> list[Outcome]:
+    """The distinct (frame, reward, termination) of the draws, the most drawn first; valid where in ``known`` (None: all)."""
     counts: dict[tuple[bytes, float, bool], int] = {}
     first: dict[tuple[bytes, float, bool], int] = {}
     for i, key in enumerate(zip((f.tobytes() for f in frames), rewards.tolist(), terminated.tolist(), strict=True)):
         counts[key] = counts.get(key, 0) + 1
         first.setdefault(key, i)
     ordered = sorted(counts, key=lambda key: -counts[key])
-    return [Outcome(frames[first[key]], key[1], key[2], counts[key] / len(frames), known is None or key in known) for key in ordered]
+    return [
+        Outcome(frames[first[key]], key[1], key[2], counts[key], counts[key] / len(frames), known is None or key in known)
+        for key in ordered
+    ]
 
 
 def draw_outcomes(model: DynaDQN, env: VecEnv, draws: int = 64, warmup_steps: int = 60, seed: int = 0) -> DrawnOutcomes:
@@ -214,13 +219,17 @@ def draw_outcomes(model: DynaDQN, env: VecEnv, draws: int = 64, warmup_steps: in
     :param model: a trained DynaDQN whose model samples (``model_class=SampledWorldModel``), on binary frames
     :param env: a VecEnv with one MinAtar environment, wrapped like the training env
     :param draws: draws of each side (the emulator's unseen mass says whether they cover its outcomes)
-    :param seed: seeds the model's latent draws (torch's global generator is left as it was) and the emulator's
+    :param warmup_steps: real greedy steps before the state, so that it is not a reset screen
+    :param seed: seeds the model's latent draws (torch's generators are left as they were) and the emulator's
+    :return: both sides' distinct outcomes, the share of the model's draws that is valid, the emulator's unseen mass
     """
     spec = model.frame_spec
     if model.env_model is None or spec.kind != "binary" or not spec.is_image:
         raise ValueError("draw_outcomes compares a learned model's binary image frames (MinAtar) with the emulator's exactly")
     env = DynaDQN._wrap_env(env, verbose=0, monitor_wrapper=False)
     emulator = make_emulator(env)
+    if not isinstance(emulator, MinAtarEmulator):
+        raise ValueError(f"draw_outcomes redraws a MinAtar game's random numbers; {type(emulator).__name__} cannot")
     obs, context = _warm_up(model, env, warmup_steps)
     act = int(model.predict(obs, deterministic=True)[0][0])
     snapshot, rng = emulator.snapshot(0), np.random.default_rng(seed)
@@ -234,7 +243,8 @@ def draw_outcomes(model: DynaDQN, env: VecEnv, draws: int = 64, warmup_steps: in
     stack = th.as_tensor(obs, device=device).reshape(1, *spec.obs_shape).repeat_interleave(draws, 0)
     rewards = th.zeros(draws, max(spec.n_stack - 1, 0), device=device)
     world_model.eval()
-    with th.random.fork_rng(devices=[device] if device.type == "cuda" else []), th.inference_mode():
+    cuda = list(range(th.cuda.device_count())) if th.cuda.is_available() else []  # manual_seed seeds them all
+    with th.random.fork_rng(devices=cuda), th.inference_mode():
         th.manual_seed(seed)
         state = LearnedSimulator(world_model).start(stack, rewards, None, windows)
         step = world_model.step(state, th.full((draws,), act, device=device))
@@ -242,10 +252,9 @@ def draw_outcomes(model: DynaDQN, env: VecEnv, draws: int = 64, warmup_steps: in
     known = {(o.frame.tobytes(), o.reward, o.terminated) for o in emulator_outcomes}
     model_outcomes = _grouped(frames, step.reward.clamp(-1, 1).round().cpu().numpy(), step.terminated.cpu().numpy(), known)
     valid = sum(o.share for o in model_outcomes if o.valid)
-    singletons = sum(o.share * draws == 1 for o in emulator_outcomes) / draws
+    singletons = sum(o.count == 1 for o in emulator_outcomes) / draws
     newest = np.asarray(spec.newest(obs.reshape(1, *spec.obs_shape)))[0]
-    names = getattr(emulator, "channel_names", [f"channel {c}" for c in range(spec.frame_shape[0])])
-    return DrawnOutcomes(newest, act, model_outcomes, emulator_outcomes, valid, singletons, names)
+    return DrawnOutcomes(newest, act, model_outcomes, emulator_outcomes, valid, singletons, emulator.channel_names)
 
 
 def _palette() -> np.ndarray:
@@ -266,12 +275,19 @@ def save_outcomes(result: DrawnOutcomes, path: str | Path, top: int = 8, title: 
     """
     Write a PNG: the start frame, then the emulator's distinct next steps (top row) and the model's (bottom row),
     each with its share of the draws, its reward and termination; the model's in green where the game can produce
-    them, red where it cannot. At most ``top`` outcomes per row.
+    them, red where it cannot. A legend names each channel's colour.
+
+    :param result: ``draw_outcomes``' result
+    :param path: where to write the PNG (its folder is made)
+    :param top: at most this many outcomes per row, the most drawn
+    :param title: the figure's title (default: the unseen mass and the valid share)
+    :return: the path written
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
 
     k = max(min(top, max(len(result.model), len(result.emulator))), 1)
     fig, axes = plt.subplots(2, k + 1, figsize=(1.5 * (k + 1), 3.9), squeeze=False)
@@ -297,7 +313,7 @@ def save_outcomes(result: DrawnOutcomes, path: str | Path, top: int = 8, title: 
         fontsize=9,
     )
     palette = _palette()
-    handles = [matplotlib.patches.Patch(color=palette[c % len(palette)], label=name) for c, name in enumerate(result.channel_names)]
+    handles = [Patch(color=palette[c % len(palette)], label=name) for c, name in enumerate(result.channel_names)]
     axes[1, 0].legend(handles=handles, loc="center", fontsize=7, frameon=False)
     return _saved(fig, path)
 

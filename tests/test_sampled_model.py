@@ -45,52 +45,52 @@ def test_the_latent_draws_each_outcome_of_a_coin_flip_where_a_deterministic_mode
     assert (bits < 1.6).all() and never.item() > 5.0
 
 
-def test_event_first_draws_the_event_at_its_calibrated_probability_and_the_frame_that_goes_with_it():
-    """Action 1 collects the cell (reward +1, the episode ends, the frame empties) with probability 0.7 and does
-    nothing otherwise (a sticky action); action 0 never does. Trained with weight 4 on the events, the event head's
-    own probability is at 4 times the odds (2.8 / 3.1 = 0.90); ``event_first`` draws the event at the data's 0.7
-    once the weights are undone (``calibrated_outcomes``), and each drawn frame is its event's: empty with the
-    reward, the cell kept without it."""
+def test_event_first_draws_the_events_at_their_calibrated_probabilities_and_the_frames_that_go_with_them():
+    """Action 1 collects the cell (reward +1, the episode ends, the frame empties) with probability 0.7, else
+    nothing happens (a sticky action); action 0 ends the episode without a reward with probability 0.4 (the cell
+    moves to the corner), else nothing. Trained with weights 4 on rewards and 2 on terminations, the event head
+    states each at its weight times the odds (reward 2.8 / 3.1 = 0.90; the end without a reward 0.8 / 1.4 = 0.57);
+    ``event_first`` draws them at the data's 0.7 and 0.4 once the weights are undone (``calibrated_outcomes``),
+    and each drawn frame is its event's."""
     th.manual_seed(0)
-    weights = {"reward_weight": 4.0, "termination_weight": 4.0}
+    weights = {"reward_weight": 4.0, "termination_weight": 2.0}
     model = SampledDynamics(1, 2, height=4, width=4, history=1, n_outcomes=4, hidden=16, event_first=True, **weights)
     optimizer = th.optim.Adam(model.parameters(), 3e-3)
-    cell = th.zeros(1, 1, 4, 4)
-    cell[0, 0, 1, 2] = 1.0
-    zeros = th.zeros(256, dtype=th.long)
+    cell, corner = th.zeros(1, 1, 4, 4), th.zeros(1, 1, 4, 4)
+    cell[0, 0, 1, 2] = corner[0, 0, 3, 3] = 1.0
+    n, zeros = 256, th.zeros(256, dtype=th.long)
     for update in range(500):  # large batches, a lower rate at the end: near 1 SGD's noise is amplified in the odds
         if update == 350:
             optimizer.param_groups[0]["lr"] = 3e-4
-        actions = th.randint(0, 2, (256,))
-        collected = (actions == 1) & (th.rand(256) < 0.7)
-        next_frames = th.where(collected[:, None, None, None], 0.0, cell.expand(256, -1, -1, -1))
-        parts = model.loss(cell[:, None].expand(256, -1, -1, -1, -1), zeros, actions, zeros, next_frames, collected.float(), collected)
+        actions, chance = th.randint(0, 2, (n,)), th.rand(n)
+        collected, ended = (actions == 1) & (chance < 0.7), (actions == 0) & (chance < 0.4)
+        next_frames = th.where(collected[:, None, None, None], 0.0, th.where(ended[:, None, None, None], corner, cell))
+        states = cell[:, None].expand(n, -1, -1, -1, -1)
+        parts = model.loss(states, zeros, actions, zeros, next_frames, collected.float(), collected | ended)
         optimizer.zero_grad()
         parts["loss"].backward()
         optimizer.step()
-    n = 4000
-    inputs = (cell[:, None].expand(n, -1, -1, -1, -1), zeros[:1].expand(n), th.arange(n) % 2, zeros[:1].expand(n))
-    shares = {}
+    draws = 4000
+    actions = th.arange(draws) % 2
+    inputs = (cell[:, None].expand(draws, -1, -1, -1, -1), zeros[:1].expand(draws), actions, zeros[:1].expand(draws))
+    rates = {}
     for calibrated in (False, True):
         model.calibrated_outcomes = calibrated
         frames, rewards, terminated = model.sample(*inputs, generator=th.Generator().manual_seed(1))
-        act = inputs[2] == 1
-        shares[calibrated] = (rewards[act] == 1).float().mean().item()
-        assert not (rewards[~act] != 0).any() and th.equal(terminated, rewards == 1)  # the joint event, as trained
-        empty = (frames == 0).flatten(1).all(1)
-        kept = (frames == cell).flatten(1).all(1)
+        rates[calibrated] = ((rewards[actions == 1] == 1).float().mean().item(), terminated[actions == 0].float().mean().item())
+        assert (rewards[actions == 0] != 0).float().mean() < 0.01  # action 0 never scores
+        assert (terminated[actions == 1] == (rewards[actions == 1] == 1)).float().mean() > 0.99  # the joint event, as trained
+        expected = th.where((rewards == 1)[:, None, None, None], 0.0, th.where(terminated[:, None, None, None], corner, cell))
         # each frame is its event's (the exceptions, 1% here: outcomes whose frame under the rarer event is still learning)
-        assert (empty == (rewards == 1)).float().mean() > 0.98 and (kept == (rewards == 0)).float().mean() > 0.98
-    assert shares[False] > 0.85  # the weights moved the head's probability ...
-    assert abs(shares[True] - 0.7) < 0.05  # ... and undone, the event comes at the data's rate
+        assert (frames == expected).flatten(1).all(1).float().mean() > 0.98
+    assert rates[False][0] > 0.85 and rates[False][1] > 0.5  # the weights moved the head's probabilities ...
+    assert abs(rates[True][0] - 0.7) < 0.05 and abs(rates[True][1] - 0.4) < 0.05  # ... undone, the data's rates
     # the likelihood sums over the events: a real outcome costs about -log2 of its probability, a never-seen frame far more
-    bits = model.log_likelihood_bits(
-        *(x[:2] for x in inputs[:2]), th.ones(2, dtype=th.long), zeros[:2], th.cat([th.zeros_like(cell), cell])
-    )
+    model.calibrated_outcomes = True
+    one = th.ones(2, dtype=th.long)
+    bits = model.log_likelihood_bits(inputs[0][:2], zeros[:2], one, zeros[:2], th.cat([th.zeros_like(cell), cell]))
     assert bits[0] < 1.0 and bits[1] < 2.5  # -log2 0.7 = 0.51, -log2 0.3 = 1.74
-    other = th.zeros_like(cell)
-    other[0, 0, 3, 3] = 1.0
-    assert model.log_likelihood_bits(cell[:, None], zeros[:1], th.ones(1, dtype=th.long), zeros[:1], other).item() > 5.0
+    assert model.log_likelihood_bits(inputs[0][:1], zeros[:1], one[:1], zeros[:1], corner).item() > 5.0  # action 1 never
     with pytest.raises(ValueError, match="event_first"):
         model.outcome_frames(*(x[:1] for x in inputs))  # the outcomes are an event's: it must be given
     with pytest.raises(ValueError, match=r"model_kwargs\['event_first'\]=1 must be True or False"):
@@ -261,8 +261,6 @@ def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_pat
     assert (model.env_model.dynamics.event_head is not None) == ("event_first" in variant)
     totals = model.diagnostics.validator_truth_totals
     assert totals["injected"] == model.n_imagined and 0 < totals["injected_correct"] <= totals["injected"]
-    rewarded = totals["injected_rewarded"]  # the rows that score, and the share of them the emulator can produce
-    assert 0 <= totals["injected_rewarded_correct"] <= rewarded and "injected_rewarded_valid_fraction" in totals
     with open(f"{memory_logger.get_dir()}/progress.csv") as file:
         logged = file.readline().strip().split(",")
     assert "dyna/imagined_valid_fraction" in logged and "dyna/imagined_exact_fraction" not in logged

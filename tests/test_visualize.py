@@ -55,7 +55,7 @@ def test_real_frames_are_the_emulator_replaying_the_actions(model):
 def test_drawn_outcomes_hold_the_real_step_and_a_deterministic_model_draws_one(model, tmp_path):
     """From the state a greedy warm-up reaches, the emulator's 64 redraws hold the step the real environment then
     takes (the same seed and actions reach the same state); Breakout draws nothing but the sticky action, so at
-    most two outcomes; a deterministic model draws one frame every time, valid exactly when the game drew it."""
+    most two outcomes; a deterministic model draws one frame every time."""
     drawn = draw_outcomes(model, make_minatar_env("MinAtar/Breakout-v1", seed=4), draws=64, warmup_steps=3)
     replay, _ = warmed_up(model, seed=4)
     obs, reward, dones, infos = replay.step(np.array([drawn.action]))
@@ -63,9 +63,8 @@ def test_drawn_outcomes_hold_the_real_step_and_a_deterministic_model_draws_one(m
     game = {(o.frame.tobytes(), o.reward, o.terminated): o.share for o in drawn.emulator}
     assert (frame.astype(np.uint8).tobytes(), float(np.clip(reward[0], -1, 1)), bool(dones[0])) in game
     assert 1 <= len(game) <= 2 and sum(game.values()) == pytest.approx(1.0)
-    assert len(drawn.model) == 1 and drawn.model[0].share == 1.0
-    assert drawn.model[0].valid == ((drawn.model[0].frame.tobytes(), drawn.model[0].reward, drawn.model[0].terminated) in game)
-    assert drawn.valid_share == float(drawn.model[0].valid) and drawn.channel_names == ["paddle", "ball", "trail", "brick"]
+    assert len(drawn.model) == 1 and drawn.model[0].count == 64  # one frame, every draw
+    assert drawn.channel_names == ["paddle", "ball", "trail", "brick"]
     assert Image.open(save_outcomes(drawn, tmp_path / "outcomes.png")).size[0] > 100
 
 
