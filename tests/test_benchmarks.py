@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 import torch as th
 
+from sb3_dyna import DynaDQN, make_minatar_env
+
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
 aggregate = pytest.importorskip("aggregate")
 
@@ -763,3 +765,17 @@ def test_the_offline_screens_ground_truth_holds_the_real_step_and_not_another_st
     assert real_found >= 57
     assert other_found <= 3
     assert distinct / 60 > 1.5  # the draws are fresh (the screen measures 3.76 outcomes per Asterix state)
+
+
+def test_the_outcome_heads_probe_records_the_agents_play_with_the_context_the_model_reads():
+    """``outcome_heads.play``: each transition's newest frame is the previous one's next frame within an episode,
+    its history the frames before it, its episode step counts from the reset, and an end is the game's."""
+    outcome_heads = pytest.importorskip("outcome_heads")
+    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), model_class="sampled", model_kwargs={"hidden": 8})
+    data = outcome_heads.play(model, "MinAtar/Breakout-v1", 400, epsilon=0.5, seed=3)
+    frames, next_frames, ended, steps = data["frames"], data["next_frames"], data["terminated"], data["episode_steps"]
+    assert frames.shape == (400, 4, 4, 10, 10) and ended.any()  # four frames of history; random Breakout play loses the ball
+    going = ~ended[:-1]
+    assert th.equal(frames[1:, -1][going], next_frames[:-1][going])  # the newest frame is the last step's next frame
+    assert th.equal(frames[1:, :-1][going], frames[:-1, 1:][going])  # and the history slides by one
+    assert th.equal(steps[1:][going], steps[:-1][going] + 1) and (steps[1:][~going] == 0).all()

@@ -1,0 +1,126 @@
+"""
+Where a trained sampling model's rewards go wrong, on its own agent's play: the outcome heads given the *real* next
+frame (teacher-forced, as they are trained), and the model's drawn steps from the same states.
+
+A saved DynaDQN with ``model_class="sampled"`` plays ``--steps`` real steps of its game (greedy, ``--epsilon``
+random actions); on every transition:
+
+- ``heads``: the outcome heads read (newest real frame, real next frame, action, step) and decide, with and
+  without the loss weights undone (``OutcomeMixture.decide``): rewards called against the real ones, episode
+  ends called against the real ones, and rewards called at real episode ends (an enemy taken for a gold);
+- ``drawn``: one step drawn from the model at the same state (frame, reward, termination): the share of frames
+  exact, at the real rewarded steps too, and where its rewarded draws fall.
+
+    python benchmarks/outcome_heads.py --model benchmarks/results/strong_minatar/models/Asterix__dyna_sampled__s1.zip
+Writes benchmarks/results/outcome_heads/{model file's stem}.json (or into --out).
+"""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from machine import commit, describe_machine
+
+from sb3_dyna import DynaDQN, make_minatar_env
+from sb3_dyna.sampled_model import SampledWorldModel
+from sb3_dyna.visualize import EpisodeContext
+
+RESULTS = Path(__file__).resolve().parent / "results" / "outcome_heads"
+
+
+def play(model: DynaDQN, env_id: str, steps: int, epsilon: float, seed: int) -> dict[str, th.Tensor]:
+    """``steps`` transitions of the model's agent, each with the context the model reads (as the recent buffer gives it)."""
+    env = DynaDQN._wrap_env(make_minatar_env(env_id, seed=seed), verbose=0, monitor_wrapper=False)
+    context = EpisodeContext(model.frame_spec, model.env_model.context_frames)  # type: ignore[union-attr]
+    obs = np.asarray(env.reset())
+    context.reset(obs)
+    rng, rows = np.random.default_rng(seed), []
+    for _ in range(steps):
+        greedy = rng.random() >= epsilon
+        action = model.predict(obs, deterministic=True)[0] if greedy else np.array([rng.integers(model.action_space.n)])  # type: ignore[attr-defined]
+        window = context.windows(th.device("cpu"))
+        next_obs, reward, dones, infos = env.step(action)
+        truncated = bool(dones[0]) and infos[0].get("TimeLimit.truncated", False)
+        true_next = infos[0]["terminal_observation"] if dones[0] else next_obs[0]
+        assert window.history is not None and window.episode_steps is not None
+        rows.append(
+            (
+                th.cat([window.history, window.obs[:, None]], 1)[0],
+                window.previous_actions[0],
+                int(action[0]),
+                window.episode_steps[0],
+                th.as_tensor(np.asarray(true_next)),
+                float(np.clip(reward[0], -1, 1)),
+                bool(dones[0]) and not truncated,
+            )
+        )
+        context.step(int(action[0]), np.asarray(next_obs), bool(dones[0]))
+        obs = np.asarray(next_obs)
+    names = ("frames", "previous_actions", "actions", "episode_steps", "next_frames", "rewards", "terminated")
+    return {name: th.stack([th.as_tensor(row[i]) for row in rows]) for i, name in enumerate(names)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--model", required=True, help="a DynaDQN zip with model_class=sampled, on MinAtar")
+    parser.add_argument("--env", default=None, help="default: MinAtar/<the zip's game>-v1 (the grid's names, Game__method__sS.zip)")
+    parser.add_argument("--steps", type=int, default=6000)
+    parser.add_argument("--epsilon", type=float, default=0.05)
+    parser.add_argument("--seed", type=int, default=11)
+    parser.add_argument("--out", default=str(RESULTS))
+    args = parser.parse_args()
+    th.set_num_threads(1)
+    model = DynaDQN.load(args.model, device="cpu")
+    if not isinstance(model.env_model, SampledWorldModel):
+        parser.error(f"--model {args.model}: its model is {type(model.env_model).__name__}, not SampledWorldModel")
+    dynamics = model.env_model.dynamics
+    env_id = args.env or f"MinAtar/{Path(args.model).stem.split('__')[0]}-v1"
+    data = play(model, env_id, args.steps, args.epsilon, args.seed)
+    frames, next_frames = data["frames"].float(), data["next_frames"].float()
+    inputs = (frames, data["previous_actions"], data["actions"], data["episode_steps"])
+    real_reward, real_end = data["rewards"] != 0, data["terminated"]
+    numbers: dict = {"transitions": len(real_reward), "real_rewards": int(real_reward.sum()), "real_ends": int(real_end.sum())}
+    with th.no_grad():
+        reward_logits, termination_logit = dynamics.outcome_logits(frames[:, -1], next_frames, data["actions"], data["episode_steps"])
+        for calibrated in (False, True):
+            reward, ended = dynamics.decide(reward_logits, termination_logit, calibrated=calibrated)
+            called = reward != 0
+            numbers[f"heads_{'calibrated' if calibrated else 'as_trained'}"] = {
+                "rewards_called": int(called.sum()),
+                "rewards_called_right": int((called & real_reward).sum()),
+                "ends_called": int(ended.sum()),
+                "ends_called_right": int((ended & real_end).sum()),
+                "rewards_called_at_real_ends": int((called & real_end).sum()),
+            }
+        frame, reward, _ = dynamics.sample(*inputs, generator=th.Generator().manual_seed(args.seed))
+        exact, drawn_reward = (frame == next_frames).flatten(1).all(1), reward != 0
+        numbers["drawn"] = {
+            "frames_exact": float(exact.float().mean()),
+            "frames_exact_at_real_rewards": float(exact[real_reward].float().mean()) if real_reward.any() else None,
+            "rewarded": int(drawn_reward.sum()),
+            "rewarded_at_real_rewards": int((drawn_reward & real_reward).sum()),
+            "rewarded_at_real_ends": int((drawn_reward & real_end).sum()),
+        }
+    result = {
+        "model": args.model,
+        "env_id": env_id,
+        "settings": vars(args),
+        "numbers": numbers,
+        "machine": describe_machine(),
+        "commit": commit(),
+        "command": " ".join([sys.executable, *sys.argv]),
+        "finished": True,
+    }
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{Path(args.model).stem}.json"
+    path.write_text(json.dumps(result, indent=1))
+    print(json.dumps(numbers, indent=1))
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
