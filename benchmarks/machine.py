@@ -55,3 +55,8 @@ def commit() -> str:
         ["git", "status", "--porcelain", "sb3_dyna", "zoo_configs", "benchmarks/*.py"], cwd=ROOT, capture_output=True, text=True
     ).stdout
     return result.stdout.strip() + ("+dirty" if dirty.strip() else "")
+
+
+def provenance() -> dict:
+    """What a finished result file records about its run: the machine, the commit and the command line."""
+    return {"machine": describe_machine(), "commit": commit(), "command": " ".join([sys.executable, *sys.argv]), "finished": True}

@@ -17,12 +17,11 @@ Writes benchmarks/results/outcome_heads/{model file's stem}.json (or into --out)
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import torch as th
-from machine import commit, describe_machine
+from machine import provenance
 
 from sb3_dyna import DynaDQN, make_minatar_env
 from sb3_dyna.sampled_model import SampledWorldModel
@@ -109,10 +108,7 @@ def main() -> None:
         "env_id": env_id,
         "settings": vars(args),
         "numbers": numbers,
-        "machine": describe_machine(),
-        "commit": commit(),
-        "command": " ".join([sys.executable, *sys.argv]),
-        "finished": True,
+        **provenance(),
     }
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -28,14 +28,13 @@ Writes benchmarks/results/sampled_screen/{game}__{tag}.json (or into --out).
 import argparse
 import json
 import pickle
-import sys
 import time
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
-from machine import commit, describe_machine
+from machine import provenance
 from minatar import Environment
 
 from sb3_dyna.sampled_model import SampledDynamics
@@ -435,10 +434,7 @@ def main() -> None:
         "settings": {**vars(args), "device": str(device), "batch": BATCH, "model": model_kwargs},
         "numbers": numbers,
         "loss_curve": curve,
-        "machine": describe_machine(),
-        "commit": commit(),
-        "command": " ".join([sys.executable, *sys.argv]),
-        "finished": True,
+        **provenance(),
     }
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
