@@ -9,13 +9,17 @@ random actions); on every transition:
   without the loss weights undone (``OutcomeMixture.decide``): rewards called against the real ones, episode
   ends called against the real ones, and rewards called at real episode ends (an enemy taken for a gold);
 - ``drawn``: one step drawn from the model at the same state (frame, reward, termination): the share of frames
-  exact, at the real rewarded steps too, and where its rewarded draws fall.
+  exact, at the real rewarded steps too, and where its rewarded draws fall;
+- ``heads_fresh`` (``--fresh-heads N``): heads of the same architecture, re-initialised and trained N updates
+  (batch 64, Adam at 1e-3, the model's loss weights) on another ``--fresh-steps`` of the agent's play, judged on
+  the same play as the model's own: whether the agent's data can teach what the online heads did not learn.
 
     python benchmarks/outcome_heads.py --model benchmarks/results/strong_minatar/models/Asterix__dyna_sampled__s1.zip
 Writes benchmarks/results/outcome_heads/{model file's stem}.json (or into --out).
 """
 
 import argparse
+import copy
 import json
 from pathlib import Path
 
@@ -24,7 +28,7 @@ import torch as th
 from machine import provenance
 
 from sb3_dyna import DynaDQN, make_minatar_env
-from sb3_dyna.sampled_model import SampledWorldModel
+from sb3_dyna.sampled_model import OutcomeMixture, SampledWorldModel
 from sb3_dyna.visualize import EpisodeContext
 
 RESULTS = Path(__file__).resolve().parent / "results" / "outcome_heads"
@@ -62,6 +66,26 @@ def play(model: DynaDQN, env_id: str, steps: int, epsilon: float, seed: int) -> 
     return {name: th.stack([th.as_tensor(row[i]) for row in rows]) for i, name in enumerate(names)}
 
 
+def train_fresh_heads(dynamics: OutcomeMixture, data: dict[str, th.Tensor], updates: int, seed: int) -> OutcomeMixture:
+    """A copy of ``dynamics`` whose outcome heads are re-initialised and trained alone on ``data`` (``head_loss``)."""
+    fresh = copy.deepcopy(dynamics)
+    th.manual_seed(seed)
+    heads = [layer for module in fresh.head_modules() for layer in module.modules() if hasattr(layer, "reset_parameters")]
+    for layer in heads:
+        layer.reset_parameters()
+    optimizer = th.optim.Adam([p for module in fresh.head_modules() for p in module.parameters()], lr=1e-3)
+    generator = th.Generator().manual_seed(seed)
+    for _ in range(updates):
+        rows = th.randint(len(data["rewards"]), (64,), generator=generator)
+        reward_loss, termination_loss = fresh.head_loss(
+            data["frames"][rows, -1], *(data[k][rows] for k in ("next_frames", "actions", "episode_steps", "rewards", "terminated"))
+        )
+        optimizer.zero_grad()
+        (reward_loss + termination_loss).backward()
+        optimizer.step()
+    return fresh
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", required=True, help="a DynaDQN zip with model_class=sampled, on MinAtar")
@@ -69,6 +93,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=6000)
     parser.add_argument("--epsilon", type=float, default=0.05)
     parser.add_argument("--seed", type=int, default=11)
+    parser.add_argument("--fresh-heads", type=int, default=0, help="updates of re-initialised heads on other play (0: none)")
+    parser.add_argument("--fresh-steps", type=int, default=12000, help="the agent's steps the fresh heads train on")
     parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args()
     th.set_num_threads(1)
@@ -82,18 +108,25 @@ def main() -> None:
     inputs = (frames, data["previous_actions"], data["actions"], data["episode_steps"])
     real_reward, real_end = data["rewards"] != 0, data["terminated"]
     numbers: dict = {"transitions": len(real_reward), "real_rewards": int(real_reward.sum()), "real_ends": int(real_end.sum())}
+
+    def judge_heads(heads: OutcomeMixture, calibrated: bool) -> dict[str, int]:
+        with th.no_grad():
+            logits = heads.outcome_logits(frames[:, -1], next_frames, data["actions"], data["episode_steps"])
+            reward, ended = heads.decide(*logits, calibrated=calibrated)
+        called = reward != 0
+        return {
+            "rewards_called": int(called.sum()),
+            "rewards_called_right": int((called & real_reward).sum()),
+            "ends_called": int(ended.sum()),
+            "ends_called_right": int((ended & real_end).sum()),
+            "rewards_called_at_real_ends": int((called & real_end).sum()),
+        }
+
+    numbers["heads_as_trained"], numbers["heads_calibrated"] = judge_heads(dynamics, False), judge_heads(dynamics, True)
+    if args.fresh_heads:
+        fresh = train_fresh_heads(dynamics, play(model, env_id, args.fresh_steps, args.epsilon, args.seed + 1), args.fresh_heads, args.seed)
+        numbers["heads_fresh"] = {"updates": args.fresh_heads, "train_steps": args.fresh_steps, **judge_heads(fresh, False)}
     with th.no_grad():
-        reward_logits, termination_logit = dynamics.outcome_logits(frames[:, -1], next_frames, data["actions"], data["episode_steps"])
-        for calibrated in (False, True):
-            reward, ended = dynamics.decide(reward_logits, termination_logit, calibrated=calibrated)
-            called = reward != 0
-            numbers[f"heads_{'calibrated' if calibrated else 'as_trained'}"] = {
-                "rewards_called": int(called.sum()),
-                "rewards_called_right": int((called & real_reward).sum()),
-                "ends_called": int(ended.sum()),
-                "ends_called_right": int((ended & real_end).sum()),
-                "rewards_called_at_real_ends": int((called & real_end).sum()),
-            }
         frame, reward, _ = dynamics.sample(*inputs, generator=th.Generator().manual_seed(args.seed))
         exact, drawn_reward = (frame == next_frames).flatten(1).all(1), reward != 0
         numbers["drawn"] = {

@@ -169,17 +169,34 @@ class OutcomeMixture(nn.Module):
         log_prior, outcomes = self.outcome_frames(frames, previous_actions, actions, episode_steps)
         reward_class = reward_classes(reward)
         frame_loss, spread = self._frame_loss(log_prior, outcomes, next_frame, (reward_class != 1) | terminated.bool())
-        # the heads see the real next frame (teacher forcing): they learn what a real transition implies
-        target = next_frame.to(log_prior.dtype)
-        reward_logits, termination_logit = self.outcome_logits(frames[:, -1], target, actions, episode_steps)
-        reward_w = th.where(reward_class != 1, self.reward_weight, 1.0).to(log_prior.dtype)
-        reward_loss = (reward_w * F.cross_entropy(reward_logits, reward_class, reduction="none")).mean()
-        done = terminated.to(log_prior.dtype)
-        termination_w = th.where(terminated.bool(), self.termination_weight, 1.0).to(log_prior.dtype)
-        termination_loss = (termination_w * F.binary_cross_entropy_with_logits(termination_logit, done, reduction="none")).mean()
+        reward_loss, termination_loss = self.head_loss(frames[:, -1], next_frame, actions, episode_steps, reward, terminated)
         total = frame_loss + spread + reward_loss + termination_loss
         parts = {"frame": frame_loss, "reward": reward_loss, "termination": termination_loss}
         return {"loss": total, **{name: value.detach() for name, value in parts.items()}}  # the parts for logging
+
+    def head_loss(
+        self,
+        newest_frame: th.Tensor,
+        next_frame: th.Tensor,
+        actions: th.Tensor,
+        episode_steps: th.Tensor,
+        reward: th.Tensor,
+        terminated: th.Tensor,
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """
+        The outcome heads' weighted cross-entropies (reward, termination; batch means), on the real next frame:
+        teacher-forced, they learn what a real transition implies.
+
+        :param newest_frame: ``(B, *frame_shape)`` the newest frame before the step
+        """
+        reward_logits, termination_logit = self.outcome_logits(newest_frame, next_frame, actions, episode_steps)
+        reward_class = reward_classes(reward)
+        reward_w = th.where(reward_class != 1, self.reward_weight, 1.0).to(reward_logits.dtype)
+        reward_loss = (reward_w * F.cross_entropy(reward_logits, reward_class, reduction="none")).mean()
+        done = terminated.to(termination_logit.dtype)
+        termination_w = th.where(terminated.bool(), self.termination_weight, 1.0).to(termination_logit.dtype)
+        termination_loss = (termination_w * F.binary_cross_entropy_with_logits(termination_logit, done, reduction="none")).mean()
+        return reward_loss, termination_loss
 
     # ---- sampling and likelihood ----------------------------------------------------------------------------------
 

@@ -779,3 +779,12 @@ def test_the_outcome_heads_probe_records_the_agents_play_with_the_context_the_mo
     assert th.equal(frames[1:, -1][going], next_frames[:-1][going])  # the newest frame is the last step's next frame
     assert th.equal(frames[1:, :-1][going], frames[:-1, 1:][going])  # and the history slides by one
     assert th.equal(steps[1:][going], steps[:-1][going] + 1) and (steps[1:][~going] == 0).all()
+    # fresh heads: a copy whose outcome heads alone are re-initialised and trained; the model itself is untouched
+    dynamics = model.env_model.dynamics
+    before = {k: v.clone() for k, v in dynamics.state_dict().items()}
+    fresh = outcome_heads.train_fresh_heads(dynamics, data, 5, seed=0)
+    heads = {f"{name}.{key}" for name in ("outcome_conv", "outcome_fc") for key in getattr(dynamics, name).state_dict()}
+    after = fresh.state_dict()
+    assert all(th.equal(v, before[k]) for k, v in dynamics.state_dict().items())
+    assert all(th.equal(after[k], v) for k, v in before.items() if k not in heads)
+    assert all(not th.equal(after[k], before[k]) for k in heads)
