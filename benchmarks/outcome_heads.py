@@ -11,8 +11,10 @@ random actions); on every transition:
 - ``drawn``: one step drawn from the model at the same state (frame, reward, termination): the share of frames
   exact, at the real rewarded steps too, and where its rewarded draws fall;
 - ``heads_fresh`` (``--fresh-heads N``): heads of the same architecture, re-initialised and trained N updates
-  (batch 64, Adam at 1e-3, the model's loss weights) on another ``--fresh-steps`` of the agent's play, judged on
-  the same play as the model's own: whether the agent's data can teach what the online heads did not learn.
+  (batch 64, Adam at 1e-3, the model's loss weights) on another ``--train-steps`` of the agent's play, judged on
+  the same play as the model's own: whether the agent's data can teach what the online heads did not learn;
+- ``heads_tuned`` (``--tune-heads N``): the model's own heads trained N updates more on that play, as they are:
+  whether they can unlearn it.
 
     python benchmarks/outcome_heads.py --model benchmarks/results/strong_minatar/models/Asterix__dyna_sampled__s1.zip
 Writes benchmarks/results/outcome_heads/{model file's stem}.json (or into --out).
@@ -35,7 +37,18 @@ RESULTS = Path(__file__).resolve().parent / "results" / "outcome_heads"
 
 
 def play(model: DynaDQN, env_id: str, steps: int, epsilon: float, seed: int) -> dict[str, th.Tensor]:
-    """``steps`` transitions of the model's agent, each with the context the model reads (as the recent buffer gives it)."""
+    """
+    ``steps`` transitions of the model's agent, each with the context the model reads (as the recent buffer gives
+    it: the first frame repeated, previous action 0 and step 0 after a reset), on the CPU.
+
+    :param model: a DynaDQN whose model has memory (``SampledWorldModel``)
+    :param env_id: its MinAtar game
+    :param epsilon: the share of uniformly random actions
+    :param seed: the environment's and the random actions' seed
+    :return: ``frames`` (the model's input frames, oldest first), ``previous_actions``, ``actions``, ``episode_steps``,
+        ``next_frames`` (the terminal observation at an episode's end), ``rewards`` (clipped) and ``terminated``
+        (ends that are not time limits)
+    """
     env = DynaDQN._wrap_env(make_minatar_env(env_id, seed=seed), verbose=0, monitor_wrapper=False)
     context = EpisodeContext(model.frame_spec, model.env_model.context_frames)  # type: ignore[union-attr]
     obs = np.asarray(env.reset())
@@ -66,24 +79,32 @@ def play(model: DynaDQN, env_id: str, steps: int, epsilon: float, seed: int) -> 
     return {name: th.stack([th.as_tensor(row[i]) for row in rows]) for i, name in enumerate(names)}
 
 
-def train_fresh_heads(dynamics: OutcomeMixture, data: dict[str, th.Tensor], updates: int, seed: int) -> OutcomeMixture:
-    """A copy of ``dynamics`` whose outcome heads are re-initialised and trained alone on ``data`` (``head_loss``)."""
-    fresh = copy.deepcopy(dynamics)
-    th.manual_seed(seed)
-    heads = [layer for module in fresh.head_modules() for layer in module.modules() if hasattr(layer, "reset_parameters")]
-    for layer in heads:
-        layer.reset_parameters()
-    optimizer = th.optim.Adam([p for module in fresh.head_modules() for p in module.parameters()], lr=1e-3)
+def train_heads(dynamics: OutcomeMixture, data: dict[str, th.Tensor], updates: int, seed: int, reset: bool) -> OutcomeMixture:
+    """
+    A copy of ``dynamics`` whose outcome heads alone are trained on ``data`` (``head_loss``, batch 64, Adam at 1e-3).
+
+    :param data: ``play``'s transitions (moved to the heads' device batch by batch)
+    :param updates: gradient steps
+    :param seed: seeds the re-initialisation and the batches (torch's global generator is left as it was)
+    :param reset: re-initialise the heads first (fresh heads), or go on from the trained ones
+    """
+    trained = copy.deepcopy(dynamics)
+    device = next(trained.parameters()).device
+    modules = trained.head_modules()
+    with th.random.fork_rng(devices=[]):
+        th.manual_seed(seed)
+        for layer in (layer for module in modules for layer in module.modules() if reset and hasattr(layer, "reset_parameters")):
+            layer.reset_parameters()
+    optimizer = th.optim.Adam([p for module in modules for p in module.parameters()], lr=1e-3)
     generator = th.Generator().manual_seed(seed)
+    names = ("next_frames", "actions", "episode_steps", "rewards", "terminated")
     for _ in range(updates):
         rows = th.randint(len(data["rewards"]), (64,), generator=generator)
-        reward_loss, termination_loss = fresh.head_loss(
-            data["frames"][rows, -1], *(data[k][rows] for k in ("next_frames", "actions", "episode_steps", "rewards", "terminated"))
-        )
+        reward_loss, termination_loss = trained.head_loss(data["frames"][rows, -1].to(device), *(data[k][rows].to(device) for k in names))
         optimizer.zero_grad()
         (reward_loss + termination_loss).backward()
         optimizer.step()
-    return fresh
+    return trained
 
 
 def main() -> None:
@@ -94,7 +115,8 @@ def main() -> None:
     parser.add_argument("--epsilon", type=float, default=0.05)
     parser.add_argument("--seed", type=int, default=11)
     parser.add_argument("--fresh-heads", type=int, default=0, help="updates of re-initialised heads on other play (0: none)")
-    parser.add_argument("--fresh-steps", type=int, default=12000, help="the agent's steps the fresh heads train on")
+    parser.add_argument("--tune-heads", type=int, default=0, help="updates of the model's own heads on that play (0: none)")
+    parser.add_argument("--train-steps", type=int, default=12000, help="the agent's steps those heads train on")
     parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args()
     th.set_num_threads(1)
@@ -102,6 +124,8 @@ def main() -> None:
     if not isinstance(model.env_model, SampledWorldModel):
         parser.error(f"--model {args.model}: its model is {type(model.env_model).__name__}, not SampledWorldModel")
     dynamics = model.env_model.dynamics
+    if dynamics.event_first:
+        parser.error(f"--model {args.model}: its model draws the event first (event_first), it has no heads reading the frames")
     env_id = args.env or f"MinAtar/{Path(args.model).stem.split('__')[0]}-v1"
     data = play(model, env_id, args.steps, args.epsilon, args.seed)
     frames, next_frames = data["frames"].float(), data["next_frames"].float()
@@ -113,7 +137,7 @@ def main() -> None:
         with th.no_grad():
             logits = heads.outcome_logits(frames[:, -1], next_frames, data["actions"], data["episode_steps"])
             reward, ended = heads.decide(*logits, calibrated=calibrated)
-        called = reward != 0
+        called = reward != 0  # MinAtar's rewards are never negative: a call is a +1
         return {
             "rewards_called": int(called.sum()),
             "rewards_called_right": int((called & real_reward).sum()),
@@ -123,15 +147,18 @@ def main() -> None:
         }
 
     numbers["heads_as_trained"], numbers["heads_calibrated"] = judge_heads(dynamics, False), judge_heads(dynamics, True)
-    if args.fresh_heads:
-        fresh = train_fresh_heads(dynamics, play(model, env_id, args.fresh_steps, args.epsilon, args.seed + 1), args.fresh_heads, args.seed)
-        numbers["heads_fresh"] = {"updates": args.fresh_heads, "train_steps": args.fresh_steps, **judge_heads(fresh, False)}
+    if args.fresh_heads or args.tune_heads:
+        other = play(model, env_id, args.train_steps, args.epsilon, args.seed + 1)
+        for key, updates, reset in (("heads_fresh", args.fresh_heads, True), ("heads_tuned", args.tune_heads, False)):
+            if updates:
+                heads = train_heads(dynamics, other, updates, args.seed, reset)
+                numbers[key] = {"updates": updates, "train_steps": args.train_steps, **judge_heads(heads, False)}
     with th.no_grad():
         frame, reward, _ = dynamics.sample(*inputs, generator=th.Generator().manual_seed(args.seed))
         exact, drawn_reward = (frame == next_frames).flatten(1).all(1), reward != 0
         numbers["drawn"] = {
-            "frames_exact": float(exact.float().mean()),
-            "frames_exact_at_real_rewards": float(exact[real_reward].float().mean()) if real_reward.any() else None,
+            "frames_exact": round(exact.double().mean().item(), 4),
+            "frames_exact_at_real_rewards": round(exact[real_reward].double().mean().item(), 4) if real_reward.any() else None,
             "rewarded": int(drawn_reward.sum()),
             "rewarded_at_real_rewards": int((drawn_reward & real_reward).sum()),
             "rewarded_at_real_ends": int((drawn_reward & real_end).sum()),

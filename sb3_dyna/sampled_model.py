@@ -184,10 +184,16 @@ class OutcomeMixture(nn.Module):
         terminated: th.Tensor,
     ) -> tuple[th.Tensor, th.Tensor]:
         """
-        The outcome heads' weighted cross-entropies (reward, termination; batch means), on the real next frame:
-        teacher-forced, they learn what a real transition implies.
+        The outcome heads' weighted cross-entropies on the real next frame: teacher-forced, they learn what a real
+        transition implies.
 
         :param newest_frame: ``(B, *frame_shape)`` the newest frame before the step
+        :param next_frame: ``(B, *frame_shape)`` the real next frame
+        :param actions: ``(B,)`` the step's action
+        :param episode_steps: ``(B,)`` frames since the episode began
+        :param reward: ``(B,)`` the reward (clipped to [-1, 1] here)
+        :param terminated: ``(B,)`` whether the step ended the episode
+        :return: the reward's and the termination's losses (batch means, differentiable)
         """
         reward_logits, termination_logit = self.outcome_logits(newest_frame, next_frame, actions, episode_steps)
         reward_class = reward_classes(reward)

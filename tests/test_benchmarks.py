@@ -769,22 +769,31 @@ def test_the_offline_screens_ground_truth_holds_the_real_step_and_not_another_st
 
 def test_the_outcome_heads_probe_records_the_agents_play_with_the_context_the_model_reads():
     """``outcome_heads.play``: each transition's newest frame is the previous one's next frame within an episode,
-    its history the frames before it, its episode step counts from the reset, and an end is the game's."""
+    its history the frames before it, its episode step counts from the reset; at an end the next frame is the
+    terminal one and the context starts again (the first frame repeated, previous action 0, step 0)."""
     outcome_heads = pytest.importorskip("outcome_heads")
-    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), model_class="sampled", model_kwargs={"hidden": 8})
+    env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
+    model = DynaDQN("MinAtarPolicy", env, model_class="sampled", model_kwargs={"hidden": 8}, device="cpu")
     data = outcome_heads.play(model, "MinAtar/Breakout-v1", 400, epsilon=0.5, seed=3)
     frames, next_frames, ended, steps = data["frames"], data["next_frames"], data["terminated"], data["episode_steps"]
-    assert frames.shape == (400, 4, 4, 10, 10) and ended.any()  # four frames of history; random Breakout play loses the ball
-    going = ~ended[:-1]
+    assert frames.shape == (400, 4, 4, 10, 10) and ended[:-1].any()  # four frames of history; random Breakout play loses the ball
+    going, restart = ~ended[:-1], ended[:-1]
     assert th.equal(frames[1:, -1][going], next_frames[:-1][going])  # the newest frame is the last step's next frame
     assert th.equal(frames[1:, :-1][going], frames[:-1, 1:][going])  # and the history slides by one
-    assert th.equal(steps[1:][going], steps[:-1][going] + 1) and (steps[1:][~going] == 0).all()
-    # fresh heads: a copy whose outcome heads alone are re-initialised and trained; the model itself is untouched
+    assert th.equal(steps[1:][going], steps[:-1][going] + 1) and th.equal(data["previous_actions"][1:][going], data["actions"][:-1][going])
+    after = frames[1:][restart]
+    assert (after == after[:, :1]).all() and (steps[1:][restart] == 0).all() and (data["previous_actions"][1:][restart] == 0).all()
+    assert all(
+        not th.equal(a, b) for a, b in zip(next_frames[:-1][restart], after[:, -1], strict=True)
+    )  # the terminal frame, not the reset's
+    # trained heads: a copy whose outcome heads alone are re-initialised (or not) and trained; the model is untouched
     dynamics = model.env_model.dynamics
     before = {k: v.clone() for k, v in dynamics.state_dict().items()}
-    fresh = outcome_heads.train_fresh_heads(dynamics, data, 5, seed=0)
     heads = {f"{name}.{key}" for name in ("outcome_conv", "outcome_fc") for key in getattr(dynamics, name).state_dict()}
-    after = fresh.state_dict()
+    fresh, trained = (outcome_heads.train_heads(dynamics, data, n, seed=0, reset=True) for n in (0, 20))
     assert all(th.equal(v, before[k]) for k, v in dynamics.state_dict().items())
-    assert all(th.equal(after[k], v) for k, v in before.items() if k not in heads)
-    assert all(not th.equal(after[k], before[k]) for k in heads)
+    assert all(th.equal(trained.state_dict()[k], v) for k, v in before.items() if k not in heads)
+    inputs = (data["frames"][:, -1], data["next_frames"], data["actions"], data["episode_steps"], data["rewards"], data["terminated"])
+    assert sum(trained.head_loss(*inputs)) < sum(fresh.head_loss(*inputs))  # the updates lowered the heads' loss
+    tuned = outcome_heads.train_heads(dynamics, data, 0, seed=0, reset=False)
+    assert all(th.equal(tuned.state_dict()[k], v) for k, v in before.items())  # no reset: the heads go on as they were
