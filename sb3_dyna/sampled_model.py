@@ -53,6 +53,11 @@ def reward_classes(reward: th.Tensor) -> th.Tensor:
     return (reward.float().clamp(-1.0, 1.0).round() + 1.0).long()
 
 
+def reward_values(classes: th.Tensor, dtype: th.dtype) -> th.Tensor:
+    """The reward of each class index, 0, 1, 2 -> -1, 0, +1 (computed on the device: no table copied per call)."""
+    return (classes - 1).to(dtype)
+
+
 def check_sizes(**sizes: Any) -> None:
     """Each of ``model_kwargs``' sizes an integer >= 1, or an error naming it."""
     for name, value in sizes.items():
@@ -122,6 +127,16 @@ class OutcomeMixture(nn.Module):
     def _log_likelihood(self, log_prior: th.Tensor, outcomes: Any, next_frame: th.Tensor) -> th.Tensor:
         """``(B,)`` log p(next_frame) = log sum_z prior(z) p(x | z), in nats."""
         return th.logsumexp(log_prior + self._per_outcome(outcomes, next_frame), 1)
+
+    def _class_weights(self, reward_class: th.Tensor, terminated: th.Tensor, dtype: th.dtype) -> tuple[th.Tensor, th.Tensor]:
+        """Each row's loss weight for its reward class (``reward_weight`` where it scored) and for its termination."""
+        reward_w = th.where(reward_class != 1, self.reward_weight, 1.0).to(dtype)
+        return reward_w, th.where(terminated.bool(), self.termination_weight, 1.0).to(dtype)
+
+    def _reward_shift(self, like: th.Tensor) -> th.Tensor:
+        """``(3,)`` log of each reward class's loss weight, what calibration takes off its logit (``decide``)."""
+        classes = th.arange(len(REWARD_VALUES), device=like.device)
+        return th.where(classes != 1, math.log(self.reward_weight), 0.0).to(like.dtype)
 
     def _frame_loss(self, log_prior: th.Tensor, outcomes: Any, next_frame: th.Tensor, event: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """
@@ -197,10 +212,9 @@ class OutcomeMixture(nn.Module):
         """
         reward_logits, termination_logit = self.outcome_logits(newest_frame, next_frame, actions, episode_steps)
         reward_class = reward_classes(reward)
-        reward_w = th.where(reward_class != 1, self.reward_weight, 1.0).to(reward_logits.dtype)
+        reward_w, termination_w = self._class_weights(reward_class, terminated, reward_logits.dtype)
         reward_loss = (reward_w * F.cross_entropy(reward_logits, reward_class, reduction="none")).mean()
         done = terminated.to(termination_logit.dtype)
-        termination_w = th.where(terminated.bool(), self.termination_weight, 1.0).to(termination_logit.dtype)
         termination_loss = (termination_w * F.binary_cross_entropy_with_logits(termination_logit, done, reduction="none")).mean()
         return reward_loss, termination_loss
 
@@ -243,13 +257,9 @@ class OutcomeMixture(nn.Module):
         :return: rewards ``(B,)`` in {-1, 0, 1} and terminated ``(B,)`` bool
         """
         if self.calibrated_outcomes if calibrated is None else calibrated:
-            shift = th.tensor([math.log(self.reward_weight), 0.0, math.log(self.reward_weight)], device=reward_logits.device)
-            reward_logits, termination_logit = (
-                reward_logits - shift.to(reward_logits.dtype),
-                termination_logit - math.log(self.termination_weight),
-            )
-        values = th.tensor(REWARD_VALUES, dtype=reward_logits.dtype, device=reward_logits.device)
-        return values[reward_logits.argmax(-1)], termination_logit > 0  # p > 0.5 <=> logit > 0
+            reward_logits = reward_logits - self._reward_shift(reward_logits)
+            termination_logit = termination_logit - math.log(self.termination_weight)
+        return reward_values(reward_logits.argmax(-1), reward_logits.dtype), termination_logit > 0  # p > 0.5 <=> logit > 0
 
     @th.no_grad()
     def log_likelihood_bits(
@@ -490,8 +500,7 @@ class SampledDynamics(OutcomeMixture):
         reward_logits = th.logsumexp(joint, 2)
         termination_logits = joint - reward_logits[:, :, None]
         if calibrated:  # log w off each weighted class: the reward classes -1 and +1, and "ends"
-            classes = th.arange(len(REWARD_VALUES), device=joint.device)
-            reward_logits = reward_logits - th.where(classes != 1, math.log(self.reward_weight), 0.0).to(joint.dtype)
+            reward_logits = reward_logits - self._reward_shift(joint)
             termination_logits = termination_logits - th.arange(2, device=joint.device).to(joint.dtype) * math.log(self.termination_weight)
         return reward_logits.log_softmax(1), termination_logits.log_softmax(2)
 
@@ -504,8 +513,7 @@ class SampledDynamics(OutcomeMixture):
         done = terminated.long()
         reward_nll = -log_reward.gather(1, reward_class[:, None]).squeeze(1)
         termination_nll = -log_termination[th.arange(len(done), device=done.device), reward_class, done]
-        reward_w = th.where(reward_class != 1, self.reward_weight, 1.0).to(reward_nll.dtype)
-        termination_w = th.where(terminated.bool(), self.termination_weight, 1.0).to(termination_nll.dtype)
+        reward_w, termination_w = self._class_weights(reward_class, terminated, reward_nll.dtype)
         return (reward_w * reward_nll).mean(), (termination_w * termination_nll).mean()
 
     def _event_first_loss(
@@ -531,7 +539,7 @@ class SampledDynamics(OutcomeMixture):
         terminated = th.multinomial(log_termination[rows, reward_class].exp(), 1, generator=generator).squeeze(1)
         log_prior, outcomes = self._decode(encoded, 2 * reward_class + terminated)
         z = th.multinomial(log_prior.exp(), 1, generator=generator).squeeze(1)
-        return self._draw(outcomes, z), (reward_class - 1).to(log_prior.dtype), terminated.bool()  # classes 0, 1, 2 -> -1, 0, +1
+        return self._draw(outcomes, z), reward_values(reward_class, log_prior.dtype), terminated.bool()
 
     def _event_first_bits(self, inputs: tuple[th.Tensor, ...], next_frame: th.Tensor) -> th.Tensor:
         """``log_likelihood_bits`` with ``event_first``: the frame's likelihood summed over the six events, each at
