@@ -393,6 +393,13 @@ METHODS: dict[str, Method] = {
         {"ground_truth_metrics": True, "model_kwargs": {"event_first": True, "calibrated_outcomes": True}},
         controls="where a rare event's frame and reward come from: drawn from the inputs first, or read off a drawn frame",
     ),
+    "dyna_sampled_head_reset": sampled(
+        "dyna_sampled with its outcome heads re-initialised every 500 model updates (10k real steps: the recent buffer "
+        "turned over) and retrained alone for 2,000 updates on the recent buffer (model_training_kwargs "
+        "outcome_reset_interval=500, outcome_reset_updates=2000)",
+        {"ground_truth_metrics": True, "model_training_kwargs": {"outcome_reset_interval": 500, "outcome_reset_updates": 2000}},
+        controls="the outcome heads' primacy: heads stuck on the first, random play's rewards",
+    ),
     "dqn_strong_sampled_updates": strong(
         SAMPLED,
         "the strong DQN with as many Q-updates as dyna_sampled made, on real data only",

@@ -57,6 +57,7 @@ ONLINE_METHODS = (
     "dyna_sampled_all",
     "dyna_sampled_frame_prior",
     "dyna_sampled_event_first",
+    "dyna_sampled_head_reset",
 )
 MINATAR = ("Breakout", "Freeway", "SpaceInvaders", "Asterix", "Seaquest")
 

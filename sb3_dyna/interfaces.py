@@ -118,6 +118,18 @@ class WorldModel(nn.Module, ABC):
         """The optimizer's parameter groups; the trainer sets the first group's learning rate by curriculum stage."""
         return [{"params": list(self.parameters())}]
 
+    def outcome_modules(self) -> list[nn.Module]:
+        """
+        The modules that read a step's reward and termination off its frames and nothing else of the model, which
+        ``outcome_loss`` trains alone (``ModelTrainingSettings.outcome_reset_interval`` re-initialises them and
+        retrains them on the recent buffer). []: the model has none apart (the default).
+        """
+        return []
+
+    def outcome_loss(self, windows: Windows) -> th.Tensor:
+        """The ``outcome_modules``' loss alone on one-step real windows (differentiable); models with such modules give it."""
+        raise NotImplementedError(f"{type(self).__name__} has no outcome modules apart (outcome_modules)")
+
 
 class FrameValidator(nn.Module, ABC):
     """

@@ -759,6 +759,19 @@ class SampledWorldModel(WorldModel):
             {"params": [p for p in self.parameters() if id(p) in heads], "lr": outcome_learning_rate},
         ]
 
+    def outcome_modules(self) -> list[nn.Module]:
+        """The heads that read the reward and termination off the transition's frames (none with ``event_first``: its
+        event head reads the trunk)."""
+        return [] if self.dynamics.event_first else self.dynamics.head_modules()
+
+    def outcome_loss(self, windows: Windows) -> th.Tensor:
+        """The outcome heads' weighted cross-entropies (``OutcomeMixture.head_loss``) on one-step real windows."""
+        w: Any = windows  # tensors, as the trainer passes them
+        reward_loss, termination_loss = self.dynamics.head_loss(
+            w.obs, w.next_frames[:, 0], w.actions[:, 0], w.episode_steps, w.rewards[:, 0], w.terminations[:, 0]
+        )
+        return reward_loss + termination_loss
+
     def start(self, obs: th.Tensor, reward_history: th.Tensor, context: Windows | None = None) -> ModelState:
         if context is None or context.history is None or context.episode_steps is None:
             raise ValueError("SampledWorldModel starts from windows with their history (WorldModel.context_frames)")

@@ -331,6 +331,21 @@ class ModelTrainingSettings:
         number(0.0, example=", e.g. 1e-3"),
         legacy="model_outcome_learning_rate",
     )
+    outcome_reset_interval: int | None = setting(
+        None,
+        "re-initialise the model's outcome heads (``WorldModel.outcome_modules``: the reward and termination read off "
+        "the frames) every this many model updates and retrain them alone on the recent buffer (``outcome_reset_updates``). "
+        "Heads trained from the first, random play on keep its lessons (primacy bias, Nikishin et al. 2022): on Asterix "
+        "the online heads of two 100k-step runs called a reward at 41 of 51 and 52 of 57 episode ends, fresh heads "
+        "trained on the same agent's play at 0 and 10. None: never",
+        optional(integer(1), "must be None (never) or a number of model updates >= 1, e.g. 500"),
+    )
+    outcome_reset_updates: int = setting(
+        1000,
+        "updates of the re-initialised outcome heads alone, at ``outcome_learning_rate`` with the curriculum's first batch "
+        "size, on windows of the recent buffer (``outcome_reset_interval``)",
+        integer(1),
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -451,7 +466,10 @@ GROUPS: dict[str, type] = {
 }
 # the flat names of earlier releases -> (group keyword, key)
 LEGACY_NAMES: dict[str, tuple[str, str]] = {
-    field.metadata["legacy"]: (group, field.name) for group, cls in GROUPS.items() for field in dataclasses.fields(cls)
+    field.metadata["legacy"]: (group, field.name)
+    for group, cls in GROUPS.items()
+    for field in dataclasses.fields(cls)
+    if field.metadata["legacy"] is not None  # settings newer than the flat names have none
 }
 SWITCH_NAMES = tuple(field.name for field in dataclasses.fields(Switches))
 
@@ -480,7 +498,7 @@ def values_per_stage(value: Any, stages: int) -> tuple:
 
 def _label(group: str, key: str, legacy_given: set[str]) -> str:
     """The setting as the user wrote it: its flat legacy name when given so, else ``group['key']``."""
-    legacy = next(name for name, place in LEGACY_NAMES.items() if place == (group, key))
+    legacy = next((name for name, place in LEGACY_NAMES.items() if place == (group, key)), None)
     return legacy if legacy in legacy_given else f"{group}[{key!r}]"
 
 
@@ -724,7 +742,8 @@ def settings_markdown() -> str:
             "| --- | --- | --- | --- |",
         ]
         out += [
-            f"| `{f.name}` | `{_format_default(f.default)}` | `{f.metadata['legacy']}` | {f.metadata['doc']} |"
+            f"| `{f.name}` | `{_format_default(f.default)}` | {f'`{legacy}`' if (legacy := f.metadata['legacy']) else '(none)'} | "
+            f"{f.metadata['doc']} |"
             for f in dataclasses.fields(cls)
         ]
     return "\n".join(out).replace("``", "`") + "\n"

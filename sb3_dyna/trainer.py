@@ -1,6 +1,7 @@
 """Training steps of the environment model (eq. 4, with its curriculum) and of the validator (eq. 6)."""
 
 import math
+from collections.abc import Iterable
 from typing import NamedTuple
 
 import numpy as np
@@ -100,6 +101,13 @@ class DynamicsTrainer:
         )
         if model_stats is None:
             return None
+        outcome_reset_loss = None
+        interval = training.outcome_reset_interval
+        if interval is not None and (n_updates + training.gradient_steps) // interval > n_updates // interval:
+            first_batch = int(values_per_stage(training.batch_size, stages)[0])
+            outcome_reset_loss = self.reset_outcome_heads(
+                training.outcome_reset_updates, first_batch, training.outcome_learning_rate, rng, subset
+            )
         validator_stats = self.train_validator(
             validator.gradient_steps, validator.batch_size, threshold, rng, validator.fake_term, subset=subset, horizon=validator.horizon
         )
@@ -114,6 +122,8 @@ class DynamicsTrainer:
             "curriculum_k": horizon,
             "skipped_steps": model_stats["skipped_steps"] + (validator_stats["skipped_steps"] if validator_stats else 0),
         }
+        if outcome_reset_loss is not None:
+            metrics["outcome_reset_loss"] = outcome_reset_loss
         new_threshold = None
         if validator_stats and calibrated:
             calibration = self.calibrate_threshold(validator.real_quantile, CALIBRATION_FRAMES, rng)
@@ -177,7 +187,7 @@ class DynamicsTrainer:
             parts = self.env_model.loss(w)
             if keep_predictions and parts.first_frame is not None:
                 self._lent.append(self._one_step_pairs(w, parts.first_frame))
-            if self._step(self.model_optimizer, parts.loss, self.env_model):
+            if self._step(self.model_optimizer, parts.loss, self.env_model.parameters()):
                 sums += th.stack([parts.loss.detach(), parts.frame, parts.reward, parts.termination])
                 taken += 1
         means = (sums / taken).tolist() if taken else [float("nan")] * 4
@@ -186,16 +196,55 @@ class DynamicsTrainer:
             "skipped_steps": gradient_steps - taken,
         }
 
-    def _step(self, optimizer: th.optim.Optimizer, loss: th.Tensor, network: th.nn.Module) -> bool:
+    def _step(self, optimizer: th.optim.Optimizer, loss: th.Tensor, parameters: Iterable[th.nn.Parameter]) -> bool:
         """One clipped gradient step; skipped (False) when the loss or the gradient is not finite."""
         optimizer.zero_grad()
         loss.backward()
-        norm = th.nn.utils.clip_grad_norm_(network.parameters(), self.max_grad_norm)
+        norm = th.nn.utils.clip_grad_norm_(parameters, self.max_grad_norm)
         if not th.isfinite(norm):  # a NaN or inf loss gives a non-finite norm too; the step's one host sync
             optimizer.zero_grad()
             return False
         optimizer.step()
         return True
+
+    def reset_outcome_heads(
+        self, updates: int, batch_size: int, learning_rate: float, rng: np.random.Generator, subset: str = "all"
+    ) -> float | None:
+        """
+        Re-initialise G's outcome heads (``WorldModel.outcome_modules``) and train them alone for ``updates`` steps
+        of ``WorldModel.outcome_loss`` on one-step windows of the recent buffer, with an Adam of their own; G's
+        optimizer forgets their moments, so its next steps start them afresh. The rest of G is left as it was.
+
+        Heads that learned from the first, random play keep its lessons (primacy bias, Nikishin et al. 2022): the
+        online Asterix heads took an enemy's hit for a gold at most episode ends, and 1,000 more updates on the
+        agent's own play did not undo it, while heads trained from a fresh start on that play did
+        (``benchmarks/outcome_heads.py``).
+
+        :param subset: the recent rows they train on (``RecentRealBuffer.valid_starts``)
+        :return: the mean loss of the burst's steps, or None when the buffer holds no window yet (nothing is reset)
+        """
+        modules = self.env_model.outcome_modules()
+        assert modules, "build_dynamics refuses outcome_reset_interval for a model without outcome modules"
+        if self.recent_buffer.sample(1, 1, rng, subset, context_frames=self.context_frames) is None:
+            return None
+        parameters = [p for module in modules for p in module.parameters()]
+        for layer in (layer for module in modules for layer in module.modules()):
+            reset = getattr(layer, "reset_parameters", None)
+            if callable(reset):
+                reset()  # torch's generator, which DynaDQN seeds
+        for p in parameters:
+            self.model_optimizer.state.pop(p, None)
+        optimizer = th.optim.Adam(parameters, lr=learning_rate)
+        self.env_model.train()
+        total, taken = th.zeros((), device=self.device), 0
+        for _ in range(updates):
+            windows = self.recent_buffer.sample(batch_size, 1, rng, subset, context_frames=self.context_frames)
+            assert windows is not None  # checked above: the buffer only grows
+            loss = self.env_model.outcome_loss(self._tensors(windows))
+            if self._step(optimizer, loss, parameters):
+                total += loss.detach()
+                taken += 1
+        return float(total) / taken if taken else float("nan")
 
     def train_validator(
         self,
@@ -243,7 +292,7 @@ class DynamicsTrainer:
             loss, real_logits, fake_logits, fake_mask = validator_loss(
                 self.validator, context, real, fake, action, fake_term, fake_context, is_fake
             )
-            if self._step(self.validator_optimizer, loss, self.validator):
+            if self._step(self.validator_optimizer, loss, self.validator.parameters()):
                 real_hits = (th.sigmoid(real_logits) > threshold).float().mean()
                 fake_hits = ((th.sigmoid(fake_logits) <= threshold).float() * fake_mask).sum()
                 sums += th.stack([loss.detach(), real_hits, fake_hits, fake_mask.sum()])

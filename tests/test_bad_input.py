@@ -49,6 +49,18 @@ from sb3_dyna.buffers import DynaReplayBuffer
             r"model_outcome_head='pixels' must be 'auto' \(by observation\), 'bottleneck' \(the paper's heads\) or 'frames'",
         ),
         ({"model_outcome_learning_rate": 0}, "model_outcome_learning_rate=0 must be a number > 0"),
+        (
+            {"model_training_kwargs": {"outcome_reset_interval": 0}},
+            r"model_training_kwargs\['outcome_reset_interval'\]=0 must be None \(never\) or a number of model updates >= 1",
+        ),
+        (
+            {"model_training_kwargs": {"outcome_reset_interval": 500}},
+            r"outcome_reset_interval'\]=500 re-initialises the model's outcome heads, and EnvironmentModel .* has none apart",
+        ),
+        (
+            {"model_training_kwargs": {"outcome_reset_updates": 0}},
+            r"model_training_kwargs\['outcome_reset_updates'\]=0 must be an integer >= 1",
+        ),
     ],
 )
 def test_bad_settings_raise_before_training(kwargs, match):

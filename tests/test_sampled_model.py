@@ -1,6 +1,8 @@
 """The sampling world model draws one plausible outcome, not their mean; validity is judged against the emulator's
 draws; the model plugs into DynaDQN by class."""
 
+import csv
+
 import numpy as np
 import pytest
 import torch as th
@@ -174,6 +176,70 @@ def test_weighted_heads_decide_at_the_true_probability_once_the_weights_are_undo
     rewards, terminated = model.decide(reward_logits, termination_logit, calibrated=True)
     assert not terminated.any() and (rewards == 0).all()
     assert abs(th.sigmoid(termination_logit - np.log(10.0)).mean().item() - 0.3) < 0.05  # the data's probability
+
+
+def test_reset_outcome_heads_unlearns_what_they_were_taught_and_leaves_the_frames_alone(tmp_path, memory_logger):
+    """Heads taught that every step of Breakout's random play scores (its rewards set to +1 in the recent buffer)
+    call a reward on nearly every real transition. ``reset_outcome_heads`` re-initialises them and retrains them on
+    the true rewards: they then call a reward on almost none of the unrewarded transitions, the frame networks keep
+    every weight and Adam moment, and the heads' moments are dropped. In ``learn``, ``outcome_reset_interval`` resets
+    them once per that many model updates, logged as dyna/outcome_reset_loss."""
+    kwargs = dict(
+        seed=0,
+        learning_starts=200,
+        model_class="sampled",
+        model_kwargs={"hidden": 16},
+        model_training_kwargs={
+            "learning_starts": 200,
+            "train_freq": 200,
+            "gradient_steps": 30,
+            "outcome_reset_interval": 60,
+            "outcome_reset_updates": 20,
+        },
+        use_validator=False,
+        planning_freq=400,
+        n_rollouts=8,
+        planning_horizon=1,
+    )
+    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), **kwargs)
+    model.set_logger(memory_logger)
+    model.learn(1400)  # rounds at 200, ..., 1400: 30 updates each, the 60th, 120th, 180th reached in rounds 2, 4, 6
+    with open(f"{memory_logger.get_dir()}/progress.csv") as file:
+        rows = list(csv.DictReader(file))
+    assert sum(1 for row in rows if row.get("dyna/outcome_reset_loss")) == 3
+    trainer, world, rng = model.trainer, model.env_model, np.random.default_rng(0)
+    buffer = model.recent_buffer
+    windows = buffer.sample(1000, 1, rng, "all", context_frames=world.context_frames)
+    w = trainer._tensors(windows)
+    quiet = w.rewards[:, 0] == 0
+    assert quiet.sum() > 900  # random play seldom scores
+
+    def false_calls() -> float:
+        with th.no_grad():
+            logits = world.dynamics.outcome_logits(w.obs.float(), w.next_frames[:, 0].float(), w.actions[:, 0], w.episode_steps)
+        reward, _ = world.dynamics.decide(*logits)
+        return (reward[quiet] != 0).float().mean().item()
+
+    true_rewards = buffer.rewards.copy()
+    buffer.rewards[:] = 1.0
+    trainer.reset_outcome_heads(300, 32, 1e-3, rng)
+    assert false_calls() > 0.9  # taught that everything scores
+    buffer.rewards[:] = true_rewards
+    heads = {id(p) for module in world.outcome_modules() for p in module.parameters()}
+    frames_before = {id(p): p.detach().clone() for p in world.parameters() if id(p) not in heads}
+    moments_before = {id(p): state["exp_avg"].clone() for p, state in trainer.model_optimizer.state.items()}
+    trainer.reset_outcome_heads(200, 32, 1e-3, rng)
+    assert false_calls() < 0.02
+    assert all(th.equal(p, frames_before[id(p)]) for p in world.parameters() if id(p) not in heads)
+    kept = {id(p): state for p, state in trainer.model_optimizer.state.items()}
+    assert set(frames_before) <= set(moments_before)  # every frame weight had its moments
+    assert all(th.equal(kept[i]["exp_avg"], moments_before[i]) for i in frames_before)
+    assert not heads & set(kept)  # the heads' moments are gone: G's next step starts them afresh
+    model.save(tmp_path / "reset.zip")
+    loaded = DynaDQN.load(tmp_path / "reset.zip")
+    assert loaded.settings.model_training.outcome_reset_interval == 60
+    with pytest.raises(ValueError, match=r"outcome_reset_interval'\]=60 re-initialises .* SampledWorldModel .* has none apart"):
+        DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), **{**kwargs, "model_kwargs": {"event_first": True}})
 
 
 def random_play_snapshots(env_id: str, n: int, seed: int = 0):
