@@ -31,6 +31,7 @@ from machine import provenance
 
 from sb3_dyna import DynaDQN, make_minatar_env
 from sb3_dyna.sampled_model import OutcomeMixture, SampledWorldModel
+from sb3_dyna.trainer import reinitialise
 from sb3_dyna.visualize import EpisodeContext
 
 RESULTS = Path(__file__).resolve().parent / "results" / "outcome_heads"
@@ -93,8 +94,8 @@ def train_heads(dynamics: OutcomeMixture, data: dict[str, th.Tensor], updates: i
     modules = trained.head_modules()
     with th.random.fork_rng(devices=[]):
         th.manual_seed(seed)
-        for layer in (layer for module in modules for layer in module.modules() if reset and hasattr(layer, "reset_parameters")):
-            layer.reset_parameters()
+        if reset:
+            reinitialise(modules)
     optimizer = th.optim.Adam([p for module in modules for p in module.parameters()], lr=1e-3)
     generator = th.Generator().manual_seed(seed)
     names = ("next_frames", "actions", "episode_steps", "rewards", "terminated")

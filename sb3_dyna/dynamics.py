@@ -8,14 +8,12 @@ after a divergence; the recent buffer and the emulator stay (the emulator reads 
 import dataclasses
 from typing import Any
 
-import torch as th
-
 from sb3_dyna.emulator import make_emulator
 from sb3_dyna.env_model import EnvironmentModel, resolve_arch
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import WorldModel
 from sb3_dyna.sampled_model import SampledWorldModel
-from sb3_dyna.trainer import DynamicsTrainer
+from sb3_dyna.trainer import DynamicsTrainer, fused_adam
 
 # the world models shipped, by the names a YAML file can give them (``model_class: sampled``), as SB3 names policies
 MODEL_CLASSES: dict[str, type[WorldModel]] = {"oh2015": EnvironmentModel, "sampled": SampledWorldModel}
@@ -32,18 +30,6 @@ def resolve_model_class(model_class: type[WorldModel] | str) -> type[WorldModel]
             f"model_class must be a subclass of sb3_dyna.interfaces.WorldModel or one of {sorted(MODEL_CLASSES)}, got {model_class!r}"
         )
     return model_class
-
-
-def fused_adam(params: Any, lr: float, device: th.device, betas: tuple[float, float] = (0.9, 0.999)) -> th.optim.Adam:
-    """
-    Adam for G or D with the fused kernel where torch has one (one pass over the parameters instead of a loop of
-    small ops: on 2 CPU cores the MinAtar model's step took 3.4 ms instead of 21.9 ms). The Q-network keeps SB3's
-    own optimizer, so the DQN of the switch stays SB3's DQN.
-
-    :param params: parameters or parameter groups, as ``th.optim.Adam`` takes them
-    """
-    fused = True if device.type in ("cpu", "cuda") else None
-    return th.optim.Adam(params, lr=lr, betas=betas, fused=fused)
 
 
 def check_fits_env(model: Any) -> None:
@@ -74,7 +60,8 @@ def build_dynamics(model: Any) -> None:
             raise ValueError(
                 f"model_training_kwargs['outcome_reset_interval']={training.outcome_reset_interval} re-initialises the "
                 f"model's outcome heads, and {type(model.env_model).__name__} (with these model_kwargs) has none apart "
-                "(WorldModel.outcome_modules): use model_class='sampled' without event_first, or None"
+                "(WorldModel.outcome_modules is empty): use model_class='sampled' without event_first, the default "
+                "model with model_kwargs={'outcome_head': 'frames'}, or None"
             )
         groups = model.env_model.parameter_groups(training.outcome_learning_rate)
         model.env_model_optimizer = fused_adam(groups, float(settings.per_stage(training.learning_rate)[0]), model.device)

@@ -327,6 +327,29 @@ class EnvironmentModel(WorldModel):
             {"params": list(self.outcome.parameters()), "lr": outcome_learning_rate},
         ]
 
+    def outcome_modules(self) -> list[nn.Module]:
+        """The ``TransitionOutcome`` network, when the outcome is read from the frames (``outcome_head="frames"``)."""
+        return [] if self.outcome is None else [self.outcome]
+
+    def outcome_loss(self, windows: Windows) -> th.Tensor:
+        """
+        The ``TransitionOutcome``'s loss alone, on the real stacks and next frames of one-step windows (as
+        ``multi_step_loss`` trains it): the reward class's cross-entropy and the termination's (``termination_loss``).
+
+        :param windows: one-step real windows, tensors on the device
+        :return: the loss (batch mean, differentiable)
+        """
+        assert self.outcome is not None, "outcome_modules is empty without a TransitionOutcome"
+        w: Any = windows
+        logits, termination = self.outcome(self.spec.to_float(w.obs), self.spec.to_float(w.next_frames[:, 0]), w.actions[:, 0])
+        loss = F.cross_entropy(logits, reward_classes(w.rewards[:, 0]))
+        return loss if termination is None else loss + self.termination_loss(termination, w.terminations[:, 0])
+
+    def termination_loss(self, logit: th.Tensor, terminated: th.Tensor) -> th.Tensor:
+        """The termination head's cross-entropy, terminal transitions weighted ``termination_weight`` (batch mean)."""
+        weight = None if self.termination_weight == 1.0 else logit.new_tensor(self.termination_weight)
+        return F.binary_cross_entropy_with_logits(logit, terminated.float(), pos_weight=weight)
+
     def forward(self, obs: th.Tensor, reward_history: th.Tensor, actions: th.Tensor) -> Prediction:
         """
         :param obs: float observations (``FrameSpec.to_float``), shape ``(B, *obs_shape)`` or ``(B, n)``
@@ -462,10 +485,7 @@ def multi_step_loss(
         if termination is not None:
             if terminations is None:
                 raise ValueError("a model with a termination head needs the terminations of its training windows")
-            weight = None if model.termination_weight == 1.0 else termination.new_tensor(model.termination_weight)
-            termination_loss = termination_loss + F.binary_cross_entropy_with_logits(
-                termination, terminations[:, k].float(), pos_weight=weight
-            )
+            termination_loss = termination_loss + model.termination_loss(termination, terminations[:, k])
         # multi-step training: the predicted frame joins the last frames of the stack (paper 2.1)
         x = spec.shift(x, spec.soft(raw))
         reward_history = shift_reward_history(reward_history, reward)

@@ -127,7 +127,12 @@ class WorldModel(nn.Module, ABC):
         return []
 
     def outcome_loss(self, windows: Windows) -> th.Tensor:
-        """The ``outcome_modules``' loss alone on one-step real windows (differentiable); models with such modules give it."""
+        """
+        The ``outcome_modules``' loss alone; a model with such modules gives it.
+
+        :param windows: one-step real windows, tensors on the device
+        :return: the loss (batch mean, differentiable)
+        """
         raise NotImplementedError(f"{type(self).__name__} has no outcome modules apart (outcome_modules)")
 
 

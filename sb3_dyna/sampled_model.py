@@ -765,7 +765,12 @@ class SampledWorldModel(WorldModel):
         return [] if self.dynamics.event_first else self.dynamics.head_modules()
 
     def outcome_loss(self, windows: Windows) -> th.Tensor:
-        """The outcome heads' weighted cross-entropies (``OutcomeMixture.head_loss``) on one-step real windows."""
+        """
+        The outcome heads' weighted cross-entropies (``OutcomeMixture.head_loss``).
+
+        :param windows: one-step real windows with their history, tensors on the device
+        :return: the reward's and the termination's losses summed (batch means, differentiable)
+        """
         w: Any = windows  # tensors, as the trainer passes them
         reward_loss, termination_loss = self.dynamics.head_loss(
             w.obs, w.next_frames[:, 0], w.actions[:, 0], w.episode_steps, w.rewards[:, 0], w.terminations[:, 0]

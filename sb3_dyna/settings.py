@@ -326,8 +326,9 @@ class ModelTrainingSettings:
     )
     outcome_learning_rate: float = setting(
         1e-3,
-        "the learning rate of the ``TransitionOutcome`` network (``model_kwargs['outcome_head'] = \"frames\"``), apart from "
-        "the model's curriculum",
+        "the learning rate of the model's outcome heads, apart from its curriculum (``WorldModel.outcome_modules``: the "
+        "``TransitionOutcome`` network with ``model_kwargs['outcome_head'] = \"frames\"``, the sampling model's heads), "
+        "and of their retraining after a reset (``outcome_reset_interval``)",
         number(0.0, example=", e.g. 1e-3"),
         legacy="model_outcome_learning_rate",
     )
@@ -337,7 +338,8 @@ class ModelTrainingSettings:
         "the frames) every this many model updates and retrain them alone on the recent buffer (``outcome_reset_updates``). "
         "Heads trained from the first, random play on keep its lessons (primacy bias, Nikishin et al. 2022): on Asterix "
         "the online heads of two 100k-step runs called a reward at 41 of 51 and 52 of 57 episode ends, fresh heads "
-        "trained on the same agent's play at 0 and 10. None: never",
+        "trained on the same agent's play at 0 and 10. Counted from the model's creation (or re-creation after a "
+        "divergence), at most once per training round. None: never",
         optional(integer(1), "must be None (never) or a number of model updates >= 1, e.g. 500"),
     )
     outcome_reset_updates: int = setting(

@@ -2,7 +2,7 @@
 
 import math
 from collections.abc import Iterable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
@@ -15,6 +15,26 @@ from sb3_dyna.simulators import roll_along
 from sb3_dyna.validator import validator_loss
 
 CALIBRATION_FRAMES = 512  # held-out real frames scored per calibration (half set the threshold, half check it)
+
+
+def fused_adam(params: Any, lr: float, device: th.device, betas: tuple[float, float] = (0.9, 0.999)) -> th.optim.Adam:
+    """
+    Adam for G or D with the fused kernel where torch has one (one pass over the parameters instead of a loop of
+    small ops: on 2 CPU cores the MinAtar model's step took 3.4 ms instead of 21.9 ms). The Q-network keeps SB3's
+    own optimizer, so the DQN of the switch stays SB3's DQN.
+
+    :param params: parameters or parameter groups, as ``th.optim.Adam`` takes them
+    """
+    fused = True if device.type in ("cpu", "cuda") else None
+    return th.optim.Adam(params, lr=lr, betas=betas, fused=fused)
+
+
+def reinitialise(modules: list[th.nn.Module]) -> None:
+    """Fresh weights for every layer of ``modules`` (each layer's own ``reset_parameters``, torch's generator)."""
+    for layer in (layer for module in modules for layer in module.modules()):
+        reset = getattr(layer, "reset_parameters", None)
+        if callable(reset):
+            reset()
 
 
 class RoundResult(NamedTuple):
@@ -77,8 +97,10 @@ class DynamicsTrainer:
         rng: np.random.Generator,
     ) -> RoundResult | None:
         """
-        One round: ``training.gradient_steps`` updates of G at the curriculum stage ``n_updates`` reaches, then D's
-        updates on G's predictions of the same batches, then (``calibrated``) D's threshold from held-out real frames.
+        One round: ``training.gradient_steps`` updates of G at the curriculum stage ``n_updates`` reaches (and, in
+        the round that reaches each multiple of ``training.outcome_reset_interval``, G's outcome heads re-initialised
+        and retrained: ``reset_outcome_heads``), then D's updates on G's predictions of the same batches, then
+        (``calibrated``) D's threshold from held-out real frames.
 
         :param n_updates: G's updates so far in its curriculum (since it was created)
         :param threshold: T, for D's accuracy metrics
@@ -101,13 +123,11 @@ class DynamicsTrainer:
         )
         if model_stats is None:
             return None
-        outcome_reset_loss = None
+        reset_stats = None
         interval = training.outcome_reset_interval
         if interval is not None and (n_updates + training.gradient_steps) // interval > n_updates // interval:
             first_batch = int(values_per_stage(training.batch_size, stages)[0])
-            outcome_reset_loss = self.reset_outcome_heads(
-                training.outcome_reset_updates, first_batch, training.outcome_learning_rate, rng, subset
-            )
+            reset_stats = self.reset_outcome_heads(training.outcome_reset_updates, first_batch, training.outcome_learning_rate, rng, subset)
         validator_stats = self.train_validator(
             validator.gradient_steps, validator.batch_size, threshold, rng, validator.fake_term, subset=subset, horizon=validator.horizon
         )
@@ -122,8 +142,9 @@ class DynamicsTrainer:
             "curriculum_k": horizon,
             "skipped_steps": model_stats["skipped_steps"] + (validator_stats["skipped_steps"] if validator_stats else 0),
         }
-        if outcome_reset_loss is not None:
-            metrics["outcome_reset_loss"] = outcome_reset_loss
+        if reset_stats is not None:
+            metrics["outcome_reset_loss"] = reset_stats["loss"]
+            metrics["skipped_steps"] += reset_stats["skipped_steps"]
         new_threshold = None
         if validator_stats and calibrated:
             calibration = self.calibrate_threshold(validator.real_quantile, CALIBRATION_FRAMES, rng)
@@ -209,7 +230,7 @@ class DynamicsTrainer:
 
     def reset_outcome_heads(
         self, updates: int, batch_size: int, learning_rate: float, rng: np.random.Generator, subset: str = "all"
-    ) -> float | None:
+    ) -> dict[str, float] | None:
         """
         Re-initialise G's outcome heads (``WorldModel.outcome_modules``) and train them alone for ``updates`` steps
         of ``WorldModel.outcome_loss`` on one-step windows of the recent buffer, with an Adam of their own; G's
@@ -220,31 +241,36 @@ class DynamicsTrainer:
         agent's own play did not undo it, while heads trained from a fresh start on that play did
         (``benchmarks/outcome_heads.py``).
 
+        :param updates: gradient steps of the re-initialised heads
+        :param batch_size: windows per step
+        :param learning_rate: their Adam's learning rate (``outcome_learning_rate``)
+        :param rng: draws the windows
         :param subset: the recent rows they train on (``RecentRealBuffer.valid_starts``)
-        :return: the mean loss of the burst's steps, or None when the buffer holds no window yet (nothing is reset)
+        :return: the burst's mean ``loss`` and its ``skipped_steps``, or None when the buffer holds no window yet
+            (nothing is reset)
         """
         modules = self.env_model.outcome_modules()
-        assert modules, "build_dynamics refuses outcome_reset_interval for a model without outcome modules"
-        if self.recent_buffer.sample(1, 1, rng, subset, context_frames=self.context_frames) is None:
+        if not modules:
+            raise ValueError(f"{type(self.env_model).__name__} has no outcome heads apart (WorldModel.outcome_modules) to reset")
+        windows = self.recent_buffer.sample(batch_size, 1, rng, subset, context_frames=self.context_frames)
+        if windows is None:
             return None
+        reinitialise(modules)  # torch's generator, which DynaDQN seeds
         parameters = [p for module in modules for p in module.parameters()]
-        for layer in (layer for module in modules for layer in module.modules()):
-            reset = getattr(layer, "reset_parameters", None)
-            if callable(reset):
-                reset()  # torch's generator, which DynaDQN seeds
         for p in parameters:
             self.model_optimizer.state.pop(p, None)
-        optimizer = th.optim.Adam(parameters, lr=learning_rate)
+        optimizer = fused_adam(parameters, learning_rate, self.device)
         self.env_model.train()
         total, taken = th.zeros((), device=self.device), 0
-        for _ in range(updates):
-            windows = self.recent_buffer.sample(batch_size, 1, rng, subset, context_frames=self.context_frames)
-            assert windows is not None  # checked above: the buffer only grows
+        for step in range(updates):
+            if step:  # the first batch is the one that showed the buffer holds windows
+                windows = self.recent_buffer.sample(batch_size, 1, rng, subset, context_frames=self.context_frames)
+            assert windows is not None  # the buffer only grows
             loss = self.env_model.outcome_loss(self._tensors(windows))
             if self._step(optimizer, loss, parameters):
                 total += loss.detach()
                 taken += 1
-        return float(total) / taken if taken else float("nan")
+        return {"loss": float(total) / taken if taken else float("nan"), "skipped_steps": updates - taken}
 
     def train_validator(
         self,

@@ -54,7 +54,7 @@ from sb3_dyna.buffers import DynaReplayBuffer
             r"model_training_kwargs\['outcome_reset_interval'\]=0 must be None \(never\) or a number of model updates >= 1",
         ),
         (
-            {"model_training_kwargs": {"outcome_reset_interval": 500}},
+            {"model_outcome_head": "bottleneck", "model_training_kwargs": {"outcome_reset_interval": 500}},
             r"outcome_reset_interval'\]=500 re-initialises the model's outcome heads, and EnvironmentModel .* has none apart",
         ),
         (

@@ -1,6 +1,7 @@
 """The sampling world model draws one plausible outcome, not their mean; validity is judged against the emulator's
 draws; the model plugs into DynaDQN by class."""
 
+import copy
 import csv
 
 import numpy as np
@@ -14,6 +15,7 @@ from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import ModelState, SimulatedStep
 from sb3_dyna.sampled_model import SampledDynamics, SampledWorldModel, VectorSampledDynamics
 from sb3_dyna.simulators import ValidityJudge
+from sb3_dyna.trainer import reinitialise
 from sb3_dyna.visualize import draw_outcomes, imagine_beside_real, rollout_beside_real
 
 
@@ -178,12 +180,45 @@ def test_weighted_heads_decide_at_the_true_probability_once_the_weights_are_undo
     assert abs(th.sigmoid(termination_logit - np.log(10.0)).mean().item() - 0.3) < 0.05  # the data's probability
 
 
+def check_outcome_reset(model: DynaDQN, log_dir: str, resets_at: set[int]) -> None:
+    """
+    What ``outcome_reset_interval`` must do to a trained ``model`` (``learn`` run with it): the rounds that reached
+    each multiple reset the heads (``resets_at``: their ``dyna/model_updates``) with a finite loss; a reset gives
+    the heads the weights of a fresh initialisation (one Adam step from it: each weight within the learning rate)
+    and drops their Adam moments, while the frame networks keep every weight and moment.
+    """
+    with open(f"{log_dir}/progress.csv") as file:
+        rows = [row for row in csv.DictReader(file) if row.get("dyna/outcome_reset_loss")]
+    assert {int(float(row["dyna/model_updates"])) for row in rows} == resets_at and len(rows) == len(resets_at)
+    assert all(np.isfinite(float(row["dyna/outcome_reset_loss"])) for row in rows)
+    trainer, world = model.trainer, model.env_model
+    heads = world.outcome_modules()
+    head_ids = {id(p) for module in heads for p in module.parameters()}
+    assert head_ids <= {id(p) for p in trainer.model_optimizer.state}  # G's steps since the last reset moved them
+    frames_before = {id(p): p.detach().clone() for p in world.parameters() if id(p) not in head_ids}
+    moments_before = {id(p): state["exp_avg"].clone() for p, state in trainer.model_optimizer.state.items()}
+    trained = [p.detach().clone() for module in heads for p in module.parameters()]
+    fresh_modules = copy.deepcopy(heads)
+    th.manual_seed(123)
+    reinitialise(fresh_modules)
+    fresh = [p.detach() for module in fresh_modules for p in module.parameters()]
+    th.manual_seed(123)
+    trainer.reset_outcome_heads(1, 32, 1e-3, np.random.default_rng(0))
+    after = [p.detach() for module in heads for p in module.parameters()]
+    assert max((a - f).abs().max().item() for a, f in zip(after, fresh, strict=True)) <= 1.001e-3  # Adam's first step: lr
+    assert max((t - f).abs().max().item() for t, f in zip(trained, fresh, strict=True)) > 0.01  # what a reset undoes
+    assert all(th.equal(p, frames_before[id(p)]) for p in world.parameters() if id(p) not in head_ids)
+    kept = {id(p): state for p, state in trainer.model_optimizer.state.items()}
+    assert not head_ids & set(kept) and set(frames_before) <= set(kept)
+    assert all(th.equal(kept[i]["exp_avg"], moments_before[i]) for i in frames_before)
+
+
 def test_reset_outcome_heads_unlearns_what_they_were_taught_and_leaves_the_frames_alone(tmp_path, memory_logger):
-    """Heads taught that every step of Breakout's random play scores (its rewards set to +1 in the recent buffer)
-    call a reward on nearly every real transition. ``reset_outcome_heads`` re-initialises them and retrains them on
-    the true rewards: they then call a reward on almost none of the unrewarded transitions, the frame networks keep
-    every weight and Adam moment, and the heads' moments are dropped. In ``learn``, ``outcome_reset_interval`` resets
-    them once per that many model updates, logged as dyna/outcome_reset_loss."""
+    """``outcome_reset_interval`` resets the sampling model's heads once per that many model updates
+    (``check_outcome_reset``). Heads taught that every step of Breakout's random play scores (its rewards set to +1
+    in the recent buffer) call a reward on nearly every real transition; reset and retrained on the true rewards,
+    they call one on almost none of the unrewarded transitions. The setting survives save/load; a model without
+    heads apart is refused."""
     kwargs = dict(
         seed=0,
         learning_starts=200,
@@ -203,14 +238,11 @@ def test_reset_outcome_heads_unlearns_what_they_were_taught_and_leaves_the_frame
     )
     model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), **kwargs)
     model.set_logger(memory_logger)
-    model.learn(1400)  # rounds at 200, ..., 1400: 30 updates each, the 60th, 120th, 180th reached in rounds 2, 4, 6
-    with open(f"{memory_logger.get_dir()}/progress.csv") as file:
-        rows = list(csv.DictReader(file))
-    assert sum(1 for row in rows if row.get("dyna/outcome_reset_loss")) == 3
+    model.learn(1400)  # rounds at 200, ..., 1400, 30 updates each: the 60th, 120th, 180th reached in rounds 2, 4, 6
+    check_outcome_reset(model, memory_logger.get_dir(), {60, 120, 180})
     trainer, world, rng = model.trainer, model.env_model, np.random.default_rng(0)
     buffer = model.recent_buffer
-    windows = buffer.sample(1000, 1, rng, "all", context_frames=world.context_frames)
-    w = trainer._tensors(windows)
+    w = trainer._tensors(buffer.sample(1000, 1, rng, "all", context_frames=world.context_frames))
     quiet = w.rewards[:, 0] == 0
     assert quiet.sum() > 900  # random play seldom scores
 
@@ -225,21 +257,32 @@ def test_reset_outcome_heads_unlearns_what_they_were_taught_and_leaves_the_frame
     trainer.reset_outcome_heads(300, 32, 1e-3, rng)
     assert false_calls() > 0.9  # taught that everything scores
     buffer.rewards[:] = true_rewards
-    heads = {id(p) for module in world.outcome_modules() for p in module.parameters()}
-    frames_before = {id(p): p.detach().clone() for p in world.parameters() if id(p) not in heads}
-    moments_before = {id(p): state["exp_avg"].clone() for p, state in trainer.model_optimizer.state.items()}
-    trainer.reset_outcome_heads(200, 32, 1e-3, rng)
-    assert false_calls() < 0.02
-    assert all(th.equal(p, frames_before[id(p)]) for p in world.parameters() if id(p) not in heads)
-    kept = {id(p): state for p, state in trainer.model_optimizer.state.items()}
-    assert set(frames_before) <= set(moments_before)  # every frame weight had its moments
-    assert all(th.equal(kept[i]["exp_avg"], moments_before[i]) for i in frames_before)
-    assert not heads & set(kept)  # the heads' moments are gone: G's next step starts them afresh
+    stats = trainer.reset_outcome_heads(200, 32, 1e-3, rng)
+    assert false_calls() < 0.02 and stats is not None and stats["skipped_steps"] == 0
     model.save(tmp_path / "reset.zip")
     loaded = DynaDQN.load(tmp_path / "reset.zip")
     assert loaded.settings.model_training.outcome_reset_interval == 60
     with pytest.raises(ValueError, match=r"outcome_reset_interval'\]=60 re-initialises .* SampledWorldModel .* has none apart"):
         DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), **{**kwargs, "model_kwargs": {"event_first": True}})
+
+
+def test_reset_outcome_heads_of_the_default_model_resets_its_transition_outcome(memory_logger):
+    """The default model's ``TransitionOutcome`` (the outcome read from the frames: the default for state vectors)
+    is reset the same way, by its own loss (``EnvironmentModel.outcome_loss``)."""
+    model = DynaDQN(
+        "MlpPolicy",
+        "CartPole-v1",
+        seed=0,
+        learning_starts=100,
+        model_training_kwargs={"learning_starts": 100, "train_freq": 100, "gradient_steps": 10, "outcome_reset_interval": 25},
+        planning_freq=200,
+        n_rollouts=8,
+        planning_horizon=2,
+    )
+    model.set_logger(memory_logger)
+    model.learn(700)  # rounds at 100, ..., 700, 10 updates each: the 25th, 50th reached in rounds 3 and 5
+    assert model.env_model.outcome_modules() == [model.env_model.outcome]
+    check_outcome_reset(model, memory_logger.get_dir(), {30, 50})
 
 
 def random_play_snapshots(env_id: str, n: int, seed: int = 0):
