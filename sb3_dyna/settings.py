@@ -336,9 +336,9 @@ class ModelTrainingSettings:
         None,
         "re-initialise the model's outcome heads (``WorldModel.outcome_modules``: the reward and termination read off "
         "the frames) every this many model updates and retrain them alone on the recent buffer (``outcome_reset_updates``). "
-        "Heads trained from the first, random play on keep its lessons (primacy bias, Nikishin et al. 2022): on Asterix "
-        "the online heads of two 100k-step runs called a reward at 41 of 51 and 52 of 57 episode ends, fresh heads "
-        "trained on the same agent's play at 0 and 10. Counted from the model's creation (or re-creation after a "
+        "A remedy for heads stuck on their first data (primacy bias, Nikishin et al. 2022). On Asterix (online, seeds 1-2, "
+        "500 and 2,000) the reset heads still called a reward at most episode ends and the return did not rise "
+        "(``benchmarks/results/studies/sampled_model.md``). Counted from the model's creation (or re-creation after a "
         "divergence), at most once per training round. None: never",
         optional(integer(1), "must be None (never) or a number of model updates >= 1, e.g. 500"),
     )

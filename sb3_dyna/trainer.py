@@ -236,10 +236,9 @@ class DynamicsTrainer:
         of ``WorldModel.outcome_loss`` on one-step windows of the recent buffer, with an Adam of their own; G's
         optimizer forgets their moments, so its next steps start them afresh. The rest of G is left as it was.
 
-        Heads that learned from the first, random play keep its lessons (primacy bias, Nikishin et al. 2022): the
-        online Asterix heads took an enemy's hit for a gold at most episode ends, and 1,000 more updates on the
-        agent's own play did not undo it, while heads trained from a fresh start on that play did
-        (``benchmarks/outcome_heads.py``).
+        A remedy for heads stuck on their first data (primacy bias, Nikishin et al. 2022): heads trained from a
+        fresh start on an agent's play told an enemy's hit from a gold where the online ones did not
+        (``benchmarks/outcome_heads.py``); reset online, on the recent buffer, they did not (Asterix, seeds 1-2).
 
         :param updates: gradient steps of the re-initialised heads
         :param batch_size: windows per step
