@@ -340,7 +340,6 @@ def main() -> None:
     parser.add_argument("--event-share", type=float, default=0.0, help="share of each batch drawn from rewarded and terminal rows")
     parser.add_argument("--spread", type=float, default=0.01, help="share of the frame loss every outcome gets")
     parser.add_argument("--frame-prior", type=int, default=0, help="channels of the prior's scorer of each outcome's frame (0: none)")
-    parser.add_argument("--shared-frame", action="store_true", help="outcomes' frames as a shared frame plus their own (model_kwargs shared_frame)")
     parser.add_argument(
         "--event-first", action="store_true", help="draw the step's reward and termination first, then the frame given them"
     )
@@ -379,7 +378,7 @@ def main() -> None:
         "n_outcomes": args.n_outcomes, "hidden": args.hidden, "time_bits": args.time_bits,
         "reward_weight": args.reward_weight, "termination_weight": args.termination_weight,
         "head_time_bits": bool(args.head_time_bits), "spread": args.spread, "event_frame_weight": args.event_frame_weight,
-        "frame_prior": args.frame_prior, "event_first": args.event_first, "shared_frame": args.shared_frame,
+        "frame_prior": args.frame_prior, "event_first": args.event_first,
     }  # fmt: skip
     th.manual_seed(args.seed)
     model = SampledDynamics(**model_kwargs).to(device)

@@ -307,10 +307,6 @@ class SampledDynamics(OutcomeMixture):
         reward and termination are the event's, not read from the drawn frame afterwards. A collision then has its
         own frame in every outcome (trained on the real event), instead of an outcome of its own that the prior
         must find (False: the outcome heads read the drawn frame). Use it with ``calibrated_outcomes=True``
-    :param shared_frame: each outcome's frame logits are a frame all outcomes share plus the outcome's own. Trained
-        winner-takes-all, an outcome learns only on the rows it wins, so a rare deterministic event (a collision)
-        settles in an outcome of its own; the shared frame learns from every row's winner, so every outcome draws
-        the event (False: each outcome's frame is its own)
     """
 
     def __init__(
@@ -331,12 +327,9 @@ class SampledDynamics(OutcomeMixture):
         calibrated_outcomes: bool = False,
         frame_prior: int = 0,
         event_first: bool = False,
-        shared_frame: bool = False,
     ) -> None:
         super().__init__()
         check_sizes(n_outcomes=n_outcomes, hidden=hidden, history=history)
-        if not isinstance(shared_frame, bool):
-            raise ValueError(f"model_kwargs['shared_frame']={shared_frame!r} must be True or False")
         if isinstance(frame_prior, bool) or not isinstance(frame_prior, int) or frame_prior < 0:
             raise ValueError(f"model_kwargs['frame_prior']={frame_prior!r} must be an integer >= 0 (0: the prior reads no frame)")
         if not isinstance(event_first, bool):
@@ -372,9 +365,6 @@ class SampledDynamics(OutcomeMixture):
             nn.ReLU(),
             nn.Conv2d(hidden, n_outcomes * n_channels, 1),
         )
-        # a frame all outcomes share, each outcome's own logits added to it (shared_frame): the winner's gradient of
-        # every row reaches it, so what is deterministic is learned once for all outcomes
-        self.shared_frame = nn.Conv2d(hidden, n_channels, 1) if shared_frame else None
         self.frame_scorer: nn.Sequential | None = None
         if frame_prior:
             # the first layer is a 3x3 conv over (outcome frame, newest frame, action planes), split in two: the
@@ -476,10 +466,7 @@ class SampledDynamics(OutcomeMixture):
                 raise ValueError("event_first=True: the outcomes are the event's, pass events")
             one_hot = F.one_hot(events.long(), N_EVENTS).to(u.dtype)
             features, u = th.cat([features, self._planes(one_hot, features)], 1), th.cat([u, one_hot], 1)
-        decoded = self.decoder[:-1](features)
-        logits = self.decoder[-1](decoded).view(-1, self.n_outcomes, self.n_channels, self.height, self.width)
-        if self.shared_frame is not None:
-            logits = logits + self.shared_frame(decoded)[:, None]
+        logits = self.decoder(features).view(-1, self.n_outcomes, self.n_channels, self.height, self.width)
         prior_logits = self.prior(u)
         if self.frame_scorer is not None:
             prior_logits = prior_logits + self._frame_scores(logits, context)
