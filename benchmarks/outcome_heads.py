@@ -11,13 +11,14 @@ random actions); on every transition:
 - ``drawn``: one step drawn from the model at the same state (frame, reward, termination): the share of frames
   exact, at the real rewarded steps too, and where its rewarded draws fall;
 - ``heads_fresh`` (``--fresh-heads N``): heads of the same architecture, re-initialised and trained N updates
-  (batch 64, Adam at 1e-3, the model's loss weights) on another ``--train-steps`` of the agent's play, judged on
-  the same play as the model's own: whether the agent's data can teach what the online heads did not learn;
+  (``--batch-size``, Adam at 1e-3, the model's loss weights) on another ``--train-steps`` of the agent's play
+  (``--train-epsilon``), judged on the same play as the model's own: whether the agent's data can teach what the
+  online heads did not learn;
 - ``heads_tuned`` (``--tune-heads N``): the model's own heads trained N updates more on that play, as they are:
   whether they can unlearn it.
 
     python benchmarks/outcome_heads.py --model benchmarks/results/strong_minatar/models/Asterix__dyna_sampled__s1.zip
-Writes benchmarks/results/outcome_heads/{model file's stem}.json (or into --out).
+Writes benchmarks/results/outcome_heads/{model file's stem}[_{--tag}].json (or into --out).
 """
 
 import argparse
@@ -80,9 +81,11 @@ def play(model: DynaDQN, env_id: str, steps: int, epsilon: float, seed: int) -> 
     return {name: th.stack([th.as_tensor(row[i]) for row in rows]) for i, name in enumerate(names)}
 
 
-def train_heads(dynamics: OutcomeMixture, data: dict[str, th.Tensor], updates: int, seed: int, reset: bool) -> OutcomeMixture:
+def train_heads(
+    dynamics: OutcomeMixture, data: dict[str, th.Tensor], updates: int, seed: int, reset: bool, batch_size: int = 64
+) -> OutcomeMixture:
     """
-    A copy of ``dynamics`` whose outcome heads alone are trained on ``data`` (``head_loss``, batch 64, Adam at 1e-3).
+    A copy of ``dynamics`` whose outcome heads alone are trained on ``data`` (``head_loss``, Adam at 1e-3).
 
     :param data: ``play``'s transitions (moved to the heads' device batch by batch)
     :param updates: gradient steps
@@ -100,7 +103,7 @@ def train_heads(dynamics: OutcomeMixture, data: dict[str, th.Tensor], updates: i
     generator = th.Generator().manual_seed(seed)
     names = ("next_frames", "actions", "episode_steps", "rewards", "terminated")
     for _ in range(updates):
-        rows = th.randint(len(data["rewards"]), (64,), generator=generator)
+        rows = th.randint(len(data["rewards"]), (batch_size,), generator=generator)
         reward_loss, termination_loss = trained.head_loss(data["frames"][rows, -1].to(device), *(data[k][rows].to(device) for k in names))
         optimizer.zero_grad()
         (reward_loss + termination_loss).backward()
@@ -118,6 +121,9 @@ def main() -> None:
     parser.add_argument("--fresh-heads", type=int, default=0, help="updates of re-initialised heads on other play (0: none)")
     parser.add_argument("--tune-heads", type=int, default=0, help="updates of the model's own heads on that play (0: none)")
     parser.add_argument("--train-steps", type=int, default=12000, help="the agent's steps those heads train on")
+    parser.add_argument("--train-epsilon", type=float, default=None, help="random actions' share in those steps (default: --epsilon)")
+    parser.add_argument("--batch-size", type=int, default=64, help="rows per update of those heads")
+    parser.add_argument("--tag", default="", help="appended to the result file's name")
     parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args()
     th.set_num_threads(1)
@@ -149,10 +155,11 @@ def main() -> None:
 
     numbers["heads_as_trained"], numbers["heads_calibrated"] = judge_heads(dynamics, False), judge_heads(dynamics, True)
     if args.fresh_heads or args.tune_heads:
-        other = play(model, env_id, args.train_steps, args.epsilon, args.seed + 1)
+        train_epsilon = args.epsilon if args.train_epsilon is None else args.train_epsilon
+        other = play(model, env_id, args.train_steps, train_epsilon, args.seed + 1)
         for key, updates, reset in (("heads_fresh", args.fresh_heads, True), ("heads_tuned", args.tune_heads, False)):
             if updates:
-                heads = train_heads(dynamics, other, updates, args.seed, reset)
+                heads = train_heads(dynamics, other, updates, args.seed, reset, args.batch_size)
                 numbers[key] = {"updates": updates, "train_steps": args.train_steps, **judge_heads(heads, False)}
     with th.no_grad():
         frame, reward, _ = dynamics.sample(*inputs, generator=th.Generator().manual_seed(args.seed))
@@ -173,7 +180,7 @@ def main() -> None:
     }
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{Path(args.model).stem}.json"
+    path = out / f"{Path(args.model).stem}{'_' + args.tag if args.tag else ''}.json"
     path.write_text(json.dumps(result, indent=1))
     print(json.dumps(numbers, indent=1))
     print(f"wrote {path}")
