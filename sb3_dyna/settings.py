@@ -343,9 +343,11 @@ class ModelTrainingSettings:
         optional(integer(1), "must be None (never) or a number of model updates >= 1, e.g. 500"),
     )
     outcome_reset_updates: int = setting(
-        1000,
+        6000,
         "updates of the re-initialised outcome heads alone, at ``outcome_learning_rate`` with the curriculum's first batch "
-        "size, on windows of the recent buffer (``outcome_reset_interval``)",
+        "size, on windows of the recent buffer (``outcome_reset_interval``). Rare classes take many: on an Asterix agent's "
+        "play, fresh heads after 2,000 updates of 32 called almost no reward or end, after 6,000 most of them "
+        "(``benchmarks/outcome_heads.py``); about 10 ms an update on one CPU thread",
         integer(1),
     )
 

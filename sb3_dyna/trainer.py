@@ -236,9 +236,9 @@ class DynamicsTrainer:
         of ``WorldModel.outcome_loss`` on one-step windows of the recent buffer, with an Adam of their own; G's
         optimizer forgets their moments, so its next steps start them afresh. The rest of G is left as it was.
 
-        A remedy for heads stuck on their first data (primacy bias, Nikishin et al. 2022): heads trained from a
-        fresh start on an agent's play told an enemy's hit from a gold where the online ones did not
-        (``benchmarks/outcome_heads.py``); reset online, on the recent buffer, they did not (Asterix, seeds 1-2).
+        A remedy for heads stuck on their first data (primacy bias, Nikishin et al. 2022). On Asterix online (seeds
+        1-2, 2,000 updates a reset) it did not stop the heads taking an enemy's hit for a gold; heads need more
+        updates than that to learn the rare classes (``benchmarks/results/studies/sampled_model.md``).
 
         :param updates: gradient steps of the re-initialised heads
         :param batch_size: windows per step
