@@ -111,13 +111,29 @@ def train_heads(
     return trained
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def play_arguments(description: str | None) -> argparse.ArgumentParser:
+    """A parser with the options of a probe on a saved model's own play (``--model``, ``--env``, ``--steps``,
+    ``--epsilon``, ``--seed``)."""
+    parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", required=True, help="a DynaDQN zip with model_class=sampled, on MinAtar")
     parser.add_argument("--env", default=None, help="default: MinAtar/<the zip's game>-v1 (the grid's names, Game__method__sS.zip)")
     parser.add_argument("--steps", type=int, default=6000)
     parser.add_argument("--epsilon", type=float, default=0.05)
     parser.add_argument("--seed", type=int, default=11)
+    return parser
+
+
+def load_sampling_model(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tuple[DynaDQN, str]:
+    """The ``--model`` zip on the CPU (one thread), refused unless its model is a ``SampledWorldModel``, and its game."""
+    th.set_num_threads(1)
+    model = DynaDQN.load(args.model, device="cpu")
+    if not isinstance(model.env_model, SampledWorldModel):
+        parser.error(f"--model {args.model}: its model is {type(model.env_model).__name__}, not SampledWorldModel")
+    return model, args.env or f"MinAtar/{Path(args.model).stem.split('__')[0]}-v1"
+
+
+def main() -> None:
+    parser = play_arguments(__doc__)
     parser.add_argument("--fresh-heads", type=int, default=0, help="updates of re-initialised heads on other play (0: none)")
     parser.add_argument("--tune-heads", type=int, default=0, help="updates of the model's own heads on that play (0: none)")
     parser.add_argument("--train-steps", type=int, default=12000, help="the agent's steps those heads train on")
@@ -126,14 +142,10 @@ def main() -> None:
     parser.add_argument("--tag", default="", help="appended to the result file's name")
     parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args()
-    th.set_num_threads(1)
-    model = DynaDQN.load(args.model, device="cpu")
-    if not isinstance(model.env_model, SampledWorldModel):
-        parser.error(f"--model {args.model}: its model is {type(model.env_model).__name__}, not SampledWorldModel")
+    model, env_id = load_sampling_model(args, parser)
     dynamics = model.env_model.dynamics
     if dynamics.event_first:
         parser.error(f"--model {args.model}: its model draws the event first (event_first), it has no heads reading the frames")
-    env_id = args.env or f"MinAtar/{Path(args.model).stem.split('__')[0]}-v1"
     data = play(model, env_id, args.steps, args.epsilon, args.seed)
     frames, next_frames = data["frames"].float(), data["next_frames"].float()
     inputs = (frames, data["previous_actions"], data["actions"], data["episode_steps"])

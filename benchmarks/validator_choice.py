@@ -15,36 +15,28 @@ validity), and how often some outcome has it at all.
 Writes benchmarks/results/validator_choice/{model file's stem}.json (or into --out).
 """
 
-import argparse
 import json
 from pathlib import Path
 
 import torch as th
 from machine import provenance
-from outcome_heads import play
+from outcome_heads import load_sampling_model, play, play_arguments
 
-from sb3_dyna import DynaDQN
-from sb3_dyna.sampled_model import SampledWorldModel
+from sb3_dyna.frames import FrameSpec
+from sb3_dyna.interfaces import FrameValidator
+from sb3_dyna.sampled_model import OutcomeMixture
 
 RESULTS = Path(__file__).resolve().parent / "results" / "validator_choice"
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--model", required=True, help="a DynaDQN zip with model_class=sampled and a validator, on MinAtar")
-    parser.add_argument("--env", default=None, help="default: MinAtar/<the zip's game>-v1 (the grid's names, Game__method__sS.zip)")
-    parser.add_argument("--steps", type=int, default=6000)
-    parser.add_argument("--epsilon", type=float, default=0.05)
-    parser.add_argument("--seed", type=int, default=11)
-    parser.add_argument("--out", default=str(RESULTS))
-    args = parser.parse_args()
-    th.set_num_threads(1)
-    model = DynaDQN.load(args.model, device="cpu")
-    if not isinstance(model.env_model, SampledWorldModel) or model.validator is None:
-        parser.error(f"--model {args.model}: needs a SampledWorldModel and a validator")
-    dynamics, validator, spec = model.env_model.dynamics, model.validator, model.frame_spec
-    env_id = args.env or f"MinAtar/{Path(args.model).stem.split('__')[0]}-v1"
-    data = play(model, env_id, args.steps, args.epsilon, args.seed)
+def judge_outcomes(dynamics: OutcomeMixture, validator: FrameValidator, spec: FrameSpec, data: dict[str, th.Tensor]) -> dict:
+    """
+    Per kind of step (rewarded, terminal, other): how often some outcome's frame is the real next frame, and the
+    probability that a draw is the real frame from the prior, from the prior reweighted by D's odds, and from D's
+    best outcome; D's mean score of the real outcomes and of the others.
+
+    :param data: ``outcome_heads.play``'s transitions
+    """
     dynamics.eval()
     validator.eval()
     kinds = {"rewarded": data["rewards"] != 0, "terminal": data["terminated"]}
@@ -55,34 +47,47 @@ def main() -> None:
             data["frames"].float(), data["previous_actions"], data["actions"], data["episode_steps"]
         )
         frames = logits > 0  # (B, K, C, H, W): each outcome's frame, as a draw emits it
-        real = frames == data["next_frames"].bool()[:, None]
-        is_real = real.flatten(2).all(2).float()  # (B, K)
+        is_real = (frames == data["next_frames"].bool()[:, None]).flatten(2).all(2).float()  # (B, K)
         batch, k = frames.shape[:2]
         newest = data["frames"][:, -1]  # storage form, as the planner's states
-        context = spec.context(newest).repeat_interleave(k, 0)
-        actions = data["actions"].repeat_interleave(k, 0)
+        context, actions = spec.context(newest).repeat_interleave(k, 0), data["actions"].repeat_interleave(k, 0)
+        candidates = frames.flatten(0, 1).to(newest.dtype)
+        chunk = 4096
         scores = th.cat(
             [
-                validator.probability(context[i : i + 4096], frames.flatten(0, 1)[i : i + 4096].to(newest.dtype), actions[i : i + 4096])
-                for i in range(0, batch * k, 4096)
+                validator.probability(context[i : i + chunk], candidates[i : i + chunk], actions[i : i + chunk])
+                for i in range(0, batch * k, chunk)
             ]
         ).view(batch, k)
-        odds = (scores.clamp(1e-6, 1 - 1e-6) / (1 - scores.clamp(1e-6, 1 - 1e-6))).log()
-        reweighted = (log_prior + odds).softmax(1)
+        clamped = scores.clamp(1e-6, 1 - 1e-6)
+        reweighted = (log_prior + (clamped / (1 - clamped)).log()).softmax(1)
         best = scores.argmax(1)
     for name, rows in kinds.items():
         if not rows.any():
             continue
+        real, others = is_real[rows], 1 - is_real[rows]
         numbers[name] = {
             "steps": int(rows.sum()),
-            "some_outcome_real": round(is_real[rows].amax(1).mean().item(), 4),
-            "prior": round((log_prior.exp() * is_real)[rows].sum(1).mean().item(), 4),
-            "reweighted": round((reweighted * is_real)[rows].sum(1).mean().item(), 4),
-            "best": round(is_real[rows].gather(1, best[rows, None]).mean().item(), 4),
-            # D's mean score of the outcomes with the real frame (where some has it) and of the others
-            "real_outcomes_score": round((scores * is_real)[rows].sum().item() / max(is_real[rows].sum().item(), 1), 4),
-            "other_outcomes_score": round((scores * (1 - is_real))[rows].sum().item() / max((1 - is_real)[rows].sum().item(), 1), 4),
+            "some_outcome_real": round(real.amax(1).mean().item(), 4),
+            "prior": round((log_prior[rows].exp() * real).sum(1).mean().item(), 4),
+            "reweighted": round((reweighted[rows] * real).sum(1).mean().item(), 4),
+            "best": round(real.gather(1, best[rows, None]).mean().item(), 4),
+            "real_outcomes_score": round((scores[rows] * real).sum().item() / max(real.sum().item(), 1), 4),
+            "other_outcomes_score": round((scores[rows] * others).sum().item() / max(others.sum().item(), 1), 4),
         }
+    return numbers
+
+
+def main() -> None:
+    parser = play_arguments(__doc__)
+    parser.add_argument("--out", default=str(RESULTS))
+    args = parser.parse_args()
+    model, env_id = load_sampling_model(args, parser)
+    if model.validator is None:
+        parser.error(f"--model {args.model}: it plans without a validator (use_validator=False)")
+    dynamics, validator, spec = model.env_model.dynamics, model.validator, model.frame_spec
+    data = play(model, env_id, args.steps, args.epsilon, args.seed)
+    numbers = judge_outcomes(dynamics, validator, spec, data)
     result = {"model": args.model, "env_id": env_id, "settings": vars(args), "numbers": numbers, **provenance()}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

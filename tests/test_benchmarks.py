@@ -797,3 +797,58 @@ def test_the_outcome_heads_probe_records_the_agents_play_with_the_context_the_mo
     assert sum(trained.head_loss(*inputs)) < sum(fresh.head_loss(*inputs))  # the updates lowered the heads' loss
     tuned = outcome_heads.train_heads(dynamics, data, 0, seed=0, reset=False)
     assert all(th.equal(tuned.state_dict()[k], v) for k, v in before.items())  # no reset: the heads go on as they were
+
+
+def test_the_validator_choice_probe_reweights_the_prior_by_the_validators_odds():
+    """``validator_choice.judge_outcomes`` on a model of known outcomes: outcome 0 is the real next frame (prior 0.2)
+    on every other step, and a frame one cell off it elsewhere; outcomes 1-3 are other wrong frames. A validator that
+    scores every frame alike leaves the prior's 0.2 on the real frame; one that knows it (1 for the real frame,
+    about 0 for the rest) puts all the mass there and picks it, on the steps where some outcome has it."""
+    validator_choice = pytest.importorskip("validator_choice")
+    outcome_heads = pytest.importorskip("outcome_heads")
+    env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
+    model = DynaDQN("MinAtarPolicy", env, model_class="sampled", model_kwargs={"hidden": 8}, device="cpu")
+    data = outcome_heads.play(model, "MinAtar/Breakout-v1", 300, epsilon=0.5, seed=3)
+    real = data["next_frames"].float()
+    n, k = len(real), 4
+    has_real = th.arange(n) % 2 == 0
+
+    class KnownOutcomes(th.nn.Module):
+        def outcome_frames(self, frames, previous_actions, actions, episode_steps):
+            outcomes = real[:, None].repeat(1, k, 1, 1, 1)
+            for z in range(k):  # outcome z > 0 flips cell z; outcome 0 flips cell 0 where the step has no real outcome
+                flip = th.ones(n, dtype=th.bool) if z else ~has_real
+                outcomes[flip, z, 0, 0, z] = 1 - outcomes[flip, z, 0, 0, z]
+            log_prior = th.log(th.tensor([0.2, 0.5, 0.2, 0.1])).expand(n, k)
+            return log_prior, outcomes * 10 - 5  # logits: the frame's cells above 1/2
+
+    real_frames = real.bool().repeat_interleave(k, 0)
+
+    class Scores(th.nn.Module):
+        def __init__(self, oracle: bool) -> None:
+            super().__init__()
+            self.oracle, self.seen = oracle, 0
+
+        def probability(self, context, frame, actions):
+            if not self.oracle:
+                return th.full((len(frame),), 0.3)
+            target = real_frames[self.seen : self.seen + len(frame)]
+            self.seen += len(frame)
+            return th.where((frame.bool() == target).flatten(1).all(1), 1.0, 1e-9)
+
+    flat = validator_choice.judge_outcomes(KnownOutcomes(), Scores(oracle=False), model.frame_spec, data)
+    oracle = validator_choice.judge_outcomes(KnownOutcomes(), Scores(oracle=True), model.frame_spec, data)
+    for kind in ("rewarded", "terminal", "other"):
+        if kind not in flat:
+            continue
+        rows = {"rewarded": data["rewards"] != 0, "terminal": data["terminated"]}.get(kind)
+        if rows is None:
+            rows = (data["rewards"] == 0) & ~data["terminated"]
+        share = has_real[rows].float().mean().item()
+        assert flat[kind]["some_outcome_real"] == pytest.approx(share, abs=1e-4)
+        assert flat[kind]["prior"] == pytest.approx(0.2 * share, abs=1e-3) and flat[kind]["reweighted"] == pytest.approx(
+            0.2 * share, abs=1e-3
+        )
+        assert oracle[kind]["reweighted"] == pytest.approx(share, abs=1e-3) and oracle[kind]["best"] == pytest.approx(share, abs=1e-4)
+        assert oracle[kind]["real_outcomes_score"] == pytest.approx(1.0 if share else 0.0) and oracle[kind]["other_outcomes_score"] < 1e-6
+    assert flat["other"]["steps"] > 200
