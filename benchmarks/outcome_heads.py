@@ -111,10 +111,11 @@ def train_heads(
     return trained
 
 
-def play_arguments(description: str | None) -> argparse.ArgumentParser:
+def play_arguments(description: str | None, results: Path) -> argparse.ArgumentParser:
     """A parser with the options of a probe on a saved model's own play (``--model``, ``--env``, ``--steps``,
-    ``--epsilon``, ``--seed``)."""
+    ``--epsilon``, ``--seed``, and ``--out``, by default ``results``)."""
     parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", default=str(results))
     parser.add_argument("--model", required=True, help="a DynaDQN zip with model_class=sampled, on MinAtar")
     parser.add_argument("--env", default=None, help="default: MinAtar/<the zip's game>-v1 (the grid's names, Game__method__sS.zip)")
     parser.add_argument("--steps", type=int, default=6000)
@@ -132,15 +133,25 @@ def load_sampling_model(args: argparse.Namespace, parser: argparse.ArgumentParse
     return model, args.env or f"MinAtar/{Path(args.model).stem.split('__')[0]}-v1"
 
 
+def write_result(args: argparse.Namespace, env_id: str, numbers: dict, tag: str = "") -> None:
+    """A probe's result file, ``--out``/{model file's stem}[_{tag}].json, with its settings and provenance."""
+    result = {"model": args.model, "env_id": env_id, "settings": vars(args), "numbers": numbers, **provenance()}
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{Path(args.model).stem}{'_' + tag if tag else ''}.json"
+    path.write_text(json.dumps(result, indent=1))
+    print(json.dumps(numbers, indent=1))
+    print(f"wrote {path}")
+
+
 def main() -> None:
-    parser = play_arguments(__doc__)
+    parser = play_arguments(__doc__, RESULTS)
     parser.add_argument("--fresh-heads", type=int, default=0, help="updates of re-initialised heads on other play (0: none)")
     parser.add_argument("--tune-heads", type=int, default=0, help="updates of the model's own heads on that play (0: none)")
     parser.add_argument("--train-steps", type=int, default=12000, help="the agent's steps those heads train on")
     parser.add_argument("--train-epsilon", type=float, default=None, help="random actions' share in those steps (default: --epsilon)")
     parser.add_argument("--batch-size", type=int, default=64, help="rows per update of those heads")
     parser.add_argument("--tag", default="", help="appended to the result file's name")
-    parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args()
     model, env_id = load_sampling_model(args, parser)
     dynamics = model.env_model.dynamics
@@ -183,19 +194,7 @@ def main() -> None:
             "rewarded_at_real_rewards": int((drawn_reward & real_reward).sum()),
             "rewarded_at_real_ends": int((drawn_reward & real_end).sum()),
         }
-    result = {
-        "model": args.model,
-        "env_id": env_id,
-        "settings": vars(args),
-        "numbers": numbers,
-        **provenance(),
-    }
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{Path(args.model).stem}{'_' + args.tag if args.tag else ''}.json"
-    path.write_text(json.dumps(result, indent=1))
-    print(json.dumps(numbers, indent=1))
-    print(f"wrote {path}")
+    write_result(args, env_id, numbers, args.tag)
 
 
 if __name__ == "__main__":

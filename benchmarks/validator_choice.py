@@ -15,12 +15,10 @@ validity), and how often some outcome has it at all.
 Writes benchmarks/results/validator_choice/{model file's stem}.json (or into --out).
 """
 
-import json
 from pathlib import Path
 
 import torch as th
-from machine import provenance
-from outcome_heads import load_sampling_model, play, play_arguments
+from outcome_heads import load_sampling_model, play, play_arguments, write_result
 
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import FrameValidator
@@ -79,8 +77,7 @@ def judge_outcomes(dynamics: OutcomeMixture, validator: FrameValidator, spec: Fr
 
 
 def main() -> None:
-    parser = play_arguments(__doc__)
-    parser.add_argument("--out", default=str(RESULTS))
+    parser = play_arguments(__doc__, RESULTS)
     args = parser.parse_args()
     model, env_id = load_sampling_model(args, parser)
     if model.validator is None:
@@ -88,13 +85,7 @@ def main() -> None:
     dynamics, validator, spec = model.env_model.dynamics, model.validator, model.frame_spec
     data = play(model, env_id, args.steps, args.epsilon, args.seed)
     numbers = judge_outcomes(dynamics, validator, spec, data)
-    result = {"model": args.model, "env_id": env_id, "settings": vars(args), "numbers": numbers, **provenance()}
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{Path(args.model).stem}.json"
-    path.write_text(json.dumps(result, indent=1))
-    print(json.dumps(numbers, indent=1))
-    print(f"wrote {path}")
+    write_result(args, env_id, numbers)
 
 
 if __name__ == "__main__":
