@@ -52,6 +52,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
 from sb3_dyna.envs import MINATAR_MAX_EPISODE_STEPS
+from sb3_dyna.settings import merged
 from sb3_dyna.zoo import ZOO_KEYS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -66,12 +67,13 @@ def protocol_of(method: str) -> str:
 
 
 def method_settings(env_id: str, method: str) -> dict:
-    """A method's DynaDQN settings on an env: its zoo config's entry, then the method's switches."""
+    """A method's DynaDQN settings on an env: its zoo config's entry, then the method's switches over it (in the
+    grouped form, a switch of one group key keeping the entry's others)."""
     config = METHODS[method].config
     entries = yaml.safe_load((ROOT / "zoo_configs" / config).read_text())
     if env_id not in entries:
         raise KeyError(f"{method} runs on the entries of zoo_configs/{config}, which has none for {env_id}")
-    return {**{k: v for k, v in entries[env_id].items() if k not in ZOO_KEYS}, **METHODS[method].switches}
+    return merged({k: v for k, v in entries[env_id].items() if k not in ZOO_KEYS}, METHODS[method].switches)
 
 
 def finite_or_none(totals: dict) -> dict:
@@ -208,7 +210,7 @@ def run(game, method, seed, args) -> bool:
     # a run cut off goes on from its last checkpoint, if it ran with the same settings and budget
     resume = (previous or {}).get("checkpoint")
     if resume and not (
-        previous["settings"] == json.loads(json.dumps(settings))
+        merged(previous["settings"]) == merged(json.loads(json.dumps(settings)))  # a record in the flat names of 0.1 too
         and previous["steps"] == args.steps
         and (checkpoints / resume["slot"] / "complete").exists()
     ):

@@ -37,8 +37,8 @@ from machine import commit, describe_machine
 from sample_efficiency import ROOT, SUITES, Evaluate, method_settings, protocol_of, write_atomic
 
 from sb3_dyna import DynaDQN
+from sb3_dyna.settings import LEGACY_NAMES, grouped, merged
 from sb3_dyna.settings import default as declared_default
-from sb3_dyna.settings import grouped
 
 RESULTS = ROOT / "benchmarks" / "results" / "tuning"
 
@@ -90,7 +90,12 @@ def settings_of(game: str, method: str, suite: str) -> dict:
 def protocol_values(game: str, method: str, suite: str, names: list[str]) -> dict:
     """The method's own values of the searched settings: its grid settings, else DynaDQN's defaults (trial 0)."""
     settings = settings_of(game, method, suite)
-    return {name: settings[name] if name in settings else declared_default(name) for name in names}
+    values = {}
+    for name in names:  # a searched name is flat (rl_zoo3's and Optuna's); the settings hold it in its group
+        group, key = LEGACY_NAMES.get(name, (None, name))
+        given = settings.get(group) or {} if group else settings
+        values[name] = given[key] if key in given else declared_default(name)
+    return values
 
 
 def train_and_score(
@@ -107,7 +112,7 @@ def train_and_score(
             return float(np.mean([point["mean"] for point in done["curve"]]))
     _, env_pattern, policy, make_env = SUITES[suite]
     env_id = env_pattern.format(game)
-    settings = {**settings_of(game, method, suite), **params}
+    settings = merged(settings_of(game, method, suite), params)
     record = {
         "suite": suite,
         "protocol": protocol_of(method),

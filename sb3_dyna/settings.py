@@ -665,6 +665,21 @@ def grouped(kwargs: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def merged(*layers: Mapping[str, Any]) -> dict[str, Any]:
+    """
+    Settings given in layers (a zoo config's entry, then what a variant or a benchmark method sets over it), each
+    layer grouped as by ``grouped``: a later layer wins, key by key inside a group, so a layer that sets one model
+    setting keeps the others of the entry's ``model_kwargs``.
+    """
+    out: dict[str, Any] = {}
+    for layer in layers:
+        for key, value in grouped(layer).items():
+            if key in GROUPS and isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+                value = {**out[key], **value}
+            out[key] = value
+    return out
+
+
 def split_legacy(kwargs: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
     """Split keyword arguments into grouped/switch ones and flat legacy ones."""
     legacy = {k: v for k, v in kwargs.items() if k in LEGACY_NAMES}

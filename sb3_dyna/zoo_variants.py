@@ -16,6 +16,8 @@ from typing import Any, NamedTuple
 
 import yaml
 
+from sb3_dyna.settings import merged
+
 CONFIGS = Path(__file__).resolve().parent / "zoo_configs"
 
 
@@ -35,16 +37,10 @@ TUNED = {
     "planning_freq": 250,
     "imagined_train_freq": 4,
     "validator_acceptance": "calibrated",
-    "model_predict_termination": True,
-    "model_round_reward": True,
-    "model_termination_weight": 10.0,
-    "model_outcome_margin": 0.2,
-    "model_learning_rate": 0.0001,
-    "model_curriculum": [1],
-    "model_curriculum_switch": [],
-    "model_batch_size": 32,
     "planning_horizon": 5,
-    "validator_real_quantile": 0.1858095438689481,
+    "model_kwargs": {"predict_termination": True, "round_reward": True, "termination_weight": 10.0, "outcome_margin": 0.2},
+    "model_training_kwargs": {"learning_rate": 0.0001, "curriculum": [1], "curriculum_switch": [], "batch_size": 32},
+    "validator_training_kwargs": {"real_quantile": 0.1858095438689481},
 }
 # the sampling world model (SampledWorldModel) at the ceiling's working point (dyna_emulator_x4's budget: planning
 # every 250 real steps, one extra Q-update per 4 imagined transitions), 5-step rollouts, trained on 1-step
@@ -55,13 +51,15 @@ SAMPLED = {
     "imagined_train_freq": 4,
     "planning_horizon": 5,
     "model_class": "sampled",
-    "model_train_freq": 500,
-    "model_gradient_steps": 25,
-    "model_learning_rate": 0.001,
-    "model_curriculum": [1],
-    "model_curriculum_switch": [],
-    "model_batch_size": 32,
     "validator_acceptance": "calibrated",
+    "model_training_kwargs": {
+        "train_freq": 500,
+        "gradient_steps": 25,
+        "learning_rate": 0.001,
+        "curriculum": [1],
+        "curriculum_switch": [],
+        "batch_size": 32,
+    },
 }
 VARIANTS = {
     "dqn.yml": Variant(
@@ -92,6 +90,13 @@ VARIANTS = {
 }
 
 
+class _NoAliases(yaml.SafeDumper):
+    """Writes every entry out in full: a derived file is read entry by entry, not through anchors."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
 def variant_text(name: str) -> str:
     """The text of the derived config ``name``, made from its committed source."""
     source, update, title, keep = VARIANTS[name]
@@ -100,7 +105,7 @@ def variant_text(name: str) -> str:
         f"# {title}, same class, same settings otherwise.\n"
         f"# Generated from {source} by python -m sb3_dyna.zoo_variants; edit {source} and regenerate.\n"
     )
-    return header + yaml.safe_dump({k: {**v, **update} for k, v in entries.items() if k.startswith(keep)}, sort_keys=False)
+    return header + yaml.dump({k: merged(v, update) for k, v in entries.items() if k.startswith(keep)}, Dumper=_NoAliases, sort_keys=False)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -9,6 +9,7 @@ import pytest
 import torch as th
 
 from sb3_dyna import DynaDQN, make_minatar_env
+from sb3_dyna.settings import merged
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
 aggregate = pytest.importorskip("aggregate")
@@ -187,7 +188,7 @@ def test_grid_goes_on_from_the_last_checkpoint_of_a_run_cut_off(tmp_path, monkey
         "planning_horizon": 3,
         "target_update_interval": 50,
     }
-    monkeypatch.setattr(sample_efficiency, "method_settings", lambda env_id, method: {**settings(env_id, method), **early})
+    monkeypatch.setattr(sample_efficiency, "method_settings", lambda env_id, method: merged(settings(env_id, method), early))
 
     def state(model):
         """What training holds besides the buffers: counters, and the Q-network's and the model's weights."""
@@ -540,7 +541,7 @@ def test_the_tuned_config_is_the_adopted_trial_of_the_committed_study():
     study = json.loads((tune.RESULTS / "Breakout__dvs_x4_sure_lr4_1step.json").read_text())
     assert study["finished"] and study["adopt"] is True and not study["best"]["defaults"]
     tuned_method = {k: v for k, v in methods.METHODS["dvs_x4_sure_lr4_1step"].switches.items() if k != "ground_truth_metrics"}
-    assert TUNED == {**tuned_method, **study["best"]["params"]}
+    assert TUNED == merged(tuned_method, study["best"]["params"])
     assert methods.METHODS["dyna_validator_tuned"].config == "dyna_dqn_tuned.yml"
 
 
@@ -573,7 +574,12 @@ def test_every_method_names_real_relations_and_the_grid_reads_its_settings_from_
     entry = yaml.safe_load((sample_efficiency.ROOT / "zoo_configs" / "dyna_dqn_tuned.yml").read_text())["MinAtar/Asterix-v1"]
     settings = sample_efficiency.method_settings("MinAtar/Asterix-v1", "dyna_validator_tuned")
     assert settings.pop("ground_truth_metrics") is True and settings == {k: v for k, v in entry.items() if k in settings}
-    assert settings["planning_horizon"] == 5 and settings["validator_real_quantile"] == pytest.approx(0.1858, abs=1e-4)
+    assert settings["planning_horizon"] == 5
+    assert settings["validator_training_kwargs"]["real_quantile"] == pytest.approx(0.1858, abs=1e-4)
+    # a method's switch of one group key keeps the entry's other keys of that group
+    frame_prior = sample_efficiency.method_settings("MinAtar/Asterix-v1", "dyna_sampled_frame_prior")
+    assert frame_prior["model_kwargs"] == {"arch": "small", "frame_prior": 32}
+    assert frame_prior["planner_kwargs"] == {"ground_truth_draws": 64}
     with pytest.raises(KeyError, match=r"dyna_dqn_tuned\.yml"):
         sample_efficiency.method_settings("PongNoFrameskip-v4", "dyna_validator_tuned")
 

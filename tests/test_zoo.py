@@ -9,6 +9,7 @@ import optuna
 import pytest
 
 from sb3_dyna import DynaDQN
+from sb3_dyna.settings import merged
 from sb3_dyna.zoo import check_config, with_minatar_time_limit
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -222,9 +223,30 @@ def test_bad_yaml_names_the_key(tmp_path, line, match):
     assert result.returncode != 0 and match.split("'")[0] in result.stderr
 
 
-def test_shipped_configs_are_valid():
-    for name in ("dyna_dqn", "dqn", "rollout_dyna_dqn", "dyna_dqn_strong", "dqn_strong", "dyna_dqn_tuned", "dyna_dqn_sampled"):
-        check_config(ROOT / "zoo_configs" / f"{name}.yml")
+def test_shipped_configs_are_valid_and_use_no_deprecated_name():
+    """What a user copies from a shipped config is the current API: no flat name of 0.1, and a model built from an
+    entry as rl_zoo3 builds it does not warn."""
+    import warnings
+
+    import yaml
+
+    from sb3_dyna import make_minatar_env
+    from sb3_dyna.settings import LEGACY_NAMES
+    from sb3_dyna.zoo import ZOO_KEYS
+
+    names = ("dyna_dqn", "dqn", "rollout_dyna_dqn", "dyna_dqn_strong", "dqn_strong", "dyna_dqn_tuned", "dyna_dqn_sampled")
+    assert sorted(path.stem for path in (ROOT / "zoo_configs").glob("*.yml")) == sorted(names)
+    for name in names:
+        path = ROOT / "zoo_configs" / f"{name}.yml"
+        check_config(path)
+        for entry, settings in yaml.safe_load(path.read_text()).items():
+            assert not set(settings) & set(LEGACY_NAMES), (name, entry, sorted(set(settings) & set(LEGACY_NAMES)))
+    entry = yaml.safe_load((ROOT / "zoo_configs" / "dyna_dqn_sampled.yml").read_text())["MinAtar/Breakout-v1"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)
+        DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), **{k: v for k, v in entry.items() if k not in ZOO_KEYS})
+    with pytest.warns(DeprecationWarning, match="model_train_freq= is deprecated"):  # as a flat name there would
+        DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), model_train_freq=250)
 
 
 def test_derived_configs_are_what_their_sources_give():
@@ -240,7 +262,7 @@ def test_derived_configs_are_what_their_sources_give():
     tuned = yaml.safe_load((ROOT / "zoo_configs" / "dyna_dqn_tuned.yml").read_text())
     assert sorted(tuned) == [f"MinAtar/{g}-v1" for g in ("Asterix", "Breakout", "Freeway", "Seaquest", "SpaceInvaders")]
     strong = yaml.safe_load((ROOT / "zoo_configs" / "dyna_dqn_strong.yml").read_text())["MinAtar/Breakout-v1"]
-    assert tuned["MinAtar/Breakout-v1"] == {**strong, **zoo_variants.TUNED}
+    assert tuned["MinAtar/Breakout-v1"] == merged(strong, zoo_variants.TUNED)
 
 
 @pytest.mark.slow

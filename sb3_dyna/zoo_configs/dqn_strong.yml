@@ -1,7 +1,7 @@
 # The strong DQN: dyna_dqn_strong.yml with planning off (planning_horizon: 0), same class, same settings otherwise.
 # Generated from dyna_dqn_strong.yml by python -m sb3_dyna.zoo_variants; edit dyna_dqn_strong.yml and regenerate.
 atari_strong:
-  env_wrapper: &id001
+  env_wrapper:
   - stable_baselines3.common.atari_wrappers.AtariWrapper
   frame_stack: 4
   policy: CnnPolicy
@@ -23,26 +23,33 @@ atari_strong:
   planning_freq: 1000
   use_validator: true
   validator_threshold: 0.8
-  sticky_action_prob: 0.25
   imagined_train_freq: 1
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: nature
-  model_learning_starts: 1600
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: &id002
-  - 0.0001
-  - 1.0e-05
-  - 1.0e-05
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: &id003
-  - 3000
-  - 6000
-  recent_buffer_size: 10000
+  planner_kwargs:
+    sticky_action_prob: 0.25
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: nature
+  model_training_kwargs:
+    learning_starts: 1600
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+    batch_size: 32
+    curriculum_switch:
+    - 3000
+    - 6000
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 PongNoFrameskip-v4:
-  env_wrapper: *id001
+  env_wrapper:
+  - stable_baselines3.common.atari_wrappers.AtariWrapper
   frame_stack: 4
   policy: CnnPolicy
   n_timesteps: 100000.0
@@ -63,21 +70,33 @@ PongNoFrameskip-v4:
   planning_freq: 1000
   use_validator: true
   validator_threshold: 0.8
-  sticky_action_prob: 0.25
   imagined_train_freq: 1
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: nature
-  model_learning_starts: 1600
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: *id002
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: *id003
-  recent_buffer_size: 10000
+  planner_kwargs:
+    sticky_action_prob: 0.25
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: nature
+  model_training_kwargs:
+    learning_starts: 1600
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+    batch_size: 32
+    curriculum_switch:
+    - 3000
+    - 6000
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 SpaceInvadersNoFrameskip-v4:
-  env_wrapper: *id001
+  env_wrapper:
+  - stable_baselines3.common.atari_wrappers.AtariWrapper
   frame_stack: 4
   policy: CnnPolicy
   n_timesteps: 100000.0
@@ -98,21 +117,33 @@ SpaceInvadersNoFrameskip-v4:
   planning_freq: 1000
   use_validator: true
   validator_threshold: 0.8
-  sticky_action_prob: 0.25
   imagined_train_freq: 1
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: nature
-  model_learning_starts: 1600
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: *id002
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: *id003
-  recent_buffer_size: 10000
+  planner_kwargs:
+    sticky_action_prob: 0.25
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: nature
+  model_training_kwargs:
+    learning_starts: 1600
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+    batch_size: 32
+    curriculum_switch:
+    - 3000
+    - 6000
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 MsPacmanNoFrameskip-v4:
-  env_wrapper: *id001
+  env_wrapper:
+  - stable_baselines3.common.atari_wrappers.AtariWrapper
   frame_stack: 4
   policy: CnnPolicy
   n_timesteps: 100000.0
@@ -133,21 +164,33 @@ MsPacmanNoFrameskip-v4:
   planning_freq: 1000
   use_validator: true
   validator_threshold: 0.8
-  sticky_action_prob: 0.25
   imagined_train_freq: 1
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: nature
-  model_learning_starts: 1600
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: *id002
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: *id003
-  recent_buffer_size: 10000
+  planner_kwargs:
+    sticky_action_prob: 0.25
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: nature
+  model_training_kwargs:
+    learning_starts: 1600
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+    batch_size: 32
+    curriculum_switch:
+    - 3000
+    - 6000
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 QbertNoFrameskip-v4:
-  env_wrapper: *id001
+  env_wrapper:
+  - stable_baselines3.common.atari_wrappers.AtariWrapper
   frame_stack: 4
   policy: CnnPolicy
   n_timesteps: 100000.0
@@ -168,21 +211,32 @@ QbertNoFrameskip-v4:
   planning_freq: 1000
   use_validator: true
   validator_threshold: 0.8
-  sticky_action_prob: 0.25
   imagined_train_freq: 1
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: nature
-  model_learning_starts: 1600
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: *id002
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: *id003
-  recent_buffer_size: 10000
+  planner_kwargs:
+    sticky_action_prob: 0.25
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: nature
+  model_training_kwargs:
+    learning_starts: 1600
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+    batch_size: 32
+    curriculum_switch:
+    - 3000
+    - 6000
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 minatar_strong:
-  env_wrapper: &id004
+  env_wrapper:
   - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
@@ -204,24 +258,30 @@ minatar_strong:
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 1
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: &id005
-  - 0.0001
-  - 1.0e-05
-  - 1.0e-05
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: &id006
-  - 3000
-  - 6000
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: small
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+    batch_size: 32
+    curriculum_switch:
+    - 3000
+    - 6000
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 MinAtar/Breakout-v1:
-  env_wrapper: *id004
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -242,19 +302,30 @@ MinAtar/Breakout-v1:
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 1
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: *id005
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: *id006
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: small
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+    batch_size: 32
+    curriculum_switch:
+    - 3000
+    - 6000
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 MinAtar/Freeway-v1:
-  env_wrapper: *id004
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -275,19 +346,30 @@ MinAtar/Freeway-v1:
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 1
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: *id005
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: *id006
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: small
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+    batch_size: 32
+    curriculum_switch:
+    - 3000
+    - 6000
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 MinAtar/Asterix-v1:
-  env_wrapper: *id004
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -308,19 +390,30 @@ MinAtar/Asterix-v1:
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 1
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: *id005
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: *id006
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: small
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+    batch_size: 32
+    curriculum_switch:
+    - 3000
+    - 6000
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 MinAtar/SpaceInvaders-v1:
-  env_wrapper: *id004
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -341,19 +434,30 @@ MinAtar/SpaceInvaders-v1:
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 1
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: *id005
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: *id006
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: small
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+    batch_size: 32
+    curriculum_switch:
+    - 3000
+    - 6000
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 MinAtar/Seaquest-v1:
-  env_wrapper: *id004
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -374,14 +478,24 @@ MinAtar/Seaquest-v1:
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 1
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: *id005
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: *id006
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: small
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+    batch_size: 32
+    curriculum_switch:
+    - 3000
+    - 6000
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000

@@ -27,22 +27,28 @@ atari: &atari
   planning_freq: 1000            # the paper does not state it; m*K per 1000 real steps keeps CPU cost near 2x DQN
   use_validator: true
   validator_threshold: 0.8
-  sticky_action_prob: 0.25
   imagined_train_freq: 4
-  imagined_update_schedule: burst  # how the published paper-settings grid ran; the class default is spread
-  imagined_buffer_size: null      # imagined rows share the replay buffer, as these grids ran (the class default keeps them apart)
-  model_arch: nature             # paper: oh2015 (about 0.5 s per update on 2 CPU cores; use it on a GPU)
-  model_learning_starts: 1600
-  # the schedule these grids ran; the class default trains every 500 steps at twice these rates (same progress per real step)
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_batch_size: 32             # paper: 32, 32, then 8 at the 5-step stage (the class default); the published grid ran 32 throughout
-  model_curriculum: [1, 3, 5]
-  model_curriculum_switch: [3000, 6000]  # as the published grid ran; the paper: 125k 1-step updates first (the class default)
-  model_learning_rate: [!!float 1e-4, !!float 1e-5, !!float 1e-5]
-  validator_learning_rate: !!float 2e-4
   frame_loss_clip: 15.0
-  recent_buffer_size: 10000
+  planner_kwargs:
+    sticky_action_prob: 0.25
+  imagined_kwargs:
+    update_schedule: burst       # how the published paper-settings grid ran; the class default is spread
+    buffer_size: null            # imagined rows share the replay buffer, as these grids ran (the class default keeps them apart)
+  model_kwargs:
+    arch: nature                 # paper: oh2015 (about 0.5 s per update on 2 CPU cores; use it on a GPU)
+  # the schedule these grids ran; the class default trains every 500 steps at twice these rates (same progress per real step)
+  model_training_kwargs:
+    learning_starts: 1600
+    train_freq: 250
+    gradient_steps: 25
+    batch_size: 32               # paper: 32, 32, then 8 at the 5-step stage (the class default); the published grid ran 32 throughout
+    curriculum: [1, 3, 5]
+    curriculum_switch: [3000, 6000]  # as the published grid ran; the paper: 125k 1-step updates first (the class default)
+    learning_rate: [!!float 1e-4, !!float 1e-5, !!float 1e-5]
+  validator_training_kwargs:
+    learning_rate: !!float 2e-4
+  recent_buffer_kwargs:
+    buffer_size: 10000
 
 PongNoFrameskip-v4:
   <<: *atari
@@ -76,17 +82,22 @@ minatar: &minatar
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 4
-  imagined_update_schedule: burst
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
+  imagined_kwargs:
+    update_schedule: burst
+    buffer_size: null
+  model_kwargs:
+    arch: small
   # the schedule these grids ran; the class default trains every 500 steps at twice these rates (same progress per real step)
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_batch_size: 32             # paper: 32, 32, then 8 at the 5-step stage (the class default); the published grid ran 32 throughout
-  model_learning_rate: [!!float 1e-4, !!float 1e-5, !!float 1e-5]
-  validator_learning_rate: !!float 2e-4
-  recent_buffer_size: 10000
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    batch_size: 32               # paper: 32, 32, then 8 at the 5-step stage (the class default); the published grid ran 32 throughout
+    learning_rate: [!!float 1e-4, !!float 1e-5, !!float 1e-5]
+  validator_training_kwargs:
+    learning_rate: !!float 2e-4
+  recent_buffer_kwargs:
+    buffer_size: 10000
 
 MinAtar/Breakout-v1:
   <<: *minatar

@@ -1,7 +1,7 @@
 # Dyna-Validator with the sampling world model (model_class: sampled) at the x4 ceiling's planning budget, MinAtar only: dyna_dqn_strong.yml with its settings, same class, same settings otherwise.
 # Generated from dyna_dqn_strong.yml by python -m sb3_dyna.zoo_variants; edit dyna_dqn_strong.yml and regenerate.
 MinAtar/Breakout-v1:
-  env_wrapper: &id001
+  env_wrapper:
   - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
@@ -23,23 +23,29 @@ MinAtar/Breakout-v1:
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 4
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 500
-  model_gradient_steps: 25
-  model_learning_rate: 0.001
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: &id002 []
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: small
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 500
+    gradient_steps: 25
+    learning_rate: 0.001
+    batch_size: 32
+    curriculum_switch: []
+    curriculum:
+    - 1
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
   model_class: sampled
-  model_curriculum: &id003
-  - 1
   validator_acceptance: calibrated
 MinAtar/Freeway-v1:
-  env_wrapper: *id001
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -60,22 +66,29 @@ MinAtar/Freeway-v1:
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 4
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 500
-  model_gradient_steps: 25
-  model_learning_rate: 0.001
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: *id002
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: small
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 500
+    gradient_steps: 25
+    learning_rate: 0.001
+    batch_size: 32
+    curriculum_switch: []
+    curriculum:
+    - 1
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
   model_class: sampled
-  model_curriculum: *id003
   validator_acceptance: calibrated
 MinAtar/Asterix-v1:
-  env_wrapper: *id001
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -96,22 +109,29 @@ MinAtar/Asterix-v1:
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 4
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 500
-  model_gradient_steps: 25
-  model_learning_rate: 0.001
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: *id002
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: small
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 500
+    gradient_steps: 25
+    learning_rate: 0.001
+    batch_size: 32
+    curriculum_switch: []
+    curriculum:
+    - 1
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
   model_class: sampled
-  model_curriculum: *id003
   validator_acceptance: calibrated
 MinAtar/SpaceInvaders-v1:
-  env_wrapper: *id001
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -132,22 +152,29 @@ MinAtar/SpaceInvaders-v1:
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 4
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 500
-  model_gradient_steps: 25
-  model_learning_rate: 0.001
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: *id002
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: small
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 500
+    gradient_steps: 25
+    learning_rate: 0.001
+    batch_size: 32
+    curriculum_switch: []
+    curriculum:
+    - 1
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
   model_class: sampled
-  model_curriculum: *id003
   validator_acceptance: calibrated
 MinAtar/Seaquest-v1:
-  env_wrapper: *id001
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -168,17 +195,23 @@ MinAtar/Seaquest-v1:
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 4
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 500
-  model_gradient_steps: 25
-  model_learning_rate: 0.001
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: *id002
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: small
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 500
+    gradient_steps: 25
+    learning_rate: 0.001
+    batch_size: 32
+    curriculum_switch: []
+    curriculum:
+    - 1
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
   model_class: sampled
-  model_curriculum: *id003
   validator_acceptance: calibrated

@@ -28,20 +28,26 @@ atari_strong: &atari_strong
   planning_freq: 1000
   use_validator: true
   validator_threshold: 0.8
-  sticky_action_prob: 0.25
   imagined_train_freq: 1          # one extra Q-update per imagined transition, as real ones get
-  imagined_update_schedule: spread
-  imagined_buffer_size: null      # imagined rows share the replay buffer, as these grids ran (the class default keeps them apart)
-  model_arch: nature
-  model_learning_starts: 1600
+  planner_kwargs:
+    sticky_action_prob: 0.25
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null            # imagined rows share the replay buffer, as these grids ran (the class default keeps them apart)
+  model_kwargs:
+    arch: nature
   # the schedule these grids ran; the class default trains every 500 steps at twice these rates (same progress per real step)
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: [!!float 1e-4, !!float 1e-5, !!float 1e-5]
-  validator_learning_rate: !!float 2e-4
-  model_batch_size: 32             # paper: 32, 32, then 8 at the 5-step stage (the class default); the strong grid ran 32 throughout
-  model_curriculum_switch: [3000, 6000]  # as the strong grid ran; the paper (the class default): 125k 1-step updates first
-  recent_buffer_size: 10000
+  model_training_kwargs:
+    learning_starts: 1600
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate: [!!float 1e-4, !!float 1e-5, !!float 1e-5]
+    batch_size: 32               # paper: 32, 32, then 8 at the 5-step stage (the class default); the strong grid ran 32 throughout
+    curriculum_switch: [3000, 6000]  # as the strong grid ran; the paper (the class default): 125k 1-step updates first
+  validator_training_kwargs:
+    learning_rate: !!float 2e-4
+  recent_buffer_kwargs:
+    buffer_size: 10000
 
 PongNoFrameskip-v4:
   <<: *atari_strong
@@ -79,18 +85,23 @@ minatar_strong: &minatar_strong
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 1
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null            # imagined rows share the replay buffer, as these grids ran (the class default keeps them apart)
+  model_kwargs:
+    arch: small
   # the schedule these grids ran; the class default trains every 500 steps at twice these rates (same progress per real step)
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: [!!float 1e-4, !!float 1e-5, !!float 1e-5]
-  validator_learning_rate: !!float 2e-4
-  model_batch_size: 32             # paper: 32, 32, then 8 at the 5-step stage (the class default); the strong grid ran 32 throughout
-  model_curriculum_switch: [3000, 6000]  # as the strong grid ran; the paper (the class default): 125k 1-step updates first
-  recent_buffer_size: 10000
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate: [!!float 1e-4, !!float 1e-5, !!float 1e-5]
+    batch_size: 32               # paper: 32, 32, then 8 at the 5-step stage (the class default); the strong grid ran 32 throughout
+    curriculum_switch: [3000, 6000]  # as the strong grid ran; the paper (the class default): 125k 1-step updates first
+  validator_training_kwargs:
+    learning_rate: !!float 2e-4
+  recent_buffer_kwargs:
+    buffer_size: 10000
 
 MinAtar/Breakout-v1:
   <<: *minatar_strong

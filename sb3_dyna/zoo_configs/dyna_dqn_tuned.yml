@@ -1,7 +1,7 @@
 # Dyna-Validator tuned on MinAtar Breakout at the strong protocol (the grid's dyna_validator_tuned; benchmarks/results/tuning/Breakout__dvs_x4_sure_lr4_1step.md): dyna_dqn_strong.yml with its settings, same class, same settings otherwise.
 # Generated from dyna_dqn_strong.yml by python -m sb3_dyna.zoo_variants; edit dyna_dqn_strong.yml and regenerate.
 MinAtar/Breakout-v1:
-  env_wrapper: &id001
+  env_wrapper:
   - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
@@ -23,27 +23,33 @@ MinAtar/Breakout-v1:
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 4
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: 0.0001
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: &id002 []
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: small
+    predict_termination: true
+    round_reward: true
+    termination_weight: 10.0
+    outcome_margin: 0.2
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate: 0.0001
+    batch_size: 32
+    curriculum_switch: []
+    curriculum:
+    - 1
+  validator_training_kwargs:
+    learning_rate: 0.0002
+    real_quantile: 0.1858095438689481
+  recent_buffer_kwargs:
+    buffer_size: 10000
   validator_acceptance: calibrated
-  model_predict_termination: true
-  model_round_reward: true
-  model_termination_weight: 10.0
-  model_outcome_margin: 0.2
-  model_curriculum: &id003
-  - 1
-  validator_real_quantile: 0.1858095438689481
 MinAtar/Freeway-v1:
-  env_wrapper: *id001
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -64,26 +70,33 @@ MinAtar/Freeway-v1:
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 4
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: 0.0001
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: *id002
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: small
+    predict_termination: true
+    round_reward: true
+    termination_weight: 10.0
+    outcome_margin: 0.2
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate: 0.0001
+    batch_size: 32
+    curriculum_switch: []
+    curriculum:
+    - 1
+  validator_training_kwargs:
+    learning_rate: 0.0002
+    real_quantile: 0.1858095438689481
+  recent_buffer_kwargs:
+    buffer_size: 10000
   validator_acceptance: calibrated
-  model_predict_termination: true
-  model_round_reward: true
-  model_termination_weight: 10.0
-  model_outcome_margin: 0.2
-  model_curriculum: *id003
-  validator_real_quantile: 0.1858095438689481
 MinAtar/Asterix-v1:
-  env_wrapper: *id001
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -104,26 +117,33 @@ MinAtar/Asterix-v1:
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 4
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: 0.0001
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: *id002
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: small
+    predict_termination: true
+    round_reward: true
+    termination_weight: 10.0
+    outcome_margin: 0.2
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate: 0.0001
+    batch_size: 32
+    curriculum_switch: []
+    curriculum:
+    - 1
+  validator_training_kwargs:
+    learning_rate: 0.0002
+    real_quantile: 0.1858095438689481
+  recent_buffer_kwargs:
+    buffer_size: 10000
   validator_acceptance: calibrated
-  model_predict_termination: true
-  model_round_reward: true
-  model_termination_weight: 10.0
-  model_outcome_margin: 0.2
-  model_curriculum: *id003
-  validator_real_quantile: 0.1858095438689481
 MinAtar/SpaceInvaders-v1:
-  env_wrapper: *id001
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -144,26 +164,33 @@ MinAtar/SpaceInvaders-v1:
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 4
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: 0.0001
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: *id002
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: small
+    predict_termination: true
+    round_reward: true
+    termination_weight: 10.0
+    outcome_margin: 0.2
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate: 0.0001
+    batch_size: 32
+    curriculum_switch: []
+    curriculum:
+    - 1
+  validator_training_kwargs:
+    learning_rate: 0.0002
+    real_quantile: 0.1858095438689481
+  recent_buffer_kwargs:
+    buffer_size: 10000
   validator_acceptance: calibrated
-  model_predict_termination: true
-  model_round_reward: true
-  model_termination_weight: 10.0
-  model_outcome_margin: 0.2
-  model_curriculum: *id003
-  validator_real_quantile: 0.1858095438689481
 MinAtar/Seaquest-v1:
-  env_wrapper: *id001
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -184,21 +211,27 @@ MinAtar/Seaquest-v1:
   use_validator: true
   validator_threshold: 0.8
   imagined_train_freq: 4
-  imagined_update_schedule: spread
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_learning_rate: 0.0001
-  validator_learning_rate: 0.0002
-  model_batch_size: 32
-  model_curriculum_switch: *id002
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: spread
+    buffer_size: null
+  model_kwargs:
+    arch: small
+    predict_termination: true
+    round_reward: true
+    termination_weight: 10.0
+    outcome_margin: 0.2
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    learning_rate: 0.0001
+    batch_size: 32
+    curriculum_switch: []
+    curriculum:
+    - 1
+  validator_training_kwargs:
+    learning_rate: 0.0002
+    real_quantile: 0.1858095438689481
+  recent_buffer_kwargs:
+    buffer_size: 10000
   validator_acceptance: calibrated
-  model_predict_termination: true
-  model_round_reward: true
-  model_termination_weight: 10.0
-  model_outcome_margin: 0.2
-  model_curriculum: *id003
-  validator_real_quantile: 0.1858095438689481

@@ -1,7 +1,7 @@
 # Rollout-Dyna-DQN (Holland et al. 2018): dyna_dqn.yml with the validator off, same class, same settings otherwise.
 # Generated from dyna_dqn.yml by python -m sb3_dyna.zoo_variants; edit dyna_dqn.yml and regenerate.
 atari:
-  env_wrapper: &id001
+  env_wrapper:
   - stable_baselines3.common.atari_wrappers.AtariWrapper
   frame_stack: 4
   policy: CnnPolicy
@@ -23,31 +23,38 @@ atari:
   planning_freq: 1000
   use_validator: false
   validator_threshold: 0.8
-  sticky_action_prob: 0.25
   imagined_train_freq: 4
-  imagined_update_schedule: burst
-  imagined_buffer_size: null
-  model_arch: nature
-  model_learning_starts: 1600
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_batch_size: 32
-  model_curriculum: &id002
-  - 1
-  - 3
-  - 5
-  model_curriculum_switch: &id003
-  - 3000
-  - 6000
-  model_learning_rate: &id004
-  - 0.0001
-  - 1.0e-05
-  - 1.0e-05
-  validator_learning_rate: 0.0002
   frame_loss_clip: 15.0
-  recent_buffer_size: 10000
+  planner_kwargs:
+    sticky_action_prob: 0.25
+  imagined_kwargs:
+    update_schedule: burst
+    buffer_size: null
+  model_kwargs:
+    arch: nature
+  model_training_kwargs:
+    learning_starts: 1600
+    train_freq: 250
+    gradient_steps: 25
+    batch_size: 32
+    curriculum:
+    - 1
+    - 3
+    - 5
+    curriculum_switch:
+    - 3000
+    - 6000
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 PongNoFrameskip-v4:
-  env_wrapper: *id001
+  env_wrapper:
+  - stable_baselines3.common.atari_wrappers.AtariWrapper
   frame_stack: 4
   policy: CnnPolicy
   n_timesteps: 100000.0
@@ -68,23 +75,38 @@ PongNoFrameskip-v4:
   planning_freq: 1000
   use_validator: false
   validator_threshold: 0.8
-  sticky_action_prob: 0.25
   imagined_train_freq: 4
-  imagined_update_schedule: burst
-  imagined_buffer_size: null
-  model_arch: nature
-  model_learning_starts: 1600
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_batch_size: 32
-  model_curriculum: *id002
-  model_curriculum_switch: *id003
-  model_learning_rate: *id004
-  validator_learning_rate: 0.0002
   frame_loss_clip: 15.0
-  recent_buffer_size: 10000
+  planner_kwargs:
+    sticky_action_prob: 0.25
+  imagined_kwargs:
+    update_schedule: burst
+    buffer_size: null
+  model_kwargs:
+    arch: nature
+  model_training_kwargs:
+    learning_starts: 1600
+    train_freq: 250
+    gradient_steps: 25
+    batch_size: 32
+    curriculum:
+    - 1
+    - 3
+    - 5
+    curriculum_switch:
+    - 3000
+    - 6000
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 SpaceInvadersNoFrameskip-v4:
-  env_wrapper: *id001
+  env_wrapper:
+  - stable_baselines3.common.atari_wrappers.AtariWrapper
   frame_stack: 4
   policy: CnnPolicy
   n_timesteps: 100000.0
@@ -105,23 +127,38 @@ SpaceInvadersNoFrameskip-v4:
   planning_freq: 1000
   use_validator: false
   validator_threshold: 0.8
-  sticky_action_prob: 0.25
   imagined_train_freq: 4
-  imagined_update_schedule: burst
-  imagined_buffer_size: null
-  model_arch: nature
-  model_learning_starts: 1600
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_batch_size: 32
-  model_curriculum: *id002
-  model_curriculum_switch: *id003
-  model_learning_rate: *id004
-  validator_learning_rate: 0.0002
   frame_loss_clip: 15.0
-  recent_buffer_size: 10000
+  planner_kwargs:
+    sticky_action_prob: 0.25
+  imagined_kwargs:
+    update_schedule: burst
+    buffer_size: null
+  model_kwargs:
+    arch: nature
+  model_training_kwargs:
+    learning_starts: 1600
+    train_freq: 250
+    gradient_steps: 25
+    batch_size: 32
+    curriculum:
+    - 1
+    - 3
+    - 5
+    curriculum_switch:
+    - 3000
+    - 6000
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 MsPacmanNoFrameskip-v4:
-  env_wrapper: *id001
+  env_wrapper:
+  - stable_baselines3.common.atari_wrappers.AtariWrapper
   frame_stack: 4
   policy: CnnPolicy
   n_timesteps: 100000.0
@@ -142,23 +179,38 @@ MsPacmanNoFrameskip-v4:
   planning_freq: 1000
   use_validator: false
   validator_threshold: 0.8
-  sticky_action_prob: 0.25
   imagined_train_freq: 4
-  imagined_update_schedule: burst
-  imagined_buffer_size: null
-  model_arch: nature
-  model_learning_starts: 1600
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_batch_size: 32
-  model_curriculum: *id002
-  model_curriculum_switch: *id003
-  model_learning_rate: *id004
-  validator_learning_rate: 0.0002
   frame_loss_clip: 15.0
-  recent_buffer_size: 10000
+  planner_kwargs:
+    sticky_action_prob: 0.25
+  imagined_kwargs:
+    update_schedule: burst
+    buffer_size: null
+  model_kwargs:
+    arch: nature
+  model_training_kwargs:
+    learning_starts: 1600
+    train_freq: 250
+    gradient_steps: 25
+    batch_size: 32
+    curriculum:
+    - 1
+    - 3
+    - 5
+    curriculum_switch:
+    - 3000
+    - 6000
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 QbertNoFrameskip-v4:
-  env_wrapper: *id001
+  env_wrapper:
+  - stable_baselines3.common.atari_wrappers.AtariWrapper
   frame_stack: 4
   policy: CnnPolicy
   n_timesteps: 100000.0
@@ -179,23 +231,37 @@ QbertNoFrameskip-v4:
   planning_freq: 1000
   use_validator: false
   validator_threshold: 0.8
-  sticky_action_prob: 0.25
   imagined_train_freq: 4
-  imagined_update_schedule: burst
-  imagined_buffer_size: null
-  model_arch: nature
-  model_learning_starts: 1600
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_batch_size: 32
-  model_curriculum: *id002
-  model_curriculum_switch: *id003
-  model_learning_rate: *id004
-  validator_learning_rate: 0.0002
   frame_loss_clip: 15.0
-  recent_buffer_size: 10000
+  planner_kwargs:
+    sticky_action_prob: 0.25
+  imagined_kwargs:
+    update_schedule: burst
+    buffer_size: null
+  model_kwargs:
+    arch: nature
+  model_training_kwargs:
+    learning_starts: 1600
+    train_freq: 250
+    gradient_steps: 25
+    batch_size: 32
+    curriculum:
+    - 1
+    - 3
+    - 5
+    curriculum_switch:
+    - 3000
+    - 6000
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 minatar:
-  env_wrapper: &id005
+  env_wrapper:
   - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
@@ -216,21 +282,27 @@ minatar:
   use_validator: false
   validator_threshold: 0.8
   imagined_train_freq: 4
-  imagined_update_schedule: burst
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_batch_size: 32
-  model_learning_rate: &id006
-  - 0.0001
-  - 1.0e-05
-  - 1.0e-05
-  validator_learning_rate: 0.0002
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: burst
+    buffer_size: null
+  model_kwargs:
+    arch: small
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    batch_size: 32
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 MinAtar/Breakout-v1:
-  env_wrapper: *id005
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -250,18 +322,27 @@ MinAtar/Breakout-v1:
   use_validator: false
   validator_threshold: 0.8
   imagined_train_freq: 4
-  imagined_update_schedule: burst
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_batch_size: 32
-  model_learning_rate: *id006
-  validator_learning_rate: 0.0002
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: burst
+    buffer_size: null
+  model_kwargs:
+    arch: small
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    batch_size: 32
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 MinAtar/Freeway-v1:
-  env_wrapper: *id005
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -281,18 +362,27 @@ MinAtar/Freeway-v1:
   use_validator: false
   validator_threshold: 0.8
   imagined_train_freq: 4
-  imagined_update_schedule: burst
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_batch_size: 32
-  model_learning_rate: *id006
-  validator_learning_rate: 0.0002
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: burst
+    buffer_size: null
+  model_kwargs:
+    arch: small
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    batch_size: 32
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 MinAtar/Asterix-v1:
-  env_wrapper: *id005
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -312,18 +402,27 @@ MinAtar/Asterix-v1:
   use_validator: false
   validator_threshold: 0.8
   imagined_train_freq: 4
-  imagined_update_schedule: burst
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_batch_size: 32
-  model_learning_rate: *id006
-  validator_learning_rate: 0.0002
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: burst
+    buffer_size: null
+  model_kwargs:
+    arch: small
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    batch_size: 32
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 MinAtar/SpaceInvaders-v1:
-  env_wrapper: *id005
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -343,18 +442,27 @@ MinAtar/SpaceInvaders-v1:
   use_validator: false
   validator_threshold: 0.8
   imagined_train_freq: 4
-  imagined_update_schedule: burst
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_batch_size: 32
-  model_learning_rate: *id006
-  validator_learning_rate: 0.0002
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: burst
+    buffer_size: null
+  model_kwargs:
+    arch: small
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    batch_size: 32
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 MinAtar/Seaquest-v1:
-  env_wrapper: *id005
+  env_wrapper:
+  - sb3_dyna.envs.MinAtarWrapper
   policy: MinAtarPolicy
   n_timesteps: 100000.0
   buffer_size: 100000
@@ -374,16 +482,24 @@ MinAtar/Seaquest-v1:
   use_validator: false
   validator_threshold: 0.8
   imagined_train_freq: 4
-  imagined_update_schedule: burst
-  imagined_buffer_size: null
-  model_arch: small
-  model_learning_starts: 1000
-  model_train_freq: 250
-  model_gradient_steps: 25
-  model_batch_size: 32
-  model_learning_rate: *id006
-  validator_learning_rate: 0.0002
-  recent_buffer_size: 10000
+  imagined_kwargs:
+    update_schedule: burst
+    buffer_size: null
+  model_kwargs:
+    arch: small
+  model_training_kwargs:
+    learning_starts: 1000
+    train_freq: 250
+    gradient_steps: 25
+    batch_size: 32
+    learning_rate:
+    - 0.0001
+    - 1.0e-05
+    - 1.0e-05
+  validator_training_kwargs:
+    learning_rate: 0.0002
+  recent_buffer_kwargs:
+    buffer_size: 10000
 CartPole-v1:
   policy: MlpPolicy
   n_timesteps: 50000.0
