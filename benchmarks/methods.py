@@ -376,6 +376,13 @@ METHODS: dict[str, Method] = {
         {"ground_truth_acceptance": True, "use_validator": False},
         controls="the validator's mistakes on sampled steps: what valid sampled rows can buy",
     ),
+    "dyna_sampled_truth_k10": sampled(
+        "dyna_sampled_truth with rollouts up to 10 steps, the ceiling's own depth (planning_horizon=10; the sampling "
+        "model's config uses 5)",
+        {"ground_truth_acceptance": True, "use_validator": False, "planning_horizon": 10},
+        controls="the rollouts' depth: the ceiling's gain on SpaceInvaders needs 10-step rollouts (2-step ones at 4x "
+        "the rollouts gain little)",
+    ),
     "dyna_sampled_all": sampled(
         "the sampling model, every imagined step accepted (no validator); validity logged",
         {"use_validator": False, "ground_truth_metrics": True},

@@ -54,6 +54,7 @@ ONLINE_METHODS = (
     "dyna_validator_tuned",
     "dyna_sampled",
     "dyna_sampled_truth",
+    "dyna_sampled_truth_k10",
     "dyna_sampled_all",
     "dyna_sampled_frame_prior",
     "dyna_sampled_event_first",
