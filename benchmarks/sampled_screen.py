@@ -75,12 +75,20 @@ def outcome(frame: np.ndarray, reward: float, terminal: bool) -> Outcome:
 
 
 def collect(
-    game: str, n_train: int, n_held_out: int, history: int, seed: int, policy: Any = None, epsilon: float = 0.05
+    game: str,
+    n_train: int,
+    n_held_out: int,
+    history: int,
+    seed: int,
+    policy: Any = None,
+    epsilon: float = 0.05,
+    policy_trains: bool = False,
 ) -> tuple[Transitions, Transitions, int]:
     """``n_train`` then ``n_held_out`` steps of uniformly random play, one environment throughout (no time limit
     but the game's own); the held-out rows keep a snapshot. With ``policy`` (a trained SB3 model of the gym id),
-    the held-out steps are its epsilon-greedy play instead, on the states a trained agent plans from. Returns the
-    two splits and the number of actions."""
+    the held-out steps are its epsilon-greedy play instead, on the states a trained agent plans from; with
+    ``policy_trains`` the training steps too (Freeway: random play never scores, so never redraws the cars). Returns
+    the two splits and the number of actions."""
     env = Environment(game, sticky_action_prob=0.1)
     env.seed(seed)
     env.reset()
@@ -97,7 +105,7 @@ def collect(
         action_set = make_minatar_env(gym_id).envs[0].unwrapped.action_set  # type: ignore[attr-defined]
     for i in range(n_train + n_held_out):
         action = int(rng.integers(n_actions))
-        if policy is not None and i >= n_train and rng.random() >= epsilon:
+        if policy is not None and (i >= n_train or policy_trains) and rng.random() >= epsilon:
             action = int(action_set[int(policy.predict(frame[None], deterministic=True)[0][0])])
         if i >= n_train:
             snapshots.append(pickle.dumps(env, protocol=pickle.HIGHEST_PROTOCOL))
@@ -348,6 +356,7 @@ def main() -> None:
     parser.add_argument("--log-every", type=int, default=1000)
     parser.add_argument("--policy", default=None, help="a trained model's zip: the held-out steps are its play")
     parser.add_argument("--policy-epsilon", type=float, default=0.05, help="its random actions' share")
+    parser.add_argument("--policy-trains", action="store_true", help="the policy plays the training steps too")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--device", default="auto", help="auto: cuda where available")
@@ -364,7 +373,9 @@ def main() -> None:
         from sb3_dyna import DynaDQN
 
         policy = DynaDQN.load(args.policy, device="cpu")
-    train_rows, held_out, n_actions = collect(args.game, args.train, args.held_out, args.history, args.seed, policy, args.policy_epsilon)
+    train_rows, held_out, n_actions = collect(
+        args.game, args.train, args.held_out, args.history, args.seed, policy, args.policy_epsilon, args.policy_trains
+    )
     collect_s = time.perf_counter() - t0
     _, _, channels, height, width = train_rows.frames.shape
     print(

@@ -33,7 +33,9 @@ def table(folder: Path) -> str:
     for run in runs:
         n, model = run["numbers"], run["settings"]["model"]
         name = f"{run['tag']} (n_outcomes {model['n_outcomes']}, history {model['history']})"
-        play = "trained agent" if run["settings"].get("policy") else "random"
+        play = "random"
+        if run["settings"].get("policy"):
+            play = "trained agent (also trained on)" if run["settings"].get("policy_trains") else "trained agent"
         lines.append(
             f"| {run['game']} | {name} | {play} | {percent(n['valid_1step'])} | {percent(n['valid_through_k'][-1])} | "
             f"{percent(n['exact_1step'])} | {percent(n['copy_last_exact'])} | {n['unseen_mass']:.3f} | "
