@@ -10,6 +10,9 @@ was trained on instead.
 
     python benchmarks/sampled_screen.py --game asterix --tag mix32_diag --save-model asterix_mix32.pt
     python benchmarks/event_frames.py --game asterix --model asterix_mix32.pt [--train 10000 --held-out 2000] [--split train]
+
+A screen of a trained agent's play (``--policy ... [--policy-epsilon E] [--policy-trains]``) is read with the same
+flags.
 """
 
 import argparse
@@ -29,13 +32,23 @@ def main() -> None:
     parser.add_argument("--held-out", type=int, default=2_000, help="as the screen's --held-out")
     parser.add_argument("--seed", type=int, default=0, help="as the screen's --seed")
     parser.add_argument("--split", choices=("held-out", "train"), default="held-out", help="the steps to read")
+    parser.add_argument("--policy", default=None, help="as the screen's --policy")
+    parser.add_argument("--policy-epsilon", type=float, default=0.05, help="as the screen's --policy-epsilon")
+    parser.add_argument("--policy-trains", action="store_true", help="as the screen's --policy-trains")
     args = parser.parse_args()
     th.set_num_threads(1)
     saved = th.load(args.model)
     model = SampledDynamics(**saved["kwargs"])
     model.load_state_dict(saved["state_dict"])
     model.eval()
-    train, held_out, _ = collect(args.game, args.train, args.held_out, model.history, args.seed)
+    policy = None
+    if args.policy:
+        from sb3_dyna import DynaDQN
+
+        policy = DynaDQN.load(args.policy, device="cpu")
+    train, held_out, _ = collect(
+        args.game, args.train, args.held_out, model.history, args.seed, policy, args.policy_epsilon, args.policy_trains
+    )
     held = held_out if args.split == "held-out" else train
     channels = sorted(Environment(args.game).env.channels.items(), key=lambda item: item[1])
     with th.inference_mode():  # in chunks: a frame scorer's activations are rows x outcomes x channels x cells

@@ -388,6 +388,24 @@ METHODS: dict[str, Method] = {
         {"use_validator": False, "ground_truth_metrics": True},
         controls="the validator: does it beat accepting everything?",
     ),
+    "dyna_sampled_h8": sampled(
+        "dyna_sampled with 8 frames of history (model_kwargs history=8): Freeway's cars move every 2 to 6 frames on "
+        "countdowns one frame does not show, and a window of 4 frames misses the last move of the slow ones",
+        {"ground_truth_metrics": True, "model_kwargs": {"history": 8}},
+        controls="the history's length: hidden timers longer than the window",
+    ),
+    "dyna_sampled_h12": sampled(
+        "dyna_sampled with 12 frames of history (model_kwargs history=12): SpaceInvaders' alien move and shot timers "
+        "run up to 12 and 10 frames",
+        {"ground_truth_metrics": True, "model_kwargs": {"history": 12}},
+        controls="the history's length: hidden timers longer than the window",
+    ),
+    "dyna_sampled_g50": sampled(
+        "dyna_sampled with twice the model's updates (model_training_kwargs gradient_steps=50 every 500 real steps): "
+        "at 25 the model sees each recent transition about 0.8 times before the buffer turns over",
+        {"ground_truth_metrics": True, "model_training_kwargs": {"gradient_steps": 50}},
+        controls="the model's training budget online",
+    ),
     "dyna_sampled_frame_prior": sampled(
         "dyna_sampled with the prior also reading each outcome's frame (model_kwargs frame_prior=32: a conv net scores "
         "every outcome's drawn frame beside the newest frame and the action)",
