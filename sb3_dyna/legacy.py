@@ -55,7 +55,9 @@ def restore_saved_settings(model: Any) -> None:
     legacy = {name: state.pop(name) for name in list(state) if name in LEGACY_NAMES}
     for name, value in legacy.items():
         group, key = LEGACY_NAMES[name]
-        state.setdefault(group, {})[key] = value
+        # a copy: a group given to load() (rl_zoo3's --trained-agent passes the YAML entry's) is the caller's dict;
+        # its keys win over the zip's, as SB3's load lets its keyword arguments win over the saved attributes
+        state[group] = {key: value, **(state.get(group) or {})}
     for group in GROUPS:
         state.setdefault(group, {})
     for name, value in CLASS_DEFAULTS.items():

@@ -654,8 +654,9 @@ def default(name: str) -> Any:
 
 def grouped(kwargs: Mapping[str, Any]) -> dict[str, Any]:
     """
-    Keyword arguments with the flat names of 0.1 moved into their groups (no warning): for settings read from a file
-    written before the groups, such as zoo_configs' entries. A flat name overrides the same key given in its group.
+    Keyword arguments with the flat names of 0.1 moved into their groups (no warning): for settings written in those
+    names, such as the benchmark methods' switches or a config of 0.1. A flat name overrides the same key given in
+    its group.
     """
     out = {key: value for key, value in kwargs.items() if key not in LEGACY_NAMES}
     for name, value in kwargs.items():
@@ -674,8 +675,8 @@ def merged(*layers: Mapping[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for layer in layers:
         for key, value in grouped(layer).items():
-            if key in GROUPS and isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
-                value = {**out[key], **value}
+            if key in GROUPS and isinstance(value, Mapping):  # a new dict: the layers' own are never shared out
+                value = {**(out[key] if isinstance(out.get(key), Mapping) else {}), **value}
             out[key] = value
     return out
 

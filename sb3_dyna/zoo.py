@@ -9,6 +9,7 @@ tables, then hands over to rl_zoo3's own ``train`` and ``enjoy``. Every rl_zoo3 
     sb3-dyna enjoy --algo dyna_dqn --env PongNoFrameskip-v4 -f logs/
 """
 
+import functools
 import inspect
 import sys
 from itertools import takewhile
@@ -89,9 +90,47 @@ def register() -> None:
 
     gym.register_envs(ale_py)
     register_minatar()
+    from rl_zoo3.exp_manager import ExperimentManager
+
     ALGOS[ALGO] = DynaDQN
     HYPERPARAMS_SAMPLER[ALGO] = sample_dyna_dqn_params
     HYPERPARAMS_CONVERTER[ALGO] = convert_dyna_dqn_params  # type: ignore[assignment]  # its argument's name differs
+    if not hasattr(ExperimentManager.read_hyperparameters, "merges_groups"):
+        ExperimentManager.read_hyperparameters = _merging_groups(ExperimentManager.read_hyperparameters)  # type: ignore[method-assign]
+
+
+def over_entry(entry: dict[str, Any], custom: dict[str, Any]) -> dict[str, Any]:
+    """``--hyperparams`` as rl_zoo3 will lay them over a YAML entry: each ``*_kwargs`` group given there completed
+    with the entry's other keys of that group, so that ``model_training_kwargs:"dict(train_freq=500)"`` changes one
+    setting instead of dropping the entry's others."""
+    return {
+        key: {**entry[key], **value} if key in GROUPS and isinstance(value, dict) and isinstance(entry.get(key), dict) else value
+        for key, value in custom.items()
+    }
+
+
+def _merging_groups(read: Any) -> Any:
+    """rl_zoo3's ``ExperimentManager.read_hyperparameters``, its ``--hyperparams`` merged into ``dyna_dqn``'s groups
+    key by key (rl_zoo3 updates the entry shallowly)."""
+
+    @functools.wraps(read)
+    def read_hyperparameters(self: Any) -> Any:
+        custom = self.custom_hyperparams
+        if self.algo != ALGO or not custom or not str(self.config).endswith((".yml", ".yaml")):
+            return read(self)
+        name = entry_for(self.config, self.env_name.gym_id)
+        if name is None:
+            return read(self)
+        with open(self.config) as file:
+            entry = yaml.safe_load(file)[name]
+        self.custom_hyperparams = over_entry(entry, custom)
+        try:
+            return read(self)
+        finally:
+            self.custom_hyperparams = custom
+
+    read_hyperparameters.merges_groups = True  # type: ignore[attr-defined]
+    return read_hyperparameters
 
 
 def check_config(path: str | Path) -> None:

@@ -159,6 +159,32 @@ def test_a_zip_saved_before_the_settings_were_grouped_loads_predicts_and_continu
     assert again.settings == model.settings and again.model_training_kwargs["train_freq"] == saved["model_train_freq"]
 
 
+def test_a_group_given_to_load_wins_over_a_zip_of_flat_names_and_stays_the_callers():
+    """rl_zoo3's --trained-agent loads with the YAML entry's groups as keywords: as SB3's load lets keywords win over
+    saved attributes, a key given there wins over the 0.1 zip's flat value, the zip fills the others, and the
+    caller's dict is not written into."""
+    meta = json.loads((FIXTURES / "legacy_cartpole.json").read_text())
+    given = {"train_freq": meta["seeded_settings"]["model_train_freq"] + 7}
+    model = DynaDQN.load(FIXTURES / "legacy_cartpole.zip", device="cpu", model_training_kwargs=given)
+    assert model.settings.model_training.train_freq == given["train_freq"]
+    assert model.settings.imagined.update_schedule == meta["seeded_settings"]["imagined_update_schedule"]
+    assert given == {"train_freq": meta["seeded_settings"]["model_train_freq"] + 7}
+
+
+def test_merged_layers_settings_key_by_key_inside_a_group_and_shares_no_dict():
+    entry = {"planning_horizon": 10, "model_training_kwargs": {"train_freq": 250, "learning_rate": 1e-4}}
+    over = {"planning_horizon": 5, "model_training_kwargs": {"train_freq": 500}, "model_batch_size": 8, "model_kwargs": {"arch": "small"}}
+    out = settings.merged(entry, over)
+    assert out == {
+        "planning_horizon": 5,
+        "model_training_kwargs": {"train_freq": 500, "learning_rate": 1e-4, "batch_size": 8},  # a flat name joins its group
+        "model_kwargs": {"arch": "small"},
+    }
+    out["model_kwargs"]["arch"] = "nature"
+    out["model_training_kwargs"]["train_freq"] = 1
+    assert over["model_kwargs"] == {"arch": "small"} and entry["model_training_kwargs"]["train_freq"] == 250
+
+
 def test_the_shipped_yaml_files_pass_the_generated_check():
     for path in sorted((pathlib.Path(__file__).parent.parent / "zoo_configs").glob("*.yml")):
         check_config(path)  # raises, naming file, entry and key

@@ -14,16 +14,14 @@ from sb3_dyna.zoo import check_config, with_minatar_time_limit
 
 ROOT = Path(__file__).resolve().parent.parent
 CONF = str(ROOT / "zoo_configs" / "dyna_dqn.yml")
-# small budgets: learning and planning start early, few rollouts
+# small budgets: learning and planning start early, few rollouts (a group given here keeps the entry's other keys)
 FAST = [
     "learning_starts:100",
-    "model_learning_starts:100",
     "planning_freq:100",
-    "model_train_freq:100",
-    "model_gradient_steps:5",
-    "validator_gradient_steps:5",
     "n_rollouts:8",
     "buffer_size:5000",
+    "model_training_kwargs:dict(learning_starts=100,train_freq=100,gradient_steps=5)",
+    "validator_training_kwargs:dict(gradient_steps=5)",
 ]
 
 
@@ -61,6 +59,10 @@ def test_train_from_yaml(tmp_path, env_id, steps):
     assert model.sa_beta == 0.7  # from --hyperparams
     assert (model.planning_horizon, model.validator_threshold, model.n_rollouts) == (10, 0.8, 8)  # YAML, then flag
     assert model.gamma == (0.99 if "MinAtar" in env_id else 0.95)
+    training = model.settings.model_training  # the flag's keys over the entry's model_training_kwargs, the rest kept
+    assert (training.train_freq, training.gradient_steps, training.batch_size) == (100, 5, 32)
+    assert list(training.learning_rate) == [1e-4, 1e-5, 1e-5]
+    assert model.settings.validator_training.learning_rate == 2e-4
     (args,) = glob.glob(str(tmp_path / "dyna_dqn" / "**" / "args.yml"), recursive=True)
     assert ("max_episode_steps: 10000" in Path(args).read_text()) == ("MinAtar" in env_id)  # rl_zoo3 recorded the limit
 
