@@ -19,7 +19,7 @@ import argparse
 
 import torch as th
 from minatar import Environment
-from sampled_screen import GAMES, collect
+from sampled_screen import GAMES, collect, load_policy, policy_arguments
 
 from sb3_dyna.sampled_model import SampledDynamics
 
@@ -32,22 +32,15 @@ def main() -> None:
     parser.add_argument("--held-out", type=int, default=2_000, help="as the screen's --held-out")
     parser.add_argument("--seed", type=int, default=0, help="as the screen's --seed")
     parser.add_argument("--split", choices=("held-out", "train"), default="held-out", help="the steps to read")
-    parser.add_argument("--policy", default=None, help="as the screen's --policy")
-    parser.add_argument("--policy-epsilon", type=float, default=0.05, help="as the screen's --policy-epsilon")
-    parser.add_argument("--policy-trains", action="store_true", help="as the screen's --policy-trains")
+    policy_arguments(parser)  # as the screen's
     args = parser.parse_args()
     th.set_num_threads(1)
     saved = th.load(args.model)
     model = SampledDynamics(**saved["kwargs"])
     model.load_state_dict(saved["state_dict"])
     model.eval()
-    policy = None
-    if args.policy:
-        from sb3_dyna import DynaDQN
-
-        policy = DynaDQN.load(args.policy, device="cpu")
     train, held_out, _ = collect(
-        args.game, args.train, args.held_out, model.history, args.seed, policy, args.policy_epsilon, args.policy_trains
+        args.game, args.train, args.held_out, model.history, args.seed, load_policy(args), args.policy_epsilon, args.policy_trains
     )
     held = held_out if args.split == "held-out" else train
     channels = sorted(Environment(args.game).env.channels.items(), key=lambda item: item[1])

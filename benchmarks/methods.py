@@ -86,6 +86,15 @@ def sampled(about: str, switches: dict, **kwargs: Any) -> Method:
     return Method(SAMPLED, about, {**switches, "planner_kwargs": VALIDITY}, "dyna_dqn_sampled.yml", "strong", **kwargs)
 
 
+def longer_history(frames: int, why: str) -> Method:
+    """``dyna_sampled`` with the model reading ``frames`` frames of history instead of 4, for hidden timers."""
+    return sampled(
+        f"dyna_sampled with {frames} frames of history (model_kwargs history={frames}): {why}",
+        {"ground_truth_metrics": True, "model_kwargs": {"history": frames}},
+        controls="the history's length: hidden timers longer than the window",
+    )
+
+
 METHODS: dict[str, Method] = {
     # the paper's protocol: zoo_configs/dyna_dqn.yml
     "dqn_eps": Method(
@@ -388,18 +397,12 @@ METHODS: dict[str, Method] = {
         {"use_validator": False, "ground_truth_metrics": True},
         controls="the validator: does it beat accepting everything?",
     ),
-    "dyna_sampled_h8": sampled(
-        "dyna_sampled with 8 frames of history (model_kwargs history=8): Freeway's cars move every 2 to 6 frames on "
-        "countdowns one frame does not show, and a window of 4 frames misses the last move of the slow ones",
-        {"ground_truth_metrics": True, "model_kwargs": {"history": 8}},
-        controls="the history's length: hidden timers longer than the window",
+    "dyna_sampled_h8": longer_history(
+        8,
+        "Freeway's cars move every 2 to 6 frames on countdowns one frame does not show, and a window of 4 frames misses "
+        "the last move of the slow ones",
     ),
-    "dyna_sampled_h12": sampled(
-        "dyna_sampled with 12 frames of history (model_kwargs history=12): SpaceInvaders' alien move and shot timers "
-        "run up to 12 and 10 frames",
-        {"ground_truth_metrics": True, "model_kwargs": {"history": 12}},
-        controls="the history's length: hidden timers longer than the window",
-    ),
+    "dyna_sampled_h12": longer_history(12, "SpaceInvaders' alien move and shot timers run up to 12 and 10 frames"),
     "dyna_sampled_g50": sampled(
         "dyna_sampled with twice the model's updates (model_training_kwargs gradient_steps=50 every 500 real steps): "
         "at 25 the model sees each recent transition about 0.8 times before the buffer turns over",

@@ -130,6 +130,22 @@ def collect(
     return rows(slice(0, n_train), []), rows(slice(n_train, None), snapshots), n_actions
 
 
+def policy_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of a screen of a trained agent's play (``collect``'s ``policy``, ``epsilon``, ``policy_trains``)."""
+    parser.add_argument("--policy", default=None, help="a trained model's zip: the held-out steps are its play")
+    parser.add_argument("--policy-epsilon", type=float, default=0.05, help="its random actions' share")
+    parser.add_argument("--policy-trains", action="store_true", help="the policy plays the training steps too")
+
+
+def load_policy(args: argparse.Namespace) -> Any:
+    """The ``--policy`` zip on the CPU, or None."""
+    if not args.policy:
+        return None
+    from sb3_dyna import DynaDQN
+
+    return DynaDQN.load(args.policy, device="cpu")
+
+
 def draw_outcomes(snapshot: bytes, action: int, seeds: np.ndarray) -> dict[Outcome, list[Any]]:
     """The emulator restored from ``snapshot`` steps ``action`` once per seed, each with a fresh RandomState
     (MinAtar draws sticky actions and spawns from it). Maps each distinct outcome to [count, the environment after
@@ -354,9 +370,7 @@ def main() -> None:
     parser.add_argument("--head-time-bits", type=int, choices=(0, 1), default=1, help="the outcome heads read the step's bit planes")
     parser.add_argument("--sample-batch", type=int, default=256, help="rows per sampling call (the timing's batch)")
     parser.add_argument("--log-every", type=int, default=1000)
-    parser.add_argument("--policy", default=None, help="a trained model's zip: the held-out steps are its play")
-    parser.add_argument("--policy-epsilon", type=float, default=0.05, help="its random actions' share")
-    parser.add_argument("--policy-trains", action="store_true", help="the policy plays the training steps too")
+    policy_arguments(parser)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--device", default="auto", help="auto: cuda where available")
@@ -368,11 +382,7 @@ def main() -> None:
     device = th.device(("cuda" if th.cuda.is_available() else "cpu") if args.device == "auto" else args.device)
 
     t0 = time.perf_counter()
-    policy = None
-    if args.policy:
-        from sb3_dyna import DynaDQN
-
-        policy = DynaDQN.load(args.policy, device="cpu")
+    policy = load_policy(args)
     train_rows, held_out, n_actions = collect(
         args.game, args.train, args.held_out, args.history, args.seed, policy, args.policy_epsilon, args.policy_trains
     )

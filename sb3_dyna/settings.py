@@ -666,18 +666,26 @@ def grouped(kwargs: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def layered(base: Mapping[str, Any], layer: Mapping[str, Any]) -> dict[str, Any]:
+    """``layer`` over ``base``: a value of ``layer`` wins, key by key inside a ``*_kwargs`` group (a new dict, so a
+    layer's own group dicts are never shared out)."""
+    out = dict(base)
+    for key, value in layer.items():
+        if key in GROUPS and isinstance(value, Mapping):
+            value = {**(out[key] if isinstance(out.get(key), Mapping) else {}), **value}
+        out[key] = value
+    return out
+
+
 def merged(*layers: Mapping[str, Any]) -> dict[str, Any]:
     """
     Settings given in layers (a zoo config's entry, then what a variant or a benchmark method sets over it), each
-    layer grouped as by ``grouped``: a later layer wins, key by key inside a group, so a layer that sets one model
+    layer grouped as by ``grouped`` and laid over the ones before by ``layered``: a layer that sets one model
     setting keeps the others of the entry's ``model_kwargs``.
     """
     out: dict[str, Any] = {}
     for layer in layers:
-        for key, value in grouped(layer).items():
-            if key in GROUPS and isinstance(value, Mapping):  # a new dict: the layers' own are never shared out
-                value = {**(out[key] if isinstance(out.get(key), Mapping) else {}), **value}
-            out[key] = value
+        out = layered(out, grouped(layer))
     return out
 
 

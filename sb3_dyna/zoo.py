@@ -21,7 +21,7 @@ import yaml
 
 from sb3_dyna.dyna_dqn import DynaDQN
 from sb3_dyna.envs import MINATAR_MAX_EPISODE_STEPS, register_minatar
-from sb3_dyna.settings import GROUPS, LEGACY_NAMES, SWITCH_NAMES
+from sb3_dyna.settings import GROUPS, LEGACY_NAMES, SWITCH_NAMES, layered
 
 ALGO = "dyna_dqn"
 CONFIGS = Path(__file__).resolve().parent / "zoo_configs"  # shipped with the package (package data)
@@ -99,16 +99,6 @@ def register() -> None:
         ExperimentManager.read_hyperparameters = _merging_groups(ExperimentManager.read_hyperparameters)  # type: ignore[method-assign]
 
 
-def over_entry(entry: dict[str, Any], custom: dict[str, Any]) -> dict[str, Any]:
-    """``--hyperparams`` as rl_zoo3 will lay them over a YAML entry: each ``*_kwargs`` group given there completed
-    with the entry's other keys of that group, so that ``model_training_kwargs:"dict(train_freq=500)"`` changes one
-    setting instead of dropping the entry's others."""
-    return {
-        key: {**entry[key], **value} if key in GROUPS and isinstance(value, dict) and isinstance(entry.get(key), dict) else value
-        for key, value in custom.items()
-    }
-
-
 def _merging_groups(read: Any) -> Any:
     """rl_zoo3's ``ExperimentManager.read_hyperparameters``, its ``--hyperparams`` merged into ``dyna_dqn``'s groups
     key by key (rl_zoo3 updates the entry shallowly)."""
@@ -123,7 +113,9 @@ def _merging_groups(read: Any) -> Any:
             return read(self)
         with open(self.config) as file:
             entry = yaml.safe_load(file)[name]
-        self.custom_hyperparams = over_entry(entry, custom)
+        # each *_kwargs group given completed with the entry's other keys of it, so that
+        # model_training_kwargs:"dict(train_freq=500)" changes one setting instead of dropping the entry's others
+        self.custom_hyperparams = {key: value for key, value in layered(entry, custom).items() if key in custom}
         try:
             return read(self)
         finally:
