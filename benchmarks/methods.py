@@ -392,6 +392,17 @@ METHODS: dict[str, Method] = {
         controls="the rollouts' depth: the ceiling's gain on SpaceInvaders needs 10-step rollouts (2-step ones at 4x "
         "the rollouts gain little)",
     ),
+    "dyna_sampled_truth_x5": sampled(
+        "dyna_sampled_truth with five times the rollouts (n_rollouts=500): rollouts stop at the first invalid step, so "
+        "at 100 they inject about 77k rows on SpaceInvaders against the ceiling's 376k; at 500 about as many",
+        {"ground_truth_acceptance": True, "use_validator": False, "n_rollouts": 500},
+        controls="the volume of valid rows: do the model's valid rows pay at the ceiling's count?",
+    ),
+    "dyna_sampled_x5": sampled(
+        "dyna_sampled with five times the rollouts (n_rollouts=500): the validator's rows at about the ceiling's volume",
+        {"ground_truth_metrics": True, "n_rollouts": 500},
+        controls="the volume of rows the validator accepts, beside dyna_sampled_truth_x5",
+    ),
     "dyna_sampled_all": sampled(
         "the sampling model, every imagined step accepted (no validator); validity logged",
         {"use_validator": False, "ground_truth_metrics": True},
@@ -401,6 +412,13 @@ METHODS: dict[str, Method] = {
         8,
         "Freeway's cars move every 2 to 6 frames on countdowns one frame does not show, and a window of 4 frames misses "
         "the last move of the slow ones",
+    ),
+    "dyna_sampled_h8_r40k": sampled(
+        "dyna_sampled_h8 with a recent buffer of 40,000 real steps (recent_buffer_kwargs buffer_size=40000): the model "
+        "trains on the recent buffer, and 10,000 steps are four Freeway episodes; offline, 40k steps of the agent's play "
+        "lift the 8-frame model from 62.9% to 77.3% valid one step ahead",
+        {"ground_truth_metrics": True, "model_kwargs": {"history": 8}, "recent_buffer_kwargs": {"buffer_size": 40000}},
+        controls="the model's data: how many recent real steps it trains on (planning starts are drawn from them too)",
     ),
     "dyna_sampled_h12": longer_history(12, "SpaceInvaders' alien move and shot timers run up to 12 and 10 frames"),
     "dyna_sampled_g50": sampled(
