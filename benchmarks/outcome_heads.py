@@ -185,7 +185,7 @@ def main() -> None:
                 heads = train_heads(dynamics, other, updates, args.seed, reset, args.batch_size)
                 numbers[key] = {"updates": updates, "train_steps": args.train_steps, **judge_heads(heads, False)}
     with th.no_grad():
-        frame, reward, _ = dynamics.sample(*inputs, generator=th.Generator().manual_seed(args.seed))
+        frame, reward, _, _ = dynamics.sample(*inputs, generator=th.Generator().manual_seed(args.seed))
         exact, drawn_reward = (frame == next_frames).flatten(1).all(1), reward != 0
         numbers["drawn"] = {
             "frames_exact": round(exact.double().mean().item(), 4),

@@ -19,7 +19,9 @@ its step. On the held-out states the model draws one step, and the emulator rest
   ``rewarded_recall`` (of the recorded rewarded steps, those drawn rewarded); the same for terminal rows;
 - ``valid_1step_unrewarded``: only the states whose draws hold no reward (on Freeway a rewarded step redraws
   every car, far more outcomes than 64 draws cover);
-- ``bits_per_frame``: held-out -log2 p(real next frame), importance-sampled.
+- ``bits_per_frame``: held-out -log2 p(real next frame), importance-sampled;
+- ``sure_share_{level}`` and ``valid_1step_sure_{level}``: the share of draws whose every cell is at least ``level``
+  sure (``model_kwargs`` ``min_cell_confidence``) and how many of those are valid.
 
     python benchmarks/sampled_screen.py --game breakout [--train 10000 --held-out 2000 --updates 6000] [--tag T]
 Writes benchmarks/results/sampled_screen/{game}__{tag}.json (or into --out).
@@ -42,6 +44,7 @@ from sb3_dyna.sampled_model import SampledDynamics
 RESULTS = Path(__file__).resolve().parent / "results" / "sampled_screen"
 GAMES = ("breakout", "freeway", "space_invaders", "asterix", "seaquest")
 BATCH = 32
+SURE_LEVELS = (0.9, 0.99)  # min_cell_confidence levels the one-step numbers report
 
 Outcome = tuple[bytes, float, bool]  # (next frame's bytes, clipped reward, terminal): what validity compares
 
@@ -206,27 +209,32 @@ def train(
     return time.perf_counter() - start, curve
 
 
-def predict(model: SampledDynamics, data: dict[str, th.Tensor], generator: th.Generator, batch: int) -> tuple[list[Outcome], float]:
-    """One drawn step per held-out row, in batches of ``batch``; returns the outcomes and the seconds of the draws
-    (the transfers to the host included)."""
+def predict(
+    model: SampledDynamics, data: dict[str, th.Tensor], generator: th.Generator, batch: int
+) -> tuple[list[Outcome], np.ndarray, float]:
+    """One drawn step per held-out row, in batches of ``batch``; returns the outcomes, each draw's confidence (its
+    least sure cell) and the seconds of the draws (the transfers to the host included)."""
     keys: list[Outcome] = []
+    confidences: list[np.ndarray] = []
     model.sample(
         data["frames"][:batch], data["previous_actions"][:batch], data["actions"][:batch], data["episode_steps"][:batch]
     )  # warm-up
     start = time.perf_counter()
     for i in range(0, len(data["frames"]), batch):
         rows = slice(i, i + batch)
-        frame, reward, done = model.sample(
+        frame, reward, done, confidence = model.sample(
             data["frames"][rows], data["previous_actions"][rows], data["actions"][rows], data["episode_steps"][rows], generator
         )
+        confidences.append(confidence.cpu().numpy())
         keys += [
             outcome(f, r, d) for f, r, d in zip(frame.to(th.uint8).cpu().numpy(), reward.cpu().numpy(), done.cpu().numpy(), strict=True)
         ]
-    return keys, time.perf_counter() - start
+    return keys, np.concatenate(confidences), time.perf_counter() - start
 
 
-def one_step(held_out: Transitions, keys: list[Outcome], n_draws: int, rng: np.random.Generator) -> dict[str, Any]:
-    """Each drawn step against ``n_draws`` emulator outcomes of its state and action (see the module docstring)."""
+def one_step(held_out: Transitions, keys: list[Outcome], confidence: np.ndarray, n_draws: int, rng: np.random.Generator) -> dict[str, Any]:
+    """Each drawn step against ``n_draws`` emulator outcomes of its state and action (see the module docstring);
+    ``confidence``: each draw's least sure cell (``SampledDynamics.sample``)."""
     n = len(keys)
     valid, exact, frame_valid = np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, bool)
     copy_exact, copy_valid, any_rewarded = np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, bool)
@@ -273,6 +281,9 @@ def one_step(held_out: Transitions, keys: list[Outcome], n_draws: int, rng: np.r
 
     return {
         "valid_1step": share(valid),
+        # the draws the model vouches for at model_kwargs min_cell_confidence = level, and how many of them are valid
+        **{f"sure_share_{level}": share(confidence >= level) for level in SURE_LEVELS},
+        **{f"valid_1step_sure_{level}": share(valid[confidence >= level]) for level in SURE_LEVELS},
         "exact_1step": share(exact),
         "valid_frame_1step": share(frame_valid),  # the frame alone among the draws' frames: the decoder's part
         "copy_last_exact": share(copy_exact),
@@ -324,7 +335,7 @@ def chains(
     for _ in range(depth):
         actions = rng.integers(n_actions, size=n)
         actions_t = th.as_tensor(actions, device=device)
-        frame, reward, done = model.sample(frames, previous, actions_t, steps, generator)
+        frame, reward, done, _ = model.sample(frames, previous, actions_t, steps, generator)
         drawn = zip(frame.to(th.uint8).cpu().numpy(), reward.cpu().numpy(), done.cpu().numpy(), strict=True)
         for j, (f, r, d) in enumerate(drawn):
             if not going[j]:
@@ -417,10 +428,10 @@ def main() -> None:
         the events are drawn, at those probabilities, so the draws differ)."""
         model.calibrated_outcomes = calibrated
         generator = th.Generator(device=device).manual_seed(args.seed)
-        keys, sample_s = predict(model, data, generator, args.sample_batch)
+        keys, confidence, sample_s = predict(model, data, generator, args.sample_batch)
         rng = np.random.default_rng(args.seed + 1)
         t0 = time.perf_counter()
-        numbers = one_step(held_out, keys, args.draws, rng)
+        numbers = one_step(held_out, keys, confidence, args.draws, rng)
         numbers.update(chains(model, held_out, args.chains, args.depth, args.draws, n_actions, rng, generator, device))
         return numbers, sample_s / max(len(keys), 1), time.perf_counter() - t0
 

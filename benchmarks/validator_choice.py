@@ -15,16 +15,43 @@ validity), and how often some outcome has it at all.
 Writes benchmarks/results/validator_choice/{model file's stem}.json (or into --out).
 """
 
+import argparse
 from pathlib import Path
 
 import torch as th
 from outcome_heads import load_sampling_model, play, play_arguments, write_result
 
+from sb3_dyna import DynaDQN
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import FrameValidator
 from sb3_dyna.sampled_model import OutcomeMixture
 
 RESULTS = Path(__file__).resolve().parent / "results" / "validator_choice"
+CHUNK = 4096  # rows per validator call
+
+
+def outcome_scores(validator: FrameValidator, spec: FrameSpec, data: dict[str, th.Tensor], frames: th.Tensor) -> th.Tensor:
+    """``(B, K)`` D's probability that each outcome's frame ``frames`` ``(B, K, C, H, W)`` is the real next frame."""
+    batch, k = frames.shape[:2]
+    newest = data["frames"][:, -1]  # storage form, as the planner's states
+    context, actions = spec.context(newest).repeat_interleave(k, 0), data["actions"].repeat_interleave(k, 0)
+    candidates = frames.flatten(0, 1).to(newest.dtype)
+    return th.cat(
+        [
+            validator.probability(context[i : i + CHUNK], candidates[i : i + CHUNK], actions[i : i + CHUNK])
+            for i in range(0, batch * k, CHUNK)
+        ]
+    ).view(batch, k)
+
+
+def validated_play(description: str | None, results: Path) -> tuple[argparse.Namespace, DynaDQN, str, dict[str, th.Tensor]]:
+    """A probe's options parsed, its ``--model`` loaded (refused without a validator), and that model's agent's play."""
+    parser = play_arguments(description, results)
+    args = parser.parse_args()
+    model, env_id = load_sampling_model(args, parser)
+    if model.validator is None:
+        parser.error(f"--model {args.model}: it plans without a validator (use_validator=False)")
+    return args, model, env_id, play(model, env_id, args.steps, args.epsilon, args.seed)
 
 
 def judge_outcomes(dynamics: OutcomeMixture, validator: FrameValidator, spec: FrameSpec, data: dict[str, th.Tensor]) -> dict:
@@ -46,17 +73,7 @@ def judge_outcomes(dynamics: OutcomeMixture, validator: FrameValidator, spec: Fr
         )
         frames = logits > 0  # (B, K, C, H, W): each outcome's frame, as a draw emits it
         is_real = (frames == data["next_frames"].bool()[:, None]).flatten(2).all(2).float()  # (B, K)
-        batch, k = frames.shape[:2]
-        newest = data["frames"][:, -1]  # storage form, as the planner's states
-        context, actions = spec.context(newest).repeat_interleave(k, 0), data["actions"].repeat_interleave(k, 0)
-        candidates = frames.flatten(0, 1).to(newest.dtype)
-        chunk = 4096
-        scores = th.cat(
-            [
-                validator.probability(context[i : i + chunk], candidates[i : i + chunk], actions[i : i + chunk])
-                for i in range(0, batch * k, chunk)
-            ]
-        ).view(batch, k)
+        scores = outcome_scores(validator, spec, data, frames)
         clamped = scores.clamp(1e-6, 1 - 1e-6)
         reweighted = (log_prior + (clamped / (1 - clamped)).log()).softmax(1)
         best = scores.argmax(1)
@@ -77,14 +94,9 @@ def judge_outcomes(dynamics: OutcomeMixture, validator: FrameValidator, spec: Fr
 
 
 def main() -> None:
-    parser = play_arguments(__doc__, RESULTS)
-    args = parser.parse_args()
-    model, env_id = load_sampling_model(args, parser)
-    if model.validator is None:
-        parser.error(f"--model {args.model}: it plans without a validator (use_validator=False)")
-    dynamics, validator, spec = model.env_model.dynamics, model.validator, model.frame_spec
-    data = play(model, env_id, args.steps, args.epsilon, args.seed)
-    numbers = judge_outcomes(dynamics, validator, spec, data)
+    args, model, env_id, data = validated_play(__doc__, RESULTS)
+    assert model.validator is not None
+    numbers = judge_outcomes(model.env_model.dynamics, model.validator, model.frame_spec, data)  # type: ignore[union-attr]
     write_result(args, env_id, numbers)
 
 

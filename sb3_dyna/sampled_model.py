@@ -32,7 +32,7 @@ recent real buffer at a rollout's start, from its own draws after), so the Q-net
 
 import inspect
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch as th
 import torch.nn.functional as F
@@ -46,6 +46,15 @@ from sb3_dyna.interfaces import ModelLoss, ModelState, SimulatedStep, WorldModel
 REWARD_VALUES = (-1.0, 0.0, 1.0)
 # a step's event (``event_first``): its reward class and whether it ends the episode, index 2 * reward class + terminated
 N_EVENTS = 2 * len(REWARD_VALUES)
+
+
+class Draw(NamedTuple):
+    """One drawn next step per row (``OutcomeMixture.sample``)."""
+
+    frame: th.Tensor  # (B, *frame_shape) floats: the drawn outcome's frame
+    reward: th.Tensor  # (B,) in {-1, 0, 1}
+    terminated: th.Tensor  # (B,) bool
+    confidence: th.Tensor  # (B,) the drawn frame's least sure cell, max(p, 1 - p) under its outcome (1: no doubt to read)
 
 
 def reward_classes(reward: th.Tensor) -> th.Tensor:
@@ -106,13 +115,17 @@ class OutcomeMixture(nn.Module):
         """The next frame of outcome ``z`` ``(B,)`` of each row, as floats."""
         raise NotImplementedError
 
+    def _confidence(self, outcomes: Any, z: th.Tensor) -> th.Tensor:
+        """``(B,)`` how sure outcome ``z`` is of its frame, in [1/2, 1]; ones where its parameters hold no doubt to read."""
+        return th.ones(len(z), device=z.device)
+
     def _event_first_loss(
         self, inputs: tuple[th.Tensor, ...], next_frame: th.Tensor, reward: th.Tensor, terminated: th.Tensor
     ) -> dict[str, th.Tensor]:
         """``loss`` of a subclass that draws the event first (``event_first``; the inputs as ``outcome_frames``')."""
         raise NotImplementedError
 
-    def _event_first_sample(self, inputs: tuple[th.Tensor, ...], generator: th.Generator | None) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    def _event_first_sample(self, inputs: tuple[th.Tensor, ...], generator: th.Generator | None) -> Draw:
         """``sample`` of a subclass that draws the event first."""
         raise NotImplementedError
 
@@ -228,13 +241,14 @@ class OutcomeMixture(nn.Module):
         actions: th.Tensor,
         episode_steps: th.Tensor,
         generator: th.Generator | None = None,
-    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    ) -> Draw:
         """
         Draw one next step per row: z from the prior, the frame of that outcome (``_draw``: its mode; the latent
         carries the step's randomness, so the frame stays coherent), then the outcome heads on that frame.
 
         :param generator: torch generator for z, on the inputs' device (None: torch's global one)
-        :return: the next frame ``(B, *frame_shape)`` as floats, the reward ``(B,)`` in {-1, 0, 1}, terminated ``(B,)`` bool
+        :return: the next frame ``(B, *frame_shape)`` as floats, the reward ``(B,)`` in {-1, 0, 1}, terminated
+            ``(B,)`` bool, and the drawn frame's confidence ``(B,)`` (``_confidence``)
         """
         if self.event_first:
             return self._event_first_sample((frames, previous_actions, actions, episode_steps), generator)
@@ -242,7 +256,7 @@ class OutcomeMixture(nn.Module):
         z = th.multinomial(log_prior.exp(), 1, generator=generator).squeeze(1)
         next_frame = self._draw(outcomes, z)
         reward, terminated = self.decide(*self.outcome_logits(frames[:, -1], next_frame, actions, episode_steps))
-        return next_frame, reward, terminated
+        return Draw(next_frame, reward, terminated, self._confidence(outcomes, z))
 
     def decide(self, reward_logits: th.Tensor, termination_logit: th.Tensor, calibrated: bool | None = None) -> tuple[th.Tensor, th.Tensor]:
         """
@@ -529,7 +543,7 @@ class SampledDynamics(OutcomeMixture):
         parts = {"frame": frame_loss, "reward": reward_loss, "termination": termination_loss}
         return {"loss": frame_loss + spread + reward_loss + termination_loss, **{k: v.detach() for k, v in parts.items()}}
 
-    def _event_first_sample(self, inputs: tuple[th.Tensor, ...], generator: th.Generator | None) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    def _event_first_sample(self, inputs: tuple[th.Tensor, ...], generator: th.Generator | None) -> Draw:
         """``sample`` with ``event_first``: the event drawn first (at its calibrated probabilities with
         ``calibrated_outcomes``), then z from the prior given it, then that outcome's frame."""
         encoded = self._encode(*inputs)
@@ -539,7 +553,7 @@ class SampledDynamics(OutcomeMixture):
         terminated = th.multinomial(log_termination[rows, reward_class].exp(), 1, generator=generator).squeeze(1)
         log_prior, outcomes = self._decode(encoded, 2 * reward_class + terminated)
         z = th.multinomial(log_prior.exp(), 1, generator=generator).squeeze(1)
-        return self._draw(outcomes, z), reward_values(reward_class, log_prior.dtype), terminated.bool()
+        return Draw(self._draw(outcomes, z), reward_values(reward_class, log_prior.dtype), terminated.bool(), self._confidence(outcomes, z))
 
     def _event_first_bits(self, inputs: tuple[th.Tensor, ...], next_frame: th.Tensor) -> th.Tensor:
         """``log_likelihood_bits`` with ``event_first``: the frame's likelihood summed over the six events, each at
@@ -579,6 +593,10 @@ class SampledDynamics(OutcomeMixture):
     def _draw(self, outcomes: th.Tensor, z: th.Tensor) -> th.Tensor:
         """The frame of outcome ``z``: its cells' logits > 0 (not drawn apart: the latent carries the randomness)."""
         return (outcomes[th.arange(len(z), device=z.device), z] > 0).float()
+
+    def _confidence(self, outcomes: th.Tensor, z: th.Tensor) -> th.Tensor:
+        """The least sure cell of outcome ``z``'s frame: min over cells of max(p, 1 - p) = sigmoid(|logit|)."""
+        return th.sigmoid(outcomes[th.arange(len(z), device=z.device), z].abs()).flatten(1).amin(1)
 
     def head_modules(self) -> list[nn.Module]:
         return [self.event_head] if self.event_head is not None else [self.outcome_conv, self.outcome_fc]
@@ -710,14 +728,34 @@ class SampledWorldModel(WorldModel):
         the whole state)
     :param arch: the validator's architecture preset (``Validator`` reads it from ``model_kwargs``); this model has
         its own architecture
+    :param min_cell_confidence: the model vouches for a drawn frame (``SimulatedStep.sure``, which the validator's
+        acceptance rule also asks for) only when every cell of it is at least this sure, max(p, 1 - p) under the
+        drawn outcome; 0 (the default): every draw. The model's own doubt ranks its draws better than the validator
+        does: on eight online models' own play (four games), ROC AUC 0.77-0.88 for the draw being the real frame
+        against D's 0.72-0.81 (``benchmarks/self_judgment.py``). Vectors have no cells to doubt: their draws are always sure.
+        Each draw's value is in ``SimulatedStep.extras["cell_confidence"]`` for an acceptance rule of your own
     :param dynamics_kwargs: the other arguments of ``SampledDynamics`` (``n_outcomes``, ``hidden``, ``time_bits``,
         ``reward_weight``, ``termination_weight``, ``head_time_bits``, ``spread``, ``event_frame_weight``,
         ``calibrated_outcomes``, ``frame_prior``, ``event_first``) or of ``VectorSampledDynamics`` (the same but
         ``head_time_bits``, ``event_frame_weight``, ``frame_prior`` and ``event_first``; ``min_std``)
     """
 
-    def __init__(self, spec: FrameSpec, n_actions: int, history: int | None = None, arch: str = "auto", **dynamics_kwargs) -> None:
+    def __init__(
+        self,
+        spec: FrameSpec,
+        n_actions: int,
+        history: int | None = None,
+        arch: str = "auto",
+        min_cell_confidence: float = 0.0,
+        **dynamics_kwargs,
+    ) -> None:
         super().__init__(spec, n_actions)
+        if isinstance(min_cell_confidence, bool) or not isinstance(min_cell_confidence, (int, float)) or not 0 <= min_cell_confidence < 1:
+            raise ValueError(
+                f"model_kwargs['min_cell_confidence']={min_cell_confidence!r} must be a number in [0, 1): the least "
+                "max(p, 1 - p) a drawn frame's cells may have for the model to vouch for it (0: every draw), e.g. 0.99"
+            )
+        self.min_cell_confidence = float(min_cell_confidence)
         binary_frames = spec.kind == "binary" and spec.is_image
         if not (binary_frames or spec.kind == "vector") or spec.n_stack != 1:
             raise ValueError(
@@ -738,7 +776,7 @@ class SampledWorldModel(WorldModel):
             raise ValueError(
                 f"model_kwargs {unknown} are not settings of model_class=SampledWorldModel's {dynamics_class.__name__} "
                 f"(for {'binary image frames' if binary_frames else 'state vectors'}); accepted: "
-                f"{', '.join(['history', 'arch', *accepted])}"
+                f"{', '.join(['history', 'arch', 'min_cell_confidence', *accepted])}"
             )
         self.dynamics: OutcomeMixture
         if binary_frames:
@@ -786,11 +824,13 @@ class SampledWorldModel(WorldModel):
     def step(self, state: ModelState, actions: th.Tensor) -> SimulatedStep:
         history, previous, episode_steps = state.memory
         frames = th.cat([history, state.obs[:, None]], 1)
-        frame, reward, terminated = self.dynamics.sample(frames, previous, actions, episode_steps)
-        frame = frame.to(state.obs.dtype)
+        draw = self.dynamics.sample(frames, previous, actions, episode_steps)
+        frame = draw.frame.to(state.obs.dtype)
         memory = (frames[:, 1:], actions, episode_steps + 1)
-        sure = th.ones_like(terminated)  # the outcome is drawn with the frame (read from it, or its event): no margin to vouch for
-        return SimulatedStep(frame, reward, terminated, sure, ModelState(frame, memory))
+        # the outcome is drawn with the frame (read from it, or its event): the model vouches for the frame's cells
+        sure = draw.confidence >= self.min_cell_confidence
+        extras = {"cell_confidence": draw.confidence}
+        return SimulatedStep(frame, draw.reward, draw.terminated, sure, ModelState(frame, memory), extras)
 
     def loss(self, windows: Windows) -> ModelLoss:
         if windows.history is None or windows.episode_steps is None:

@@ -35,7 +35,7 @@ def test_the_latent_draws_each_outcome_of_a_coin_flip_where_a_deterministic_mode
         optimizer.zero_grad()
         parts["loss"].backward()
         optimizer.step()
-    frames, rewards, terminated = model.sample(
+    frames, rewards, terminated, _ = model.sample(
         th.zeros(2000, 1, 1, 4, 4), zeros[:1].expand(2000), zeros[:1].expand(2000), zeros[:1].expand(2000)
     )
     first = (frames == outcomes[0]).flatten(1).all(1).float().mean().item()
@@ -80,7 +80,7 @@ def test_event_first_draws_the_events_at_their_calibrated_probabilities_and_the_
     rates = {}
     for calibrated in (False, True):
         model.calibrated_outcomes = calibrated
-        frames, rewards, terminated = model.sample(*inputs, generator=th.Generator().manual_seed(1))
+        frames, rewards, terminated, _ = model.sample(*inputs, generator=th.Generator().manual_seed(1))
         rates[calibrated] = ((rewards[actions == 1] == 1).float().mean().item(), terminated[actions == 0].float().mean().item())
         assert (rewards[actions == 0] != 0).float().mean() < 0.01  # action 0 never scores
         assert (terminated[actions == 1] == (rewards[actions == 1] == 1)).float().mean() > 0.99  # the joint event, as trained
@@ -144,7 +144,7 @@ def test_the_vector_latent_draws_each_branch_of_a_fork_where_a_regression_would_
         parts["loss"].backward()
         optimizer.step()
     x = th.full((2000, 1, 1), 1.5)
-    drawn, rewards, terminated = model.sample(x, zeros[:1].expand(2000), zeros[:1].expand(2000), zeros[:1].expand(2000))
+    drawn, rewards, terminated, _ = model.sample(x, zeros[:1].expand(2000), zeros[:1].expand(2000), zeros[:1].expand(2000))
     spec = FrameSpec(spaces.Box(-np.inf, np.inf, (1,), np.float32))
     up = spec.frames_match(drawn, th.full((2000, 1), 2.5)).float().mean().item()
     down = spec.frames_match(drawn, th.full((2000, 1), 0.5)).float().mean().item()
@@ -390,6 +390,37 @@ def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_pat
     state = model.env_model.state_dict()
     assert loaded.env_model.state_dict().keys() == state.keys()
     assert all(th.equal(state[k], v) for k, v in loaded.env_model.state_dict().items())
+
+
+def test_the_model_vouches_only_for_drawn_frames_whose_every_cell_is_sure_enough():
+    """``min_cell_confidence``: a step is ``sure`` (which the validator's acceptance rule also asks for) when the drawn
+    frame's least sure cell, sigmoid(|logit|), reaches the setting; the value travels in the step's extras."""
+    spec = FrameSpec(make_minatar_env("MinAtar/Breakout-v1").observation_space)
+    model = SampledWorldModel(spec, 3, history=2, hidden=8, n_outcomes=1, min_cell_confidence=0.9)
+    last = model.dynamics.decoder[-1]
+    th.nn.init.zeros_(last.weight)  # each channel's cells all at its bias: the frame and its doubt are set by hand
+    state = ModelState(
+        th.zeros(8, 4, 10, 10, dtype=th.uint8),
+        (th.zeros(8, 1, 4, 10, 10, dtype=th.uint8), th.zeros(8, dtype=th.long), th.zeros(8, dtype=th.long)),
+    )
+    actions = th.arange(8) % 3
+    for biases, least_sure in (((5.0, -5.0, 0.5, 4.0), 0.5), ((5.0, -5.0, -3.0, 4.0), 3.0)):
+        with th.no_grad():
+            last.bias.copy_(th.tensor(biases))
+        step = model.step(state, actions)
+        expected = float(th.sigmoid(th.tensor(least_sure)))  # 0.62, then 0.95
+        assert step.extras is not None and th.allclose(step.extras["cell_confidence"], th.full((8,), expected))
+        assert step.sure.tolist() == [expected >= 0.9] * 8
+        assert th.equal(step.frame[0].amax((1, 2)), th.tensor([b > 0 for b in biases], dtype=th.uint8))
+    model.min_cell_confidence = 0.96  # above the 0.95 of every cell now: nothing vouched for
+    assert not model.step(state, actions).sure.any()
+    with pytest.raises(ValueError, match=r"model_kwargs\['min_cell_confidence'\]=1.0 must be a number in \[0, 1\)"):
+        DynaDQN(
+            "MinAtarPolicy",
+            make_minatar_env("MinAtar/Breakout-v1"),
+            model_class=SampledWorldModel,
+            model_kwargs={"min_cell_confidence": 1.0},
+        )
 
 
 def test_the_sampling_model_names_what_it_cannot_model():
