@@ -6,6 +6,7 @@ baseline, the rewarded rows, bits per frame, the cost.
     python benchmarks/sampled_table.py [--results benchmarks/results/sampled_screen]
     python benchmarks/sampled_table.py --online [--seeds 0]    # the online runs beside the grid's, from strong_minatar/
     python benchmarks/sampled_table.py --online --seeds 0 1 2 --at-step 50000   # every run's curve up to 50k steps
+    python benchmarks/sampled_table.py --self-judgment   # the validator against the model's own doubt (self_judgment.py)
 """
 
 import argparse
@@ -113,14 +114,44 @@ def online_table(folder: Path, seeds: list[int], at_step: int | None = None) -> 
     return "\n".join(lines)
 
 
+SELF_JUDGMENT = Path(__file__).resolve().parent / "results" / "self_judgment"
+
+
+def accepted(numbers: dict) -> str:
+    """A rule's share of the draws accepted and the share of those right, as ``self_judgment.py`` writes them."""
+    return f"{numbers['accepts']:.0%}, {numbers['precision']:.0%}"
+
+
+def self_judgment_table(folder: Path) -> str:
+    """One row per saved model ``self_judgment.py`` read: each signal's ROC AUC for a draw being the real frame, and
+    what D > T accepts alone and beside ``min_cell_confidence`` 0.9 and 0.99 (share accepted, share of it right)."""
+    head = (
+        "| model | draws right | AUC: D | least sure cell | frame confidence | prior | D > T: accepts, right | "
+        "and cells >= 0.9 | and cells >= 0.99 |"
+    )
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for path in sorted(folder.glob("*.json")):
+        n = json.loads(path.read_text())["numbers"]
+        d = {"accepts": n["validator_accepts"], "precision": n["validator"]["precision_at_validator_share"]}
+        sure = n["validator_and_sure"]
+        aucs = " | ".join(f"{n[k]['auc']:.3f}" for k in ("validator", "least_sure_cell", "frame_confidence", "prior"))
+        lines.append(
+            f"| {path.stem} | {n['draws_right']:.1%} | {aucs} | {accepted(d)} | {accepted(sure['0.9'])} | {accepted(sure['0.99'])} |"
+        )
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--results", default=None)
     parser.add_argument("--online", action="store_true")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--at-step", type=int, default=None, help="--online: compare the curves up to this real step")
+    parser.add_argument("--self-judgment", action="store_true", help="the table of benchmarks/self_judgment.py's results")
     args = parser.parse_args()
-    if args.online:
+    if args.self_judgment:
+        print(self_judgment_table(Path(args.results or SELF_JUDGMENT)))
+    elif args.online:
         print(online_table(Path(args.results or ONLINE), args.seeds, args.at_step))
     else:
         print(table(Path(args.results or RESULTS)))
