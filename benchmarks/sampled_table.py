@@ -58,8 +58,12 @@ ONLINE_METHODS = (
     "dyna_sampled",
     "dyna_sampled_truth",
     "dyna_sampled_truth_k10",
+    "dyna_sampled_truth_x5",
+    "dyna_sampled_x5",
+    "dyna_sampled_sure_x5",
     "dyna_sampled_all",
     "dyna_sampled_h8",
+    "dyna_sampled_h8_r40k",
     "dyna_sampled_h12",
     "dyna_sampled_g50",
     "dyna_sampled_frame_prior",
@@ -122,21 +126,28 @@ def accepted(numbers: dict) -> str:
     return f"{numbers['accepts']:.0%}, {numbers['precision']:.0%}"
 
 
+def redrawn(numbers: dict) -> str:
+    """A restricted draw's share of the states that have an outcome to draw and the chance that the draw is right."""
+    return f"{numbers['states']:.0%}, {numbers['precision']:.0%}"
+
+
 def self_judgment_table(folder: Path) -> str:
     """One row per saved model ``self_judgment.py`` read: each signal's ROC AUC for a draw being the real frame, and
-    what D > T accepts alone and beside ``min_cell_confidence`` 0.9 and 0.99 (share accepted, share of it right)."""
+    what D > T accepts alone and beside ``min_cell_confidence`` 0.9 and 0.99 (share accepted, share of it right), and
+    a draw restricted to the outcomes D accepts, alone and with the cells sure (share of states, chance right)."""
     head = (
         "| model | draws right | AUC: D | least sure cell | frame confidence | prior | D > T: accepts, right | "
-        "and cells >= 0.9 | and cells >= 0.99 |"
+        "and cells >= 0.9 | and cells >= 0.99 | redraw among D's: states, right | among D's and cells >= 0.99 |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for path in sorted(folder.glob("*.json")):
         n = json.loads(path.read_text())["numbers"]
         d = {"accepts": n["validator_accepts"], "precision": n["validator"]["precision_at_validator_share"]}
-        sure = n["validator_and_sure"]
+        sure, redraw = n["validator_and_sure"], n["restricted_draw"]
         aucs = " | ".join(f"{n[k]['auc']:.3f}" for k in ("validator", "least_sure_cell", "frame_confidence", "prior"))
         lines.append(
-            f"| {path.stem} | {n['draws_right']:.1%} | {aucs} | {accepted(d)} | {accepted(sure['0.9'])} | {accepted(sure['0.99'])} |"
+            f"| {path.stem} | {n['draws_right']:.1%} | {aucs} | {accepted(d)} | {accepted(sure['0.9'])} | {accepted(sure['0.99'])} | "
+            f"{redrawn(redraw['validator'])} | {redrawn(redraw['validator_and_sure_0.99'])} |"
         )
     return "\n".join(lines)
 

@@ -17,7 +17,9 @@ Reported for each: the prior-weighted ROC AUC against rightness (0.5: no better 
 (share right) of the draws it accepts when it accepts the same share as D does at the model's own threshold T, and
 when it accepts half or a quarter of them, beside the share right of all draws; for ``least_sure_cell`` also the
 share accepted and the precision at fixed thresholds (``LEAST_SURE_LEVELS``), alone and beside D > T
-(``validator_and_sure``: DynaDQN's acceptance with ``model_kwargs`` ``min_cell_confidence``). Exactness undercounts validity only where the game draws random numbers
+(``validator_and_sure``: DynaDQN's acceptance with ``model_kwargs`` ``min_cell_confidence``); and, for a draw
+restricted to the outcomes a rule accepts (a redraw instead of a stop), the share of states that have such an
+outcome and the chance that the restricted draw is right (``restricted_draw``). Exactness undercounts validity only where the game draws random numbers
 (SpaceInvaders: the sticky action's other outcome), for every signal alike.
 
     python benchmarks/self_judgment.py --model benchmarks/results/strong_minatar/models/SpaceInvaders__dyna_sampled__s2.zip
@@ -85,8 +87,9 @@ def draw_signals(dynamics: OutcomeMixture, validator: FrameValidator, spec: Fram
     return {name: column.flatten().double().numpy() for name, column in columns.items()}
 
 
-def judge_signals(columns: dict[str, np.ndarray], threshold: float) -> dict:
-    """Each signal's weighted AUC and its precision at D's acceptance share at ``threshold``, and at 1/2 and 1/4 of it."""
+def judge_signals(columns: dict[str, np.ndarray], threshold: float, n_outcomes: int) -> dict:
+    """Each signal's weighted AUC and its precision at D's acceptance share at ``threshold``, and at 1/2 and 1/4 of
+    it; and what a draw restricted to the accepted outcomes would give (``restricted_draw``)."""
     weight, right = columns["weight"], columns["right"]
     share = float((weight * (columns["validator"] > threshold)).sum() / weight.sum())
     numbers: dict = {
@@ -113,6 +116,21 @@ def judge_signals(columns: dict[str, np.ndarray], threshold: float) -> dict:
     numbers["least_sure_cell"]["at_levels"] = {str(level): accepted(least >= level) for level in LEAST_SURE_LEVELS}
     # the validator's acceptance rule with model_kwargs min_cell_confidence = level: D > T and the model sure
     numbers["validator_and_sure"] = {str(level): accepted(verdict & (least >= level)) for level in LEAST_SURE_LEVELS}
+
+    def restricted(mask: np.ndarray) -> dict[str, float]:
+        """Drawing z from the prior restricted to the outcomes in ``mask``: the share of states that have one, and
+        the probability that such a draw is right (mean over those states)."""
+        w, r, m = (a.reshape(-1, n_outcomes) for a in (weight, right, mask))
+        kept = (w * m).sum(1)
+        has = kept > 0
+        right_share = (w * r * m).sum(1)[has] / kept[has]
+        return {"states": round(float(has.mean()), 4), "precision": round(float(right_share.mean()), 4) if has.any() else float("nan")}
+
+    # the outcomes D accepts, alone and with the model sure of them: a redraw among them instead of a stop
+    numbers["restricted_draw"] = {
+        "validator": restricted(verdict),
+        **{f"validator_and_sure_{level}": restricted(verdict & (least >= level)) for level in LEAST_SURE_LEVELS},
+    }
     return numbers
 
 
@@ -120,7 +138,8 @@ def main() -> None:
     args, model, env_id, data = validated_play(__doc__, RESULTS)
     assert model.validator is not None
     columns = draw_signals(model.env_model.dynamics, model.validator, model.frame_spec, data)  # type: ignore[union-attr]
-    write_result(args, env_id, judge_signals(columns, model.acceptance_threshold))
+    n_outcomes = model.env_model.dynamics.n_outcomes  # type: ignore[union-attr]
+    write_result(args, env_id, judge_signals(columns, model.acceptance_threshold, n_outcomes))
 
 
 if __name__ == "__main__":
