@@ -398,18 +398,13 @@ METHODS: dict[str, Method] = {
         {"ground_truth_acceptance": True, "use_validator": False, "n_rollouts": 500},
         controls="the volume of valid rows: do the model's valid rows pay at the ceiling's count?",
     ),
-    "dyna_sampled_x5": sampled(
-        "dyna_sampled with five times the rollouts (n_rollouts=500): the validator's rows at about the ceiling's volume",
-        {"ground_truth_metrics": True, "n_rollouts": 500},
-        controls="the volume of rows the validator accepts, beside dyna_sampled_truth_x5",
-    ),
-    "dyna_sampled_sure_x5": sampled(
-        "dyna_sampled_x5 with the model vouching only for draws whose every cell is at least 0.99 sure (model_kwargs "
-        "min_cell_confidence=0.99): on eight online models' own play it ranks draws better than the validator (ROC AUC "
-        "0.77-0.88 against 0.72-0.81), and beside D > T it keeps 29-69% of the draws at 80-95% exact (D alone: 71-90% "
-        "at 59-89%)",
-        {"ground_truth_metrics": True, "n_rollouts": 500, "model_kwargs": {"min_cell_confidence": 0.99}},
-        controls="the model's own doubt as a second judge, at the volume that makes up for what it rejects",
+    "dyna_sampled_sure": sampled(
+        "dyna_sampled with the model vouching only for draws whose every cell is at least 0.99 sure (model_kwargs "
+        "min_cell_confidence=0.99), beside the validator's D > T: on eight online models' own play the least sure cell "
+        "ranks draws better than D (ROC AUC 0.77-0.88 against 0.72-0.81), and beside D > T it keeps 29-69% of the "
+        "draws at 80-95% exact (D alone: 71-90% at 59-89%)",
+        {"ground_truth_metrics": True, "model_kwargs": {"min_cell_confidence": 0.99}},
+        controls="the model's own doubt as a second judge: fewer rows, more of them valid",
     ),
     "dyna_sampled_all": sampled(
         "the sampling model, every imagined step accepted (no validator); validity logged",
