@@ -729,11 +729,12 @@ class SampledWorldModel(WorldModel):
     :param arch: the validator's architecture preset (``Validator`` reads it from ``model_kwargs``); this model has
         its own architecture
     :param min_cell_confidence: the model vouches for a drawn frame (``SimulatedStep.sure``, which the validator's
-        acceptance rule also asks for) only when every cell of it is at least this sure, max(p, 1 - p) under the
-        drawn outcome; 0 (the default): every draw. The model's own doubt ranks its draws better than the validator
-        does: on eight online models' own play (four games), ROC AUC 0.77-0.88 for the draw being the real frame
-        against D's 0.72-0.81 (``benchmarks/self_judgment.py``). Vectors have no cells to doubt: their draws are always sure.
-        Each draw's value is in ``SimulatedStep.extras["cell_confidence"]`` for an acceptance rule of your own
+        acceptance rule and ``ground_truth_acceptance="frame"`` also ask for; accept-all does not) only when every
+        cell of it is at least this sure, max(p, 1 - p) under the drawn outcome; 0 (the default): every draw. The
+        model's own doubt ranks its draws better than the validator does: on eight online models' own play (four
+        games), ROC AUC 0.77-0.88 for the draw being the real frame against D's 0.72-0.81
+        (``benchmarks/self_judgment.py``). Vectors have no cells to doubt: their draws are always sure. Each draw's
+        value is in ``SimulatedStep.extras["cell_confidence"]`` for an acceptance rule of your own
     :param dynamics_kwargs: the other arguments of ``SampledDynamics`` (``n_outcomes``, ``hidden``, ``time_bits``,
         ``reward_weight``, ``termination_weight``, ``head_time_bits``, ``spread``, ``event_frame_weight``,
         ``calibrated_outcomes``, ``frame_prior``, ``event_first``) or of ``VectorSampledDynamics`` (the same but
