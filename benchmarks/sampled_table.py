@@ -141,7 +141,7 @@ def self_judgment_table(folder: Path) -> str:
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for path in sorted(folder.glob("*.json")):
         n = json.loads(path.read_text())["numbers"]
-        d = {"accepts": n["validator_accepts"], "precision": n["validator"]["precision_at_validator_share"]}
+        d = n["validator_alone"]
         sure, redraw = n["validator_and_sure"], n["restricted_draw"]
         aucs = " | ".join(f"{n[k]['auc']:.3f}" for k in ("validator", "least_sure_cell", "frame_confidence", "prior"))
         lines.append(

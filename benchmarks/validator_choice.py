@@ -30,27 +30,42 @@ RESULTS = Path(__file__).resolve().parent / "results" / "validator_choice"
 CHUNK = 4096  # rows per validator call
 
 
-def outcome_scores(validator: FrameValidator, spec: FrameSpec, data: dict[str, th.Tensor], frames: th.Tensor) -> th.Tensor:
-    """``(B, K)`` D's probability that each outcome's frame ``frames`` ``(B, K, C, H, W)`` is the real next frame."""
+def outcome_logits(validator: FrameValidator, spec: FrameSpec, data: dict[str, th.Tensor], frames: th.Tensor) -> th.Tensor:
+    """
+    D's logit that each outcome's frame is the real next frame (its probability is their sigmoid; the logits do not
+    saturate, so a ranking on them has no ties where the probabilities round to 1).
+
+    :param validator: the model's validator D
+    :param spec: the model's frame layout (the context D reads from the newest frame)
+    :param data: ``outcome_heads.play``'s transitions
+    :param frames: ``(B, K, C, H, W)`` each state's K outcome frames
+    :return: ``(B, K)`` logits
+    """
     batch, k = frames.shape[:2]
     newest = data["frames"][:, -1]  # storage form, as the planner's states
     context, actions = spec.context(newest).repeat_interleave(k, 0), data["actions"].repeat_interleave(k, 0)
     candidates = frames.flatten(0, 1).to(newest.dtype)
     return th.cat(
-        [
-            validator.probability(context[i : i + CHUNK], candidates[i : i + CHUNK], actions[i : i + CHUNK])
-            for i in range(0, batch * k, CHUNK)
-        ]
+        [validator(context[i : i + CHUNK], candidates[i : i + CHUNK], actions[i : i + CHUNK]) for i in range(0, batch * k, CHUNK)]
     ).view(batch, k)
 
 
 def validated_play(description: str | None, results: Path) -> tuple[argparse.Namespace, DynaDQN, str, dict[str, th.Tensor]]:
-    """A probe's options parsed, its ``--model`` loaded (refused without a validator), and that model's agent's play."""
+    """
+    A probe's options parsed (``outcome_heads.play_arguments``), its ``--model`` loaded, and that model's agent's play.
+    A model without a validator, or one that draws the event first (its outcomes are the event's), is refused.
+
+    :param description: the probe's help text
+    :param results: the default ``--out`` folder
+    :return: the options, the model, its environment id and ``outcome_heads.play``'s transitions
+    """
     parser = play_arguments(description, results)
     args = parser.parse_args()
     model, env_id = load_sampling_model(args, parser)
     if model.validator is None:
         parser.error(f"--model {args.model}: it plans without a validator (use_validator=False)")
+    if model.env_model.dynamics.event_first:  # type: ignore[union-attr]
+        parser.error(f"--model {args.model}: its model draws the event first (event_first): its outcomes are each event's")
     return args, model, env_id, play(model, env_id, args.steps, args.epsilon, args.seed)
 
 
@@ -73,7 +88,7 @@ def judge_outcomes(dynamics: OutcomeMixture, validator: FrameValidator, spec: Fr
         )
         frames = logits > 0  # (B, K, C, H, W): each outcome's frame, as a draw emits it
         is_real = (frames == data["next_frames"].bool()[:, None]).flatten(2).all(2).float()  # (B, K)
-        scores = outcome_scores(validator, spec, data, frames)
+        scores = outcome_logits(validator, spec, data, frames).sigmoid()
         clamped = scores.clamp(1e-6, 1 - 1e-6)
         reweighted = (log_prior + (clamped / (1 - clamped)).log()).softmax(1)
         best = scores.argmax(1)

@@ -3,8 +3,9 @@ Acceptance rules (``sb3_dyna.interfaces.AcceptanceRule``): which imagined steps 
 ends at the first step its rule rejects.
 
 - ``ValidatorAcceptance``: the validator's verdict, D > T (T fixed, the paper, or calibrated on held-out real frames),
-  and a step whose outcome the model is sure of (``model_kwargs['outcome_margin']``); without a validator every
-  frame passes its verdict (Rollout-Dyna-DQN);
+  and a step the model vouches for (``SimulatedStep.sure``: the paper's model sure of the outcome,
+  ``model_kwargs['outcome_margin']``; the sampling model sure of every cell, ``model_kwargs['min_cell_confidence']``);
+  without a validator every frame passes its verdict (Rollout-Dyna-DQN), and the model's word alone decides;
 - ``AcceptAll``: every step, the model's doubts included;
 - ``GroundTruthAcceptance``: a perfect validator, from the emulator stepping beside the model.
 """
@@ -15,7 +16,7 @@ from sb3_dyna.interfaces import AcceptanceRule, JudgedStep
 
 
 class ValidatorAcceptance(AcceptanceRule):
-    """The paper's rule: accept while D judges the frame real (score > T) and the model is sure of the outcome."""
+    """The paper's rule: accept while D judges the frame real (score > T) and the model vouches for the step."""
 
     def accept(self, judged: JudgedStep) -> th.Tensor:
         return judged.verdict & judged.step.sure

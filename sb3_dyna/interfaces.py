@@ -52,7 +52,8 @@ class SimulatedStep(NamedTuple):
     frame: th.Tensor  # (B, *frame_shape), the next frame
     reward: th.Tensor  # (B,), float, clipped to [-1, 1]
     terminated: th.Tensor  # (B,), bool: the step ends the episode
-    sure: th.Tensor  # (B,), bool: the simulator vouches for the step's outcome (reward, termination)
+    sure: th.Tensor  # (B,), bool: the simulator vouches for the step: its outcome (reward, termination), or, for the
+    # sampling model with ``min_cell_confidence``, its frame
     next_state: ModelState  # where each rollout stands after the step
     extras: dict[str, th.Tensor] | None = None  # what else a model tells its acceptance rule, each ``(B, ...)``
 

@@ -730,11 +730,11 @@ class SampledWorldModel(WorldModel):
         its own architecture
     :param min_cell_confidence: the model vouches for a drawn frame (``SimulatedStep.sure``, which the validator's
         acceptance rule and ``ground_truth_acceptance="frame"`` also ask for; accept-all does not) only when every
-        cell of it is at least this sure, max(p, 1 - p) under the drawn outcome; 0 (the default): every draw. The
-        model's own doubt ranks its draws better than the validator does: on eight online models' own play (four
-        games), ROC AUC 0.77-0.88 for the draw being the real frame against D's 0.72-0.81
-        (``benchmarks/self_judgment.py``). Vectors have no cells to doubt: their draws are always sure. Each draw's
-        value is in ``SimulatedStep.extras["cell_confidence"]`` for an acceptance rule of your own
+        cell of it is at least this sure, max(p, 1 - p) under the drawn outcome; 0 (the default): every draw;
+        otherwise in (0.5, 1). The model's own doubt ranks its draws better than the validator does: on eight
+        online models' own play (four games), ROC AUC 0.77-0.88 for the draw being the real frame against D's
+        0.72-0.81 (``benchmarks/self_judgment.py``). Vectors have no cells to doubt (0 only). Each draw's value is
+        in ``SimulatedStep.extras["cell_confidence"]`` for an acceptance rule of your own
     :param dynamics_kwargs: the other arguments of ``SampledDynamics`` (``n_outcomes``, ``hidden``, ``time_bits``,
         ``reward_weight``, ``termination_weight``, ``head_time_bits``, ``spread``, ``event_frame_weight``,
         ``calibrated_outcomes``, ``frame_prior``, ``event_first``) or of ``VectorSampledDynamics`` (the same but
@@ -751,10 +751,12 @@ class SampledWorldModel(WorldModel):
         **dynamics_kwargs,
     ) -> None:
         super().__init__(spec, n_actions)
-        if isinstance(min_cell_confidence, bool) or not isinstance(min_cell_confidence, (int, float)) or not 0 <= min_cell_confidence < 1:
+        number = not isinstance(min_cell_confidence, bool) and isinstance(min_cell_confidence, (int, float))
+        if not number or not (min_cell_confidence == 0 or 0.5 < min_cell_confidence < 1):
             raise ValueError(
-                f"model_kwargs['min_cell_confidence']={min_cell_confidence!r} must be a number in [0, 1): the least "
-                "max(p, 1 - p) a drawn frame's cells may have for the model to vouch for it (0: every draw), e.g. 0.99"
+                f"model_kwargs['min_cell_confidence']={min_cell_confidence!r} must be 0 (off) or in (0.5, 1): the "
+                "least max(p, 1 - p) a drawn frame's cells may have for the model to vouch for it (every cell is at "
+                "least 1/2 sure), e.g. 0.99"
             )
         self.min_cell_confidence = float(min_cell_confidence)
         binary_frames = spec.kind == "binary" and spec.is_image
@@ -763,6 +765,11 @@ class SampledWorldModel(WorldModel):
                 "model_class=SampledWorldModel models binary image frames (MinAtar) or state vectors, without a frame "
                 f"stack; got {spec.kind} frames of shape {spec.obs_shape} with frame_stack={spec.n_stack}. Use the "
                 "default model_class (EnvironmentModel) for these observations."
+            )
+        if not binary_frames and self.min_cell_confidence:
+            raise ValueError(
+                f"model_kwargs['min_cell_confidence']={min_cell_confidence!r}: state vectors have no cells to doubt (their "
+                "draws are a Gaussian's mean, always vouched for); leave it at 0 for vector observations"
             )
         history = (4 if binary_frames else 1) if history is None else history
         if not isinstance(history, int) or history < 1:

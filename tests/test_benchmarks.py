@@ -1,6 +1,7 @@
 """The benchmark aggregation: what the published tables say must follow from the per-run result files."""
 
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -805,45 +806,65 @@ def test_the_outcome_heads_probe_records_the_agents_play_with_the_context_the_mo
     assert all(th.equal(tuned.state_dict()[k], v) for k, v in before.items())  # no reset: the heads go on as they were
 
 
-def test_the_validator_choice_probe_reweights_the_prior_by_the_validators_odds():
-    """``validator_choice.judge_outcomes`` on a model of known outcomes: outcome 0 is the real next frame (prior 0.2)
-    on every other step, and a frame one cell off it elsewhere; outcomes 1-3 are other wrong frames. A validator that
-    scores every frame alike leaves the prior's 0.2 on the real frame; one that knows it (1 for the real frame,
-    about 0 for the rest) puts all the mass there and picks it, on the steps where some outcome has it."""
-    validator_choice = pytest.importorskip("validator_choice")
+class KnownOutcomes(th.nn.Module):
+    """A sampling model of known outcomes at the states of ``data``: outcome 0 is the real next frame on every other
+    step (``has_real``), and a frame one cell off it elsewhere; outcomes 1-3 are other wrong frames. Prior 0.2, 0.5,
+    0.2, 0.1; outcome 0's cells are sure to sigmoid(5) = 0.993, the others' to sigmoid(3) = 0.953."""
+
+    def __init__(self, real: th.Tensor, has_real: th.Tensor) -> None:
+        super().__init__()
+        self.real, self.has_real, self.n_outcomes = real, has_real, 4
+
+    def outcome_frames(self, frames, previous_actions, actions, episode_steps):
+        n, k = len(self.real), self.n_outcomes
+        outcomes = self.real[:, None].repeat(1, k, 1, 1, 1)
+        for z in range(k):  # outcome z > 0 flips cell z; outcome 0 flips cell 0 where the step has no real outcome
+            flip = th.ones(n, dtype=th.bool) if z else ~self.has_real
+            outcomes[flip, z, 0, 0, z] = 1 - outcomes[flip, z, 0, 0, z]
+        log_prior = th.log(th.tensor([0.2, 0.5, 0.2, 0.1])).expand(n, k)
+        margin = th.tensor([5.0, 3.0, 3.0, 3.0])[None, :, None, None, None]
+        return log_prior, (outcomes * 2 - 1) * margin  # logits: the frame's cells above 1/2
+
+
+class KnownScores(th.nn.Module):
+    """A validator that scores every frame alike (logit of 0.3), or an oracle that knows the real frames
+    (``real_frames``, in the order the probes score them: a large logit for the real frame, a very negative one else)."""
+
+    def __init__(self, real_frames: th.Tensor | None = None) -> None:
+        super().__init__()
+        self.real_frames, self.seen = real_frames, 0
+
+    def forward(self, context, frame, actions):
+        if self.real_frames is None:
+            return th.full((len(frame),), math.log(0.3 / 0.7))
+        target = self.real_frames[self.seen : self.seen + len(frame)]
+        self.seen += len(frame)
+        return th.where((frame.bool() == target).flatten(1).all(1), 30.0, -30.0)
+
+    def probability(self, context, frame, actions):
+        return th.sigmoid(self(context, frame, actions))
+
+
+def known_outcomes_play():
+    """An untrained sampling model's 300 steps of Breakout play (the states), with ``KnownOutcomes`` at them."""
     outcome_heads = pytest.importorskip("outcome_heads")
     env = make_minatar_env("MinAtar/Breakout-v1", seed=0)
     model = DynaDQN("MinAtarPolicy", env, model_class="sampled", model_kwargs={"hidden": 8}, device="cpu")
     data = outcome_heads.play(model, "MinAtar/Breakout-v1", 300, epsilon=0.5, seed=3)
-    real = data["next_frames"].float()
-    n, k = len(real), 4
-    has_real = th.arange(n) % 2 == 0
+    has_real = th.arange(len(data["next_frames"])) % 2 == 0
+    return model, data, has_real, KnownOutcomes(data["next_frames"].float(), has_real)
 
-    class KnownOutcomes(th.nn.Module):
-        def outcome_frames(self, frames, previous_actions, actions, episode_steps):
-            outcomes = real[:, None].repeat(1, k, 1, 1, 1)
-            for z in range(k):  # outcome z > 0 flips cell z; outcome 0 flips cell 0 where the step has no real outcome
-                flip = th.ones(n, dtype=th.bool) if z else ~has_real
-                outcomes[flip, z, 0, 0, z] = 1 - outcomes[flip, z, 0, 0, z]
-            log_prior = th.log(th.tensor([0.2, 0.5, 0.2, 0.1])).expand(n, k)
-            return log_prior, outcomes * 10 - 5  # logits: the frame's cells above 1/2
 
-    real_frames = real.bool().repeat_interleave(k, 0)
+def test_the_validator_choice_probe_reweights_the_prior_by_the_validators_odds():
+    """``validator_choice.judge_outcomes`` on ``KnownOutcomes``: a validator that scores every frame alike leaves the
+    prior's 0.2 on the real frame; one that knows it (1 for the real frame, about 0 for the rest) puts all the mass
+    there and picks it, on the steps where some outcome has it."""
+    validator_choice = pytest.importorskip("validator_choice")
+    model, data, has_real, known = known_outcomes_play()
+    real_frames = data["next_frames"].bool().repeat_interleave(known.n_outcomes, 0)
 
-    class Scores(th.nn.Module):
-        def __init__(self, oracle: bool) -> None:
-            super().__init__()
-            self.oracle, self.seen = oracle, 0
-
-        def probability(self, context, frame, actions):
-            if not self.oracle:
-                return th.full((len(frame),), 0.3)
-            target = real_frames[self.seen : self.seen + len(frame)]
-            self.seen += len(frame)
-            return th.where((frame.bool() == target).flatten(1).all(1), 1.0, 1e-9)
-
-    flat = validator_choice.judge_outcomes(KnownOutcomes(), Scores(oracle=False), model.frame_spec, data)
-    oracle = validator_choice.judge_outcomes(KnownOutcomes(), Scores(oracle=True), model.frame_spec, data)
+    flat = validator_choice.judge_outcomes(known, KnownScores(), model.frame_spec, data)
+    oracle = validator_choice.judge_outcomes(known, KnownScores(real_frames), model.frame_spec, data)
     for kind in ("rewarded", "terminal", "other"):
         if kind not in flat:
             continue
@@ -858,3 +879,38 @@ def test_the_validator_choice_probe_reweights_the_prior_by_the_validators_odds()
         assert oracle[kind]["reweighted"] == pytest.approx(share, abs=1e-3) and oracle[kind]["best"] == pytest.approx(share, abs=1e-4)
         assert oracle[kind]["real_outcomes_score"] == pytest.approx(1.0 if share else 0.0) and oracle[kind]["other_outcomes_score"] < 1e-6
     assert flat["other"]["steps"] > 200
+
+
+def test_the_self_judgment_probe_ranks_draws_by_each_signal_with_ties_and_weights_counted():
+    """``self_judgment`` on ``KnownOutcomes``: an oracle validator ranks the right draws first (AUC 1, its 10% of the
+    prior mass all right, and a redraw among its outcomes right on the half of the states that have one); the least
+    sure cell ties the right outcome 0 with the wrong outcome 0 of the other states, so its AUC is (0.8 + 0.1 / 2) /
+    0.9 and the top 10% of its ranking is half right; the functions match a brute-force count on random ties."""
+    self_judgment = pytest.importorskip("self_judgment")
+    model, data, _, known = known_outcomes_play()
+    real_frames = data["next_frames"].bool().repeat_interleave(known.n_outcomes, 0)
+    columns = self_judgment.draw_signals(known, KnownScores(real_frames), model.frame_spec, data)
+    numbers = self_judgment.judge_signals(columns, threshold=0.5, n_outcomes=known.n_outcomes)
+    assert numbers["draws_right"] == pytest.approx(0.1, abs=1e-4) and numbers["validator_accepts"] == pytest.approx(0.1, abs=1e-4)
+    assert numbers["validator"]["auc"] == pytest.approx(1.0) and numbers["validator_alone"]["precision"] == pytest.approx(1.0)
+    assert numbers["least_sure_cell"]["auc"] == pytest.approx(0.85 / 0.9, abs=1e-4)
+    assert numbers["least_sure_cell"]["precision_at_validator_share"] == pytest.approx(0.5, abs=1e-4)
+    assert numbers["least_sure_cell"]["at_levels"]["0.99"] == {
+        "accepts": pytest.approx(0.2, abs=1e-4),
+        "precision": pytest.approx(0.5, abs=1e-4),
+    }
+    assert numbers["validator_and_sure"]["0.99"]["precision"] == pytest.approx(1.0)
+    assert numbers["restricted_draw"]["validator"] == {"states": pytest.approx(0.5, abs=1e-4), "precision": pytest.approx(1.0)}
+    # the AUC and the precision of a cut against a brute-force count, on scores with many ties
+    rng = np.random.default_rng(0)
+    score, right, weight = rng.integers(0, 5, 200).astype(float), rng.integers(0, 2, 200).astype(float), rng.random(200)
+    pos, neg = right == 1, right == 0
+    pairs = weight[pos][:, None] * weight[neg][None, :]
+    above = (score[pos][:, None] > score[neg][None, :]) + 0.5 * (score[pos][:, None] == score[neg][None, :])
+    assert self_judgment.weighted_auc(score, right, weight) == pytest.approx((pairs * above).sum() / pairs.sum())
+    # a cut through the middle of the second group of ties takes the top group whole and half of that one
+    top, second = score == 4, score == 3
+    share = (weight[top].sum() + 0.5 * weight[second].sum()) / weight.sum()
+    hits = (weight * right)[top].sum() + 0.5 * (weight * right)[second].sum()
+    expected = hits / (weight[top].sum() + 0.5 * weight[second].sum())
+    assert self_judgment.precision_at(score, right, weight, share) == pytest.approx(expected)

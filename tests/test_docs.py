@@ -68,3 +68,13 @@ def test_each_study_has_its_page_in_the_results_index_and_its_regenerating_comma
             text = linked.read_text()
             headings = {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-") for h in re.findall(r"(?m)^#+ (.*)$", text)}
             assert anchor in headings or f'<a id="{anchor}">' in text, f"{page.name} links to a missing {target}#{anchor}"
+
+
+def test_every_test_the_guarantees_page_names_exists():
+    """Each promise on docs/guarantees.md names the test that checks it: a renamed or removed test leaves a promise
+    unchecked, so the page must follow."""
+    text = (ROOT / "docs" / "guarantees.md").read_text()
+    named = re.findall(r"`(tests/[\w/]+\.py)::(\w+)`", text)
+    assert len(named) > 30  # the pattern found the page's references
+    missing = [f"{path}::{name}" for path, name in named if not re.search(rf"def {name}\(", (ROOT / path).read_text())]
+    assert missing == []

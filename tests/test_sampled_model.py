@@ -144,7 +144,8 @@ def test_the_vector_latent_draws_each_branch_of_a_fork_where_a_regression_would_
         parts["loss"].backward()
         optimizer.step()
     x = th.full((2000, 1, 1), 1.5)
-    drawn, rewards, terminated, _ = model.sample(x, zeros[:1].expand(2000), zeros[:1].expand(2000), zeros[:1].expand(2000))
+    drawn, rewards, terminated, confidence = model.sample(x, zeros[:1].expand(2000), zeros[:1].expand(2000), zeros[:1].expand(2000))
+    assert th.equal(confidence, th.ones(2000))  # a Gaussian's mean has no cells to doubt
     spec = FrameSpec(spaces.Box(-np.inf, np.inf, (1,), np.float32))
     up = spec.frames_match(drawn, th.full((2000, 1), 2.5)).float().mean().item()
     down = spec.frames_match(drawn, th.full((2000, 1), 0.5)).float().mean().item()
@@ -393,34 +394,41 @@ def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_pat
 
 
 def test_the_model_vouches_only_for_drawn_frames_whose_every_cell_is_sure_enough():
-    """``min_cell_confidence``: a step is ``sure`` (which the validator's acceptance rule also asks for) when the drawn
-    frame's least sure cell, sigmoid(|logit|), reaches the setting; the value travels in the step's extras."""
+    """``min_cell_confidence``: a step is ``sure`` (which the validator's acceptance rule also asks for) when the
+    frame of the outcome each row drew has its least sure cell, sigmoid(|logit|), at the setting; the value travels in
+    the step's extras. Two outcomes set by hand: outcome 0 sure of every cell (0.993), outcome 1 doubting one channel
+    (0.62); the prior draws them half and half, and each row's verdict is its own outcome's."""
     spec = FrameSpec(make_minatar_env("MinAtar/Breakout-v1").observation_space)
-    model = SampledWorldModel(spec, 3, history=2, hidden=8, n_outcomes=1, min_cell_confidence=0.9)
-    last = model.dynamics.decoder[-1]
-    th.nn.init.zeros_(last.weight)  # each channel's cells all at its bias: the frame and its doubt are set by hand
+    model = SampledWorldModel(spec, 3, history=2, hidden=8, n_outcomes=2, min_cell_confidence=0.9)
+    decoder, prior = model.dynamics.decoder[-1], model.dynamics.prior[-1]
+    with th.no_grad():
+        for layer in (decoder, prior):
+            th.nn.init.zeros_(layer.weight)  # every cell of an outcome's channel at its bias, the prior at its bias
+        decoder.bias.copy_(th.tensor([5.0, -5.0, 5.0, -5.0, -5.0, 5.0, 0.5, 5.0]))  # outcome 0's 4 channels, then 1's
+        prior.bias.zero_()
+    rows = 400
     state = ModelState(
-        th.zeros(8, 4, 10, 10, dtype=th.uint8),
-        (th.zeros(8, 1, 4, 10, 10, dtype=th.uint8), th.zeros(8, dtype=th.long), th.zeros(8, dtype=th.long)),
+        th.zeros(rows, 4, 10, 10, dtype=th.uint8),
+        (th.zeros(rows, 1, 4, 10, 10, dtype=th.uint8), th.zeros(rows, dtype=th.long), th.zeros(rows, dtype=th.long)),
     )
-    actions = th.arange(8) % 3
-    for biases, least_sure in (((5.0, -5.0, 0.5, 4.0), 0.5), ((5.0, -5.0, -3.0, 4.0), 3.0)):
-        with th.no_grad():
-            last.bias.copy_(th.tensor(biases))
-        step = model.step(state, actions)
-        expected = float(th.sigmoid(th.tensor(least_sure)))  # 0.62, then 0.95
-        assert step.extras is not None and th.allclose(step.extras["cell_confidence"], th.full((8,), expected))
-        assert step.sure.tolist() == [expected >= 0.9] * 8
-        assert th.equal(step.frame[0].amax((1, 2)), th.tensor([b > 0 for b in biases], dtype=th.uint8))
-    model.min_cell_confidence = 0.96  # above the 0.95 of every cell now: nothing vouched for
-    assert not model.step(state, actions).sure.any()
-    with pytest.raises(ValueError, match=r"model_kwargs\['min_cell_confidence'\]=1.0 must be a number in \[0, 1\)"):
-        DynaDQN(
-            "MinAtarPolicy",
-            make_minatar_env("MinAtar/Breakout-v1"),
-            model_class=SampledWorldModel,
-            model_kwargs={"min_cell_confidence": 1.0},
-        )
+    step = model.step(state, th.arange(rows) % 3)
+    drew_first = step.frame[:, 0].amax((1, 2)) == 1  # outcome 0 lights channel 0, outcome 1 does not
+    assert 0.4 < drew_first.float().mean() < 0.6
+    expected = th.where(drew_first, th.sigmoid(th.tensor(5.0)), th.sigmoid(th.tensor(0.5)))
+    assert step.extras is not None and th.allclose(step.extras["cell_confidence"], expected)
+    assert th.equal(step.sure, drew_first)  # 0.993 >= 0.9 > 0.62, row by row
+    model.min_cell_confidence = 0.995  # above every cell of both outcomes: nothing vouched for
+    assert not model.step(state, th.arange(rows) % 3).sure.any()
+    for bad in (1.0, 0.5):  # 1 accepts nothing; a cell is always at least 1/2 sure, so 0.5 would accept everything
+        with pytest.raises(ValueError, match=rf"model_kwargs\['min_cell_confidence'\]={bad} must be 0 \(off\) or in \(0.5, 1\)"):
+            DynaDQN(
+                "MinAtarPolicy",
+                make_minatar_env("MinAtar/Breakout-v1"),
+                model_class=SampledWorldModel,
+                model_kwargs={"min_cell_confidence": bad},
+            )
+    with pytest.raises(ValueError, match=r"min_cell_confidence.*state vectors have no cells"):
+        SampledWorldModel(FrameSpec(spaces.Box(-1.0, 1.0, (4,), np.float32)), 2, min_cell_confidence=0.9)
 
 
 def test_the_sampling_model_names_what_it_cannot_model():
