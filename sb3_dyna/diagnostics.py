@@ -85,6 +85,7 @@ class PlanningDiagnostics:
         logger.record("dyna/planning_exploration_rate", epsilon)
         logger.record("dyna/planning_horizon", horizon)
         logger.record("dyna/accept_rate", imagined.accept_rate)
+        logger.record("dyna/unsure_fraction", imagined.unsure_steps / max(imagined.model_steps, 1))
         logger.record("dyna/mean_rollout_length", float(imagined.rollout_lengths.mean()))
         logger.record("dyna/imagined_transitions", n_imagined)
         logger.record("dyna/planning_compute_fraction", imagined.model_steps / full_steps)

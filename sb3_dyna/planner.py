@@ -36,6 +36,7 @@ class ImaginedTransitions:
     first_actions: np.ndarray  # (m,), the first action of every rollout, accepted or not
     truth: "GroundTruthCounts | None" = None  # with an emulator in lockstep beside the learned model
     truth_draws: int = 1  # N of ``ground_truth_draws``: 1, truth's *correct* is exact; more, it is *valid*
+    unsure_steps: int = 0  # model steps the simulator did not vouch for (``SimulatedStep.sure`` False)
 
     @property
     def attempted(self) -> int:
@@ -192,6 +193,7 @@ class Planner:
         lengths = th.zeros(n_rollouts, dtype=th.long, device=device)
         kept: list[tuple[th.Tensor, ...]] = []
         model_steps = 0
+        unsure = th.zeros((), dtype=th.long, device=device)  # summed on the device, read once at the end
         for k in range(self.horizon):
             n_alive = len(alive)
             model_steps += n_alive
@@ -225,6 +227,7 @@ class Planner:
                 step, k, actions, score, verdict, correct, None if real is None else real.reward, None if real is None else real.terminated
             )
             accepted = self.acceptance.accept(judged)  # stop at the first step the rule rejects
+            unsure += (~step.sure).sum()
 
             if real is not None:
                 assert correct is not None
@@ -302,4 +305,5 @@ class Planner:
             first_actions=first_actions.cpu().numpy(),
             truth=counts,
             truth_draws=self.ground_truth_draws if isinstance(truth, ValidityJudge) else 1,
+            unsure_steps=int(unsure.item()),
         )

@@ -141,6 +141,7 @@ def test_a_rollout_stops_before_the_first_step_whose_outcome_the_model_is_unsure
     planner = Planner(SPEC, UnsureModel(doubtful_end, doubtful_reward), None, ConstantQ(), 3, 6, threshold=0.8, sticky_action_prob=0.0)
     imagined = planner.rollout(*start_states(5), exploration_rate=0.0, rng=np.random.default_rng(0))
     assert imagined.rollout_lengths.tolist() == [0, 3, 1, 6, 2]
+    assert imagined.unsure_steps == 4 and imagined.model_steps == 16  # the four stops, each one step past the accepted
     np.testing.assert_allclose(imagined.rewards, 0.1)  # no doubtful reward reached the buffer
     assert not imagined.dones.any()
 
