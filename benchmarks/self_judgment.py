@@ -39,7 +39,7 @@ from validator_choice import outcome_logits, validated_play
 
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import FrameValidator
-from sb3_dyna.sampled_model import OutcomeMixture
+from sb3_dyna.sampled_model import OutcomeMixture, least_sure_cell
 
 RESULTS = Path(__file__).resolve().parent / "results" / "self_judgment"
 LEAST_SURE_LEVELS = (0.6, 0.75, 0.9, 0.97, 0.99)
@@ -118,7 +118,7 @@ def draw_signals(dynamics: OutcomeMixture, validator: FrameValidator, spec: Fram
         "validator": d_logits,
         "prior": log_prior,
         "frame_confidence": frame_confidence,
-        "least_sure_cell": cell_confidence.amin(2),
+        "least_sure_cell": least_sure_cell(logits.double()),  # what min_cell_confidence reads
         "model_belief": log_prior + frame_confidence,
         "validator_and_belief": d_logits + log_prior + frame_confidence,
     }

@@ -57,6 +57,12 @@ class Draw(NamedTuple):
     confidence: th.Tensor  # (B,) the drawn frame's least sure cell, max(p, 1 - p) under its outcome (1: no doubt to read)
 
 
+def least_sure_cell(logits: th.Tensor, frame_dims: int = 3) -> th.Tensor:
+    """log of the least sure cell of each frame of Bernoulli ``logits``: min over the last ``frame_dims`` dimensions
+    of log max(p, 1 - p) = -softplus(-|logit|) (in log space, so that sure cells do not round to 1 and tie)."""
+    return (-F.softplus(-logits.abs())).flatten(-frame_dims).amin(-1)
+
+
 def reward_classes(reward: th.Tensor) -> th.Tensor:
     """The clipped reward's class index: -1, 0, +1 -> 0, 1, 2 (``REWARD_VALUES``)."""
     return (reward.float().clamp(-1.0, 1.0).round() + 1.0).long()
@@ -596,7 +602,7 @@ class SampledDynamics(OutcomeMixture):
 
     def _confidence(self, outcomes: th.Tensor, z: th.Tensor) -> th.Tensor:
         """The least sure cell of outcome ``z``'s frame: min over cells of max(p, 1 - p) = sigmoid(|logit|)."""
-        return th.sigmoid(outcomes[th.arange(len(z), device=z.device), z].abs()).flatten(1).amin(1)
+        return least_sure_cell(outcomes[th.arange(len(z), device=z.device), z]).exp()
 
     def head_modules(self) -> list[nn.Module]:
         return [self.event_head] if self.event_head is not None else [self.outcome_conv, self.outcome_fc]
