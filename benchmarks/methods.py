@@ -406,6 +406,22 @@ METHODS: dict[str, Method] = {
         {"ground_truth_metrics": True, "model_kwargs": {"min_cell_confidence": 0.99}},
         controls="the model's own doubt as a second judge: fewer rows, more of them valid",
     ),
+    "dyna_sampled_sure_x5": sampled(
+        "dyna_sampled_sure with five times the rollouts (n_rollouts=500), validity not logged (the 64-draw judge would "
+        "dominate the cost): with the model's doubt beside D the rows were 85-89% valid but a third as many, and valid "
+        "rows at the ceiling's volume (dyna_sampled_truth_x5) recovered 80% of its gain on SpaceInvaders",
+        {"n_rollouts": 500, "model_kwargs": {"min_cell_confidence": 0.99}},
+        controls="the volume of rows both judges pass, without the emulator",
+    ),
+    "dyna_sampled_h8_r40k_sure": sampled(
+        "dyna_sampled_h8_r40k with the model's doubt beside the validator (model_kwargs min_cell_confidence=0.99)",
+        {
+            "ground_truth_metrics": True,
+            "model_kwargs": {"history": 8, "min_cell_confidence": 0.99},
+            "recent_buffer_kwargs": {"buffer_size": 40000},
+        },
+        controls="the model's own doubt on Freeway, where 36% of the rows D passes are invalid",
+    ),
     "dyna_sampled_all": sampled(
         "the sampling model, every imagined step accepted (no validator); validity logged",
         {"use_validator": False, "ground_truth_metrics": True},
