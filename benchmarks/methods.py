@@ -439,6 +439,16 @@ METHODS: dict[str, Method] = {
         {"ground_truth_metrics": True, "model_kwargs": {"history": 8}, "recent_buffer_kwargs": {"buffer_size": 40000}},
         controls="the model's data: how many recent real steps it trains on (planning starts are drawn from them too)",
     ),
+    "dyna_sampled_h8_r40k_sure_x5": sampled(
+        "dyna_sampled_h8_r40k_sure with five times the rollouts (n_rollouts=500), validity not logged: with both judges "
+        "Freeway's rows were 94% valid, but only 26k of them (seed 0)",
+        {
+            "n_rollouts": 500,
+            "model_kwargs": {"history": 8, "min_cell_confidence": 0.99},
+            "recent_buffer_kwargs": {"buffer_size": 40000},
+        },
+        controls="the volume of the rows both judges pass on Freeway",
+    ),
     "dyna_sampled_h12": longer_history(12, "SpaceInvaders' alien move and shot timers run up to 12 and 10 frames"),
     "dyna_sampled_g50": sampled(
         "dyna_sampled with twice the model's updates (model_training_kwargs gradient_steps=50 every 500 real steps): "

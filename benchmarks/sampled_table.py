@@ -65,6 +65,7 @@ ONLINE_METHODS = (
     "dyna_sampled_h8",
     "dyna_sampled_h8_r40k",
     "dyna_sampled_h8_r40k_sure",
+    "dyna_sampled_h8_r40k_sure_x5",
     "dyna_sampled_h12",
     "dyna_sampled_g50",
     "dyna_sampled_frame_prior",
