@@ -6,6 +6,8 @@ and where DynaDQN's time goes: model training, validator training, planning, Q-l
 Writes benchmarks/results/profile_<env>.json and .md (``profile_<env>_strong.*`` at the strong protocol: both
 methods with zoo_configs/dyna_dqn_strong.yml's settings, learning and model learning from step 1000;
 ``_sampled`` with zoo_configs/dyna_dqn_sampled.yml's, the sampling world model against the same DQN).
+``--method M`` lays a benchmark method's switches (benchmarks/methods.py) over DynaDQN's settings, for the cost of a
+variant at its working point (``_<M>`` in the names); the DQN side stays the protocol's.
 Both methods run at torch's default thread count (one per core), or at ``--threads N`` (``_threads<N>`` in the names):
 the model's convolutions and 3,200 x 256 layers use a second core, DQN's small Q-updates hardly do.
 5k steps stay in the model curriculum's first stage (1-step predictions); ``--stage 2`` or ``3`` starts the model
@@ -22,13 +24,15 @@ from pathlib import Path
 import numpy as np
 import torch as th
 from machine import commit, describe_machine
+from methods import METHODS
 from torch.utils.flop_counter import FlopCounterMode
 
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
-from sb3_dyna.settings import grouped
+from sb3_dyna.settings import grouped, merged
 from sb3_dyna.trainer import DynamicsTrainer
 
-RESULTS = Path(__file__).resolve().parent / "results"
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results"
 
 
 class Timer:
@@ -98,9 +102,22 @@ def main() -> None:
     parser.add_argument("--stage", type=int, choices=(1, 2, 3), default=1, help="the model curriculum stage to train at")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs of each method, alternating (the ratio is of medians)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads for both methods (default: torch's, one per core)")
+    parser.add_argument(
+        "--method",
+        choices=sorted(METHODS),
+        default=None,
+        metavar="METHOD",
+        help="a benchmark method whose switches DynaDQN runs with (benchmarks/methods.py), over the protocol's settings",
+    )
     args = parser.parse_args()
     if args.repeats < 1 or (args.threads is not None and args.threads < 1):
         parser.error(f"--repeats ({args.repeats}) and --threads ({args.threads}) must be at least 1")
+    configs = {"strong": "dyna_dqn_strong.yml", "sampled": "dyna_dqn_sampled.yml"}
+    if args.method is not None and METHODS[args.method].config != configs.get(args.protocol):
+        parser.error(
+            f"--method {args.method} runs on zoo_configs/{METHODS[args.method].config}: give the --protocol whose config "
+            f"that is ({', '.join(f'{p}: {c}' for p, c in configs.items())})"
+        )
     if args.threads is not None:
         th.set_num_threads(args.threads)
     minatar = args.env.startswith("MinAtar/")
@@ -112,8 +129,7 @@ def main() -> None:
 
         from sb3_dyna.zoo import ZOO_KEYS
 
-        config = "dyna_dqn_strong.yml" if args.protocol == "strong" else "dyna_dqn_sampled.yml"
-        entry = yaml.safe_load((RESULTS.parent.parent / "zoo_configs" / config).read_text())[args.env]
+        entry = yaml.safe_load((ROOT / "zoo_configs" / configs[args.protocol]).read_text())[args.env]
         common = {**{k: v for k, v in entry.items() if k not in ZOO_KEYS}, **common, "model_learning_starts": 1000}
 
     # the stage from the first model update: every earlier switch at 0 updates, every later one never reached
@@ -122,6 +138,8 @@ def main() -> None:
     dyna_settings = {"model_learning_starts": 1000, **common, "model_curriculum_switch": switches}
     if args.protocol == "sampled":  # the sampling model trains on 1-step windows only: no curriculum to start in
         dyna_settings = {"model_learning_starts": 1000, **common}
+    if args.method is not None:
+        dyna_settings = merged(dyna_settings, METHODS[args.method].switches)
     # The process's one-time costs (kernel setup, lazy imports, allocator growth) fall on whichever run comes first:
     # 5k MinAtar steps of DQN took 16.8 s as a process's first run and 10.9 s as its next, so a first, timed DQN run
     # made DynaDQN look cheaper than it is. Both methods run untimed first, through Q-, model and validator
@@ -156,6 +174,8 @@ def main() -> None:
     result = {
         "env": args.env,
         "steps": args.steps,
+        "method": args.method,
+        "dyna_settings": dyna_settings,
         "curriculum_stage": args.stage,
         "model_curriculum_k": model.settings.model_training.curriculum[args.stage - 1],
         "dqn_seconds": round(dqn_seconds, 1),
@@ -175,6 +195,7 @@ def main() -> None:
     name = (
         args.env.replace("/", "-")
         + ({"strong": "_strong", "sampled": "_sampled"}.get(args.protocol, ""))
+        + (f"_{args.method}" if args.method is not None else "")
         + (f"_stage{args.stage}" if args.stage > 1 else "")
         + (f"_threads{args.threads}" if args.threads is not None else "")
     )
@@ -182,7 +203,9 @@ def main() -> None:
     (RESULTS / f"profile_{name}.json").write_text(json.dumps(result, indent=2))
     lines = (
         [
-            f"# Wall-clock per real step on {args.env}, {args.steps} steps, {args.protocol} settings, model curriculum stage {args.stage} "
+            f"# Wall-clock per real step on {args.env}, {args.steps} steps, {args.protocol} settings"
+            + (f" with {args.method}'s switches" if args.method is not None else "")
+            + f", model curriculum stage {args.stage} "
             f"({result['model_curriculum_k']}-step predictions)",
             "",
             f"Command: `{result['command']}`",

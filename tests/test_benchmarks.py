@@ -914,3 +914,21 @@ def test_the_self_judgment_probe_ranks_draws_by_each_signal_with_ties_and_weight
     hits = (weight * right)[top].sum() + 0.5 * (weight * right)[second].sum()
     expected = hits / (weight[top].sum() + 0.5 * weight[second].sum())
     assert self_judgment.precision_at(score, right, weight, share) == pytest.approx(expected)
+
+
+def test_the_step_profile_runs_a_benchmark_method_at_its_working_point_and_refuses_the_wrong_protocol(tmp_path, monkeypatch, capsys):
+    profile_step = pytest.importorskip("profile_step")
+    monkeypatch.setattr(profile_step, "RESULTS", tmp_path)
+    command = ["profile_step.py", "--env", "MinAtar/Breakout-v1", "--method", "dyna_sampled_sure_x5", "--steps", "1100", "--repeats", "1"]
+    monkeypatch.setattr(sys, "argv", [*command, "--protocol", "strong", "--threads", "1"])
+    with pytest.raises(SystemExit):
+        profile_step.main()
+    assert "--method dyna_sampled_sure_x5 runs on zoo_configs/dyna_dqn_sampled.yml" in capsys.readouterr().err
+    monkeypatch.setattr(sys, "argv", [*command, "--protocol", "sampled", "--threads", "1"])
+    profile_step.main()
+    result = json.loads((tmp_path / "profile_MinAtar-Breakout-v1_sampled_dyna_sampled_sure_x5_threads1.json").read_text())
+    # the method's switches over the config's entry: its model settings join the entry's, not replace them
+    assert result["dyna_settings"]["n_rollouts"] == 500
+    assert result["dyna_settings"]["model_kwargs"] == {"arch": "small", "min_cell_confidence": 0.99}
+    assert result["dyna_settings"]["model_class"] == "sampled"
+    assert result["method"] == "dyna_sampled_sure_x5" and result["dyna_over_dqn_per_real_step"] > 0
