@@ -7,7 +7,8 @@ Writes benchmarks/results/profile_<env>.json and .md (``profile_<env>_strong.*``
 methods with zoo_configs/dyna_dqn_strong.yml's settings, learning and model learning from step 1000;
 ``_sampled`` with zoo_configs/dyna_dqn_sampled.yml's, the sampling world model against the same DQN).
 ``--method M`` lays a benchmark method's switches (benchmarks/methods.py) over DynaDQN's settings, for the cost of a
-variant at its working point (``_<M>`` in the names); the DQN side stays the protocol's.
+variant at its working point (``_<M>`` in the names; its ``ground_truth_metrics``, a measurement beside training,
+is left off); the DQN side stays the protocol's.
 Both methods run at torch's default thread count (one per core), or at ``--threads N`` (``_threads<N>`` in the names):
 the model's convolutions and 3,200 x 256 layers use a second core, DQN's small Q-updates hardly do.
 5k steps stay in the model curriculum's first stage (1-step predictions); ``--stage 2`` or ``3`` starts the model
@@ -139,7 +140,8 @@ def main() -> None:
     if args.protocol == "sampled":  # the sampling model trains on 1-step windows only: no curriculum to start in
         dyna_settings = {"model_learning_starts": 1000, **common}
     if args.method is not None:
-        dyna_settings = merged(dyna_settings, METHODS[args.method].switches)
+        method_switches = {k: v for k, v in METHODS[args.method].switches.items() if k != "ground_truth_metrics"}
+        dyna_settings = merged(dyna_settings, method_switches)
     # The process's one-time costs (kernel setup, lazy imports, allocator growth) fall on whichever run comes first:
     # 5k MinAtar steps of DQN took 16.8 s as a process's first run and 10.9 s as its next, so a first, timed DQN run
     # made DynaDQN look cheaper than it is. Both methods run untimed first, through Q-, model and validator

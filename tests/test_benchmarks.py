@@ -919,16 +919,19 @@ def test_the_self_judgment_probe_ranks_draws_by_each_signal_with_ties_and_weight
 def test_the_step_profile_runs_a_benchmark_method_at_its_working_point_and_refuses_the_wrong_protocol(tmp_path, monkeypatch, capsys):
     profile_step = pytest.importorskip("profile_step")
     monkeypatch.setattr(profile_step, "RESULTS", tmp_path)
-    command = ["profile_step.py", "--env", "MinAtar/Breakout-v1", "--method", "dyna_sampled_sure_x5", "--steps", "1100", "--repeats", "1"]
+    method = "dyna_sampled_h8_r40k_sure"
+    command = ["profile_step.py", "--env", "MinAtar/Breakout-v1", "--method", method, "--steps", "1100", "--repeats", "1"]
     monkeypatch.setattr(sys, "argv", [*command, "--protocol", "strong", "--threads", "1"])
     with pytest.raises(SystemExit):
         profile_step.main()
-    assert "--method dyna_sampled_sure_x5 runs on zoo_configs/dyna_dqn_sampled.yml" in capsys.readouterr().err
+    assert f"--method {method} runs on zoo_configs/dyna_dqn_sampled.yml" in capsys.readouterr().err
     monkeypatch.setattr(sys, "argv", [*command, "--protocol", "sampled", "--threads", "1"])
     profile_step.main()
-    result = json.loads((tmp_path / "profile_MinAtar-Breakout-v1_sampled_dyna_sampled_sure_x5_threads1.json").read_text())
+    result = json.loads((tmp_path / f"profile_MinAtar-Breakout-v1_sampled_{method}_threads1.json").read_text())
+    settings = result["dyna_settings"]
     # the method's switches over the config's entry: its model settings join the entry's, not replace them
-    assert result["dyna_settings"]["n_rollouts"] == 500
-    assert result["dyna_settings"]["model_kwargs"] == {"arch": "small", "min_cell_confidence": 0.99}
-    assert result["dyna_settings"]["model_class"] == "sampled"
-    assert result["method"] == "dyna_sampled_sure_x5" and result["dyna_over_dqn_per_real_step"] > 0
+    assert settings["model_kwargs"] == {"arch": "small", "history": 8, "min_cell_confidence": 0.99}
+    assert settings["recent_buffer_kwargs"]["buffer_size"] == 40000 and settings["model_class"] == "sampled"
+    # the 64-draw ground truth is a measurement beside training, not the method's cost
+    assert not settings.get("ground_truth_metrics", False)
+    assert result["method"] == method and result["dyna_over_dqn_per_real_step"] > 0
