@@ -77,6 +77,13 @@ bench: install
 	$(PY) benchmarks/sample_efficiency.py --protocol strong
 	# the final grid: the ceiling at its working point, the tuned Dyna-Validator, each with its update-matched control
 	$(PY) benchmarks/sample_efficiency.py --protocol strong --methods dyna_emulator_x4 dqn_strong_emulator_x4_updates dyna_validator_tuned dqn_strong_validator_tuned_updates
+	# the sampling world model (docs/sampled-model.md): its cost, its grid beside the ceiling and the update-matched control
+	$(PY) benchmarks/profile_step.py --env MinAtar/Asterix-v1 --protocol sampled --threads 1
+	$(PY) benchmarks/profile_step.py --env MinAtar/Freeway-v1 --protocol sampled --method dyna_sampled_h8_r40k_sure --threads 1
+	$(PY) benchmarks/sample_efficiency.py --protocol strong --methods dyna_sampled dyna_sampled_truth dyna_sampled_all dqn_strong_sampled_updates
+	$(PY) benchmarks/sample_efficiency.py --protocol strong --games Freeway --methods dyna_sampled_h8_r40k dyna_sampled_h8_r40k_sure
+	$(PY) benchmarks/sample_efficiency.py --protocol strong --games SpaceInvaders --methods dyna_sampled_sure
+	$(PY) benchmarks/sampled_table.py --online --seeds 0 1 2
 	$(PY) benchmarks/aggregate.py --protocol strong
 	$(PY) benchmarks/sample_efficiency.py --suite atari --games Pong --methods dqn_sa dyna_validator --seeds 0 --eval-every 25000 --eval-episodes 5
 	$(PY) benchmarks/atari_table.py
