@@ -86,6 +86,10 @@ def sampled(about: str, switches: dict, **kwargs: Any) -> Method:
     return Method(SAMPLED, about, {**switches, "planner_kwargs": VALIDITY}, "dyna_dqn_sampled.yml", "strong", **kwargs)
 
 
+SURE = {"min_cell_confidence": 0.99}  # the model vouches only for draws whose every cell is this sure (the *_sure methods)
+FREEWAY_BUFFER = {"recent_buffer_kwargs": {"buffer_size": 40000}}  # the model trains on it; 10k steps are four Freeway episodes
+
+
 def longer_history(frames: int, why: str) -> Method:
     """``dyna_sampled`` with the model reading ``frames`` frames of history instead of 4, for hidden timers."""
     return sampled(
@@ -403,24 +407,15 @@ METHODS: dict[str, Method] = {
         "min_cell_confidence=0.99), beside the validator's D > T: on eight online models' own play the least sure cell "
         "ranks draws better than D (ROC AUC 0.77-0.88 against 0.72-0.81), and beside D > T it keeps 29-69% of the "
         "draws at 80-95% exact (D alone: 71-90% at 59-89%)",
-        {"ground_truth_metrics": True, "model_kwargs": {"min_cell_confidence": 0.99}},
+        {"ground_truth_metrics": True, "model_kwargs": {**SURE}},
         controls="the model's own doubt as a second judge: fewer rows, more of them valid",
     ),
     "dyna_sampled_sure_x5": sampled(
         "dyna_sampled_sure with five times the rollouts (n_rollouts=500), validity not logged (the 64-draw judge would "
         "dominate the cost): with the model's doubt beside D the rows were 85-89% valid but a third as many, and valid "
         "rows at the ceiling's volume (dyna_sampled_truth_x5) recovered 80% of its gain on SpaceInvaders",
-        {"n_rollouts": 500, "model_kwargs": {"min_cell_confidence": 0.99}},
+        {"n_rollouts": 500, "model_kwargs": {**SURE}},
         controls="the volume of rows both judges pass, without the emulator",
-    ),
-    "dyna_sampled_h8_r40k_sure": sampled(
-        "dyna_sampled_h8_r40k with the model's doubt beside the validator (model_kwargs min_cell_confidence=0.99)",
-        {
-            "ground_truth_metrics": True,
-            "model_kwargs": {"history": 8, "min_cell_confidence": 0.99},
-            "recent_buffer_kwargs": {"buffer_size": 40000},
-        },
-        controls="the model's own doubt on Freeway, where 36% of the rows D passes are invalid",
     ),
     "dyna_sampled_all": sampled(
         "the sampling model, every imagined step accepted (no validator); validity logged",
@@ -436,17 +431,18 @@ METHODS: dict[str, Method] = {
         "dyna_sampled_h8 with a recent buffer of 40,000 real steps (recent_buffer_kwargs buffer_size=40000): the model "
         "trains on the recent buffer, and 10,000 steps are four Freeway episodes; offline, 40k steps of the agent's play "
         "lift the 8-frame model from 62.9% to 77.3% valid one step ahead",
-        {"ground_truth_metrics": True, "model_kwargs": {"history": 8}, "recent_buffer_kwargs": {"buffer_size": 40000}},
+        {"ground_truth_metrics": True, "model_kwargs": {"history": 8}, **FREEWAY_BUFFER},
         controls="the model's data: how many recent real steps it trains on (planning starts are drawn from them too)",
+    ),
+    "dyna_sampled_h8_r40k_sure": sampled(
+        "dyna_sampled_h8_r40k with the model's doubt beside the validator (model_kwargs min_cell_confidence=0.99)",
+        {"ground_truth_metrics": True, "model_kwargs": {"history": 8, **SURE}, **FREEWAY_BUFFER},
+        controls="the model's own doubt on Freeway, where 36% of the rows D passes are invalid",
     ),
     "dyna_sampled_h8_r40k_sure_x5": sampled(
         "dyna_sampled_h8_r40k_sure with five times the rollouts (n_rollouts=500), validity not logged: with both judges "
         "Freeway's rows were 94% valid, but only 26k of them (seed 0)",
-        {
-            "n_rollouts": 500,
-            "model_kwargs": {"history": 8, "min_cell_confidence": 0.99},
-            "recent_buffer_kwargs": {"buffer_size": 40000},
-        },
+        {"n_rollouts": 500, "model_kwargs": {"history": 8, **SURE}, **FREEWAY_BUFFER},
         controls="the volume of the rows both judges pass on Freeway",
     ),
     "dyna_sampled_h12": longer_history(12, "SpaceInvaders' alien move and shot timers run up to 12 and 10 frames"),

@@ -13,6 +13,8 @@ import argparse
 import json
 from pathlib import Path
 
+from methods import METHODS
+
 RESULTS = Path(__file__).resolve().parent / "results" / "sampled_screen"
 GAMES = ("breakout", "space_invaders", "freeway", "asterix", "seaquest")
 COLUMNS = (
@@ -48,30 +50,9 @@ def table(folder: Path) -> str:
 
 
 ONLINE = Path(__file__).resolve().parent / "results" / "strong_minatar"
-# the sampling model's methods beside the grid's references at the same protocol and budget
-ONLINE_METHODS = (
-    "dqn_strong",
-    "dqn_strong_sampled_updates",
-    "dqn_strong_emulator_x4_updates",
-    "dyna_emulator_x4",
-    "dyna_validator_tuned",
-    "dyna_sampled",
-    "dyna_sampled_truth",
-    "dyna_sampled_truth_k10",
-    "dyna_sampled_truth_x5",
-    "dyna_sampled_sure",
-    "dyna_sampled_sure_x5",
-    "dyna_sampled_all",
-    "dyna_sampled_h8",
-    "dyna_sampled_h8_r40k",
-    "dyna_sampled_h8_r40k_sure",
-    "dyna_sampled_h8_r40k_sure_x5",
-    "dyna_sampled_h12",
-    "dyna_sampled_g50",
-    "dyna_sampled_frame_prior",
-    "dyna_sampled_event_first",
-    "dyna_sampled_head_reset",
-)
+# the grid's references at the same protocol and budget, then every method of the sampling model's config
+REFERENCES = ("dqn_strong", "dqn_strong_sampled_updates", "dqn_strong_emulator_x4_updates", "dyna_emulator_x4", "dyna_validator_tuned")
+ONLINE_METHODS = REFERENCES + tuple(name for name, method in METHODS.items() if method.config == "dyna_dqn_sampled.yml")
 MINATAR = ("Breakout", "Freeway", "SpaceInvaders", "Asterix", "Seaquest")
 
 
