@@ -116,11 +116,12 @@ def redrawn(numbers: dict) -> str:
 
 def self_judgment_table(folder: Path) -> str:
     """One row per saved model ``self_judgment.py`` read: each signal's ROC AUC for a draw being the real frame, and
-    what D > T accepts alone and beside ``min_cell_confidence`` 0.9 and 0.99 (share accepted, share of it right), and
-    a draw restricted to the outcomes D accepts, alone and with the cells sure (share of states, chance right)."""
+    what D > T accepts alone and beside ``min_cell_confidence`` 0.9, 0.99 and 0.999 (share accepted, share of it
+    right; "-" in files written before 0.999 was a level), and a draw restricted to the outcomes D accepts, alone and
+    with the cells sure (share of states, chance right)."""
     head = (
         "| model | draws right | AUC: D | least sure cell | frame confidence | prior | D > T: accepts, right | "
-        "and cells >= 0.9 | and cells >= 0.99 | redraw among D's: states, right | among D's and cells >= 0.99 |"
+        "and cells >= 0.9 | and cells >= 0.99 | and cells >= 0.999 | redraw among D's: states, right | among D's and cells >= 0.99 |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for path in sorted(folder.glob("*.json")):
@@ -130,7 +131,7 @@ def self_judgment_table(folder: Path) -> str:
         aucs = " | ".join(f"{n[k]['auc']:.3f}" for k in ("validator", "least_sure_cell", "frame_confidence", "prior"))
         lines.append(
             f"| {path.stem} | {n['draws_right']:.1%} | {aucs} | {accepted(d)} | {accepted(sure['0.9'])} | {accepted(sure['0.99'])} | "
-            f"{redrawn(redraw['validator'])} | {redrawn(redraw['validator_and_sure_0.99'])} |"
+            f"{accepted(sure['0.999']) if '0.999' in sure else '-'} | {redrawn(redraw['validator'])} | {redrawn(redraw['validator_and_sure_0.99'])} |"
         )
     return "\n".join(lines)
 

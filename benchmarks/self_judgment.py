@@ -42,7 +42,7 @@ from sb3_dyna.interfaces import FrameValidator
 from sb3_dyna.sampled_model import OutcomeMixture, least_sure_cell
 
 RESULTS = Path(__file__).resolve().parent / "results" / "self_judgment"
-LEAST_SURE_LEVELS = (0.6, 0.75, 0.9, 0.97, 0.99)
+LEAST_SURE_LEVELS = (0.6, 0.75, 0.9, 0.97, 0.99, 0.999)
 SIGNALS = ("validator", "prior", "frame_confidence", "least_sure_cell", "model_belief", "validator_and_belief")
 
 
