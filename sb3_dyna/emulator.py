@@ -93,6 +93,7 @@ class MinAtarEmulator(Emulator):
         if not all(hasattr(game, "game") and hasattr(game, "action_set") for game in self.games):
             raise TypeError("MinAtarEmulator needs MinAtar environments (minatar.gym.BaseEnv inside each sub-environment)")
         self.action_set = np.asarray(self.games[0].action_set)
+        self._redrawable: tuple[bytes, bytes] | None = None  # the last capture, and its game without the generator
 
     @property
     def channel_names(self) -> list[str]:
@@ -107,12 +108,20 @@ class MinAtarEmulator(Emulator):
         return pickle.loads(snapshot)
 
     def capture(self, state: Any) -> bytes:
-        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+        snapshot = pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+        # the generator is 95% of a snapshot and of the time to load one (a NumPy RandomState, 624 words), and a
+        # redraw replaces it: keep the game without it for the redraws of this snapshot (ValidityJudge draws up to
+        # 64 from each), which then load in about 1/100 of the time (Asterix: 7 against 700-1,000 us)
+        self._redrawable = (snapshot, _without_generator(state))
+        return snapshot
 
     def redraw(self, snapshot: bytes, seed: int) -> Any:
-        game = pickle.loads(snapshot)
-        # the sticky-action draw and the game's spawns share one RandomState (Environment.seed sets both)
-        game.random = np.random.RandomState(seed)
+        if self._redrawable is None or self._redrawable[0] is not snapshot:  # not the last capture: strip it here
+            self._redrawable = (snapshot, _without_generator(pickle.loads(snapshot)))
+        game = pickle.loads(self._redrawable[1])
+        # the sticky-action draw and the game's spawns share one RandomState (Environment.seed sets both); PCG64
+        # seeds in 14 us where the legacy MT19937 takes 150-230 us, and RandomState's methods draw the same way
+        game.random = np.random.RandomState(np.random.PCG64(seed))
         game.env.random = game.random
         return game
 
@@ -125,6 +134,16 @@ class MinAtarEmulator(Emulator):
             states_hwc.append(game.state())
         frames = np.stack(states_hwc) if states_hwc else np.zeros((0, 1, 1, 1), dtype=bool)
         return EmulatorStep(np.ascontiguousarray(frames.transpose(0, 3, 1, 2), dtype=np.uint8), rewards, terminated)
+
+
+def _without_generator(game: Any) -> bytes:
+    """A MinAtar ``Environment`` pickled without its RandomState (``MinAtarEmulator.redraw`` gives it a fresh one)."""
+    generators = game.random, game.env.random  # one object once seeded (Environment.seed), two before
+    game.random = game.env.random = None
+    try:
+        return pickle.dumps(game, protocol=pickle.HIGHEST_PROTOCOL)
+    finally:
+        game.random, game.env.random = generators
 
 
 class ClassicControlEmulator(Emulator):

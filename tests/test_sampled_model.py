@@ -341,6 +341,27 @@ def test_validity_accepts_every_outcome_the_game_can_draw_and_exactness_only_its
     assert not valid.any()
 
 
+def test_a_redraw_of_the_last_capture_is_the_redraw_of_its_snapshot_and_capturing_leaves_the_game_as_it_was():
+    """``MinAtarEmulator`` keeps the last captured game without its generator for the redraws of that snapshot: a
+    redraw from it steps exactly as a redraw from the snapshot's bytes (loaded whole) with the same seed, different
+    seeds reach more than one outcome where Asterix spawns at random, and the captured game's own future is the one
+    its snapshot restores to (capture put its generator back)."""
+    _, emulator, snapshots, _, actions = random_play_snapshots("MinAtar/Asterix-v1", 60)
+    outcomes = set()
+    for snapshot, action in zip(snapshots, actions, strict=True):
+        game = emulator.restore(snapshot)
+        captured = emulator.capture(game)
+        fast = [emulator.step([emulator.redraw(captured, seed)], action[None]) for seed in range(8)]
+        whole = [emulator.step([emulator.redraw(bytes(bytearray(captured)), seed)], action[None]) for seed in range(8)]
+        for a, b in zip(fast, whole, strict=True):
+            assert (a.frames == b.frames).all() and a.rewards[0] == b.rewards[0] and a.terminated[0] == b.terminated[0]
+        outcomes.add(len({step.frames.tobytes() for step in fast}))
+        own = emulator.step([game], action[None])
+        again = emulator.step([emulator.restore(captured)], action[None])
+        assert (own.frames == again.frames).all() and own.rewards[0] == again.rewards[0]
+    assert max(outcomes) > 1
+
+
 @pytest.mark.parametrize("variant", [{}, {"frame_prior": 8}, {"event_first": True}], ids=["default", "frame_prior", "event_first"])
 def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_path, memory_logger, variant):
     """The model plugs in by class: it trains on windows with their history, plans from the recent buffer's starts,
