@@ -55,7 +55,7 @@ SB3's follow the paper (``exploration_final_eps=0.01``) or bound memory on CPU (
 :param model_class: the environment model G, a ``sb3_dyna.interfaces.WorldModel`` built as
     ``model_class(frame_spec, n_actions, **model_kwargs)``: ``sb3_dyna.env_model.EnvironmentModel`` (Oh et al. 2015,
     the default; by name ``"oh2015"``), ``sb3_dyna.sampled_model.SampledWorldModel`` (``"sampled"``: draws one
-    plausible next frame, for MinAtar), or a class of one's own
+    plausible next frame, for MinAtar's binary frames, grey Atari frames and state vectors), or a class of one's own
 :param validator_class: the validator D, built as ``validator_class(frame_spec, n_actions, arch, **validator_kwargs)``
 :param validator_kwargs: keyword arguments of ``validator_class`` (``Validator``: ``hidden``)
 :param planner_class: the planner, built as ``planner_class(frame_spec, env_model, validator, q_net, n_actions,

@@ -1,6 +1,6 @@
 """
-A sampling world model for MinAtar-sized binary frames and for state vectors: one next frame *drawn* from what the
-game can produce, not the mean of those outcomes.
+A sampling world model for MinAtar-sized binary frames, grey Atari frames and state vectors: one next frame *drawn*
+from what the game can produce, not the mean of those outcomes.
 
 A deterministic model of a game with random spawns or hidden timers predicts the average next frame, a frame the
 emulator never produces (half a car, a faint enemy in every free row). Here the randomness of a step lives in a
@@ -25,7 +25,8 @@ Data flow of one step::
     (event_first: h --conv, fc--> the event e = (reward, termination) drawn first; the prior and the decoder read e)
 
 ``SampledDynamics`` is the network (plain tensors in and out, what the offline screen
-``benchmarks/sampled_screen.py`` trains); ``SampledWorldModel`` puts it behind ``sb3_dyna.interfaces.WorldModel``,
+``benchmarks/sampled_screen.py`` trains), ``PixelSampledDynamics`` its counterpart for grey frames (a discretised
+logistic per pixel, strided convs) and ``VectorSampledDynamics`` for state vectors (a Gaussian per outcome); ``SampledWorldModel`` puts it behind ``sb3_dyna.interfaces.WorldModel``,
 so that ``DynaDQN(..., model_class=SampledWorldModel)`` plans with it. The model keeps its own frame history (from the
 recent real buffer at a rollout's start, from its own draws after), so the Q-network's observation is unchanged.
 """
@@ -157,6 +158,10 @@ class OutcomeMixture(nn.Module):
         classes = th.arange(len(REWARD_VALUES), device=like.device)
         return th.where(classes != 1, math.log(self.reward_weight), 0.0).to(like.dtype)
 
+    def _winner(self, log_prior: th.Tensor, per_outcome: th.Tensor) -> th.Tensor:
+        """``(B,)`` the outcome that learns each real frame: the one that explains it best."""
+        return per_outcome.argmax(1)
+
     def _frame_loss(self, log_prior: th.Tensor, outcomes: Any, next_frame: th.Tensor, event: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """
         The frames' loss (the winner's negative log-likelihood and the prior's cross-entropy on it, nats, batch
@@ -169,7 +174,7 @@ class OutcomeMixture(nn.Module):
         # takes its gradient, so outcomes specialise; under the exact mixture likelihood alone they stay identical
         # (a symmetric saddle: equal outcomes get equal responsibilities and move together). A small share of the
         # gradient reaches every outcome so none dies; the prior learns which outcome wins.
-        winner = per_outcome.detach().argmax(1)
+        winner = self._winner(log_prior.detach(), per_outcome.detach())
         frame_terms = -per_outcome.gather(1, winner[:, None]).squeeze(1) + F.nll_loss(log_prior, winner, reduction="none")
         # the frames of rare events (a reward, an episode's end) can weigh more too: a rewarded row is only valid
         # when its frame is (Asterix offline: none of the drawn rewarded frames was one the game could produce)
@@ -714,10 +719,227 @@ class VectorSampledDynamics(OutcomeMixture):
         return [self.outcome_net]
 
 
+def discretized_logistic_log_prob(values: th.Tensor, mean: th.Tensor, log_scale: th.Tensor) -> th.Tensor:
+    """
+    Per pixel, log P(x) of 8-bit grey values under a logistic discretised to the 256 levels (PixelCNN++,
+    Salimans et al. 2017): the logistic's mass on the level's bin of width 2/255 on the [-1, 1] scale, the two end
+    levels taking the tails, so the 256 probabilities sum to 1.
+
+    :param values: grey levels 0..255 (any float or integer dtype)
+    :param mean: the logistic's location on the [-1, 1] scale, broadcastable with ``values``
+    :param log_scale: its log scale on that scale
+    :return: log-probabilities in nats, ``values``' shape broadcast with the parameters
+    """
+    x = values.to(mean.dtype) / 127.5 - 1.0
+    centered, inv_scale = x - mean, th.exp(-log_scale)
+    upper, lower = inv_scale * (centered + 1.0 / 255.0), inv_scale * (centered - 1.0 / 255.0)
+    log_cdf_upper = upper - F.softplus(upper)  # log sigmoid(upper): the lowest level takes the left tail
+    log_survival_lower = -F.softplus(lower)  # log (1 - sigmoid(lower)): the highest level takes the right tail
+    mass = th.sigmoid(upper) - th.sigmoid(lower)
+    middle = inv_scale * centered
+    # a bin too narrow for the difference of two sigmoids in float32: its density at the centre times the width
+    log_density = middle - log_scale - 2.0 * F.softplus(middle) - math.log(127.5)
+    log_mass = th.where(mass > 1e-5, th.log(mass.clamp(min=1e-12)), log_density)
+    return th.where(x < -0.999, log_cdf_upper, th.where(x > 0.999, log_survival_lower, log_mass))
+
+
+class PixelSampledDynamics(OutcomeMixture):
+    """
+    The sampling model for grey image frames (Atari after ``AtariWrapper``: 84 x 84, 0..255): each outcome a frame
+    of per-pixel logistics discretised to the 256 grey levels (``discretized_logistic_log_prob``), so the likelihood
+    is exact in bits per frame, as the binary model's; a draw is the outcome's mode (each pixel the level its
+    logistic's location falls in), the latent carrying the step's randomness as on binary frames. Atari frames are
+    too large for the binary model's full-resolution convs and fc over every cell: here strided convs encode the
+    history to a quarter of the resolution, an fc layer mixes it with the actions and the step's bits, and
+    transposed convs decode every outcome's frame, each pixel a gate between the newest frame's level and a new one
+    (most pixels stay). The outcome that learns a real frame is drawn from the exact posterior (``_winner``).
+    The outcome heads read the transition's two frames through strided convs, beside the action and the step.
+
+    Same methods, inputs and loss weights as ``SampledDynamics`` (``frames`` is ``(B, history, C, H, W)`` of grey
+    levels); ``frame_prior`` and ``event_first`` are the binary model's alone.
+
+    :param n_channels: channels of a frame (1 for grey Atari frames)
+    :param n_actions: number of discrete actions
+    :param height: frame height in pixels
+    :param width: frame width in pixels
+    :param history: frames the model sees, oldest first (at an episode start the first frame repeated)
+    :param n_outcomes: classes of the latent (Atari's NoFrameskip-v4 games draw little after the reset; v5's sticky
+        actions draw a repeat with probability 0.25)
+    :param hidden: channels of the first conv layer (the deeper ones have twice as many; the fc layer ``8 * hidden``)
+    :param time_bits: bits of the episode step in the fc layer's input
+    :param reward_weight: loss weight of transitions with a nonzero reward
+    :param termination_weight: loss weight of terminal transitions
+    :param spread: the share of the frame loss every outcome gets beside the winner's
+    :param event_frame_weight: loss weight of the frames of rewarded and terminal transitions (1: as any frame)
+    :param calibrated_outcomes: the heads decide on their probabilities with the loss weights undone (``decide``)
+    :param min_log_scale: the smallest log scale of a pixel's logistic (on the [-1, 1] scale), so the likelihood
+        stays finite where the model is sure
+    """
+
+    def __init__(
+        self,
+        n_channels: int,
+        n_actions: int,
+        height: int = 84,
+        width: int = 84,
+        history: int = 4,
+        n_outcomes: int = 4,
+        hidden: int = 32,
+        time_bits: int = 12,
+        reward_weight: float = 10.0,
+        termination_weight: float = 10.0,
+        spread: float = 0.01,
+        event_frame_weight: float = 1.0,
+        calibrated_outcomes: bool = False,
+        min_log_scale: float = -7.0,
+    ) -> None:
+        super().__init__()
+        check_sizes(n_outcomes=n_outcomes, hidden=hidden, history=history)
+        self.n_channels, self.n_actions, self.height, self.width = n_channels, n_actions, height, width
+        self.history, self.n_outcomes, self.time_bits = history, n_outcomes, time_bits
+        self.reward_weight, self.termination_weight, self.spread = reward_weight, termination_weight, spread
+        self.event_frame_weight, self.calibrated_outcomes, self.min_log_scale = event_frame_weight, calibrated_outcomes, min_log_scale
+        # two stride-2 layers: the frame is padded to a multiple of 4 and the decoded frames cropped back
+        self.padded = (-(-height // 4) * 4, -(-width // 4) * 4)
+        self.coarse = (self.padded[0] // 4, self.padded[1] // 4)
+        deep, fc, cells = 2 * hidden, 8 * hidden, self.coarse[0] * self.coarse[1]
+        planes = max(hidden // 2, 1)  # the coarse grid's channels through the fc layers (Atari: 16 x 21 x 21)
+        side = 2 * n_actions + time_bits  # a_{t-1}, a_t and the step's bits join at the fc layer
+        self.encoder = nn.Sequential(
+            nn.Conv2d(history * n_channels, hidden, 4, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(hidden, deep, 4, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(deep, deep, 3, padding=1),
+            nn.ReLU(),
+        )
+        self.squeeze = nn.Sequential(nn.Conv2d(deep, planes, 1), nn.ReLU(), nn.Flatten())
+        self.trunk_fc = nn.Sequential(nn.Linear(planes * cells + side, fc), nn.ReLU())
+        self.prior = nn.Sequential(nn.Linear(fc, fc), nn.ReLU(), nn.Linear(fc, n_outcomes))
+        self.unflatten = nn.Linear(fc, planes * cells)  # the fc layer's view of the whole frame, laid out on the grid
+        self.planes = planes
+        self.upsample = nn.Sequential(
+            nn.ConvTranspose2d(deep + planes, deep, 4, stride=2, padding=1),
+            nn.ReLU(),
+            nn.ConvTranspose2d(deep, hidden, 4, stride=2, padding=1),
+            nn.ReLU(),
+        )
+        # per outcome and channel, three maps: a gate, a value and a log scale (``outcome_frames``), read from the
+        # decoded features and the newest frame. Each is a part all outcomes share plus the outcome's own: under
+        # winner-takes-all the outcome that first fits the background best would win every frame (the background is
+        # most of a frame's likelihood) and the others, never winning, would never learn it; shared, the background
+        # leaves the winner to the pixels the outcomes disagree on. The shared part starts at zero (every outcome
+        # copies the last frame at a wide scale), the own parts a little apart (std 0.1: at 1e-3 one outcome still
+        # won every frame of a block moving left or right at random)
+        self.to_frames = nn.Conv2d(hidden + n_channels, 3 * n_outcomes * n_channels, 3, padding=1)
+        self.to_shared = nn.Conv2d(hidden + n_channels, 3 * n_channels, 3, padding=1)
+        nn.init.normal_(self.to_frames.weight, std=0.1)
+        nn.init.zeros_(self.to_shared.weight)
+        for conv in (self.to_frames, self.to_shared):
+            assert conv.bias is not None  # Conv2d's default
+            nn.init.zeros_(conv.bias)
+        self.outcome_conv = nn.Sequential(
+            nn.Conv2d(2 * n_channels, hidden, 4, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(hidden, planes, 4, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Flatten(),
+        )
+        self.outcome_fc = nn.Sequential(
+            nn.Linear(planes * cells + n_actions + time_bits, fc), nn.ReLU(), nn.Linear(fc, len(REWARD_VALUES) + 1)
+        )
+
+    def _grey(self, frames: th.Tensor) -> th.Tensor:
+        """Grey levels to the [-1, 1] scale, padded to the encoder's multiple of 4 (bottom and right)."""
+        x = frames.float() / 127.5 - 1.0
+        return F.pad(x, (0, self.padded[1] - self.width, 0, self.padded[0] - self.height))
+
+    def _side(self, actions: list[th.Tensor], episode_steps: th.Tensor) -> th.Tensor:
+        parts = [F.one_hot(a.long(), self.n_actions).float() for a in actions]
+        bits = th.arange(self.time_bits, device=episode_steps.device)
+        return th.cat([*parts, ((episode_steps.long()[:, None] >> bits) & 1).float()], 1)
+
+    def outcome_frames(
+        self, frames: th.Tensor, previous_actions: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor
+    ) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
+        """
+        :param frames: ``(B, history, C, H, W)`` the last frames in grey levels, oldest first
+        :return: the prior's log-probabilities ``(B, n_outcomes)`` and each outcome's logistics, the locations and
+            the log scales ``(B, n_outcomes, C, H, W)`` on the [-1, 1] scale
+        """
+        expected = (self.history, self.n_channels, self.height, self.width)
+        if frames.dim() != 5 or tuple(frames.shape[1:]) != expected:
+            raise ValueError(f"frames must be (B, {', '.join(map(str, expected))}), got {tuple(frames.shape)}")
+        x = self._grey(frames.flatten(1, 2))
+        h = self.encoder(x)
+        u = self.trunk_fc(th.cat([self.squeeze(h), self._side([previous_actions, actions], episode_steps)], 1))
+        coarse = self.unflatten(u).view(-1, self.planes, *self.coarse)
+        up = self.upsample(th.cat([h, coarse], 1))
+        newest = x[:, -self.n_channels :]
+        features = th.cat([up, newest], 1)
+        own = self.to_frames(features).view(-1, self.n_outcomes, 3, self.n_channels, *self.padded)
+        out = (own + self.to_shared(features).view(-1, 1, 3, self.n_channels, *self.padded))[..., : self.height, : self.width]
+        # each location keeps the newest frame's level or writes a new one, by a gate: most pixels of a step stay,
+        # and a closed gate keeps them exactly (a location predicted outright, or as the newest level plus a
+        # change, was never within the half level a sure logistic needs, or learned no motion in 1,500 updates)
+        kept = newest[:, None, :, : self.height, : self.width]
+        gate = th.sigmoid(out[:, :, 0] - 4.0)  # -4: nearly shut at the start, every outcome a copy of the last frame
+        mean = kept + gate * (th.tanh(out[:, :, 1]) - kept)
+        return self.prior(u).log_softmax(-1), (mean, out[:, :, 2].clamp(min=self.min_log_scale))
+
+    def outcome_logits(
+        self, newest_frame: th.Tensor, next_frame: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """Reward logits ``(B, 3)`` and the termination logit ``(B,)`` of ``newest_frame`` -> ``next_frame``."""
+        h = self.outcome_conv(self._grey(th.cat([newest_frame, next_frame.to(newest_frame.dtype)], 1)))
+        out = self.outcome_fc(th.cat([h, self._side([actions], episode_steps)], 1))
+        return out[:, : len(REWARD_VALUES)], out[:, -1]
+
+    def _per_outcome(self, logistics: tuple[th.Tensor, th.Tensor], next_frame: th.Tensor) -> th.Tensor:
+        """``(B, n_outcomes)`` log p(next_frame | z), the pixels' discretised logistics summed, in nats."""
+        mean, log_scale = logistics
+        return discretized_logistic_log_prob(next_frame[:, None], mean, log_scale).flatten(2).sum(2)
+
+    @staticmethod
+    def _mode(mean: th.Tensor) -> th.Tensor:
+        """
+        Each pixel's drawn grey level: the one whose bin holds the logistic's location, the likeliest of the inner
+        levels 1..254. The end levels also take the logistic's tails, so at a wide scale one of them can be likelier
+        still; drawing it would paint an untrained model's frames black and white, not the level it predicts.
+        """
+        return ((mean + 1.0) * 127.5).round().clamp(0.0, 255.0)
+
+    def _draw(self, outcomes: tuple[th.Tensor, th.Tensor], z: th.Tensor) -> th.Tensor:
+        """The frame of outcome ``z``: every pixel at its mode (not drawn apart: the latent carries the randomness)."""
+        return self._mode(outcomes[0][th.arange(len(z), device=z.device), z])
+
+    def _confidence(self, outcomes: tuple[th.Tensor, th.Tensor], z: th.Tensor) -> th.Tensor:
+        """The least sure pixel of outcome ``z``'s frame: min over pixels of the probability of its drawn level."""
+        rows = th.arange(len(z), device=z.device)
+        mean, log_scale = outcomes[0][rows, z], outcomes[1][rows, z]
+        return discretized_logistic_log_prob(self._mode(mean), mean, log_scale).flatten(1).amin(1).exp()
+
+    def _winner(self, log_prior: th.Tensor, per_outcome: th.Tensor) -> th.Tensor:
+        """
+        The outcome that learns each real frame, drawn from the exact posterior q(z | x) = prior(z) p(x | z) / p(x)
+        (stochastic EM) rather than its argmax: the outcomes start as near copies of the last frame, and the argmax
+        hands most frames to whichever differs luckily; the draw deals them out while the outcomes are alike, and
+        is the argmax once the posterior is sharp. On a 2 x 2 block moving left or right at random (16 x 16 frames,
+        2,000 updates of 64) 69% of the drawn frames were valid against 34% with the argmax.
+        """
+        return th.multinomial((log_prior + per_outcome).softmax(1), 1).squeeze(1)
+
+    def head_modules(self) -> list[nn.Module]:
+        return [self.outcome_conv, self.outcome_fc]
+
+
 class SampledWorldModel(WorldModel):
     """
     The sampling world model behind DynaDQN's ``WorldModel`` interface (``model_class=SampledWorldModel``), for
-    binary image frames (MinAtar: ``SampledDynamics``) and state vectors (classic control: ``VectorSampledDynamics``).
+    binary image frames (MinAtar: ``SampledDynamics``), grey image frames (Atari: ``PixelSampledDynamics``) and state
+    vectors (classic control: ``VectorSampledDynamics``). Where the observation is a frame stack (Atari's four
+    frames), the model reads the newest frame of it and its own history, and its next observation is the stack
+    shifted by the drawn frame, so the Q-network sees what it sees on real data.
     Its memory in a rollout (``ModelState.memory``) is the tuple (the frames before the newest
     ``(B, history - 1, *frame_shape)``, the previous action ``(B,)``, the episode step ``(B,)``); the previous action
     matters because MinAtar itself repeats it with probability 0.1 (sticky actions).
@@ -727,7 +949,7 @@ class SampledWorldModel(WorldModel):
     terminations are trained with the weights of ``OutcomeMixture``; a window ended by a time limit holds no
     termination (the recent buffer keeps truncations apart), so truncations are never learned as terminations.
 
-    :param spec: the frame layout (binary image frames or vectors, one frame per observation)
+    :param spec: the frame layout (binary or grey image frames, with or without a frame stack, or vectors, one frame per observation)
     :param n_actions: the number of discrete actions
     :param history: frames the model reads, the newest included (the recent buffer gives ``history - 1`` earlier
         ones); None: 4 for images (MinAtar's timers and moving objects), 1 for vectors (a classic-control state is
@@ -737,14 +959,15 @@ class SampledWorldModel(WorldModel):
     :param min_cell_confidence: the model vouches for a drawn frame (``SimulatedStep.sure``, which the validator's
         acceptance rule and ``ground_truth_acceptance="frame"`` also ask for; accept-all does not) only when every
         cell of it is at least this sure, max(p, 1 - p) under the drawn outcome; 0 (the default): every draw;
-        otherwise in (0.5, 1). The model's own doubt ranks its draws better than the validator does: on eight
+        otherwise in (0.5, 1); on grey frames, the probability of each pixel's drawn level. The model's own doubt ranks its draws better than the validator does: on eight
         online models' own play (four games), ROC AUC 0.77-0.88 for the draw being the real frame against D's
         0.72-0.81 (``benchmarks/self_judgment.py``). Vectors have no cells to doubt (0 only). Each draw's value is
         in ``SimulatedStep.extras["cell_confidence"]`` for an acceptance rule of your own
     :param dynamics_kwargs: the other arguments of ``SampledDynamics`` (``n_outcomes``, ``hidden``, ``time_bits``,
         ``reward_weight``, ``termination_weight``, ``head_time_bits``, ``spread``, ``event_frame_weight``,
-        ``calibrated_outcomes``, ``frame_prior``, ``event_first``) or of ``VectorSampledDynamics`` (the same but
-        ``head_time_bits``, ``event_frame_weight``, ``frame_prior`` and ``event_first``; ``min_std``)
+        ``calibrated_outcomes``, ``frame_prior``, ``event_first``), of ``PixelSampledDynamics`` (the same but
+        ``head_time_bits``, ``frame_prior`` and ``event_first``; ``min_log_scale``) or of ``VectorSampledDynamics``
+        (the same but ``head_time_bits``, ``event_frame_weight``, ``frame_prior`` and ``event_first``; ``min_std``)
     """
 
     def __init__(
@@ -766,36 +989,39 @@ class SampledWorldModel(WorldModel):
             )
         self.min_cell_confidence = float(min_cell_confidence)
         binary_frames = spec.kind == "binary" and spec.is_image
-        if not (binary_frames or spec.kind == "vector") or spec.n_stack != 1:
+        grey_frames = spec.kind == "pixels" and spec.is_image
+        if not (binary_frames or grey_frames or spec.kind == "vector") or (spec.kind == "vector" and spec.n_stack != 1):
             raise ValueError(
-                "model_class=SampledWorldModel models binary image frames (MinAtar) or state vectors, without a frame "
-                f"stack; got {spec.kind} frames of shape {spec.obs_shape} with frame_stack={spec.n_stack}. Use the "
-                "default model_class (EnvironmentModel) for these observations."
+                "model_class=SampledWorldModel models binary image frames (MinAtar), grey image frames (Atari; with "
+                f"or without a frame stack) or state vectors without a frame stack; got {spec.kind} frames of shape "
+                f"{spec.obs_shape} with frame_stack={spec.n_stack}. Use the default model_class (EnvironmentModel) for "
+                "these observations."
             )
-        if not binary_frames and self.min_cell_confidence:
+        if spec.kind == "vector" and self.min_cell_confidence:
             raise ValueError(
                 f"model_kwargs['min_cell_confidence']={min_cell_confidence!r}: state vectors have no cells to doubt (their "
                 "draws are a Gaussian's mean, always vouched for); leave it at 0 for vector observations"
             )
-        history = (4 if binary_frames else 1) if history is None else history
+        history = (1 if spec.kind == "vector" else 4) if history is None else history
         if not isinstance(history, int) or history < 1:
             raise ValueError(f"model_kwargs['history']={history!r} must be an integer >= 1 (the frames the model reads)")
         self.history = history
         self.context_frames = history - 1
-        dynamics_class = SampledDynamics if binary_frames else VectorSampledDynamics
+        dynamics_class = SampledDynamics if binary_frames else PixelSampledDynamics if grey_frames else VectorSampledDynamics
         fixed = {"self", "n_channels", "n_actions", "height", "width", "history", "size"}  # given by the spec
         accepted = sorted(set(inspect.signature(dynamics_class.__init__).parameters) - fixed)
         unknown = sorted(set(dynamics_kwargs) - set(accepted))
         if unknown:
             raise ValueError(
                 f"model_kwargs {unknown} are not settings of model_class=SampledWorldModel's {dynamics_class.__name__} "
-                f"(for {'binary image frames' if binary_frames else 'state vectors'}); accepted: "
+                f"(for {'binary image' if binary_frames else 'grey image' if grey_frames else 'state vector'} frames); accepted: "
                 f"{', '.join(['history', 'arch', 'min_cell_confidence', *accepted])}"
             )
         self.dynamics: OutcomeMixture
-        if binary_frames:
+        if binary_frames or grey_frames:
             channels, height, width = spec.frame_shape
-            self.dynamics = SampledDynamics(channels, n_actions, height, width, history, **dynamics_kwargs)
+            image_class = SampledDynamics if binary_frames else PixelSampledDynamics
+            self.dynamics = image_class(channels, n_actions, height, width, history, **dynamics_kwargs)
         else:
             self.dynamics = VectorSampledDynamics(spec.frame_size, n_actions, history, **dynamics_kwargs)
 
@@ -825,9 +1051,15 @@ class SampledWorldModel(WorldModel):
         """
         w: Any = windows  # tensors, as the trainer passes them
         reward_loss, termination_loss = self.dynamics.head_loss(
-            w.obs, w.next_frames[:, 0], w.actions[:, 0], w.episode_steps, w.rewards[:, 0], w.terminations[:, 0]
+            self._newest(w.obs), w.next_frames[:, 0], w.actions[:, 0], w.episode_steps, w.rewards[:, 0], w.terminations[:, 0]
         )
         return reward_loss + termination_loss
+
+    def _newest(self, obs: th.Tensor) -> th.Tensor:
+        """The newest frame of each observation (the observation itself without a frame stack)."""
+        newest = self.spec.newest(obs)
+        assert isinstance(newest, th.Tensor)  # tensors in, tensors out
+        return newest
 
     def start(self, obs: th.Tensor, reward_history: th.Tensor, context: Windows | None = None) -> ModelState:
         if context is None or context.history is None or context.episode_steps is None:
@@ -837,14 +1069,15 @@ class SampledWorldModel(WorldModel):
 
     def step(self, state: ModelState, actions: th.Tensor) -> SimulatedStep:
         history, previous, episode_steps = state.memory
-        frames = th.cat([history, state.obs[:, None]], 1)
+        frames = th.cat([history, self._newest(state.obs)[:, None]], 1)
         draw = self.dynamics.sample(frames, previous, actions, episode_steps)
         frame = draw.frame.to(state.obs.dtype)
         memory = (frames[:, 1:], actions, episode_steps + 1)
         # the outcome is drawn with the frame (read from it, or its event): the model vouches for the frame's cells
         sure = draw.confidence >= self.min_cell_confidence
         extras = {"cell_confidence": draw.confidence}
-        return SimulatedStep(frame, draw.reward, draw.terminated, sure, ModelState(frame, memory), extras)
+        next_state = ModelState(self.spec.shift(state.obs, frame), memory)  # a frame stack shifts; one frame is replaced
+        return SimulatedStep(frame, draw.reward, draw.terminated, sure, next_state, extras)
 
     def loss(self, windows: Windows) -> ModelLoss:
         if windows.history is None or windows.episode_steps is None:
@@ -852,7 +1085,7 @@ class SampledWorldModel(WorldModel):
         w: Any = windows  # tensors, as the trainer passes them
         horizon = w.actions.shape[1]
         # the real frames of the window in order: the start's history, its frame, then each next frame
-        sequence = th.cat([w.history, w.obs[:, None], w.next_frames[:, :-1]], 1)
+        sequence = th.cat([w.history, self._newest(w.obs)[:, None], w.next_frames[:, :-1]], 1)
         n = self.history
         frames = th.stack([sequence[:, k : k + n] for k in range(horizon)], 1).flatten(0, 1)
         previous = th.cat([w.previous_actions[:, None], w.actions[:, :-1]], 1).flatten()

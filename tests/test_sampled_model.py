@@ -9,11 +9,17 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
-from sb3_dyna import DynaDQN, make_minatar_env
+from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
 from sb3_dyna.emulator import Emulator, EmulatorStep, make_emulator
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import ModelState, SimulatedStep
-from sb3_dyna.sampled_model import SampledDynamics, SampledWorldModel, VectorSampledDynamics
+from sb3_dyna.sampled_model import (
+    PixelSampledDynamics,
+    SampledDynamics,
+    SampledWorldModel,
+    VectorSampledDynamics,
+    discretized_logistic_log_prob,
+)
 from sb3_dyna.simulators import ValidityJudge
 from sb3_dyna.trainer import reinitialise
 from sb3_dyna.visualize import draw_outcomes, imagine_beside_real, rollout_beside_real
@@ -362,6 +368,98 @@ def test_a_redraw_of_the_last_capture_is_the_redraw_of_its_snapshot_and_capturin
     assert max(outcomes) > 1
 
 
+@pytest.mark.parametrize("mean, log_scale", [(0.0, -3.0), (0.99, -5.0), (-1.2, -1.0), (0.3, -7.0), (0.5, 1.0)])
+def test_the_discretised_logistic_is_a_distribution_over_the_256_grey_levels_with_its_mode_at_the_location(mean, log_scale):
+    """Summed over the levels 0..255 the probabilities are 1, sharp or wide, inside or past the scale's ends, and
+    the draw of PixelSampledDynamics, the level the location falls in, is the likeliest of the inner levels."""
+    log_p = discretized_logistic_log_prob(th.arange(256.0), th.tensor(mean), th.tensor(log_scale))
+    assert log_p.exp().sum().item() == pytest.approx(1.0, abs=1e-5)
+    level = int(PixelSampledDynamics._mode(th.tensor(mean)).item())
+    assert level == min(max(round((mean + 1) * 127.5), 0), 255)
+    if 0 < level < 255 and log_scale < 0:  # at a scale wider than the range the levels' probabilities tie in float32
+        assert log_p[1:255].argmax().item() + 1 == level
+
+
+def moving_block(rows: th.Tensor, cols: th.Tensor, size: int = 16) -> th.Tensor:
+    """Grey frames ``(n, 1, size, size)``: background level 30, a 2 x 2 block at level 220 at (row, col)."""
+    frames = th.full((len(rows), 1, size, size), 30, dtype=th.uint8)
+    for dr in (0, 1):
+        for dc in (0, 1):
+            frames[th.arange(len(rows)), 0, rows + dr, cols + dc] = 220
+    return frames
+
+
+@pytest.mark.slow
+def test_the_grey_frame_model_draws_either_move_of_a_block_that_moves_left_or_right_at_random():
+    """A 2 x 2 block on 16 x 16 grey frames moves one column left or right at random (and a row down when the action
+    is 1): the mean of the two next frames, what a deterministic model predicts, is never a frame the game makes, nor
+    is the last frame. After 3,500 updates of 64 the grey-frame model's draws are one of the two real next frames
+    (within the pixel tolerance) on at least 75% of fresh states (85% and 94% on two seeds when it was built), each
+    move drawn 30-70% of the time."""
+    th.manual_seed(1)
+    data = th.Generator().manual_seed(2)
+
+    def transitions(n: int):
+        rows, cols = th.randint(0, 14, (n,), generator=data), th.randint(1, 14, (n,), generator=data)
+        actions, moves = th.randint(0, 2, (n,), generator=data), th.randint(0, 2, (n,), generator=data) * 2 - 1
+        return moving_block(rows, cols)[:, None], actions, moving_block(rows + actions, cols + moves), rows, cols
+
+    model = PixelSampledDynamics(1, 2, 16, 16, history=1, hidden=16, time_bits=0)
+    optimizer = th.optim.Adam(model.parameters(), 1e-3)
+    no_event = th.zeros(64, dtype=th.bool)
+    for _ in range(3500):
+        frames, actions, next_frames, _, _ = transitions(64)
+        loss = model.loss(frames, actions, actions, th.zeros(64), next_frames, th.zeros(64), no_event)["loss"]
+        optimizer.zero_grad()
+        loss.backward()
+        th.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
+        optimizer.step()
+    frames, actions, _, rows, cols = transitions(512)
+    drawn = model.sample(frames, actions, actions, th.zeros(512)).frame.to(th.uint8)
+    spec = FrameSpec(spaces.Box(0, 255, (1, 16, 16), np.uint8))
+    right, left = (spec.frames_match(drawn, moving_block(rows + actions, cols + move)) for move in (1, -1))
+    valid = right | left
+    assert valid.float().mean() >= 0.75
+    assert 0.3 <= right.float().sum() / valid.float().sum() <= 0.7
+    mean_frame = (moving_block(rows + actions, cols + 1).float() + moving_block(rows + actions, cols - 1).float()) / 2
+    assert not (
+        spec.frames_match(mean_frame, moving_block(rows + actions, cols + 1)).any()
+        or spec.frames_match(frames[:, 0], moving_block(rows + actions, cols + 1)).any()
+    )
+
+
+def test_dynadqn_plans_on_stacked_grey_atari_frames_with_the_sampling_model(memory_logger):
+    """On Pong's four stacked 84 x 84 grey frames the sampling model reads its history beside the stack, draws grey
+    frames, and each imagined row's next observation is its stack shifted by the drawn frame; validity is
+    exactness there (ALE cannot redraw its random numbers)."""
+    env = make_atari_vec_env("PongNoFrameskip-v4", seed=0)
+    model = DynaDQN(
+        "CnnPolicy",
+        env,
+        seed=0,
+        learning_starts=100,
+        buffer_size=2000,
+        model_class="sampled",
+        model_kwargs={"history": 2, "hidden": 8, "n_outcomes": 2},
+        model_training_kwargs={"learning_starts": 100, "train_freq": 100, "gradient_steps": 4},
+        use_validator=False,  # every drawn step injected: the rows' layout is what is checked
+        planning_freq=100,
+        n_rollouts=8,
+        planning_horizon=2,
+        ground_truth_metrics=True,
+    )
+    model.set_logger(memory_logger)
+    model.learn(300)
+    assert isinstance(model.env_model.dynamics, PixelSampledDynamics) and model.env_model.context_frames == 1
+    assert model.n_model_updates == 4 * 3 and model.n_imagined > 0  # rounds at 100, 200, 300
+    imagined = model.replay_buffer.stored_imagined()
+    assert len(imagined.obs) == model.n_imagined and imagined.obs.shape[1:] == (4, 84, 84)
+    assert np.array_equal(imagined.next_obs[:, :3], imagined.obs[:, 1:])  # each stack shifted by the drawn frame
+    assert len(np.unique(imagined.next_obs[:, 3])) > 2  # grey levels, not a binary frame
+    totals = model.diagnostics.validator_truth_totals  # each injected row judged against the console's own step
+    assert totals["injected"] == model.n_imagined and totals["injected_correct"] <= totals["injected"]
+
+
 @pytest.mark.parametrize("variant", [{}, {"frame_prior": 8}, {"event_first": True}], ids=["default", "frame_prior", "event_first"])
 def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_path, memory_logger, variant):
     """The model plugs in by class: it trains on windows with their history, plans from the recent buffer's starts,
@@ -453,8 +551,14 @@ def test_the_model_vouches_only_for_drawn_frames_whose_every_cell_is_sure_enough
 
 
 def test_the_sampling_model_names_what_it_cannot_model():
-    with pytest.raises(ValueError, match=r"model_class=SampledWorldModel models binary image frames \(MinAtar\) or state vectors"):
-        SampledWorldModel(FrameSpec(spaces.Box(0, 255, (1, 84, 84), np.uint8)), 6)  # grey Atari frames: no likelihood yet
+    with pytest.raises(
+        ValueError, match=r"models binary image frames \(MinAtar\), grey image frames .* state vectors without a frame stack"
+    ):
+        SampledWorldModel(FrameSpec(spaces.Box(-1.0, 1.0, (8,), np.float32), n_stack=2), 2)  # stacked vectors
+    with pytest.raises(
+        ValueError, match=r"model_kwargs \['frame_prior'\] are not settings of .*PixelSampledDynamics \(for grey image frames\)"
+    ):
+        SampledWorldModel(FrameSpec(spaces.Box(0, 255, (4, 84, 84), np.uint8), n_stack=4), 6, frame_prior=8)  # binary frames' alone
     with pytest.raises(ValueError, match=r"model_kwargs\['history'\]=0"):
         DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1"), model_class=SampledWorldModel, model_kwargs={"history": 0})
     with pytest.raises(ValueError, match=r"model_kwargs \['frame_prior'\] are not settings of .*VectorSampledDynamics .*accepted: history"):
