@@ -81,6 +81,7 @@ bench: install
 	$(PY) benchmarks/profile_step.py --env MinAtar/Asterix-v1 --protocol sampled --threads 1
 	$(PY) benchmarks/profile_step.py --env MinAtar/Freeway-v1 --protocol sampled --method dyna_sampled_h8_r40k_sure --threads 1
 	$(PY) benchmarks/validity_cost.py
+	$(PY) benchmarks/pixel_screen.py --game Pong
 	$(PY) benchmarks/sample_efficiency.py --protocol strong --methods dyna_sampled dyna_sampled_truth dyna_sampled_all dqn_strong_sampled_updates
 	$(PY) benchmarks/sample_efficiency.py --protocol strong --games Freeway --methods dyna_sampled_h8_r40k dyna_sampled_h8_r40k_sure
 	$(PY) benchmarks/sample_efficiency.py --protocol strong --games SpaceInvaders --methods dyna_sampled_sure
