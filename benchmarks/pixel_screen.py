@@ -38,10 +38,14 @@ def random_play(env_id: str, n: int, history: int, seed: int) -> dict[str, th.Te
         action = int(rng.integers(env.action_space.n))
         next_obs, reward, done, infos = env.step(np.array([action]))
         last = infos[0]["terminal_observation"] if done[0] else next_obs[0]
-        rows["frames"].append(obs[0].transpose(2, 0, 1)[-history:, None])  # (history, 1, 84, 84), oldest first
+        frames = obs[0].transpose(2, 0, 1)[-history:, None].copy()  # (history, 1, 84, 84), oldest first
+        seen = min(step + 1, history)  # VecFrameStack pads an episode's first stacks with zeros; the model's
+        frames[: history - seen] = frames[history - seen]  # buffer repeats the first frame instead
+        rows["frames"].append(frames)
         rows["next"].append(last[..., -1][None])
         rows["previous"].append(previous), rows["actions"].append(action), rows["steps"].append(step)
-        rows["rewards"].append(float(np.clip(reward[0], -1, 1))), rows["ends"].append(bool(done[0]))
+        truncated = bool(infos[0].get("TimeLimit.truncated", False))  # a time limit is not the game's end
+        rows["rewards"].append(float(np.clip(reward[0], -1, 1))), rows["ends"].append(bool(done[0]) and not truncated)
         obs, previous, step = (next_obs, 0, 0) if done[0] else (next_obs, action, step + 1)
     return {k: th.as_tensor(np.asarray(v)) for k, v in rows.items()}
 

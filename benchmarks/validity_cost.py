@@ -6,9 +6,9 @@ Each game's states are snapshots of uniform random play (one every third step). 
 judged from them, as planning meets them: the outcome of another draw of the game (*valid*: most match the first
 or second draw) and that outcome with one cell flipped (*invalid*: every one of the 64 draws is spent, as on the
 step where a rollout's first invalid frame stops it). The two redraws alternate in blocks, so load on the machine
-falls on both alike; the figure is each kind's median time per judged step and the ratio of the medians. Both
-judges must return the same verdicts on the same steps (the flipped frames are never valid; the other draws' valid).
-One torch thread.
+falls on both alike; the figure is each kind's median time per judged step and the ratio of the medians. The
+flipped frames must be invalid under both (asserted); both judges' valid shares of the other draws are recorded
+(their random numbers differ, so their verdicts agree in distribution, not step by step). One torch thread.
 
     python benchmarks/validity_cost.py [--games Asterix Seaquest] [--states 200] [--blocks 5]
 Writes benchmarks/results/validity_cost.json.

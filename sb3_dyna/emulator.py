@@ -116,9 +116,10 @@ class MinAtarEmulator(Emulator):
         return snapshot
 
     def redraw(self, snapshot: bytes, seed: int) -> Any:
-        if self._redrawable is None or self._redrawable[0] is not snapshot:  # not the last capture: strip it here
-            self._redrawable = (snapshot, _without_generator(pickle.loads(snapshot)))
-        game = pickle.loads(self._redrawable[1])
+        redrawable = self._redrawable
+        if redrawable is None or redrawable[0] is not snapshot:  # not the last capture: strip it here
+            redrawable = self._redrawable = (snapshot, _without_generator(pickle.loads(snapshot)))
+        game = pickle.loads(redrawable[1])
         # the sticky-action draw and the game's spawns share one RandomState (Environment.seed sets both); PCG64
         # seeds in 14 us where the legacy MT19937 takes 150-230 us, and RandomState's methods draw the same way
         game.random = np.random.RandomState(np.random.PCG64(seed))

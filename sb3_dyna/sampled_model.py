@@ -123,7 +123,8 @@ class OutcomeMixture(nn.Module):
         raise NotImplementedError
 
     def _confidence(self, outcomes: Any, z: th.Tensor) -> th.Tensor:
-        """``(B,)`` how sure outcome ``z`` is of its frame, in [1/2, 1]; ones where its parameters hold no doubt to read."""
+        """``(B,)`` how sure outcome ``z`` is of its frame, in (0, 1] (binary frames: [1/2, 1]); ones where its
+        parameters hold no doubt to read."""
         return th.ones(len(z), device=z.device)
 
     def _event_first_loss(
@@ -723,7 +724,10 @@ def discretized_logistic_log_prob(values: th.Tensor, mean: th.Tensor, log_scale:
     """
     Per pixel, log P(x) of 8-bit grey values under a logistic discretised to the 256 levels (PixelCNN++,
     Salimans et al. 2017): the logistic's mass on the level's bin of width 2/255 on the [-1, 1] scale, the two end
-    levels taking the tails, so the 256 probabilities sum to 1.
+    levels taking the tails, so the 256 probabilities sum to 1. The mass of a bin is taken on the side of the
+    location where both CDF values are small, in log space (log sigma(t) + log(1 - exp(log sigma(u) - log sigma(t)))),
+    so it is exact far into the tails, where a difference of two sigmoids rounds to 0 and PixelCNN++'s fallback
+    (the density at the bin's centre times its width) is off by 2 nats at the sharpest scale.
 
     :param values: grey levels 0..255 (any float or integer dtype)
     :param mean: the logistic's location on the [-1, 1] scale, broadcastable with ``values``
@@ -733,13 +737,13 @@ def discretized_logistic_log_prob(values: th.Tensor, mean: th.Tensor, log_scale:
     x = values.to(mean.dtype) / 127.5 - 1.0
     centered, inv_scale = x - mean, th.exp(-log_scale)
     upper, lower = inv_scale * (centered + 1.0 / 255.0), inv_scale * (centered - 1.0 / 255.0)
-    log_cdf_upper = upper - F.softplus(upper)  # log sigmoid(upper): the lowest level takes the left tail
-    log_survival_lower = -F.softplus(lower)  # log (1 - sigmoid(lower)): the highest level takes the right tail
-    mass = th.sigmoid(upper) - th.sigmoid(lower)
-    middle = inv_scale * centered
-    # a bin too narrow for the difference of two sigmoids in float32: its density at the centre times the width
-    log_density = middle - log_scale - 2.0 * F.softplus(middle) - math.log(127.5)
-    log_mass = th.where(mass > 1e-5, th.log(mass.clamp(min=1e-12)), log_density)
+    # right of the location 1 - CDF is the small side: mass = sigma(-lower) - sigma(-upper); left of it the CDF itself
+    right = centered > 0
+    big, small = th.where(right, -lower, upper), th.where(right, -upper, lower)
+    log_big = F.logsigmoid(big)
+    log_mass = log_big + th.log(-th.expm1(F.logsigmoid(small) - log_big))
+    log_cdf_upper = F.logsigmoid(upper)  # the lowest level takes the left tail
+    log_survival_lower = F.logsigmoid(-lower)  # the highest level takes the right tail
     return th.where(x < -0.999, log_cdf_upper, th.where(x > 0.999, log_survival_lower, log_mass))
 
 
@@ -900,6 +904,13 @@ class PixelSampledDynamics(OutcomeMixture):
         mean, log_scale = logistics
         return discretized_logistic_log_prob(next_frame[:, None], mean, log_scale).flatten(2).sum(2)
 
+    def surest_level(self) -> float:
+        """The most probability a drawn inner level can have: its logistic centred in its bin at the smallest scale
+        (``min_log_scale``); the least sure pixel of a frame (``min_cell_confidence``) never exceeds it."""
+        level = th.tensor(128.0, dtype=th.float64)
+        scale = th.tensor(self.min_log_scale, dtype=th.float64)
+        return float(discretized_logistic_log_prob(level, level / 127.5 - 1.0, scale).exp())
+
     @staticmethod
     def _mode(mean: th.Tensor) -> th.Tensor:
         """
@@ -990,10 +1001,10 @@ class SampledWorldModel(WorldModel):
         self.min_cell_confidence = float(min_cell_confidence)
         binary_frames = spec.kind == "binary" and spec.is_image
         grey_frames = spec.kind == "pixels" and spec.is_image
-        if not (binary_frames or grey_frames or spec.kind == "vector") or (spec.kind == "vector" and spec.n_stack != 1):
+        if not (binary_frames or grey_frames or spec.kind == "vector") or (not grey_frames and spec.n_stack != 1):
             raise ValueError(
-                "model_class=SampledWorldModel models binary image frames (MinAtar), grey image frames (Atari; with "
-                f"or without a frame stack) or state vectors without a frame stack; got {spec.kind} frames of shape "
+                "model_class=SampledWorldModel models binary image frames (MinAtar) or state vectors without a frame "
+                f"stack, or grey image frames (Atari) with or without one; got {spec.kind} frames of shape "
                 f"{spec.obs_shape} with frame_stack={spec.n_stack}. Use the default model_class (EnvironmentModel) for "
                 "these observations."
             )
@@ -1024,6 +1035,12 @@ class SampledWorldModel(WorldModel):
             self.dynamics = image_class(channels, n_actions, height, width, history, **dynamics_kwargs)
         else:
             self.dynamics = VectorSampledDynamics(spec.frame_size, n_actions, history, **dynamics_kwargs)
+        if isinstance(self.dynamics, PixelSampledDynamics) and self.min_cell_confidence >= self.dynamics.surest_level():
+            raise ValueError(
+                f"model_kwargs['min_cell_confidence']={min_cell_confidence!r}: on grey frames a pixel's drawn level is at "
+                f"most {self.dynamics.surest_level():.3f} sure (a logistic at the smallest scale, min_log_scale="
+                f"{self.dynamics.min_log_scale}), so the model would never vouch for a frame; use a lower value"
+            )
 
     def parameter_groups(self, outcome_learning_rate: float) -> list[dict[str, Any]]:
         """

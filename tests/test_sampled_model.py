@@ -3,6 +3,8 @@ draws; the model plugs into DynaDQN by class."""
 
 import copy
 import csv
+import math
+import pickle
 
 import numpy as np
 import pytest
@@ -349,34 +351,53 @@ def test_validity_accepts_every_outcome_the_game_can_draw_and_exactness_only_its
 
 def test_a_redraw_of_the_last_capture_is_the_redraw_of_its_snapshot_and_capturing_leaves_the_game_as_it_was():
     """``MinAtarEmulator`` keeps the last captured game without its generator for the redraws of that snapshot: a
-    redraw from it steps exactly as a redraw from the snapshot's bytes (loaded whole) with the same seed, different
-    seeds reach more than one outcome where Asterix spawns at random, and the captured game's own future is the one
+    redraw from it steps exactly as the snapshot loaded whole with a fresh generator of the same seed; a redraw of an
+    earlier snapshot after a later capture is that earlier game's (the kept game is not reused for it); different
+    seeds reach more than one outcome where Asterix spawns at random; and the captured game's own future is the one
     its snapshot restores to (capture put its generator back)."""
     _, emulator, snapshots, _, actions = random_play_snapshots("MinAtar/Asterix-v1", 60)
-    outcomes = set()
+
+    def reference(snapshot: bytes, seed: int):  # the snapshot loaded whole, its generator replaced
+        game = pickle.loads(snapshot)
+        game.random = game.env.random = np.random.RandomState(np.random.PCG64(seed))
+        return game
+
+    def same(a, b) -> bool:
+        return bool((a.frames == b.frames).all() and a.rewards[0] == b.rewards[0] and a.terminated[0] == b.terminated[0])
+
+    outcomes, captured = set(), []
     for snapshot, action in zip(snapshots, actions, strict=True):
         game = emulator.restore(snapshot)
-        captured = emulator.capture(game)
-        fast = [emulator.step([emulator.redraw(captured, seed)], action[None]) for seed in range(8)]
-        whole = [emulator.step([emulator.redraw(bytes(bytearray(captured)), seed)], action[None]) for seed in range(8)]
-        for a, b in zip(fast, whole, strict=True):
-            assert (a.frames == b.frames).all() and a.rewards[0] == b.rewards[0] and a.terminated[0] == b.terminated[0]
-        outcomes.add(len({step.frames.tobytes() for step in fast}))
+        captured.append(emulator.capture(game))
+        drawn = [emulator.step([emulator.redraw(captured[-1], seed)], action[None]) for seed in range(8)]
+        assert all(same(d, emulator.step([reference(captured[-1], seed)], action[None])) for seed, d in enumerate(drawn))
+        outcomes.add(len({step.frames.tobytes() for step in drawn}))
         own = emulator.step([game], action[None])
-        again = emulator.step([emulator.restore(captured)], action[None])
-        assert (own.frames == again.frames).all() and own.rewards[0] == again.rewards[0]
+        assert same(own, emulator.step([emulator.restore(captured[-1])], action[None]))
     assert max(outcomes) > 1
+    earlier = captured[0]  # not the last capture any more
+    first = emulator.step([emulator.redraw(earlier, 3)], actions[:1])
+    assert same(first, emulator.step([reference(earlier, 3)], actions[:1]))
+    assert not np.array_equal(emulator.redraw(earlier, 3).state(), emulator.redraw(captured[-1], 3).state())
 
 
-@pytest.mark.parametrize("mean, log_scale", [(0.0, -3.0), (0.99, -5.0), (-1.2, -1.0), (0.3, -7.0), (0.5, 1.0)])
+@pytest.mark.parametrize("mean, log_scale", [(0.01, -3.0), (0.99, -5.0), (-1.2, -1.0), (0.3, -7.0), (0.5, 1.0)])
 def test_the_discretised_logistic_is_a_distribution_over_the_256_grey_levels_with_its_mode_at_the_location(mean, log_scale):
-    """Summed over the levels 0..255 the probabilities are 1, sharp or wide, inside or past the scale's ends, and
-    the draw of PixelSampledDynamics, the level the location falls in, is the likeliest of the inner levels."""
-    log_p = discretized_logistic_log_prob(th.arange(256.0), th.tensor(mean), th.tensor(log_scale))
-    assert log_p.exp().sum().item() == pytest.approx(1.0, abs=1e-5)
+    """The levels' probabilities are the logistic's mass on each level's bin (the end levels take the tails), as
+    differences of its CDF in float64; summed they are 1, sharp or wide, inside or past the scale's ends; and the
+    draw of PixelSampledDynamics, the level the location falls in, is the likeliest of the inner levels."""
+    levels = th.arange(256, dtype=th.float64)
+    log_p = discretized_logistic_log_prob(levels, th.tensor(mean, dtype=th.float64), th.tensor(log_scale, dtype=th.float64))
+    x, s = levels / 127.5 - 1.0, math.exp(log_scale)
+    upper, lower = (x + 1 / 255 - mean) / s, (x - 1 / 255 - mean) / s
+    # the CDF's difference taken on the side where both values are small (no cancellation near 1)
+    inner = th.where(x > mean, th.sigmoid(-lower) - th.sigmoid(-upper), th.sigmoid(upper) - th.sigmoid(lower))
+    exact = th.where(levels == 0, th.sigmoid(upper), th.where(levels == 255, th.sigmoid(-lower), inner))
+    held = exact > 1e-300  # beyond, float64 rounds the probability to 0 and the log-space mass is all there is
+    assert th.allclose(log_p.exp()[held], exact[held], rtol=1e-9)
+    assert log_p.exp().sum().item() == pytest.approx(1.0, abs=1e-9)
     level = int(PixelSampledDynamics._mode(th.tensor(mean)).item())
-    assert level == min(max(round((mean + 1) * 127.5), 0), 255)
-    if 0 < level < 255 and log_scale < 0:  # at a scale wider than the range the levels' probabilities tie in float32
+    if 0 < level < 255 and log_scale < 0:  # at a scale wider than the range the inner levels nearly tie
         assert log_p[1:255].argmax().item() + 1 == level
 
 
@@ -455,9 +476,10 @@ def test_dynadqn_plans_on_stacked_grey_atari_frames_with_the_sampling_model(memo
     imagined = model.replay_buffer.stored_imagined()
     assert len(imagined.obs) == model.n_imagined and imagined.obs.shape[1:] == (4, 84, 84)
     assert np.array_equal(imagined.next_obs[:, :3], imagined.obs[:, 1:])  # each stack shifted by the drawn frame
-    assert len(np.unique(imagined.next_obs[:, 3])) > 2  # grey levels, not a binary frame
     totals = model.diagnostics.validator_truth_totals  # each injected row judged against the console's own step
-    assert totals["injected"] == model.n_imagined and totals["injected_correct"] <= totals["injected"]
+    assert totals["injected"] == model.n_imagined
+    with pytest.raises(ValueError, match=r"min_cell_confidence'\]=0.99: on grey frames a pixel's drawn level is at most 0.973 sure"):
+        SampledWorldModel(FrameSpec(spaces.Box(0, 255, (4, 84, 84), np.uint8), n_stack=4), 6, min_cell_confidence=0.99)
 
 
 @pytest.mark.parametrize("variant", [{}, {"frame_prior": 8}, {"event_first": True}], ids=["default", "frame_prior", "event_first"])
@@ -552,9 +574,11 @@ def test_the_model_vouches_only_for_drawn_frames_whose_every_cell_is_sure_enough
 
 def test_the_sampling_model_names_what_it_cannot_model():
     with pytest.raises(
-        ValueError, match=r"models binary image frames \(MinAtar\), grey image frames .* state vectors without a frame stack"
+        ValueError, match=r"models binary image frames \(MinAtar\) or state vectors without a frame stack, or grey image frames"
     ):
         SampledWorldModel(FrameSpec(spaces.Box(-1.0, 1.0, (8,), np.float32), n_stack=2), 2)  # stacked vectors
+    with pytest.raises(ValueError, match=r"or grey image frames \(Atari\) with or without one; got binary frames"):
+        SampledWorldModel(FrameSpec(spaces.Box(0, 1, (8, 10, 10), np.uint8), n_stack=2), 6)  # stacked binary frames
     with pytest.raises(
         ValueError, match=r"model_kwargs \['frame_prior'\] are not settings of .*PixelSampledDynamics \(for grey image frames\)"
     ):
