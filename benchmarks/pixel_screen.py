@@ -27,9 +27,10 @@ from sb3_dyna.sampled_model import PixelSampledDynamics
 RESULTS = Path(__file__).resolve().parent / "results" / "pixel_screen"
 
 
-def random_play(env_id: str, n: int, history: int, seed: int) -> dict[str, th.Tensor]:
+def random_play(env_id: str, n: int, history: int, seed: int) -> tuple[dict[str, th.Tensor], int]:
     """n transitions of uniform random play: each one's last ``history`` frames (of the agent's 4-frame stacks), the
-    previous action, the action, the episode step, the next frame, the clipped reward and whether it ended."""
+    previous action, the action, the episode step, the next frame, the clipped reward and whether it ended; and the
+    game's number of actions."""
     env = make_atari_vec_env(env_id, seed=seed)
     rng = np.random.default_rng(seed)
     obs, previous, step = env.reset(), 0, 0
@@ -47,7 +48,7 @@ def random_play(env_id: str, n: int, history: int, seed: int) -> dict[str, th.Te
         truncated = bool(infos[0].get("TimeLimit.truncated", False))  # a time limit is not the game's end
         rows["rewards"].append(float(np.clip(reward[0], -1, 1))), rows["ends"].append(bool(done[0]) and not truncated)
         obs, previous, step = (next_obs, 0, 0) if done[0] else (next_obs, action, step + 1)
-    return {k: th.as_tensor(np.asarray(v)) for k, v in rows.items()}
+    return {k: th.as_tensor(np.asarray(v)) for k, v in rows.items()}, int(env.action_space.n)
 
 
 def main() -> None:
@@ -65,10 +66,9 @@ def main() -> None:
     th.set_num_threads(1)
     th.manual_seed(args.seed)
     env_id = f"{args.game}NoFrameskip-v4"
-    data = random_play(env_id, args.transitions, args.history, args.seed)
-    n_actions = make_atari_vec_env(env_id, seed=args.seed).action_space.n
+    data, n_actions = random_play(env_id, args.transitions, args.history, args.seed)
     train, test = slice(0, args.transitions - args.held_out), slice(args.transitions - args.held_out, None)
-    model = PixelSampledDynamics(1, int(n_actions), history=args.history, hidden=args.hidden)
+    model = PixelSampledDynamics(1, n_actions, history=args.history, hidden=args.hidden)
     optimizer = th.optim.Adam(model.parameters(), args.learning_rate)
     rng = np.random.default_rng(args.seed)
     start, curve = time.perf_counter(), []

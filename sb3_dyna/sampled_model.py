@@ -74,6 +74,12 @@ def reward_values(classes: th.Tensor, dtype: th.dtype) -> th.Tensor:
     return (classes - 1).to(dtype)
 
 
+def step_bits(episode_steps: th.Tensor, n_bits: int) -> th.Tensor:
+    """``(B, n_bits)`` the low ``n_bits`` binary digits of each episode step (0 or 1, integers): timers that are
+    functions of the frame count, and their moduli, read off them."""
+    return (episode_steps.long()[:, None] >> th.arange(n_bits, device=episode_steps.device)) & 1
+
+
 def check_sizes(**sizes: Any) -> None:
     """Each of ``model_kwargs``' sizes an integer >= 1, or an error naming it."""
     for name, value in sizes.items():
@@ -440,8 +446,7 @@ class SampledDynamics(OutcomeMixture):
         return self._planes(F.one_hot(actions.long(), self.n_actions), like)
 
     def _time_planes(self, episode_steps: th.Tensor, like: th.Tensor) -> th.Tensor:
-        bits = th.arange(self.time_bits, device=episode_steps.device)
-        return self._planes((episode_steps.long()[:, None] >> bits) & 1, like)
+        return self._planes(step_bits(episode_steps, self.time_bits), like)
 
     def _check(self, frames: th.Tensor) -> None:
         expected = (self.history, self.n_channels, self.height, self.width)
@@ -690,8 +695,7 @@ class VectorSampledDynamics(OutcomeMixture):
             F.one_hot(actions.long(), self.n_actions).float(),
         ]
         if self.time_bits:
-            bits = th.arange(self.time_bits, device=episode_steps.device)
-            parts.append(((episode_steps.long()[:, None] >> bits) & 1).float())
+            parts.append(step_bits(episode_steps, self.time_bits).float())
         u = self.trunk(th.cat(parts, 1))
         means = frames[:, -1, None] + self.change(u).view(-1, self.n_outcomes, self.size)
         log_std = self.log_std(u).view(-1, self.n_outcomes, self.size).clamp(self.log_min_std, 2.0)
@@ -860,8 +864,7 @@ class PixelSampledDynamics(OutcomeMixture):
 
     def _side(self, actions: list[th.Tensor], episode_steps: th.Tensor) -> th.Tensor:
         parts = [F.one_hot(a.long(), self.n_actions).float() for a in actions]
-        bits = th.arange(self.time_bits, device=episode_steps.device)
-        return th.cat([*parts, ((episode_steps.long()[:, None] >> bits) & 1).float()], 1)
+        return th.cat([*parts, step_bits(episode_steps, self.time_bits).float()], 1)
 
     def outcome_frames(
         self, frames: th.Tensor, previous_actions: th.Tensor, actions: th.Tensor, episode_steps: th.Tensor
