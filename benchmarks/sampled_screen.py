@@ -17,8 +17,10 @@ its step. On the held-out states the model draws one step, and the emulator rest
 - ``rewarded_share_imagined`` beside ``rewarded_share_emulator``, and ``rewarded_valid``; ``rewarded_frame_valid``
   (of the rewarded rows, those whose frame alone is one of the draws': the reward, not the frame, is then wrong) and
   ``rewarded_recall`` (of the recorded rewarded steps, those drawn rewarded); the same for terminal rows;
-- ``valid_1step_unrewarded``: only the states whose draws hold no reward (on Freeway a rewarded step redraws
-  every car, far more outcomes than 64 draws cover);
+- on Freeway a rewarded step redraws every car, far more outcomes (10^8) than 64 draws cover: a drawn step is
+  valid there when a draw is that rewarded step and the drawn frame is in its known support
+  (``sb3_dyna.emulator.freeway_scoring_outcome``, as ``ValidityJudge`` online); ``valid_1step_unrewarded``:
+  only the states whose draws hold no reward;
 - ``bits_per_frame``: held-out -log2 p(real next frame), importance-sampled;
 - ``sure_share_{level}`` and ``valid_1step_sure_{level}``: the share of draws whose every cell is at least ``level``
   sure (``model_kwargs`` ``min_cell_confidence``) and how many of those are valid.
@@ -39,6 +41,7 @@ import torch as th
 from machine import provenance
 from minatar import Environment
 
+from sb3_dyna.emulator import freeway_scoring_outcome
 from sb3_dyna.sampled_model import SampledDynamics
 
 RESULTS = Path(__file__).resolve().parent / "results" / "sampled_screen"
@@ -167,6 +170,21 @@ def draw_outcomes(snapshot: bytes, action: int, seeds: np.ndarray) -> dict[Outco
     return outcomes
 
 
+def find_outcome(outcomes: dict[Outcome, list[Any]], key: Outcome, frame: np.ndarray, frame_only: bool = False) -> Any | None:
+    """The environment after the draw whose outcome is ``key`` (with ``frame_only``: whose frame is ``frame``),
+    or, where a draw is Freeway's rewarded step, that environment set to its outcome showing ``frame`` (the step
+    redraws all eight cars, 10^8 outcomes, whose support ``freeway_scoring_outcome`` knows); None if neither."""
+    for other, (_, env) in outcomes.items():
+        if other == key or (frame_only and other[0] == key[0]):
+            return env
+    for other, (_, env) in outcomes.items():
+        if other[1] == 1.0 and env.env_name == "freeway" and (frame_only or other[1:] == key[1:]):
+            alike = freeway_scoring_outcome(pickle.loads(pickle.dumps(env)), frame)
+            if alike is not None:
+                return alike
+    return None
+
+
 def to_device(data: Transitions, device: th.device) -> dict[str, th.Tensor]:
     return {name: th.as_tensor(getattr(data, name), device=device) for name in ARRAYS}
 
@@ -252,9 +270,9 @@ def one_step(held_out: Transitions, keys: list[Outcome], confidence: np.ndarray,
         )
         extra_cells[i], missing_cells[i] = (drawn & ~nearest).sum((1, 2)), (~drawn & nearest).sum((1, 2))
         current = held_out.frames[i, -1]
-        valid[i] = key in outcomes
+        valid[i] = find_outcome(outcomes, key, drawn) is not None
         exact[i] = key == outcome(held_out.next_frames[i], held_out.rewards[i], held_out.terminated[i])
-        frame_valid[i] = any(key[0] == other[0] for other in outcomes)
+        frame_valid[i] = find_outcome(outcomes, key, drawn, frame_only=True) is not None
         copy_exact[i] = np.array_equal(current, held_out.next_frames[i])
         copy_valid[i] = outcome(current, 0.0, False) in outcomes
         any_rewarded[i] = any(other[1] != 0 for other in outcomes)
@@ -341,13 +359,13 @@ def chains(
             if not going[j]:
                 continue
             outcomes = draw_outcomes(snapshots[j], int(actions[j]), rng.integers(2**32, size=n_draws))
-            key = outcome(f, r, d)
-            if key not in outcomes:
+            matched = find_outcome(outcomes, outcome(f, r, d), f)
+            if matched is None:
                 going[j] = False
             elif d:
                 going[j], ended[j] = False, True
             else:
-                snapshots[j] = pickle.dumps(outcomes[key][1], protocol=pickle.HIGHEST_PROTOCOL)  # the matching draw goes on
+                snapshots[j] = pickle.dumps(matched, protocol=pickle.HIGHEST_PROTOCOL)  # the matching draw goes on
         through.append(float((going | ended).mean()))
         ended_by.append(float(ended.mean()))
         frames = th.cat([frames[:, 1:], frame.to(frames.dtype)[:, None]], 1)

@@ -1,14 +1,21 @@
 """
-The cost of ground truth that fits randomness: ``ValidityJudge`` on MinAtar, with ``MinAtarEmulator``'s redraw
-against the redraw it replaced (the snapshot loaded whole and a legacy ``RandomState(seed)``), in one run.
+The cost of ground truth that fits randomness: ``ValidityJudge`` on MinAtar against the judges it replaced, in one
+run. Three judges:
+
+- ``whole_snapshot``: the first judge (before commit db86189): every draw loads the snapshot whole, generator
+  included, seeds a legacy MT19937, and compares its frame with the prediction as tensors (``FrameSpec.frames_match``);
+- ``tensor_compare``: the judge of commit 3173b01: the redraw loads the game without its generator and seeds a PCG64,
+  the frames still compared as tensors;
+- ``array_compare``: today's, binary frames compared as NumPy arrays (``ValidityJudge.frame_matches``).
 
 Each game's states are snapshots of uniform random play (one every third step). Two kinds of predicted step are
 judged from them, as planning meets them: the outcome of another draw of the game (*valid*: most match the first
 or second draw) and that outcome with one cell flipped (*invalid*: every one of the 64 draws is spent, as on the
-step where a rollout's first invalid frame stops it). The two redraws alternate in blocks, so load on the machine
-falls on both alike; the figure is each kind's median time per judged step and the ratio of the medians. The
-flipped frames must be invalid under both (asserted); both judges' valid shares of the other draws are recorded
-(their random numbers differ, so their verdicts agree in distribution, not step by step). One torch thread.
+step where a rollout's first invalid frame stops it). The judges alternate in blocks, so load on the machine falls
+on all alike; the figure is each kind's median time per judged step and the ratios of the medians. The flipped
+frames must be invalid under every judge, and the two judges that share a redraw must give the same verdicts
+(asserted); the first judge's random numbers differ, so its verdicts agree in distribution, not step by step. One
+torch thread.
 
     python benchmarks/validity_cost.py [--games Asterix Seaquest] [--states 200] [--blocks 5]
 Writes benchmarks/results/validity_cost.json.
@@ -48,6 +55,13 @@ class WholeSnapshotRedraw(MinAtarEmulator):
         return game
 
 
+class TensorCompareJudge(ValidityJudge):
+    """The judge before binary frames were compared as arrays: one ``FrameSpec.frames_match`` call per draw."""
+
+    def frame_matches(self, predicted, predicted_array, drawn):
+        return bool(self.spec.frames_match(predicted[None], th.as_tensor(drawn[None]))[0])
+
+
 def snapshots_of_random_play(env_id: str, n: int, seed: int = 0):
     """n snapshots of one game's uniform random play (the emulator's own copy, captured every third step; back to
     the first state after an end), their frames, an action for each, and the env and its emulator."""
@@ -74,9 +88,9 @@ def as_step(frames: np.ndarray, rewards: np.ndarray, terminated: np.ndarray) -> 
     return SimulatedStep(th.as_tensor(frames), th.as_tensor(rewards).clamp(-1, 1), th.as_tensor(terminated), sure, state)
 
 
-def time_judge(emulator, spec, snapshots, observations, actions, step) -> tuple[float, np.ndarray]:
+def time_judge(judge_class, emulator, spec, snapshots, observations, actions, step) -> tuple[float, np.ndarray]:
     """Seconds per judged step of a 64-draw judge started from ``snapshots``, and its verdicts."""
-    judge = ValidityJudge(emulator, spec, 64, seed=1)
+    judge = judge_class(emulator, spec, 64, seed=1)
     judge.start(th.as_tensor(observations), th.zeros(len(actions), 0), snapshots)
     start = time.perf_counter()
     valid, _ = judge.judge(th.as_tensor(actions), step)
@@ -91,25 +105,36 @@ def measure(game: str, states: int, blocks: int) -> dict:
     flipped = drawn.frames.copy()
     flipped[:, 0, 0, 0] ^= 1
     kinds = {"valid": as_step(drawn.frames, drawn.rewards, drawn.terminated), "invalid": as_step(flipped, drawn.rewards, drawn.terminated)}
-    times: dict[str, dict[str, list[float]]] = {kind: {"whole_snapshot": [], "without_generator": []} for kind in kinds}
+    judges = {
+        "whole_snapshot": (TensorCompareJudge, baseline),
+        "tensor_compare": (TensorCompareJudge, emulator),
+        "array_compare": (ValidityJudge, emulator),
+    }
+    times: dict[str, dict[str, list[float]]] = {kind: {name: [] for name in judges} for kind in kinds}
     numbers: dict = {"states": states}
     for kind, step in kinds.items():
         verdicts = {}
         for _ in range(blocks):
-            for name, judged_by in (("whole_snapshot", baseline), ("without_generator", emulator)):
-                seconds, verdicts[name] = time_judge(judged_by, spec, snapshots, observations, actions, step)
+            for name, (judge_class, judged_by) in judges.items():
+                seconds, verdicts[name] = time_judge(judge_class, judged_by, spec, snapshots, observations, actions, step)
                 times[kind][name].append(seconds)
-        if kind == "invalid" and (verdicts["whole_snapshot"].any() or verdicts["without_generator"].any()):
+        if kind == "invalid" and any(v.any() for v in verdicts.values()):
             raise AssertionError(f"{game}: a frame with a flipped cell was judged valid")
-        before, after = (statistics.median(times[kind][name]) for name in ("whole_snapshot", "without_generator"))
+        if not np.array_equal(verdicts["tensor_compare"], verdicts["array_compare"]):
+            raise AssertionError(f"{game} {kind}: the array compare changed a verdict")
+        medians = {name: statistics.median(ts) for name, ts in times[kind].items()}
         numbers[kind] = {
             "valid_fraction": {name: float(v.mean()) for name, v in verdicts.items()},
-            "ms_per_step_whole_snapshot": round(1e3 * before, 3),
-            "ms_per_step_without_generator": round(1e3 * after, 3),
-            "speedup": round(before / after, 2),
+            **{f"ms_per_step_{name}": round(1e3 * m, 3) for name, m in medians.items()},
+            "speedup_over_whole_snapshot": round(medians["whole_snapshot"] / medians["array_compare"], 2),
+            "speedup_over_tensor_compare": round(medians["tensor_compare"] / medians["array_compare"], 2),
             "blocks_s": {name: [round(t * states, 3) for t in ts] for name, ts in times[kind].items()},
         }
-        print(f"{game} {kind}: {1e3 * before:.2f} ms -> {1e3 * after:.2f} ms per judged step ({before / after:.1f}x)")
+        print(
+            f"{game} {kind}: ms per judged step "
+            + ", ".join(f"{name} {1e3 * m:.2f}" for name, m in medians.items())
+            + f" ({numbers[kind]['speedup_over_tensor_compare']:.2f}x over tensor_compare)"
+        )
     return numbers
 
 

@@ -66,6 +66,15 @@ class Emulator(ABC):
         """
         raise NotImplementedError(f"{type(self).__name__} cannot redraw the random numbers of a state")
 
+    def alike(self, state: Any, reward: float, frame: np.ndarray) -> Any | None:
+        """
+        For a step whose outcomes are too many to sample (``ValidityJudge``): ``state`` is the game after one drawn
+        step that gave ``reward``; if ``frame`` is known to be the frame of another outcome of that same step, set
+        ``state`` to that outcome (in place) and return it; otherwise None, and the judge goes on drawing. The
+        default knows no such step.
+        """
+        return None
+
 
 def _dummy_vec_env(env: VecEnv, setting: str) -> DummyVecEnv:
     base = env.unwrapped
@@ -93,6 +102,8 @@ class MinAtarEmulator(Emulator):
         if not all(hasattr(game, "game") and hasattr(game, "action_set") for game in self.games):
             raise TypeError("MinAtarEmulator needs MinAtar environments (minatar.gym.BaseEnv inside each sub-environment)")
         self.action_set = np.asarray(self.games[0].action_set)
+        height, width, channels = self.games[0].game.state_shape()
+        self.frame_shape = (channels, height, width)  # channel-first, as MinAtarWrapper gives frames
         self._redrawable: tuple[bytes, bytes] | None = None  # the last capture, and its game without the generator
 
     @property
@@ -126,15 +137,56 @@ class MinAtarEmulator(Emulator):
         game.env.random = game.random
         return game
 
+    def alike(self, state: Any, reward: float, frame: np.ndarray) -> Any | None:
+        # Freeway's rewarded step is the one MinAtar step with more outcomes than 64 draws cover
+        if reward == 1.0 and state.env_name == "freeway":
+            return freeway_scoring_outcome(state, frame)
+        return None
+
     def step(self, states: list[Any], actions: np.ndarray) -> EmulatorStep:
         rewards = np.zeros(len(states), dtype=np.float32)
         terminated = np.zeros(len(states), dtype=bool)
-        states_hwc = []
+        frames = np.zeros((len(states), *self.frame_shape), dtype=np.uint8)
         for i, (game, action) in enumerate(zip(states, self.action_set[actions], strict=True)):
             rewards[i], terminated[i] = game.act(int(action))
-            states_hwc.append(game.state())
-        frames = np.stack(states_hwc) if states_hwc else np.zeros((0, 1, 1, 1), dtype=bool)
-        return EmulatorStep(np.ascontiguousarray(frames.transpose(0, 3, 1, 2), dtype=np.uint8), rewards, terminated)
+            frames[i] = game.state().transpose(2, 0, 1)  # written in place: the judge steps one game at a time
+        return EmulatorStep(frames, rewards, terminated)
+
+
+def freeway_scoring_outcome(game: Any, frame: np.ndarray) -> Any | None:
+    """
+    Freeway's rewarded step redraws every car's speed (1-5) and direction (left or right) and moves none of them
+    (MinAtar's ``freeway.py``: ``_randomize_cars`` sets each car's countdown to its new speed, which the same step
+    then counts down by one): 10^8 equally likely frames, which differ only in each car's trail cell (which of the
+    five speed channels, on which side of the car). So the step's support is known without drawing: ``frame`` is
+    one of its outcomes when giving each car the speed and direction its trail in ``frame`` shows reproduces
+    ``frame`` whole (chicken back at the bottom, every car where it was, nothing else on).
+
+    :param game: a MinAtar ``Environment`` of Freeway just after a rewarded step
+    :param frame: a frame, channel-first
+    :return: ``game`` set to the outcome showing ``frame`` (in place), or None where ``frame`` is not one of them
+    """
+    env, frame = game.env, np.asarray(frame)
+    speed_channels = [env.channels[f"speed{speed}"] for speed in range(1, 6)]
+    trails = frame[speed_channels] > 0  # (speed, row, column)
+    cars = []
+    for x, row, _, _ in env.cars:
+        speeds, columns = np.nonzero(trails[:, row])
+        if len(columns) != 1:
+            return None
+        if columns[0] == (x - 1) % 10:  # the trail is behind the car: a car moving right has it on its left
+            direction = 1
+        elif columns[0] == (x + 1) % 10:
+            direction = -1
+        else:
+            return None
+        speed = int(speeds[0]) + 1
+        cars.append([x, row, speed - 1, direction * speed])
+    before, env.cars = env.cars, cars
+    if np.array_equal(env.state().transpose(2, 0, 1), frame > 0):
+        return game
+    env.cars = before
+    return None
 
 
 def _without_generator(game: Any) -> bytes:

@@ -3,6 +3,8 @@ What planning steps (``sb3_dyna.interfaces.Simulator``): the learned world model
 restored to each start state (the perfect-model ceiling, and the ground truth beside the learned model).
 """
 
+from typing import Any
+
 import numpy as np
 import torch as th
 
@@ -73,10 +75,12 @@ class ValidityJudge(EmulatorSimulator):
     with). After a valid step the game goes on from the draw that matched, so the next step is judged from a state
     consistent with the imagined path. Draws stop at the first match: the verdict is the same as after all of them.
 
-    Where the game draws nothing but sticky actions the support is two outcomes at most; where it redraws much at once
-    (Freeway's eight cars on a rewarded step) ``draws`` can miss valid outcomes: ``unseen`` counts, per judged step,
-    the draws whose outcome no other draw of that step gave (Good-Turing: ``unseen / (draws x steps)`` estimates the
-    missed probability mass), computed on the steps that needed every draw.
+    Where the game draws nothing but sticky actions the support is two outcomes at most. Where one step has more
+    outcomes than draws can cover (Freeway's rewarded step redraws all eight cars: 10^8 frames), the emulator may
+    know the support without drawing (``Emulator.alike``; ``MinAtarEmulator`` knows Freeway's): a draw that is
+    another outcome of the same kind is checked against it. Elsewhere ``draws`` can miss rare outcomes: ``unseen``
+    counts, per judged step, the draws whose outcome no other draw of that step gave (Good-Turing: ``unseen /
+    (draws x steps)`` estimates the missed probability mass), computed on the steps that needed every draw.
 
     :param emulator: restores, redraws and steps the games
     :param spec: the frame layout
@@ -92,6 +96,14 @@ class ValidityJudge(EmulatorSimulator):
         self.redraws = type(emulator).redraw is not Emulator.redraw and type(emulator).capture is not Emulator.capture
         self.rng = np.random.default_rng(seed)
         self.exhausted = self.unseen = 0  # steps that needed all draws, and their outcomes seen once
+
+    def frame_matches(self, predicted: th.Tensor, predicted_array: np.ndarray, drawn: np.ndarray) -> bool:
+        """One predicted frame against one drawn frame, as ``FrameSpec.frames_match`` has it (exact, or within the
+        tolerance). Binary frames are compared as arrays: a judged step may take 64 draws, and a tensor compare
+        costs about ten times an array one on a 10 x 10 frame."""
+        if self.spec.kind == "binary":
+            return np.array_equal(predicted_array, drawn)
+        return bool(self.spec.frames_match(predicted[None], th.as_tensor(drawn[None]))[0])
 
     def judge(self, actions: th.Tensor, step: SimulatedStep, on_track: th.Tensor | None = None) -> tuple[th.Tensor, SimulatedStep]:
         """
@@ -112,24 +124,34 @@ class ValidityJudge(EmulatorSimulator):
         true = [frames.copy(), rewards.astype(np.float32), terminated.copy()]
         judged = np.ones(len(self.games), bool) if on_track is None else on_track.cpu().numpy()
 
-        def same(out, i: int) -> bool:  # the frame as FrameSpec.frames_match has it (exact, or within the tolerance)
-            frame_ok = bool(self.spec.frames_match(predicted[i : i + 1], th.as_tensor(out.frames[:1]))[0])
-            return frame_ok and np.clip(out.rewards[0], -1, 1) == rewards[i] and bool(out.terminated[0] == terminated[i])
+        def settle(out, game: Any, i: int) -> tuple[bool, Any]:
+            """Whether this draw shows the prediction, and the game that does (the draw itself, or its
+            ``Emulator.alike`` outcome)."""
+            if np.clip(out.rewards[0], -1, 1) != rewards[i] or bool(out.terminated[0] != terminated[i]):
+                return False, game
+            if self.frame_matches(predicted[i], frames[i], out.frames[0]):
+                return True, game
+            alike = self.emulator.alike(game, float(out.rewards[0]), frames[i])
+            if alike is None:
+                return False, game
+            out.frames[0] = frames[i]  # the outcome's frame is the prediction
+            return True, alike
 
         for i in np.flatnonzero(judged).tolist():
             game = self.games[i]
             before = self.emulator.capture(game) if self.redraws else b""
             out = self.emulator.step([game], acts[i : i + 1])  # the game's own future
             seen = {(out.frames[0].tobytes(), float(out.rewards[0]), bool(out.terminated[0])): 1}
-            match, draw = same(out, i), 1
+            (match, self.games[i]), draw = settle(out, game, i), 1
             while not match and self.redraws and draw < self.draws:
                 other = self.emulator.redraw(before, int(self.rng.integers(2**31)))
                 drawn = self.emulator.step([other], acts[i : i + 1])
                 key = (drawn.frames[0].tobytes(), float(drawn.rewards[0]), bool(drawn.terminated[0]))
                 seen[key] = seen.get(key, 0) + 1
                 draw += 1
-                if same(drawn, i):
-                    match, out, self.games[i] = True, drawn, other
+                match, settled = settle(drawn, other, i)
+                if match:
+                    out, self.games[i] = drawn, settled
             if not match:
                 self.exhausted += 1
                 self.unseen += sum(count == 1 for count in seen.values())

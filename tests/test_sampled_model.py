@@ -12,7 +12,7 @@ import torch as th
 from gymnasium import spaces
 
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
-from sb3_dyna.emulator import Emulator, EmulatorStep, make_emulator
+from sb3_dyna.emulator import Emulator, EmulatorStep, freeway_scoring_outcome, make_emulator
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import ModelState, SimulatedStep
 from sb3_dyna.sampled_model import (
@@ -347,6 +347,81 @@ def test_validity_accepts_every_outcome_the_game_can_draw_and_exactness_only_its
     judge.start(th.as_tensor(observations), th.zeros(len(actions), 0), snapshots)
     valid, _ = judge.judge(th.as_tensor(actions), as_step(drawn.frames, 1.0 - np.abs(drawn.rewards), drawn.terminated))
     assert not valid.any()
+
+
+def test_the_judges_array_compare_of_binary_frames_is_frames_match():
+    """``ValidityJudge.frame_matches`` compares binary frames as arrays (the judge's hot loop); it must say what
+    ``FrameSpec.frames_match`` says, whatever storage dtype the model's frames come in, for the same frame, a frame
+    with one cell flipped, and an empty one."""
+    env, emulator, snapshots, _, actions = random_play_snapshots("MinAtar/Asterix-v1", 20)
+    spec = FrameSpec(env.observation_space)
+    judge = ValidityJudge(emulator, spec, 64)
+    drawn = emulator.step([emulator.restore(s) for s in snapshots], actions).frames
+    flipped = drawn.copy()
+    flipped[:, 1, 3, 4] ^= 1
+    for candidates in (drawn, flipped, np.zeros_like(drawn)):
+        for dtype in (th.uint8, th.bool, th.float32):
+            predicted = th.as_tensor(candidates).to(dtype)
+            expected = spec.frames_match(predicted, th.as_tensor(drawn)).tolist()
+            assert [judge.frame_matches(p, p.numpy(), d) for p, d in zip(predicted, drawn, strict=True)] == expected
+    assert spec.frames_match(th.as_tensor(flipped), th.as_tensor(drawn)).sum() == 0
+
+
+def test_freeways_rewarded_step_is_judged_by_its_known_support_and_the_game_goes_on_from_the_drawn_cars():
+    """Freeway's rewarded step redraws all eight cars (10^8 frames; 64 draws almost never meet a given one). The
+    judge knows that support (``MinAtarEmulator.alike``): another draw's frame of the same step is valid, its game
+    then moves the cars as the game with those speeds does; frames outside the support (a trail two cells from its
+    car, a car moved, a trail missing, the chicken not back at the bottom) are not."""
+    env = make_minatar_env("MinAtar/Freeway-v1", seed=0)
+    emulator = make_emulator(env)
+    spec = FrameSpec(env.observation_space)
+    up = int(np.flatnonzero(emulator.action_set == 2)[0])  # MinAtar's action_map: "u" is 2
+    game = emulator.restore(emulator.snapshot(0))
+    game.env.pos, game.env.move_timer, game.last_action = 1, 0, 2  # one row below the top, free to move, sticky "u"
+    snapshot = emulator.capture(game)
+    actions = np.array([up])
+    own = emulator.step([emulator.restore(snapshot)], actions)
+    assert own.rewards[0] == 1.0
+    others = [emulator.redraw(snapshot, seed) for seed in range(1, 4)]
+    drawn = emulator.step(others, np.repeat(actions, 3))
+    assert all(not np.array_equal(frame, own.frames[0]) for frame in drawn.frames)  # other cars' speeds
+    assert freeway_scoring_outcome(emulator.restore(snapshot), own.frames[0]) is None  # not after a rewarded step yet
+
+    def judged(frame: np.ndarray) -> tuple[bool, ValidityJudge]:
+        judge = ValidityJudge(emulator, spec, 64)
+        judge.start(th.as_tensor(own.frames), th.zeros(1, 0), [snapshot])
+        valid, real = judge.judge(th.as_tensor(actions), as_step(frame[None], np.ones(1, np.float32), np.zeros(1, bool)))
+        if valid[0]:
+            assert np.array_equal(real.frame[0].numpy(), frame)
+        return bool(valid[0]), judge
+
+    for other, frame in zip(others, drawn.frames, strict=True):
+        valid, judge = judged(frame)
+        assert valid
+        mine = judge.games[0]
+        mine.sticky_action_prob = other.sticky_action_prob = 0.0
+        for _ in range(12):  # standing still: the cars move on their drawn countdowns, the same in both games
+            assert np.array_equal(emulator.step([mine], np.array([0])).frames, emulator.step([other], np.array([0])).frames)
+    frame = drawn.frames[0]
+    row = 3
+    car_x = int(np.flatnonzero(frame[1, row])[0])
+    far = frame.copy()
+    speed, column = (int(v[0]) for v in np.nonzero(far[2:7, row]))
+    far[2 + speed, row, column] = 0
+    far[2 + speed, row, (car_x + 3) % 10] = 1  # the trail two cells away from its car
+    moved = frame.copy()
+    moved[1, row, car_x], moved[1, row, (car_x + 5) % 10] = 0, 1
+    missing = frame.copy()
+    missing[2:7, row] = 0
+    chicken = frame.copy()
+    chicken[0, 9, 4], chicken[0, 5, 4] = 0, 1
+    for wrong in (far, moved, missing, chicken):
+        assert not judged(wrong)[0]
+    assert not judged(frame)[1].exhausted
+    # the same frame as a step without a reward is not the rewarded step's outcome
+    judge = ValidityJudge(emulator, spec, 64)
+    judge.start(th.as_tensor(own.frames), th.zeros(1, 0), [snapshot])
+    assert not judge.judge(th.as_tensor(actions), as_step(frame[None], np.zeros(1, np.float32), np.zeros(1, bool)))[0][0]
 
 
 def test_a_redraw_of_the_last_capture_is_the_redraw_of_its_snapshot_and_capturing_leaves_the_game_as_it_was():
