@@ -179,9 +179,8 @@ def find_outcome(outcomes: dict[Outcome, list[Any]], key: Outcome, frame: np.nda
             return env
     for other, (_, env) in outcomes.items():
         if other[1] == 1.0 and env.env_name == "freeway" and (frame_only or other[1:] == key[1:]):
-            alike = freeway_scoring_outcome(pickle.loads(pickle.dumps(env)), frame)
-            if alike is not None:
-                return alike
+            # every rewarded draw of the step has the same outcomes: the first one decides
+            return freeway_scoring_outcome(pickle.loads(pickle.dumps(env)), frame)
     return None
 
 

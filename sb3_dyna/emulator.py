@@ -66,14 +66,15 @@ class Emulator(ABC):
         """
         raise NotImplementedError(f"{type(self).__name__} cannot redraw the random numbers of a state")
 
-    def alike(self, state: Any, reward: float, frame: np.ndarray) -> Any | None:
+    def alike(self, state: Any, reward: float, frame: np.ndarray) -> tuple[bool, Any]:
         """
         For a step whose outcomes are too many to sample (``ValidityJudge``): ``state`` is the game after one drawn
-        step that gave ``reward``; if ``frame`` is known to be the frame of another outcome of that same step, set
-        ``state`` to that outcome (in place) and return it; otherwise None, and the judge goes on drawing. The
-        default knows no such step.
+        step that gave ``reward``. Returns ``(known, outcome)``: ``known`` when the emulator knows that step's
+        outcomes without drawing (then every draw of it has the same ones, and drawing more adds nothing);
+        ``outcome`` is ``state`` set (in place) to the outcome whose frame is ``frame``, or None where ``frame``
+        is not one of them. The default knows no such step: ``(False, None)``, and the judge goes on drawing.
         """
-        return None
+        return False, None
 
 
 def _dummy_vec_env(env: VecEnv, setting: str) -> DummyVecEnv:
@@ -137,11 +138,11 @@ class MinAtarEmulator(Emulator):
         game.env.random = game.random
         return game
 
-    def alike(self, state: Any, reward: float, frame: np.ndarray) -> Any | None:
+    def alike(self, state: Any, reward: float, frame: np.ndarray) -> tuple[bool, Any]:
         # Freeway's rewarded step is the one MinAtar step with more outcomes than 64 draws cover
         if reward == 1.0 and state.env_name == "freeway":
-            return freeway_scoring_outcome(state, frame)
-        return None
+            return True, freeway_scoring_outcome(state, frame)
+        return False, None
 
     def step(self, states: list[Any], actions: np.ndarray) -> EmulatorStep:
         rewards = np.zeros(len(states), dtype=np.float32)
@@ -157,7 +158,7 @@ def freeway_scoring_outcome(game: Any, frame: np.ndarray) -> Any | None:
     """
     Freeway's rewarded step redraws every car's speed (1-5) and direction (left or right) and moves none of them
     (MinAtar's ``freeway.py``: ``_randomize_cars`` sets each car's countdown to its new speed, which the same step
-    then counts down by one): 10^8 equally likely frames, which differ only in each car's trail cell (which of the
+    then counts down by one; the chicken is back on row 9, where no car drives): 10^8 equally likely frames, which differ only in each car's trail cell (which of the
     five speed channels, on which side of the car). So the step's support is known without drawing: ``frame`` is
     one of its outcomes when giving each car the speed and direction its trail in ``frame`` shows reproduces
     ``frame`` whole (chicken back at the bottom, every car where it was, nothing else on).
@@ -168,7 +169,7 @@ def freeway_scoring_outcome(game: Any, frame: np.ndarray) -> Any | None:
     """
     env, frame = game.env, np.asarray(frame)
     speed_channels = [env.channels[f"speed{speed}"] for speed in range(1, 6)]
-    trails = frame[speed_channels] > 0  # (speed, row, column)
+    trails = frame[speed_channels] != 0  # (speed, row, column); values other than 0 and 1 fail the final compare
     cars = []
     for x, row, _, _ in env.cars:
         speeds, columns = np.nonzero(trails[:, row])
@@ -183,7 +184,7 @@ def freeway_scoring_outcome(game: Any, frame: np.ndarray) -> Any | None:
         speed = int(speeds[0]) + 1
         cars.append([x, row, speed - 1, direction * speed])
     before, env.cars = env.cars, cars
-    if np.array_equal(env.state().transpose(2, 0, 1), frame > 0):
+    if np.array_equal(env.state().transpose(2, 0, 1), frame):  # by value, as the judge compares frames
         return game
     env.cars = before
     return None

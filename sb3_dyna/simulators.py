@@ -124,35 +124,36 @@ class ValidityJudge(EmulatorSimulator):
         true = [frames.copy(), rewards.astype(np.float32), terminated.copy()]
         judged = np.ones(len(self.games), bool) if on_track is None else on_track.cpu().numpy()
 
-        def settle(out, game: Any, i: int) -> tuple[bool, Any]:
-            """Whether this draw shows the prediction, and the game that does (the draw itself, or its
+        def settle(out, game: Any, i: int) -> tuple[bool, bool, Any]:
+            """Whether this draw shows the prediction, whether the emulator knows the draw's outcomes (then no
+            further draw can show it where this one does not), and the game that shows it (the draw itself, or its
             ``Emulator.alike`` outcome)."""
             if np.clip(out.rewards[0], -1, 1) != rewards[i] or bool(out.terminated[0] != terminated[i]):
-                return False, game
+                return False, False, game
             if self.frame_matches(predicted[i], frames[i], out.frames[0]):
-                return True, game
-            alike = self.emulator.alike(game, float(out.rewards[0]), frames[i])
+                return True, False, game
+            known, alike = self.emulator.alike(game, float(out.rewards[0]), frames[i])
             if alike is None:
-                return False, game
-            out.frames[0] = frames[i]  # the outcome's frame is the prediction
-            return True, alike
+                return False, known, game
+            out.frames[0] = frames[i]  # the outcome's frame, equal to the prediction by value (Emulator.alike)
+            return True, known, alike
 
         for i in np.flatnonzero(judged).tolist():
             game = self.games[i]
             before = self.emulator.capture(game) if self.redraws else b""
             out = self.emulator.step([game], acts[i : i + 1])  # the game's own future
             seen = {(out.frames[0].tobytes(), float(out.rewards[0]), bool(out.terminated[0])): 1}
-            (match, self.games[i]), draw = settle(out, game, i), 1
-            while not match and self.redraws and draw < self.draws:
+            (match, known, self.games[i]), draw = settle(out, game, i), 1
+            while not (match or known) and self.redraws and draw < self.draws:
                 other = self.emulator.redraw(before, int(self.rng.integers(2**31)))
                 drawn = self.emulator.step([other], acts[i : i + 1])
                 key = (drawn.frames[0].tobytes(), float(drawn.rewards[0]), bool(drawn.terminated[0]))
                 seen[key] = seen.get(key, 0) + 1
                 draw += 1
-                match, settled = settle(drawn, other, i)
+                match, known, settled = settle(drawn, other, i)
                 if match:
                     out, self.games[i] = drawn, settled
-            if not match:
+            if not (match or known):  # the draws ran out: a miss that more draws might have found
                 self.exhausted += 1
                 self.unseen += sum(count == 1 for count in seen.values())
             valid[i] = match

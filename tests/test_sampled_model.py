@@ -359,7 +359,7 @@ def test_the_judges_array_compare_of_binary_frames_is_frames_match():
     drawn = emulator.step([emulator.restore(s) for s in snapshots], actions).frames
     flipped = drawn.copy()
     flipped[:, 1, 3, 4] ^= 1
-    for candidates in (drawn, flipped, np.zeros_like(drawn)):
+    for candidates in (drawn, flipped, np.zeros_like(drawn), 2 * drawn):
         for dtype in (th.uint8, th.bool, th.float32):
             predicted = th.as_tensor(candidates).to(dtype)
             expected = spec.frames_match(predicted, th.as_tensor(drawn)).tolist()
@@ -416,8 +416,31 @@ def test_freeways_rewarded_step_is_judged_by_its_known_support_and_the_game_goes
     chicken = frame.copy()
     chicken[0, 9, 4], chicken[0, 5, 4] = 0, 1
     for wrong in (far, moved, missing, chicken):
-        assert not judged(wrong)[0]
-    assert not judged(frame)[1].exhausted
+        valid, judge = judged(wrong)
+        assert not valid
+        assert judge.exhausted == judge.unseen == 0  # the support is known: no draws spent, no mass called unseen
+    # the emulator's own answers: a wrong frame after the rewarded step leaves the game as it was; after a step
+    # without a reward it knows no support
+    after = emulator.restore(snapshot)
+    emulator.step([after], actions)
+    shown = after.state().copy()
+    assert emulator.alike(after, 1.0, far) == (True, None)
+    assert np.array_equal(after.state(), shown)
+    quiet = emulator.restore(snapshot)
+    quiet.env.pos = 5
+    emulator.step([quiet], np.array([0]))
+    assert emulator.alike(quiet, 0.0, frame) == (False, None)
+    # the own future not a score (a sticky "no-op"): a later draw is, and its known support decides
+    game.sticky_action_prob, game.last_action = 0.9, 0
+    for k in range(100):
+        game.random = game.env.random = np.random.RandomState(np.random.PCG64(k))
+        if emulator.step([emulator.restore(emulator.capture(game))], actions).rewards[0] == 0:
+            break
+    snapshot = emulator.capture(game)
+    assert emulator.step([emulator.restore(snapshot)], actions).rewards[0] == 0
+    valid, judge = judged(frame)
+    assert valid and judge.exhausted == 0
+    assert np.array_equal(judge.games[0].state().transpose(2, 0, 1), frame)  # the judge goes on from that draw
     # the same frame as a step without a reward is not the rewarded step's outcome
     judge = ValidityJudge(emulator, spec, 64)
     judge.start(th.as_tensor(own.frames), th.zeros(1, 0), [snapshot])
