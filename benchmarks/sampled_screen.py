@@ -396,6 +396,10 @@ def main() -> None:
         "--event-first", action="store_true", help="draw the step's reward and termination first, then the frame given them"
     )
     parser.add_argument("--head-time-bits", type=int, choices=(0, 1), default=1, help="the outcome heads read the step's bit planes")
+    parser.add_argument(
+        "--keep-unsure", type=float, nargs="*", default=[],
+        help="also judge the same model drawing with model_kwargs keep_unsure at each of these values (numbers['keep_unsure'])",
+    )  # fmt: skip
     parser.add_argument("--sample-batch", type=int, default=256, help="rows per sampling call (the timing's batch)")
     parser.add_argument("--log-every", type=int, default=1000)
     policy_arguments(parser)
@@ -453,6 +457,13 @@ def main() -> None:
         return numbers, sample_s / max(len(keys), 1), time.perf_counter() - t0
 
     numbers, sample_s, emulator_s = judged(False)
+    numbers["keep_unsure"] = {}
+    for level in args.keep_unsure:  # the same model, its unsure cells kept from the newest frame (SampledDynamics)
+        model.keep_unsure = level
+        numbers["keep_unsure"][str(level)] = judged(False)[0]
+        print(f"  keep_unsure {level}: valid_1step {numbers['keep_unsure'][str(level)]['valid_1step']:.3f}, rewarded_valid "
+              f"{numbers['keep_unsure'][str(level)]['rewarded_valid']}", flush=True)  # fmt: skip
+    model.keep_unsure = 0.0
     numbers["calibrated"] = judged(True)[0]  # the same model, the weights' shift of the decision undone
     # the bits below are the model's with calibrated_outcomes left True: only --event-first's likelihood reads it
     bits = th.cat(

@@ -124,8 +124,8 @@ class OutcomeMixture(nn.Module):
         """``(B, n_outcomes)`` log p(next_frame | z), in nats."""
         raise NotImplementedError
 
-    def _draw(self, outcomes: Any, z: th.Tensor) -> th.Tensor:
-        """The next frame of outcome ``z`` ``(B,)`` of each row, as floats."""
+    def _draw(self, outcomes: Any, z: th.Tensor, newest: th.Tensor) -> th.Tensor:
+        """The next frame of outcome ``z`` ``(B,)`` of each row, as floats (``newest``: the frame before the step)."""
         raise NotImplementedError
 
     def _confidence(self, outcomes: Any, z: th.Tensor) -> th.Tensor:
@@ -272,7 +272,7 @@ class OutcomeMixture(nn.Module):
             return self._event_first_sample((frames, previous_actions, actions, episode_steps), generator)
         log_prior, outcomes = self.outcome_frames(frames, previous_actions, actions, episode_steps)
         z = th.multinomial(log_prior.exp(), 1, generator=generator).squeeze(1)
-        next_frame = self._draw(outcomes, z)
+        next_frame = self._draw(outcomes, z, frames[:, -1])
         reward, terminated = self.decide(*self.outcome_logits(frames[:, -1], next_frame, actions, episode_steps))
         return Draw(next_frame, reward, terminated, self._confidence(outcomes, z))
 
@@ -339,6 +339,11 @@ class SampledDynamics(OutcomeMixture):
         reward and termination are the event's, not read from the drawn frame afterwards. A collision then has its
         own frame in every outcome (trained on the real event), instead of an outcome of its own that the prior
         must find (False: the outcome heads read the drawn frame). Use it with ``calibrated_outcomes=True``
+    :param keep_unsure: a drawn cell whose probability lies strictly between ``keep_unsure`` and ``1 - keep_unsure``
+        keeps its value in the newest frame instead of taking its mode (0: every cell its mode). Where the game
+        redraws many cells at once (Freeway's score gives each of eight cars one of ten trail cells, each about
+        1/10 likely), the modes leave every trail off, a frame the game never shows; the unchanged cells are one
+        of its outcomes there
     """
 
     def __init__(
@@ -359,9 +364,13 @@ class SampledDynamics(OutcomeMixture):
         calibrated_outcomes: bool = False,
         frame_prior: int = 0,
         event_first: bool = False,
+        keep_unsure: float = 0.0,
     ) -> None:
         super().__init__()
         check_sizes(n_outcomes=n_outcomes, hidden=hidden, history=history)
+        if isinstance(keep_unsure, bool) or not isinstance(keep_unsure, (int, float)) or not 0.0 <= keep_unsure < 0.5:
+            raise ValueError(f"model_kwargs['keep_unsure']={keep_unsure!r} must be a probability in [0, 0.5) (0: every cell its mode)")
+        self.keep_unsure = float(keep_unsure)
         if isinstance(frame_prior, bool) or not isinstance(frame_prior, int) or frame_prior < 0:
             raise ValueError(f"model_kwargs['frame_prior']={frame_prior!r} must be an integer >= 0 (0: the prior reads no frame)")
         if not isinstance(event_first, bool):
@@ -570,7 +579,8 @@ class SampledDynamics(OutcomeMixture):
         terminated = th.multinomial(log_termination[rows, reward_class].exp(), 1, generator=generator).squeeze(1)
         log_prior, outcomes = self._decode(encoded, 2 * reward_class + terminated)
         z = th.multinomial(log_prior.exp(), 1, generator=generator).squeeze(1)
-        return Draw(self._draw(outcomes, z), reward_values(reward_class, log_prior.dtype), terminated.bool(), self._confidence(outcomes, z))
+        frame = self._draw(outcomes, z, inputs[0][:, -1])
+        return Draw(frame, reward_values(reward_class, log_prior.dtype), terminated.bool(), self._confidence(outcomes, z))
 
     def _event_first_bits(self, inputs: tuple[th.Tensor, ...], next_frame: th.Tensor) -> th.Tensor:
         """``log_likelihood_bits`` with ``event_first``: the frame's likelihood summed over the six events, each at
@@ -607,9 +617,16 @@ class SampledDynamics(OutcomeMixture):
         target = next_frame.to(logits.dtype)[:, None].expand_as(logits)
         return -F.binary_cross_entropy_with_logits(logits, target, reduction="none").flatten(2).sum(2)
 
-    def _draw(self, outcomes: th.Tensor, z: th.Tensor) -> th.Tensor:
-        """The frame of outcome ``z``: its cells' logits > 0 (not drawn apart: the latent carries the randomness)."""
-        return (outcomes[th.arange(len(z), device=z.device), z] > 0).float()
+    def _draw(self, outcomes: th.Tensor, z: th.Tensor, newest: th.Tensor) -> th.Tensor:
+        """The frame of outcome ``z``: its cells' logits > 0 (not drawn apart: the latent carries the randomness);
+        with ``keep_unsure``, a cell whose probability lies strictly between it and 1 - it keeps ``newest``'s value."""
+        logits = outcomes[th.arange(len(z), device=z.device), z]
+        frame = (logits > 0).float()
+        if self.keep_unsure > 0:
+            bound = math.log(self.keep_unsure / (1.0 - self.keep_unsure))  # p > keep_unsure <=> logit > bound
+            unsure = logits.abs() < -bound
+            frame = th.where(unsure, newest.to(frame.dtype), frame)
+        return frame
 
     def _confidence(self, outcomes: th.Tensor, z: th.Tensor) -> th.Tensor:
         """The least sure cell of outcome ``z``'s frame: min over cells of max(p, 1 - p) = sigmoid(|logit|)."""
@@ -716,7 +733,7 @@ class VectorSampledDynamics(OutcomeMixture):
         z = (next_frame.float()[:, None] - means) * th.exp(-log_std)
         return (-0.5 * z**2 - log_std - 0.5 * math.log(2 * math.pi)).sum(2)
 
-    def _draw(self, outcomes: tuple[th.Tensor, th.Tensor], z: th.Tensor) -> th.Tensor:
+    def _draw(self, outcomes: tuple[th.Tensor, th.Tensor], z: th.Tensor, newest: th.Tensor) -> th.Tensor:
         """The state of outcome ``z``: its Gaussian's mean."""
         return outcomes[0][th.arange(len(z), device=z.device), z]
 
@@ -923,7 +940,7 @@ class PixelSampledDynamics(OutcomeMixture):
         """
         return ((mean + 1.0) * 127.5).round().clamp(0.0, 255.0)
 
-    def _draw(self, outcomes: tuple[th.Tensor, th.Tensor], z: th.Tensor) -> th.Tensor:
+    def _draw(self, outcomes: tuple[th.Tensor, th.Tensor], z: th.Tensor, newest: th.Tensor) -> th.Tensor:
         """The frame of outcome ``z``: every pixel at its mode (not drawn apart: the latent carries the randomness)."""
         return self._mode(outcomes[0][th.arange(len(z), device=z.device), z])
 
