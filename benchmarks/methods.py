@@ -445,6 +445,12 @@ METHODS: dict[str, Method] = {
         {"n_rollouts": 500, "model_kwargs": {"history": 8, **SURE}, **FREEWAY_BUFFER},
         controls="the volume of the rows both judges pass on Freeway",
     ),
+    "dyna_sampled_h8_r40k_keep": sampled(
+        "dyna_sampled_h8_r40k drawing its unsure cells from the newest frame (model_kwargs keep_unsure=0.03): the modes "
+        "of a Freeway score's redrawn trails (each about 1/10 likely) leave every trail off, a frame the game never shows",
+        {"ground_truth_metrics": True, "model_kwargs": {"history": 8, "keep_unsure": 0.03}, **FREEWAY_BUFFER},
+        controls="how the drawn outcome's unsure cells are decoded",
+    ),
     "dyna_sampled_h12": longer_history(12, "SpaceInvaders' alien move and shot timers run up to 12 and 10 frames"),
     "dyna_sampled_g50": sampled(
         "dyna_sampled with twice the model's updates (model_training_kwargs gradient_steps=50 every 500 real steps): "

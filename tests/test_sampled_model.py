@@ -57,6 +57,46 @@ def test_the_latent_draws_each_outcome_of_a_coin_flip_where_a_deterministic_mode
     assert (bits < 1.6).all() and never.item() > 5.0
 
 
+def test_unsure_cells_kept_from_the_newest_frame_draw_a_real_outcome_where_the_modes_draw_none():
+    """Each step lights one of ten cells at random (Freeway's score gives each car one of ten trail cells). A model
+    that cannot tell which learns each cell at about 1/10, so the per-cell modes draw the empty frame, which never
+    happens; with ``keep_unsure`` those cells keep the newest frame's value, its lit cell: one of the ten outcomes.
+    Cells the model is sure of are still their modes (a second channel, always off after a step, is off)."""
+    th.manual_seed(0)
+    model = SampledDynamics(2, 2, height=4, width=4, history=1, n_outcomes=1, hidden=16)
+    optimizer = th.optim.Adam(model.parameters(), 3e-3)
+    cells = th.arange(10)
+
+    def frames_lit(at: th.Tensor, second_on: bool) -> th.Tensor:
+        frame = th.zeros(len(at), 2, 4, 4)
+        frame[th.arange(len(at)), 0, cells[at] // 4, cells[at] % 4] = 1.0
+        frame[:, 1] = float(second_on)
+        return frame
+
+    zeros = th.zeros(64, dtype=th.long)
+    for _ in range(300):
+        before, after = frames_lit(th.randint(0, 10, (64,)), True), frames_lit(th.randint(0, 10, (64,)), False)
+        parts = model.loss(before[:, None], zeros, zeros, zeros, after, th.zeros(64), th.zeros(64, dtype=th.bool))
+        optimizer.zero_grad()
+        parts["loss"].backward()
+        optimizer.step()
+    newest = frames_lit(th.randint(0, 10, (500,)), True)
+    n = th.zeros(500, dtype=th.long)
+
+    def real_share(keep: float) -> float:
+        model.keep_unsure = keep
+        drawn = model.sample(newest[:, None], n, n, n).frame
+        one_lit = (drawn[:, 0].flatten(1).sum(1) == 1) & (drawn[:, 0].flatten(1)[:, 10:].sum(1) == 0)
+        return float((one_lit & (drawn[:, 1].flatten(1).sum(1) == 0)).float().mean())
+
+    assert real_share(0.0) < 0.05
+    assert real_share(0.03) > 0.95
+    model.keep_unsure = 0.03
+    assert th.equal(model.sample(newest[:, None], n, n, n).frame[:, 0], newest[:, 0])  # the newest frame's lit cell
+    with pytest.raises(ValueError, match=r"model_kwargs\['keep_unsure'\]=0.5 must be a probability in \[0, 0.5\)"):
+        SampledDynamics(2, 2, keep_unsure=0.5)
+
+
 def test_event_first_draws_the_events_at_their_calibrated_probabilities_and_the_frames_that_go_with_them():
     """Action 1 collects the cell (reward +1, the episode ends, the frame empties) with probability 0.7, else
     nothing happens (a sticky action); action 0 ends the episode without a reward with probability 0.4 (the cell
