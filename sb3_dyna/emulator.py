@@ -158,10 +158,11 @@ def freeway_scoring_outcome(game: Any, frame: np.ndarray) -> Any | None:
     """
     Freeway's rewarded step redraws every car's speed (1-5) and direction (left or right) and moves none of them
     (MinAtar's ``freeway.py``: ``_randomize_cars`` sets each car's countdown to its new speed, which the same step
-    then counts down by one; the chicken is back on row 9, where no car drives): 10^8 equally likely frames, which differ only in each car's trail cell (which of the
-    five speed channels, on which side of the car). So the step's support is known without drawing: ``frame`` is
-    one of its outcomes when giving each car the speed and direction its trail in ``frame`` shows reproduces
-    ``frame`` whole (chicken back at the bottom, every car where it was, nothing else on).
+    then counts down by one; the chicken is back on row 9, where no car drives): 10^8 equally likely frames, which
+    differ only in each car's trail cell (which of the five speed channels, on which side of the car). So the
+    step's support is known without drawing: ``frame`` is one of its outcomes when giving each car the speed and
+    direction its trail in ``frame`` shows reproduces ``frame`` whole (chicken back at the bottom, every car where
+    it was, nothing else on).
 
     :param game: a MinAtar ``Environment`` of Freeway just after a rewarded step
     :param frame: a frame, channel-first

@@ -619,7 +619,8 @@ class SampledDynamics(OutcomeMixture):
 
     def _draw(self, outcomes: th.Tensor, z: th.Tensor, newest: th.Tensor) -> th.Tensor:
         """The frame of outcome ``z``: its cells' logits > 0 (not drawn apart: the latent carries the randomness);
-        with ``keep_unsure``, a cell whose probability lies strictly between it and 1 - it keeps ``newest``'s value."""
+        with ``keep_unsure`` = q > 0, a cell whose probability lies strictly between q and 1 - q keeps its value in
+        ``newest``."""
         logits = outcomes[th.arange(len(z), device=z.device), z]
         frame = (logits > 0).float()
         if self.keep_unsure > 0:
