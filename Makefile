@@ -83,7 +83,7 @@ bench: install
 	$(PY) benchmarks/validity_cost.py
 	$(PY) benchmarks/pixel_screen.py --game Pong
 	$(PY) benchmarks/sample_efficiency.py --protocol strong --methods dyna_sampled dyna_sampled_truth dyna_sampled_all dqn_strong_sampled_updates
-	$(PY) benchmarks/sample_efficiency.py --protocol strong --games Freeway --methods dyna_sampled_h8_r40k dyna_sampled_h8_r40k_sure
+	$(PY) benchmarks/sample_efficiency.py --protocol strong --games Freeway --methods dyna_sampled_h8_r40k dyna_sampled_h8_r40k_sure dyna_sampled_h8_r40k_keep
 	$(PY) benchmarks/sample_efficiency.py --protocol strong --games SpaceInvaders --methods dyna_sampled_sure
 	$(PY) benchmarks/sampled_table.py --online --seeds 0 1 2
 	$(PY) benchmarks/aggregate.py --protocol strong
