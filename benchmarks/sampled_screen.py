@@ -460,9 +460,8 @@ def main() -> None:
     numbers["keep_unsure"] = {}
     for level in args.keep_unsure:  # the same model, its unsure cells kept from the newest frame (SampledDynamics)
         model.keep_unsure = level
-        numbers["keep_unsure"][str(level)] = judged(False)[0]
-        print(f"  keep_unsure {level}: valid_1step {numbers['keep_unsure'][str(level)]['valid_1step']:.3f}, rewarded_valid "
-              f"{numbers['keep_unsure'][str(level)]['rewarded_valid']}", flush=True)  # fmt: skip
+        kept = numbers["keep_unsure"][str(level)] = judged(False)[0]
+        print(f"  keep_unsure {level}: valid_1step {kept['valid_1step']:.3f}, rewarded_valid {kept['rewarded_valid']}", flush=True)
     model.keep_unsure = 0.0
     numbers["calibrated"] = judged(True)[0]  # the same model, the weights' shift of the decision undone
     # the bits below are the model's with calibrated_outcomes left True: only --event-first's likelihood reads it

@@ -58,8 +58,8 @@ class WholeSnapshotRedraw(MinAtarEmulator):
 class TensorCompareJudge(ValidityJudge):
     """The judge before binary frames were compared as arrays: one ``FrameSpec.frames_match`` call per draw."""
 
-    def frame_matches(self, predicted, predicted_array, drawn):
-        return bool(self.spec.frames_match(predicted[None], th.as_tensor(drawn[None]))[0])
+    def frame_matches(self, predicted, drawn):
+        return bool(self.spec.frames_match(th.as_tensor(predicted[None]), th.as_tensor(drawn[None]))[0])
 
 
 def snapshots_of_random_play(env_id: str, n: int, seed: int = 0):

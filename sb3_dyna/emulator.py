@@ -171,14 +171,14 @@ def freeway_scoring_outcome(game: Any, frame: np.ndarray) -> Any | None:
     env, frame = game.env, np.asarray(frame)
     speed_channels = [env.channels[f"speed{speed}"] for speed in range(1, 6)]
     trails = frame[speed_channels] != 0  # (speed, row, column); values other than 0 and 1 fail the final compare
-    cars = []
+    width, cars = frame.shape[-1], []
     for x, row, _, _ in env.cars:
         speeds, columns = np.nonzero(trails[:, row])
         if len(columns) != 1:
             return None
-        if columns[0] == (x - 1) % 10:  # the trail is behind the car: a car moving right has it on its left
+        if columns[0] == (x - 1) % width:  # the trail is behind the car: a car moving right has it on its left
             direction = 1
-        elif columns[0] == (x + 1) % 10:
+        elif columns[0] == (x + 1) % width:
             direction = -1
         else:
             return None

@@ -97,13 +97,13 @@ class ValidityJudge(EmulatorSimulator):
         self.rng = np.random.default_rng(seed)
         self.exhausted = self.unseen = 0  # steps that needed all draws, and their outcomes seen once
 
-    def frame_matches(self, predicted: th.Tensor, predicted_array: np.ndarray, drawn: np.ndarray) -> bool:
+    def frame_matches(self, predicted: np.ndarray, drawn: np.ndarray) -> bool:
         """One predicted frame against one drawn frame, as ``FrameSpec.frames_match`` has it (exact, or within the
         tolerance). Binary frames are compared as arrays: a judged step may take 64 draws, and a tensor compare
         costs about ten times an array one on a 10 x 10 frame."""
         if self.spec.kind == "binary":
-            return np.array_equal(predicted_array, drawn)
-        return bool(self.spec.frames_match(predicted[None], th.as_tensor(drawn[None]))[0])
+            return np.array_equal(predicted, drawn)
+        return bool(self.spec.frames_match(th.as_tensor(predicted[None]), th.as_tensor(drawn[None]))[0])
 
     def judge(self, actions: th.Tensor, step: SimulatedStep, on_track: th.Tensor | None = None) -> tuple[th.Tensor, SimulatedStep]:
         """
@@ -116,8 +116,7 @@ class ValidityJudge(EmulatorSimulator):
         """
         device = step.frame.device
         acts = actions.cpu().numpy()
-        predicted = step.frame.cpu()  # one transfer: compared as tensors (frames_match), stored as arrays
-        frames = predicted.numpy()
+        frames = step.frame.cpu().numpy()  # one transfer
         rewards = np.round(step.reward.clamp(-1.0, 1.0).cpu().numpy())  # a reward is valid when it rounds to the true one
         terminated = step.terminated.cpu().numpy()
         valid = np.zeros(len(self.games), dtype=bool)
@@ -130,7 +129,7 @@ class ValidityJudge(EmulatorSimulator):
             ``Emulator.alike`` outcome)."""
             if np.clip(out.rewards[0], -1, 1) != rewards[i] or bool(out.terminated[0] != terminated[i]):
                 return False, False, game
-            if self.frame_matches(predicted[i], frames[i], out.frames[0]):
+            if self.frame_matches(frames[i], out.frames[0]):
                 return True, False, game
             known, alike = self.emulator.alike(game, float(out.rewards[0]), frames[i])
             if alike is None:

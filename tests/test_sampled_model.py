@@ -403,7 +403,7 @@ def test_the_judges_array_compare_of_binary_frames_is_frames_match():
         for dtype in (th.uint8, th.bool, th.float32):
             predicted = th.as_tensor(candidates).to(dtype)
             expected = spec.frames_match(predicted, th.as_tensor(drawn)).tolist()
-            assert [judge.frame_matches(p, p.numpy(), d) for p, d in zip(predicted, drawn, strict=True)] == expected
+            assert [judge.frame_matches(p.numpy(), d) for p, d in zip(predicted, drawn, strict=True)] == expected
     assert spec.frames_match(th.as_tensor(flipped), th.as_tensor(drawn)).sum() == 0
 
 
