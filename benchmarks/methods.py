@@ -451,6 +451,14 @@ METHODS: dict[str, Method] = {
         {"ground_truth_metrics": True, "model_kwargs": {"history": 8, "keep_unsure": 0.03}, **FREEWAY_BUFFER},
         controls="how the drawn outcome's unsure cells are decoded",
     ),
+    "dyna_sampled_one_cell": sampled(
+        "dyna_sampled drawing each channel that holds one cell in every real frame (the player) as its likeliest cell "
+        "(model_kwargs one_cell=True): the modes of a hedged player keep none of its cells, and the outcome heads read "
+        "a frame without a player as a reward or an end (Asterix online models: 2-3 times the real rewards and ends "
+        "drawn on their own agent's play; with one cell about half as many)",
+        {"ground_truth_metrics": True, "model_kwargs": {"one_cell": True}},
+        controls="how the drawn outcome's player is decoded",
+    ),
     "dyna_sampled_h12": longer_history(12, "SpaceInvaders' alien move and shot timers run up to 12 and 10 frames"),
     "dyna_sampled_g50": sampled(
         "dyna_sampled with twice the model's updates (model_training_kwargs gradient_steps=50 every 500 real steps): "

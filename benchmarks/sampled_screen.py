@@ -400,6 +400,13 @@ def main() -> None:
         "--keep-unsure", type=float, nargs="*", default=[],
         help="also judge the same model drawing with model_kwargs keep_unsure at each of these values (numbers['keep_unsure'])",
     )  # fmt: skip
+    parser.add_argument(
+        "--one-cell",
+        action="store_true",
+        help="model_kwargs one_cell: channels with one cell in every training frame drawn as their likeliest cell "
+        "(the same model is also judged drawing per-cell modes: numbers['without_one_cell'])",
+    )
+    parser.add_argument("--shared-readout", action="store_true", help="model_kwargs shared_readout: one readout for every outcome")
     parser.add_argument("--sample-batch", type=int, default=256, help="rows per sampling call (the timing's batch)")
     parser.add_argument("--log-every", type=int, default=1000)
     policy_arguments(parser)
@@ -431,7 +438,8 @@ def main() -> None:
         "n_outcomes": args.n_outcomes, "hidden": args.hidden, "time_bits": args.time_bits,
         "reward_weight": args.reward_weight, "termination_weight": args.termination_weight,
         "head_time_bits": bool(args.head_time_bits), "spread": args.spread, "event_frame_weight": args.event_frame_weight,
-        "frame_prior": args.frame_prior, "event_first": args.event_first,
+        "frame_prior": args.frame_prior, "event_first": args.event_first, "one_cell": args.one_cell,
+        "shared_readout": args.shared_readout,
     }  # fmt: skip
     th.manual_seed(args.seed)
     model = SampledDynamics(**model_kwargs).to(device)
@@ -463,6 +471,11 @@ def main() -> None:
         kept = numbers["keep_unsure"][str(level)] = judged(False)[0]
         print(f"  keep_unsure {level}: valid_1step {kept['valid_1step']:.3f}, rewarded_valid {kept['rewarded_valid']}", flush=True)
     model.keep_unsure = 0.0
+    if args.one_cell:  # the same model drawing every cell by its mode
+        model.one_cell = False
+        modes = numbers["without_one_cell"] = judged(False)[0]
+        print(f"  without one_cell: valid_1step {modes['valid_1step']:.3f}, rewarded_valid {modes['rewarded_valid']}", flush=True)
+        model.one_cell = True
     numbers["calibrated"] = judged(True)[0]  # the same model, the weights' shift of the decision undone
     # the bits below are the model's with calibrated_outcomes left True: only --event-first's likelihood reads it
     bits = th.cat(

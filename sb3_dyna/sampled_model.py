@@ -151,6 +151,9 @@ class OutcomeMixture(nn.Module):
         """The outcome heads' modules (they train at their own learning rate: ``SampledWorldModel.parameter_groups``)."""
         raise NotImplementedError
 
+    def observe(self, next_frame: th.Tensor) -> None:
+        """What a subclass learns from a batch of real next frames outside the gradient (``loss`` calls it)."""
+
     def _log_likelihood(self, log_prior: th.Tensor, outcomes: Any, next_frame: th.Tensor) -> th.Tensor:
         """``(B,)`` log p(next_frame) = log sum_z prior(z) p(x | z), in nats."""
         return th.logsumexp(log_prior + self._per_outcome(outcomes, next_frame), 1)
@@ -210,6 +213,8 @@ class OutcomeMixture(nn.Module):
             cross-entropy on the winner, nats, batch mean), ``reward`` and ``termination`` (weighted
             cross-entropies, batch means); the parts detached
         """
+        with th.no_grad():
+            self.observe(next_frame)
         if self.event_first:
             return self._event_first_loss((frames, previous_actions, actions, episode_steps), next_frame, reward, terminated)
         log_prior, outcomes = self.outcome_frames(frames, previous_actions, actions, episode_steps)
@@ -344,7 +349,22 @@ class SampledDynamics(OutcomeMixture):
         redraws many cells at once (Freeway's score gives each of eight cars one of ten trail cells, each about
         1/10 likely), the modes leave every trail off, a frame the game never shows; the unchanged cells are one
         of its outcomes there
+    :param one_cell: a channel that holds exactly one cell in every real next frame the model has trained on (the
+        player in every MinAtar game) is drawn as its likeliest cell instead of per-cell modes. Where the outcome is
+        unsure where the player goes (a collision, a sticky action) the modes keep none or two of its cells, frames
+        the game never shows, and the outcome heads, trained on real frames only, read the missing player as a
+        reward or an episode's end (Asterix online: two to three times the real rewards and ends drawn). The
+        channels are learned from the training frames (``single_cell``), not named per game
+    :param shared_readout: every outcome's frame is read from the decoder's last hidden features by one shared
+        1x1 conv, after an outcome's own learned bias (per hidden channel and cell) and a ReLU, instead of each
+        outcome having its own readout. Winner-takes-all trains an outcome's own readout only on the rows it wins,
+        so a rare deterministic rule (Asterix: the gold the player meets is gone) is learned by the few outcomes
+        that win those rows and missed by the rest; a shared readout learns it from every row. The outcomes then
+        differ by where their bias opens the features (a spawn's row and side)
     """
+
+    single_cell: th.Tensor  # (C,) bool, ``one_cell``'s buffers
+    frames_learned: th.Tensor
 
     def __init__(
         self,
@@ -365,9 +385,20 @@ class SampledDynamics(OutcomeMixture):
         frame_prior: int = 0,
         event_first: bool = False,
         keep_unsure: float = 0.0,
+        one_cell: bool = False,
+        shared_readout: bool = False,
     ) -> None:
         super().__init__()
         check_sizes(n_outcomes=n_outcomes, hidden=hidden, history=history)
+        for name, value in (("one_cell", one_cell), ("shared_readout", shared_readout)):
+            if not isinstance(value, bool):
+                raise ValueError(f"model_kwargs[{name!r}]={value!r} must be True or False")
+        self.one_cell, self.shared_readout = one_cell, shared_readout
+        if one_cell:
+            # which channels every real next frame so far held exactly one cell of, and how many frames were seen
+            # (saved with the model; registered only when on, so models saved without it still load)
+            self.register_buffer("single_cell", th.ones(n_channels, dtype=th.bool))
+            self.register_buffer("frames_learned", th.zeros((), dtype=th.long))
         if isinstance(keep_unsure, bool) or not isinstance(keep_unsure, (int, float)) or not 0.0 <= keep_unsure < 0.5:
             raise ValueError(f"model_kwargs['keep_unsure']={keep_unsure!r} must be a probability in [0, 0.5) (0: every cell its mode)")
         self.keep_unsure = float(keep_unsure)
@@ -399,13 +430,15 @@ class SampledDynamics(OutcomeMixture):
         # every outcome's frame in one pass: outcome k owns channels k*C..(k+1)*C of the last layer, and its own
         # fc-laid-out planes, so it can put a spawn in a row of its own (3x3 convs barely know absolute position)
         self.outcome_planes = nn.Linear(fc, planes * cells)
-        self.decoder = nn.Sequential(
-            nn.Conv2d(features + planes + events, hidden, 3, padding=1),
-            nn.ReLU(),
-            nn.Conv2d(hidden, hidden, 3, padding=1),
-            nn.ReLU(),
-            nn.Conv2d(hidden, n_outcomes * n_channels, 1),
-        )
+        decoder_body = [nn.Conv2d(features + planes + events, hidden, 3, padding=1), nn.ReLU(), nn.Conv2d(hidden, hidden, 3, padding=1)]
+        self.outcome_bias: nn.Parameter | None = None
+        if shared_readout:
+            self.decoder = nn.Sequential(*decoder_body)
+            # distinct at the start, so that winner-takes-all has outcomes to tell apart (equal ones move together)
+            self.outcome_bias = nn.Parameter(0.25 * th.randn(n_outcomes, hidden, height, width))
+            self.readout = nn.Conv2d(hidden, n_channels, 1)
+        else:
+            self.decoder = nn.Sequential(*decoder_body, nn.ReLU(), nn.Conv2d(hidden, n_outcomes * n_channels, 1))
         self.frame_scorer: nn.Sequential | None = None
         if frame_prior:
             # the first layer is a 3x3 conv over (outcome frame, newest frame, action planes), split in two: the
@@ -506,7 +539,11 @@ class SampledDynamics(OutcomeMixture):
                 raise ValueError("event_first=True: the outcomes are the event's, pass events")
             one_hot = F.one_hot(events.long(), N_EVENTS).to(u.dtype)
             features, u = th.cat([features, self._planes(one_hot, features)], 1), th.cat([u, one_hot], 1)
-        logits = self.decoder(features).view(-1, self.n_outcomes, self.n_channels, self.height, self.width)
+        decoded = self.decoder(features)
+        if self.outcome_bias is not None:
+            # (B, K, hidden, H, W): each outcome's bias opens the shared features, one readout for all outcomes
+            decoded = self.readout(F.relu(decoded[:, None] + self.outcome_bias).flatten(0, 1))
+        logits = decoded.view(-1, self.n_outcomes, self.n_channels, self.height, self.width)
         prior_logits = self.prior(u)
         if self.frame_scorer is not None:
             prior_logits = prior_logits + self._frame_scores(logits, context)
@@ -627,7 +664,18 @@ class SampledDynamics(OutcomeMixture):
             bound = math.log(self.keep_unsure / (1.0 - self.keep_unsure))  # p > keep_unsure <=> logit > bound
             unsure = logits.abs() < -bound
             frame = th.where(unsure, newest.to(frame.dtype), frame)
+        if self.one_cell:
+            flat = logits.flatten(2)
+            likeliest = th.zeros_like(flat).scatter_(2, flat.argmax(2, keepdim=True), 1.0).view_as(frame)
+            learned = self.single_cell & (self.frames_learned > 0)  # on the device: no host sync per draw
+            frame = th.where(learned[:, None, None], likeliest, frame)
         return frame
+
+    def observe(self, next_frame: th.Tensor) -> None:
+        """Learn from a batch of real next frames ``(B, C, H, W)`` which channels hold exactly one cell (``one_cell``)."""
+        if self.one_cell:
+            self.single_cell &= (next_frame.flatten(2).sum(2) == 1).all(0)
+            self.frames_learned += len(next_frame)
 
     def _confidence(self, outcomes: th.Tensor, z: th.Tensor) -> th.Tensor:
         """The least sure cell of outcome ``z``'s frame: min over cells of max(p, 1 - p) = sigmoid(|logit|)."""

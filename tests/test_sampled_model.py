@@ -97,6 +97,56 @@ def test_unsure_cells_kept_from_the_newest_frame_draw_a_real_outcome_where_the_m
         SampledDynamics(2, 2, keep_unsure=0.5)
 
 
+def test_a_channel_with_one_cell_in_every_real_frame_is_drawn_with_one_cell_where_the_modes_draw_none():
+    """The player steps to one of three cells at random (a sticky action, a collision's two ends): a model with one
+    outcome learns each cell at about 1/3, so the per-cell modes draw a frame without a player, which the game never
+    shows. With ``one_cell`` the player's channel, learned from the training frames as always holding one cell, is
+    drawn as its likeliest cell: one of the three. A second channel, with zero or two cells in the real frames, is
+    not one of them and keeps its modes; before the model has seen a frame, every channel keeps its modes."""
+    th.manual_seed(0)
+    model = SampledDynamics(2, 2, height=4, width=4, history=1, n_outcomes=1, hidden=16, one_cell=True)
+    untrained = copy.deepcopy(model)
+    optimizer = th.optim.Adam(model.parameters(), 3e-3)
+    steps_to = th.tensor([[1, 1], [1, 2], [2, 1]])  # the player's three possible next cells
+
+    def next_frames(n: int) -> th.Tensor:
+        frame = th.zeros(n, 2, 4, 4)
+        at = steps_to[th.randint(0, 3, (n,))]
+        frame[th.arange(n), 0, at[:, 0], at[:, 1]] = 1.0
+        frame[: n // 2, 1, 3, :2] = 1.0  # the second channel: two cells in half the frames, none in the others
+        return frame
+
+    zeros = th.zeros(64, dtype=th.long)
+    before = th.zeros(64, 1, 2, 4, 4)
+    before[:, 0, 0, 0, 0] = 1.0
+    for _ in range(300):
+        parts = model.loss(before, zeros, zeros, zeros, next_frames(64), th.zeros(64), th.zeros(64, dtype=th.bool))
+        optimizer.zero_grad()
+        parts["loss"].backward()
+        optimizer.step()
+    assert model.single_cell.tolist() == [True, False]
+    assert int(model.frames_learned) == 300 * 64
+
+    def drawn(one_cell: bool) -> th.Tensor:
+        model.one_cell = one_cell
+        return model.sample(before, zeros, zeros, zeros).frame
+
+    modes, one = drawn(False), drawn(True)
+    assert (modes[:, 0].flatten(1).sum(1) == 0).all()  # the modes: no player at all
+    assert (one[:, 0].flatten(1).sum(1) == 1).all()  # one player cell in every draw,
+    assert one[:, 0, steps_to[:, 0], steps_to[:, 1]].sum(1).eq(1).all()  # one of the three the game can give
+    assert th.equal(one[:, 1], modes[:, 1])  # the second channel as the modes draw it
+    # saved and loaded with the model; an untrained one draws every channel by its modes
+    untrained.load_state_dict(model.state_dict())
+    assert untrained.single_cell.tolist() == [True, False]
+    fresh = SampledDynamics(2, 2, height=4, width=4, history=1, n_outcomes=1, hidden=16, one_cell=True)
+    plain = SampledDynamics(2, 2, height=4, width=4, history=1, n_outcomes=1, hidden=16)
+    plain.load_state_dict(fresh.state_dict(), strict=False)
+    assert th.equal(fresh.sample(before, zeros, zeros, zeros).frame, plain.sample(before, zeros, zeros, zeros).frame)
+    with pytest.raises(ValueError, match=r"model_kwargs\['one_cell'\]=1 must be True or False"):
+        SampledDynamics(2, 2, one_cell=1)
+
+
 def test_event_first_draws_the_events_at_their_calibrated_probabilities_and_the_frames_that_go_with_them():
     """Action 1 collects the cell (reward +1, the episode ends, the frame empties) with probability 0.7, else
     nothing happens (a sticky action); action 0 ends the episode without a reward with probability 0.4 (the cell
