@@ -406,7 +406,6 @@ def main() -> None:
         help="model_kwargs one_cell: channels with one cell in every training frame drawn as their likeliest cell "
         "(the same model is also judged drawing per-cell modes: numbers['without_one_cell'])",
     )
-    parser.add_argument("--shared-readout", action="store_true", help="model_kwargs shared_readout: one readout for every outcome")
     parser.add_argument("--sample-batch", type=int, default=256, help="rows per sampling call (the timing's batch)")
     parser.add_argument("--log-every", type=int, default=1000)
     policy_arguments(parser)
@@ -439,7 +438,6 @@ def main() -> None:
         "reward_weight": args.reward_weight, "termination_weight": args.termination_weight,
         "head_time_bits": bool(args.head_time_bits), "spread": args.spread, "event_frame_weight": args.event_frame_weight,
         "frame_prior": args.frame_prior, "event_first": args.event_first, "one_cell": args.one_cell,
-        "shared_readout": args.shared_readout,
     }  # fmt: skip
     th.manual_seed(args.seed)
     model = SampledDynamics(**model_kwargs).to(device)

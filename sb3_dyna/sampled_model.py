@@ -355,12 +355,6 @@ class SampledDynamics(OutcomeMixture):
         the game never shows, and the outcome heads, trained on real frames only, read the missing player as a
         reward or an episode's end (Asterix online: two to three times the real rewards and ends drawn). The
         channels are learned from the training frames (``single_cell``), not named per game
-    :param shared_readout: every outcome's frame is read from the decoder's last hidden features by one shared
-        1x1 conv, after an outcome's own learned bias (per hidden channel and cell) and a ReLU, instead of each
-        outcome having its own readout. Winner-takes-all trains an outcome's own readout only on the rows it wins,
-        so a rare deterministic rule (Asterix: the gold the player meets is gone) is learned by the few outcomes
-        that win those rows and missed by the rest; a shared readout learns it from every row. The outcomes then
-        differ by where their bias opens the features (a spawn's row and side)
     """
 
     single_cell: th.Tensor  # (C,) bool, ``one_cell``'s buffers
@@ -386,14 +380,12 @@ class SampledDynamics(OutcomeMixture):
         event_first: bool = False,
         keep_unsure: float = 0.0,
         one_cell: bool = False,
-        shared_readout: bool = False,
     ) -> None:
         super().__init__()
         check_sizes(n_outcomes=n_outcomes, hidden=hidden, history=history)
-        for name, value in (("one_cell", one_cell), ("shared_readout", shared_readout)):
-            if not isinstance(value, bool):
-                raise ValueError(f"model_kwargs[{name!r}]={value!r} must be True or False")
-        self.one_cell, self.shared_readout = one_cell, shared_readout
+        if not isinstance(one_cell, bool):
+            raise ValueError(f"model_kwargs['one_cell']={one_cell!r} must be True or False")
+        self.one_cell = one_cell
         if one_cell:
             # which channels every real next frame so far held exactly one cell of, and how many frames were seen
             # (saved with the model; registered only when on, so models saved without it still load)
@@ -430,15 +422,13 @@ class SampledDynamics(OutcomeMixture):
         # every outcome's frame in one pass: outcome k owns channels k*C..(k+1)*C of the last layer, and its own
         # fc-laid-out planes, so it can put a spawn in a row of its own (3x3 convs barely know absolute position)
         self.outcome_planes = nn.Linear(fc, planes * cells)
-        decoder_body = [nn.Conv2d(features + planes + events, hidden, 3, padding=1), nn.ReLU(), nn.Conv2d(hidden, hidden, 3, padding=1)]
-        self.outcome_bias: nn.Parameter | None = None
-        if shared_readout:
-            self.decoder = nn.Sequential(*decoder_body)
-            # distinct at the start, so that winner-takes-all has outcomes to tell apart (equal ones move together)
-            self.outcome_bias = nn.Parameter(0.25 * th.randn(n_outcomes, hidden, height, width))
-            self.readout = nn.Conv2d(hidden, n_channels, 1)
-        else:
-            self.decoder = nn.Sequential(*decoder_body, nn.ReLU(), nn.Conv2d(hidden, n_outcomes * n_channels, 1))
+        self.decoder = nn.Sequential(
+            nn.Conv2d(features + planes + events, hidden, 3, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(hidden, hidden, 3, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(hidden, n_outcomes * n_channels, 1),
+        )
         self.frame_scorer: nn.Sequential | None = None
         if frame_prior:
             # the first layer is a 3x3 conv over (outcome frame, newest frame, action planes), split in two: the
@@ -539,11 +529,7 @@ class SampledDynamics(OutcomeMixture):
                 raise ValueError("event_first=True: the outcomes are the event's, pass events")
             one_hot = F.one_hot(events.long(), N_EVENTS).to(u.dtype)
             features, u = th.cat([features, self._planes(one_hot, features)], 1), th.cat([u, one_hot], 1)
-        decoded = self.decoder(features)
-        if self.outcome_bias is not None:
-            # (B, K, hidden, H, W): each outcome's bias opens the shared features, one readout for all outcomes
-            decoded = self.readout(F.relu(decoded[:, None] + self.outcome_bias).flatten(0, 1))
-        logits = decoded.view(-1, self.n_outcomes, self.n_channels, self.height, self.width)
+        logits = self.decoder(features).view(-1, self.n_outcomes, self.n_channels, self.height, self.width)
         prior_logits = self.prior(u)
         if self.frame_scorer is not None:
             prior_logits = prior_logits + self._frame_scores(logits, context)
