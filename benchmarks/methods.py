@@ -454,8 +454,9 @@ METHODS: dict[str, Method] = {
     "dyna_sampled_one_cell": sampled(
         "dyna_sampled drawing each channel that holds one cell in every real frame (the player) as its likeliest cell "
         "(model_kwargs one_cell=True): the modes of a hedged player keep none of its cells, and the outcome heads read "
-        "a frame without a player as a reward or an end (Asterix online models: 2-3 times the real rewards and ends "
-        "drawn on their own agent's play; with one cell about half as many)",
+        "a frame without a player as a reward or an end (two online Asterix models on 6,000 steps of their own agent's "
+        "play: 184 and 298 rewards drawn where the game gives 52 and 48, 253 and 292 ends against 58 and 61; with one "
+        "cell 73 and 110 rewards, 114 and 104 ends)",
         {"ground_truth_metrics": True, "model_kwargs": {"one_cell": True}},
         controls="how the drawn outcome's player is decoded",
     ),

@@ -9,7 +9,9 @@ random actions); on every transition:
   without the loss weights undone (``OutcomeMixture.decide``): rewards called against the real ones, episode
   ends called against the real ones, and rewards called at real episode ends (an enemy taken for a gold);
 - ``drawn``: one step drawn from the model at the same state (frame, reward, termination): the share of frames
-  exact, at the real rewarded steps too, and where its rewarded draws fall;
+  exact, at the real rewarded steps too, and where its rewarded and terminal draws fall; ``drawn_one_cell``
+  (``--one-cell``): the same draws with ``model_kwargs`` ``one_cell`` (the channels with one cell in every real
+  next frame of this play drawn as their likeliest cell);
 - ``heads_fresh`` (``--fresh-heads N``): heads of the same architecture, re-initialised and trained N updates
   (``--batch-size``, Adam at 1e-3, the model's loss weights) on another ``--train-steps`` of the agent's play
   (``--train-epsilon``), judged on the same play as the model's own: whether the agent's data can teach what the
@@ -31,7 +33,7 @@ import torch as th
 from machine import provenance
 
 from sb3_dyna import DynaDQN, make_minatar_env
-from sb3_dyna.sampled_model import OutcomeMixture, SampledWorldModel
+from sb3_dyna.sampled_model import OutcomeMixture, SampledDynamics, SampledWorldModel
 from sb3_dyna.trainer import reinitialise
 from sb3_dyna.visualize import EpisodeContext
 
@@ -151,6 +153,7 @@ def main() -> None:
     parser.add_argument("--train-steps", type=int, default=12000, help="the agent's steps those heads train on")
     parser.add_argument("--train-epsilon", type=float, default=None, help="random actions' share in those steps (default: --epsilon)")
     parser.add_argument("--batch-size", type=int, default=64, help="rows per update of those heads")
+    parser.add_argument("--one-cell", action="store_true", help="also draw with model_kwargs one_cell (numbers['drawn_one_cell'])")
     parser.add_argument("--tag", default="", help="appended to the result file's name")
     args = parser.parse_args()
     model, env_id = load_sampling_model(args, parser)
@@ -184,16 +187,31 @@ def main() -> None:
             if updates:
                 heads = train_heads(dynamics, other, updates, args.seed, reset, args.batch_size)
                 numbers[key] = {"updates": updates, "train_steps": args.train_steps, **judge_heads(heads, False)}
-    with th.no_grad():
-        frame, reward, _, _ = dynamics.sample(*inputs, generator=th.Generator().manual_seed(args.seed))
+
+    def judge_draws() -> dict:
+        """One step drawn from the model at every state: its frames against the real ones, and its rewards."""
+        with th.no_grad():
+            frame, reward, ended, _ = dynamics.sample(*inputs, generator=th.Generator().manual_seed(args.seed))
         exact, drawn_reward = (frame == next_frames).flatten(1).all(1), reward != 0
-        numbers["drawn"] = {
+        return {
             "frames_exact": round(exact.double().mean().item(), 4),
             "frames_exact_at_real_rewards": round(exact[real_reward].double().mean().item(), 4) if real_reward.any() else None,
             "rewarded": int(drawn_reward.sum()),
             "rewarded_at_real_rewards": int((drawn_reward & real_reward).sum()),
             "rewarded_at_real_ends": int((drawn_reward & real_end).sum()),
+            "ended": int(ended.sum()),
+            "ended_at_real_ends": int((ended & real_end).sum()),
         }
+
+    numbers["drawn"] = judge_draws()
+    if args.one_cell and isinstance(dynamics, SampledDynamics):
+        # the same model drawing with one_cell, its one-cell channels read off this play's real next frames (a model
+        # trained without the setting has not recorded them)
+        dynamics.one_cell = True
+        dynamics.register_buffer("single_cell", (next_frames.flatten(2).sum(2) == 1).all(0))
+        dynamics.register_buffer("frames_learned", th.tensor(len(next_frames)))
+        numbers["one_cell_channels"] = dynamics.single_cell.nonzero().flatten().tolist()
+        numbers["drawn_one_cell"] = judge_draws()
     write_result(args, env_id, numbers, args.tag)
 
 
