@@ -56,13 +56,17 @@ def build_dynamics(model: Any) -> None:
         # the default model takes its declared settings (ModelSettings), a user's class its model_kwargs as given
         model_kwargs = model.model_kwargs if settings.model is None else {**dataclasses.asdict(settings.model), "arch": arch}
         model.env_model = model.model_class(spec, n_actions, **model_kwargs).to(model.device)
-        if training.outcome_reset_interval is not None and not model.env_model.outcome_modules():
-            raise ValueError(
-                f"model_training_kwargs['outcome_reset_interval']={training.outcome_reset_interval} re-initialises the "
-                f"model's outcome heads, and {type(model.env_model).__name__} (with these model_kwargs) has none apart "
-                "(WorldModel.outcome_modules is empty): use model_class='sampled' without event_first, the default "
-                "model with model_kwargs={'outcome_head': 'frames'}, or None"
-            )
+        heads_settings = {
+            "outcome_reset_interval": (training.outcome_reset_interval, "re-initialises the model's outcome heads"),
+            "outcome_batch_size": (training.outcome_batch_size, "trains the model's outcome heads on batches of their own"),
+        }
+        for name, (value, what) in heads_settings.items():
+            if value is not None and not model.env_model.outcome_modules():
+                raise ValueError(
+                    f"model_training_kwargs[{name!r}]={value} {what}, and {type(model.env_model).__name__} (with these "
+                    "model_kwargs) has none apart (WorldModel.outcome_modules is empty): use model_class='sampled' without "
+                    "event_first, the default model with model_kwargs={'outcome_head': 'frames'}, or None"
+                )
         groups = model.env_model.parameter_groups(training.outcome_learning_rate)
         model.env_model_optimizer = fused_adam(groups, float(settings.per_stage(training.learning_rate)[0]), model.device)
         if model.use_validator:

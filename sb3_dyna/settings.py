@@ -332,6 +332,16 @@ class ModelTrainingSettings:
         number(0.0, example=", e.g. 1e-3"),
         legacy="model_outcome_learning_rate",
     )
+    outcome_batch_size: int | None = setting(
+        None,
+        "one-step windows of the recent buffer, drawn apart from each model update's batch, on which the model's outcome "
+        "heads (``WorldModel.outcome_modules``) also learn in that update: their loss on those windows joins the model's. "
+        "The heads are cheap beside the frame model, and rare events come one or two to a batch of 32: fresh heads on "
+        "12,000 steps of an Asterix agent's play, 3,000 updates of 32 rows, called a reward at 58 of 66 episode ends "
+        "(an enemy's hit taken for a gold); of 64 rows, at 0 and 11; 1,500 updates of 128, at none "
+        "(``benchmarks/results/studies/sampled_model.md``). None: the heads learn on the model's batch alone",
+        optional(integer(1), "must be None (the model's batch alone) or a number of windows >= 1, e.g. 128"),
+    )
     outcome_reset_interval: int | None = setting(
         None,
         "re-initialise the model's outcome heads (``WorldModel.outcome_modules``: the reward and termination read off "

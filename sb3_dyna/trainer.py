@@ -120,6 +120,7 @@ class DynamicsTrainer:
             rng,
             subset=subset,
             keep_predictions=self.validator is not None and validator.horizon == 1 and validator.batch_size == batch_size,
+            outcome_batch_size=training.outcome_batch_size,
         )
         if model_stats is None:
             return None
@@ -186,12 +187,15 @@ class DynamicsTrainer:
         rng: np.random.Generator,
         subset: str = "all",
         keep_predictions: bool = False,
+        outcome_batch_size: int | None = None,
     ) -> dict[str, float] | None:
         """
         ``gradient_steps`` updates of the K-step loss (eq. 4) with ``K = horizon``.
 
         :param subset: the recent rows G trains on (``RecentRealBuffer.valid_starts``)
         :param keep_predictions: keep each batch's one-step predictions for the next ``train_validator``
+        :param outcome_batch_size: one-step windows of their own on which G's outcome heads also learn in each update
+            (``WorldModel.outcome_loss``; None: none)
         :return: mean losses, or None when the buffer holds no window of that length yet
         """
         # the curriculum's rate (1e-4 for 1-step, 1e-5 after: paper) moves the frame model's group
@@ -206,9 +210,15 @@ class DynamicsTrainer:
                 return None
             w = self._tensors(windows)
             parts = self.env_model.loss(w)
+            loss = parts.loss
+            if outcome_batch_size is not None:
+                # the rare events' rows come one or two to G's batch; the heads are cheap, so they see more rows
+                heads = self.recent_buffer.sample(outcome_batch_size, 1, rng, subset, context_frames=self.context_frames)
+                assert heads is not None  # one-step windows exist wherever windows of the stage's length do
+                loss = loss + self.env_model.outcome_loss(self._tensors(heads))
             if keep_predictions and parts.first_frame is not None:
                 self._lent.append(self._one_step_pairs(w, parts.first_frame))
-            if self._step(self.model_optimizer, parts.loss, self.env_model.parameters()):
+            if self._step(self.model_optimizer, loss, self.env_model.parameters()):
                 sums += th.stack([parts.loss.detach(), parts.frame, parts.reward, parts.termination])
                 taken += 1
         means = (sums / taken).tolist() if taken else [float("nan")] * 4

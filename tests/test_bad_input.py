@@ -58,6 +58,10 @@ from sb3_dyna.buffers import DynaReplayBuffer
             r"outcome_reset_interval'\]=500 re-initialises the model's outcome heads, and EnvironmentModel .* has none apart",
         ),
         (
+            {"model_training_kwargs": {"outcome_batch_size": 0}},
+            r"model_training_kwargs\['outcome_batch_size'\]=0 must be None \(the model's batch alone\) or a number of windows >= 1",
+        ),
+        (
             {"model_training_kwargs": {"outcome_reset_updates": 0}},
             r"model_training_kwargs\['outcome_reset_updates'\]=0 must be an integer >= 1",
         ),

@@ -312,6 +312,53 @@ def check_outcome_reset(model: DynaDQN, log_dir: str, resets_at: set[int]) -> No
     assert all(th.equal(kept[i]["exp_avg"], moments_before[i]) for i in frames_before)
 
 
+def test_outcome_heads_on_batches_of_their_own_learn_the_rewards_a_small_batch_misses():
+    """With ``outcome_batch_size`` the heads also learn on one-step windows drawn apart from the model's batch. On
+    2,000 steps of Breakout's random play (75 rewarded), 150 updates of 4 windows each leave the heads' reward
+    probability on the rewarded rows near a coin's, and where it lands depends on which few batches held one (a
+    rewarded row comes once in seven batches); with 128 windows of their own the same 150 updates put it near 0.9
+    on every draw of the batches. All runs start from the same weights."""
+    th.set_num_threads(1)
+    kwargs = dict(
+        seed=0,
+        learning_starts=100,
+        model_class="sampled",
+        model_kwargs={"hidden": 16},
+        model_training_kwargs={"learning_starts": 10**6},  # no round: the buffer fills, the model stays as built
+        use_validator=False,
+        planning_freq=10**6,
+    )
+    model = DynaDQN("MinAtarPolicy", make_minatar_env("MinAtar/Breakout-v1", seed=0), **kwargs)
+    model.learn(2000)
+    buffer, world, trainer = model.recent_buffer, model.env_model, model.trainer
+    stored = buffer.steps[:, 0] >= 0
+    newest = th.as_tensor(model.frame_spec.newest(buffer.obs[stored, 0])).float()
+    inputs = (newest, th.as_tensor(buffer.next_frames[stored, 0]).float(), th.as_tensor(buffer.actions[stored, 0]))
+    steps = th.as_tensor(buffer.episode_steps[stored, 0])
+    rewarded = th.as_tensor(buffer.rewards[stored, 0]) != 0
+    assert 40 <= int(rewarded.sum()) <= 120
+    weights, moments = copy.deepcopy(world.state_dict()), copy.deepcopy(trainer.model_optimizer.state_dict())
+
+    def reward_probability(outcome_batch_size: int | None, seed: int) -> float:
+        """The heads' mean probability of the +1 class on the rewarded rows after 150 updates."""
+        world.load_state_dict(weights)
+        trainer.model_optimizer.load_state_dict(copy.deepcopy(moments))
+        th.manual_seed(0)
+        trainer.train_model(150, 4, 1, 2e-4, np.random.default_rng(seed), outcome_batch_size=outcome_batch_size)
+        with th.no_grad():
+            reward_logits, _ = world.dynamics.outcome_logits(*inputs, steps)
+        return float(reward_logits.softmax(-1)[rewarded, 2].mean())
+
+    alone = [reward_probability(None, seed) for seed in range(3)]
+    apart = [reward_probability(128, seed) for seed in range(3)]
+    assert np.mean(alone) < 0.6
+    assert min(apart) > 0.8
+    with pytest.raises(
+        ValueError, match=r"outcome_batch_size'\]=128 trains the model's outcome heads on batches of their own, and EnvironmentModel"
+    ):
+        DynaDQN("MlpPolicy", "CartPole-v1", model_outcome_head="bottleneck", model_training_kwargs={"outcome_batch_size": 128})
+
+
 def test_reset_outcome_heads_unlearns_what_they_were_taught_and_leaves_the_frames_alone(tmp_path, memory_logger):
     """``outcome_reset_interval`` resets the sampling model's heads once per that many model updates
     (``check_outcome_reset``). Heads taught that every step of Breakout's random play scores (its rewards set to +1
