@@ -463,8 +463,8 @@ METHODS: dict[str, Method] = {
     "dyna_sampled_one_cell_heads128": sampled(
         "dyna_sampled_one_cell with the outcome heads also learning on 128 one-step windows of their own in each model "
         "update (model_training_kwargs outcome_batch_size=128): given the real frames, the one-cell model's heads called "
-        "a reward at 65 of 66 Asterix episode ends; fresh heads on its agent's play, 3,000 updates of 32 rows, at 58; of "
-        "64 rows, at 0 and 11; 1,500 updates of 128, at none",
+        "a reward at 65 of 66 Asterix episode ends; fresh heads on its agent's play called 304 rewards, 28 at ends, after "
+        "3,000 updates of 32 rows, 52 and 12 after 1,500 of 128",
         {"ground_truth_metrics": True, "model_kwargs": {"one_cell": True}, "model_training_kwargs": {"outcome_batch_size": 128}},
         controls="the outcome heads' batch: rare events one or two to a batch of 32",
     ),

@@ -9,9 +9,10 @@ random actions); on every transition:
   without the loss weights undone (``OutcomeMixture.decide``): rewards called against the real ones, episode
   ends called against the real ones, and rewards called at real episode ends (an enemy taken for a gold);
 - ``drawn``: one step drawn from the model at the same state (frame, reward, termination): the share of frames
-  exact, at the real rewarded steps too, and where its rewarded and terminal draws fall; ``drawn_one_cell``
-  (``--one-cell``): the same draws with ``model_kwargs`` ``one_cell`` (the channels with one cell in every real
-  next frame of this play drawn as their likeliest cell);
+  exact, at the real rewarded steps too, and where its rewarded and terminal draws fall (as the model draws them;
+  with ``--one-cell``, every cell by its mode); ``drawn_one_cell`` (``--one-cell``): the same draws with
+  ``model_kwargs`` ``one_cell``, its channels the model's own if it was trained with the setting, else those with
+  one cell in every real next frame of this play;
 - ``heads_fresh`` (``--fresh-heads N``): heads of the same architecture, re-initialised and trained N updates
   (``--batch-size``, Adam at 1e-3, the model's loss weights) on another ``--train-steps`` of the agent's play
   (``--train-epsilon``), judged on the same play as the model's own: whether the agent's data can teach what the
@@ -203,14 +204,19 @@ def main() -> None:
             "ended_at_real_ends": int((ended & real_end).sum()),
         }
 
+    trained_one_cell = isinstance(dynamics, SampledDynamics) and dynamics.one_cell
+    if args.one_cell and isinstance(dynamics, SampledDynamics):
+        dynamics.one_cell = False  # "drawn": every cell by its mode
     numbers["drawn"] = judge_draws()
     if args.one_cell and isinstance(dynamics, SampledDynamics):
-        # the same model drawing with one_cell, its one-cell channels read off this play's real next frames (a model
-        # trained without the setting has not recorded them)
+        # the same draws with one_cell: the channels the model learned if it was trained with the setting, else those
+        # with one cell in every real next frame of this play
+        if not trained_one_cell:
+            dynamics.register_buffer("single_cell", (next_frames.flatten(2).sum(2) == 1).all(0))
+            dynamics.register_buffer("frames_learned", th.tensor(len(next_frames)))
         dynamics.one_cell = True
-        dynamics.register_buffer("single_cell", (next_frames.flatten(2).sum(2) == 1).all(0))
-        dynamics.register_buffer("frames_learned", th.tensor(len(next_frames)))
         numbers["one_cell_channels"] = dynamics.single_cell.nonzero().flatten().tolist()
+        numbers["one_cell_channels_from"] = "the model's training" if trained_one_cell else "this play"
         numbers["drawn_one_cell"] = judge_draws()
     write_result(args, env_id, numbers, args.tag)
 

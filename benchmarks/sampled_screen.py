@@ -470,6 +470,7 @@ def main() -> None:
         print(f"  keep_unsure {level}: valid_1step {kept['valid_1step']:.3f}, rewarded_valid {kept['rewarded_valid']}", flush=True)
     model.keep_unsure = 0.0
     if args.one_cell:  # the same model drawing every cell by its mode
+        numbers["one_cell_channels"] = model.single_cell.nonzero().flatten().tolist()  # learned from the training frames
         model.one_cell = False
         modes = numbers["without_one_cell"] = judged(False)[0]
         print(f"  without one_cell: valid_1step {modes['valid_1step']:.3f}, rewarded_valid {modes['rewarded_valid']}", flush=True)

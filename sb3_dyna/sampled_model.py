@@ -55,7 +55,7 @@ class Draw(NamedTuple):
     frame: th.Tensor  # (B, *frame_shape) floats: the drawn outcome's frame
     reward: th.Tensor  # (B,) in {-1, 0, 1}
     terminated: th.Tensor  # (B,) bool
-    confidence: th.Tensor  # (B,) the drawn frame's least sure cell, max(p, 1 - p) under its outcome (1: no doubt to read)
+    confidence: th.Tensor  # (B,) the drawn frame's least sure cell: the probability of its drawn value (1: no doubt to read)
 
 
 def least_sure_cell(logits: th.Tensor, frame_dims: int = 3) -> th.Tensor:
@@ -128,8 +128,8 @@ class OutcomeMixture(nn.Module):
         """The next frame of outcome ``z`` ``(B,)`` of each row, as floats (``newest``: the frame before the step)."""
         raise NotImplementedError
 
-    def _confidence(self, outcomes: Any, z: th.Tensor) -> th.Tensor:
-        """``(B,)`` how sure outcome ``z`` is of its frame, in (0, 1] (binary frames: [1/2, 1]); ones where its
+    def _confidence(self, outcomes: Any, z: th.Tensor, frame: th.Tensor) -> th.Tensor:
+        """``(B,)`` how sure outcome ``z`` is of the ``frame`` drawn from it (``_draw``), in (0, 1]; ones where its
         parameters hold no doubt to read."""
         return th.ones(len(z), device=z.device)
 
@@ -279,7 +279,7 @@ class OutcomeMixture(nn.Module):
         z = th.multinomial(log_prior.exp(), 1, generator=generator).squeeze(1)
         next_frame = self._draw(outcomes, z, frames[:, -1])
         reward, terminated = self.decide(*self.outcome_logits(frames[:, -1], next_frame, actions, episode_steps))
-        return Draw(next_frame, reward, terminated, self._confidence(outcomes, z))
+        return Draw(next_frame, reward, terminated, self._confidence(outcomes, z, next_frame))
 
     def decide(self, reward_logits: th.Tensor, termination_logit: th.Tensor, calibrated: bool | None = None) -> tuple[th.Tensor, th.Tensor]:
         """
@@ -350,11 +350,13 @@ class SampledDynamics(OutcomeMixture):
         1/10 likely), the modes leave every trail off, a frame the game never shows; the unchanged cells are one
         of its outcomes there
     :param one_cell: a channel that holds exactly one cell in every real next frame the model has trained on (the
-        player in every MinAtar game) is drawn as its likeliest cell instead of per-cell modes. Where the outcome is
-        unsure where the player goes (a collision, a sticky action) the modes keep none or two of its cells, frames
-        the game never shows, and the outcome heads, trained on real frames only, read the missing player as a
-        reward or an episode's end (Asterix online: two to three times the real rewards and ends drawn). The
-        channels are learned from the training frames (``single_cell``), not named per game
+        player of every MinAtar game; on Breakout the ball and its trail too, on Seaquest the submarine's two
+        channels) is drawn as its likeliest cell instead of per-cell modes, after ``keep_unsure`` (which it overrides
+        on those channels). Where the outcome is unsure where the player goes (a collision, a sticky action) the modes
+        keep none or two of its cells, frames the game never shows, and the outcome heads, trained on real frames
+        only, read the missing player as a reward or an episode's end (two Asterix online models on their own play:
+        3.5 and 6 times the real rewards drawn, 4.4 and 4.8 times the ends). The channels are learned from the
+        training frames (``single_cell``), not named per game
     """
 
     single_cell: th.Tensor  # (C,) bool, ``one_cell``'s buffers
@@ -387,8 +389,9 @@ class SampledDynamics(OutcomeMixture):
             raise ValueError(f"model_kwargs['one_cell']={one_cell!r} must be True or False")
         self.one_cell = one_cell
         if one_cell:
-            # which channels every real next frame so far held exactly one cell of, and how many frames were seen
-            # (saved with the model; registered only when on, so models saved without it still load)
+            # which channels every real next frame so far held exactly one cell of, and how many next frames were
+            # read (window rows, counted again where windows overlap; saved with the model; registered only when on,
+            # so models saved without it still load)
             self.register_buffer("single_cell", th.ones(n_channels, dtype=th.bool))
             self.register_buffer("frames_learned", th.zeros((), dtype=th.long))
         if isinstance(keep_unsure, bool) or not isinstance(keep_unsure, (int, float)) or not 0.0 <= keep_unsure < 0.5:
@@ -603,7 +606,7 @@ class SampledDynamics(OutcomeMixture):
         log_prior, outcomes = self._decode(encoded, 2 * reward_class + terminated)
         z = th.multinomial(log_prior.exp(), 1, generator=generator).squeeze(1)
         frame = self._draw(outcomes, z, inputs[0][:, -1])
-        return Draw(frame, reward_values(reward_class, log_prior.dtype), terminated.bool(), self._confidence(outcomes, z))
+        return Draw(frame, reward_values(reward_class, log_prior.dtype), terminated.bool(), self._confidence(outcomes, z, frame))
 
     def _event_first_bits(self, inputs: tuple[th.Tensor, ...], next_frame: th.Tensor) -> th.Tensor:
         """``log_likelihood_bits`` with ``event_first``: the frame's likelihood summed over the six events, each at
@@ -663,9 +666,12 @@ class SampledDynamics(OutcomeMixture):
             self.single_cell &= (next_frame.flatten(2).sum(2) == 1).all(0)
             self.frames_learned += len(next_frame)
 
-    def _confidence(self, outcomes: th.Tensor, z: th.Tensor) -> th.Tensor:
-        """The least sure cell of outcome ``z``'s frame: min over cells of max(p, 1 - p) = sigmoid(|logit|)."""
-        return least_sure_cell(outcomes[th.arange(len(z), device=z.device), z]).exp()
+    def _confidence(self, outcomes: th.Tensor, z: th.Tensor, frame: th.Tensor) -> th.Tensor:
+        """The least sure cell of the drawn frame: min over cells of the probability outcome ``z`` gives the value drawn
+        there (at the modes max(p, 1 - p) = sigmoid(|logit|); ``one_cell`` and ``keep_unsure`` may draw less likely
+        values, and their doubt counts)."""
+        logits = outcomes[th.arange(len(z), device=z.device), z]
+        return (-F.softplus(-logits * (2.0 * frame.to(logits.dtype) - 1.0))).flatten(1).amin(1).exp()
 
     def head_modules(self) -> list[nn.Module]:
         return [self.event_head] if self.event_head is not None else [self.outcome_conv, self.outcome_fc]
@@ -979,8 +985,9 @@ class PixelSampledDynamics(OutcomeMixture):
         """The frame of outcome ``z``: every pixel at its mode (not drawn apart: the latent carries the randomness)."""
         return self._mode(outcomes[0][th.arange(len(z), device=z.device), z])
 
-    def _confidence(self, outcomes: tuple[th.Tensor, th.Tensor], z: th.Tensor) -> th.Tensor:
-        """The least sure pixel of outcome ``z``'s frame: min over pixels of the probability of its drawn level."""
+    def _confidence(self, outcomes: tuple[th.Tensor, th.Tensor], z: th.Tensor, frame: th.Tensor) -> th.Tensor:
+        """The least sure pixel of outcome ``z``'s frame: min over pixels of the probability of its drawn level (its
+        mode, which ``_draw`` gives as ``frame``)."""
         rows = th.arange(len(z), device=z.device)
         mean, log_scale = outcomes[0][rows, z], outcomes[1][rows, z]
         return discretized_logistic_log_prob(self._mode(mean), mean, log_scale).flatten(1).amin(1).exp()

@@ -336,10 +336,11 @@ class ModelTrainingSettings:
         None,
         "one-step windows of the recent buffer, drawn apart from each model update's batch, on which the model's outcome "
         "heads (``WorldModel.outcome_modules``) also learn in that update: their loss on those windows joins the model's. "
-        "The heads are cheap beside the frame model, and rare events come one or two to a batch of 32: fresh heads on "
-        "12,000 steps of an Asterix agent's play, 3,000 updates of 32 rows, called a reward at 58 of 66 episode ends "
-        "(an enemy's hit taken for a gold); of 64 rows, at 0 and 11; 1,500 updates of 128, at none "
-        "(``benchmarks/results/studies/sampled_model.md``). None: the heads learn on the model's batch alone",
+        "The heads cost about a quarter of a model update at 128 rows, and rare events come one or two to a batch of 32: "
+        "fresh heads trained on 12,000 steps of an Asterix agent's play, judged on 6,000 more (42 rewards, 66 ends), "
+        "called 304 rewards (17 right) and one at 28 ends after 3,000 updates of 32 rows, 40 (7) and 12 after 3,000 of "
+        "64, 52 (16) and 12 after 1,500 of 128 (``benchmarks/results/studies/sampled_model.md``). None: the heads "
+        "learn on the model's batch alone",
         optional(integer(1), "must be None (the model's batch alone) or a number of windows >= 1, e.g. 128"),
     )
     outcome_reset_interval: int | None = setting(

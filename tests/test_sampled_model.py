@@ -127,15 +127,19 @@ def test_a_channel_with_one_cell_in_every_real_frame_is_drawn_with_one_cell_wher
     assert model.single_cell.tolist() == [True, False]
     assert int(model.frames_learned) == 300 * 64
 
-    def drawn(one_cell: bool) -> th.Tensor:
+    def drawn(one_cell: bool) -> tuple[th.Tensor, th.Tensor]:
         model.one_cell = one_cell
-        return model.sample(before, zeros, zeros, zeros).frame
+        draw = model.sample(before, zeros, zeros, zeros)
+        return draw.frame, draw.confidence
 
-    modes, one = drawn(False), drawn(True)
+    (modes, modes_sure), (one, one_sure) = drawn(False), drawn(True)
     assert (modes[:, 0].flatten(1).sum(1) == 0).all()  # the modes: no player at all
     assert (one[:, 0].flatten(1).sum(1) == 1).all()  # one player cell in every draw,
     assert one[:, 0, steps_to[:, 0], steps_to[:, 1]].sum(1).eq(1).all()  # one of the three the game can give
     assert th.equal(one[:, 1], modes[:, 1])  # the second channel as the modes draw it
+    # the draw's confidence is the probability of the value drawn in its least sure cell: about 1/3 for the player's
+    # cell (min_cell_confidence must not vouch for it), about 2/3 for the modes' empty cells
+    assert (one_sure < 0.5).all() and (modes_sure > 0.5).all()
     # saved and loaded with the model; an untrained one draws every channel by its modes
     untrained.load_state_dict(model.state_dict())
     assert untrained.single_cell.tolist() == [True, False]
