@@ -204,11 +204,12 @@ def main() -> None:
             "ended_at_real_ends": int((ended & real_end).sum()),
         }
 
-    trained_one_cell = isinstance(dynamics, SampledDynamics) and dynamics.one_cell
-    if args.one_cell and isinstance(dynamics, SampledDynamics):
+    if not (args.one_cell and isinstance(dynamics, SampledDynamics)):
+        numbers["drawn"] = judge_draws()
+    else:
+        trained_one_cell = dynamics.one_cell
         dynamics.one_cell = False  # "drawn": every cell by its mode
-    numbers["drawn"] = judge_draws()
-    if args.one_cell and isinstance(dynamics, SampledDynamics):
+        numbers["drawn"] = judge_draws()
         # the same draws with one_cell: the channels the model learned if it was trained with the setting, else those
         # with one cell in every real next frame of this play
         if not trained_one_cell:

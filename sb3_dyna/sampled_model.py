@@ -58,10 +58,15 @@ class Draw(NamedTuple):
     confidence: th.Tensor  # (B,) the drawn frame's least sure cell: the probability of its drawn value (1: no doubt to read)
 
 
-def least_sure_cell(logits: th.Tensor, frame_dims: int = 3) -> th.Tensor:
+def least_sure_cell(logits: th.Tensor, frame_dims: int = 3, drawn: th.Tensor | None = None) -> th.Tensor:
     """log of the least sure cell of each frame of Bernoulli ``logits``: min over the last ``frame_dims`` dimensions
-    of log max(p, 1 - p) = -softplus(-|logit|) (in log space, so that sure cells do not round to 1 and tie)."""
-    return (-F.softplus(-logits.abs())).flatten(-frame_dims).amin(-1)
+    of the log-probability of each cell's value, -softplus(-logit) for a 1 and -softplus(logit) for a 0 (in log
+    space, so that sure cells do not round to 1 and tie).
+
+    :param drawn: the frame's values (None: each cell's mode, where it is log max(p, 1 - p) = -softplus(-|logit|))
+    """
+    signed = logits.abs() if drawn is None else logits * (2.0 * drawn.to(logits.dtype) - 1.0)
+    return (-F.softplus(-signed)).flatten(-frame_dims).amin(-1)
 
 
 def reward_classes(reward: th.Tensor) -> th.Tensor:
@@ -670,8 +675,7 @@ class SampledDynamics(OutcomeMixture):
         """The least sure cell of the drawn frame: min over cells of the probability outcome ``z`` gives the value drawn
         there (at the modes max(p, 1 - p) = sigmoid(|logit|); ``one_cell`` and ``keep_unsure`` may draw less likely
         values, and their doubt counts)."""
-        logits = outcomes[th.arange(len(z), device=z.device), z]
-        return (-F.softplus(-logits * (2.0 * frame.to(logits.dtype) - 1.0))).flatten(1).amin(1).exp()
+        return least_sure_cell(outcomes[th.arange(len(z), device=z.device), z], drawn=frame).exp()
 
     def head_modules(self) -> list[nn.Module]:
         return [self.event_head] if self.event_head is not None else [self.outcome_conv, self.outcome_fc]
