@@ -468,6 +468,14 @@ METHODS: dict[str, Method] = {
         {"ground_truth_metrics": True, "model_kwargs": {"one_cell": True}, "model_training_kwargs": {"outcome_batch_size": 128}},
         controls="the outcome heads' batch: rare events one or two to a batch of 32",
     ),
+    "dyna_sampled_heads128": sampled(
+        "dyna_sampled with the outcome heads also learning on 128 one-step windows of their own in each model update "
+        "(model_training_kwargs outcome_batch_size=128), without one_cell: on Asterix the heads on 32-row batches took "
+        "an enemy's collision for a gold's, and 128 rows of their own fixed that (dyna_sampled_one_cell_heads128); "
+        "the other games' heads train on the same 32-row batches",
+        {"ground_truth_metrics": True, "model_training_kwargs": {"outcome_batch_size": 128}},
+        controls="the outcome heads' batch, without the one-cell draw",
+    ),
     "dyna_sampled_h12": longer_history(12, "SpaceInvaders' alien move and shot timers run up to 12 and 10 frames"),
     "dyna_sampled_g50": sampled(
         "dyna_sampled with twice the model's updates (model_training_kwargs gradient_steps=50 every 500 real steps): "

@@ -362,13 +362,6 @@ class SampledDynamics(OutcomeMixture):
         only, read the missing player as a reward or an episode's end (two Asterix online models on their own play:
         3.5 and 6 times the real rewards drawn, 4.4 and 4.8 times the ends). The channels are learned from the
         training frames (``single_cell``), not named per game
-    :param readout_width: hidden channels of a readout all outcomes share (0: each outcome reads its frame from
-        the decoder's features with a 1x1 conv of its own). Winner-takes-all trains an outcome's own readout only on
-        the rows it wins, so a rare deterministic rule (Asterix: the gold the player meets is gone) is learned by the
-        few outcomes that win those rows and missed by the rest. With a width w, each outcome has w features of its
-        own per cell (a 1x1 conv), added to w features shared by all outcomes, and one shared 1x1 readout, after a
-        ReLU, turns them into the frame: the shared part learns the rules from every row. It carries w channels per
-        outcome, not the decoder's ``hidden`` (the removed ``shared_readout`` carried all of them, at 4x the sampling cost)
     """
 
     single_cell: th.Tensor  # (C,) bool, ``one_cell``'s buffers
@@ -394,15 +387,9 @@ class SampledDynamics(OutcomeMixture):
         event_first: bool = False,
         keep_unsure: float = 0.0,
         one_cell: bool = False,
-        readout_width: int = 0,
     ) -> None:
         super().__init__()
         check_sizes(n_outcomes=n_outcomes, hidden=hidden, history=history)
-        if isinstance(readout_width, bool) or not isinstance(readout_width, int) or readout_width < 0:
-            raise ValueError(
-                f"model_kwargs['readout_width']={readout_width!r} must be an integer >= 0 (0: each outcome its own readout)"
-            )
-        self.readout_width = readout_width
         if not isinstance(one_cell, bool):
             raise ValueError(f"model_kwargs['one_cell']={one_cell!r} must be True or False")
         self.one_cell = one_cell
@@ -443,18 +430,13 @@ class SampledDynamics(OutcomeMixture):
         # every outcome's frame in one pass: outcome k owns channels k*C..(k+1)*C of the last layer, and its own
         # fc-laid-out planes, so it can put a spawn in a row of its own (3x3 convs barely know absolute position)
         self.outcome_planes = nn.Linear(fc, planes * cells)
-        # the last layer: each outcome's frame (``n_channels``) or, with a shared readout, its own features
-        per_outcome = readout_width or n_channels
         self.decoder = nn.Sequential(
             nn.Conv2d(features + planes + events, hidden, 3, padding=1),
             nn.ReLU(),
             nn.Conv2d(hidden, hidden, 3, padding=1),
             nn.ReLU(),
-            nn.Conv2d(hidden, n_outcomes * per_outcome + (readout_width if readout_width else 0), 1),
+            nn.Conv2d(hidden, n_outcomes * n_channels, 1),
         )
-        self.readout: nn.Conv2d | None = None
-        if readout_width:
-            self.readout = nn.Conv2d(readout_width, n_channels, 1)
         self.frame_scorer: nn.Sequential | None = None
         if frame_prior:
             # the first layer is a 3x3 conv over (outcome frame, newest frame, action planes), split in two: the
@@ -555,14 +537,7 @@ class SampledDynamics(OutcomeMixture):
                 raise ValueError("event_first=True: the outcomes are the event's, pass events")
             one_hot = F.one_hot(events.long(), N_EVENTS).to(u.dtype)
             features, u = th.cat([features, self._planes(one_hot, features)], 1), th.cat([u, one_hot], 1)
-        decoded = self.decoder(features)
-        if self.readout is not None:
-            # each outcome's own features plus the shared ones, then the readout all outcomes share
-            width = self.readout_width
-            own = decoded[:, : self.n_outcomes * width].view(-1, self.n_outcomes, width, self.height, self.width)
-            shared = decoded[:, self.n_outcomes * width :, None].transpose(1, 2)  # (B, 1, w, H, W)
-            decoded = self.readout(F.relu(own + shared).flatten(0, 1))
-        logits = decoded.view(-1, self.n_outcomes, self.n_channels, self.height, self.width)
+        logits = self.decoder(features).view(-1, self.n_outcomes, self.n_channels, self.height, self.width)
         prior_logits = self.prior(u)
         if self.frame_scorer is not None:
             prior_logits = prior_logits + self._frame_scores(logits, context)
