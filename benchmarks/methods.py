@@ -468,17 +468,6 @@ METHODS: dict[str, Method] = {
         {"ground_truth_metrics": True, "model_kwargs": {"one_cell": True}, "model_training_kwargs": {"outcome_batch_size": 128}},
         controls="the outcome heads' batch: rare events one or two to a batch of 32",
     ),
-    "dyna_sampled_one_cell_heads128_tp16": sampled(
-        "dyna_sampled_one_cell_heads128 with the episode step's phases in periods 3-16 (model_kwargs time_periods): "
-        "Asterix's moves fire every 5 frames and its spawns every 10 until the difficulty ramps, SpaceInvaders' alien "
-        "shots every 10, periods the step's bits give only as a function of all of its low bits",
-        {
-            "ground_truth_metrics": True,
-            "model_kwargs": {"one_cell": True, "time_periods": list(range(3, 17))},
-            "model_training_kwargs": {"outcome_batch_size": 128},
-        },
-        controls="the step's phases as the model's clock",
-    ),
     "dyna_sampled_heads128": sampled(
         "dyna_sampled with the outcome heads also learning on 128 one-step windows of their own in each model update "
         "(model_training_kwargs outcome_batch_size=128), without one_cell: on Asterix the heads on 32-row batches took "

@@ -406,13 +406,6 @@ def main() -> None:
         help="model_kwargs one_cell: channels with one cell in every training frame drawn as their likeliest cell "
         "(the same model is also judged drawing per-cell modes: numbers['without_one_cell'])",
     )
-    parser.add_argument(
-        "--time-periods",
-        type=int,
-        nargs="*",
-        default=[],
-        help="model_kwargs time_periods: periods whose phase of the episode step the model reads",
-    )
     parser.add_argument("--sample-batch", type=int, default=256, help="rows per sampling call (the timing's batch)")
     parser.add_argument("--log-every", type=int, default=1000)
     policy_arguments(parser)
@@ -445,7 +438,6 @@ def main() -> None:
         "reward_weight": args.reward_weight, "termination_weight": args.termination_weight,
         "head_time_bits": bool(args.head_time_bits), "spread": args.spread, "event_frame_weight": args.event_frame_weight,
         "frame_prior": args.frame_prior, "event_first": args.event_first, "one_cell": args.one_cell,
-        "time_periods": args.time_periods,
     }  # fmt: skip
     th.manual_seed(args.seed)
     model = SampledDynamics(**model_kwargs).to(device)

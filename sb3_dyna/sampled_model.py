@@ -81,15 +81,8 @@ def reward_values(classes: th.Tensor, dtype: th.dtype) -> th.Tensor:
 
 def step_bits(episode_steps: th.Tensor, n_bits: int) -> th.Tensor:
     """``(B, n_bits)`` the low ``n_bits`` binary digits of each episode step (0 or 1, integers): timers that are
-    functions of the frame count, and their moduli, read off them."""
+    functions of the frame count, and their power-of-two moduli, read off them."""
     return (episode_steps.long()[:, None] >> th.arange(n_bits, device=episode_steps.device)) & 1
-
-
-def step_phases(episode_steps: th.Tensor, periods: th.Tensor) -> th.Tensor:
-    """``(B, 2 * len(periods))`` the cosine and sine of each episode step's phase in each period (``periods`` a long
-    tensor): a timer that fires every p frames from the episode's start is a linear threshold of the phase in p."""
-    angle = (2 * math.pi) * (episode_steps.long()[:, None] % periods).float() / periods  # exact residues, then the angle
-    return th.cat([angle.cos(), angle.sin()], 1)
 
 
 def check_sizes(**sizes: Any) -> None:
@@ -334,14 +327,8 @@ class SampledDynamics(OutcomeMixture):
     :param n_outcomes: classes of the latent, the distinct next frames one input can lead to (MinAtar's measured
         support: at most 2 on Breakout and SpaceInvaders, at most 32 on Asterix and Seaquest)
     :param hidden: channels of the conv layers (the fc layers have ``4 * hidden`` units)
-    :param time_bits: bit planes of the episode step: timers that are functions of the frame count (and their
-        power-of-two moduli) read off the low bits; steps past ``2 ** time_bits`` wrap around
-    :param time_periods: periods p whose phase of the episode step the model also reads, as the cosine and sine of
-        2 pi (step mod p) / p, a learned bias of the trunk's and the heads' first layers that starts at zero (empty:
-        the bits alone). A timer that fires every p frames
-        from the episode's start (SpaceInvaders' alien shots every 10, Asterix's moves every 5 and spawns every 10
-        until the difficulty ramps) is one linear threshold of its phase, but a function of all of the low bits
-        when p is not a power of two
+    :param time_bits: bit planes of the episode step: timers that are functions of the frame count (and their power-of-two
+        moduli) read off the low bits; steps past ``2 ** time_bits`` wrap around
     :param reward_weight: loss weight of transitions with a nonzero reward
     :param termination_weight: loss weight of terminal transitions
     :param head_time_bits: the outcome heads also read the step's bit planes (Freeway ends on a hidden time
@@ -379,7 +366,6 @@ class SampledDynamics(OutcomeMixture):
 
     single_cell: th.Tensor  # (C,) bool, ``one_cell``'s buffers
     frames_learned: th.Tensor
-    periods: th.Tensor  # (len(time_periods),) long: ``time_periods`` on the module's device
 
     def __init__(
         self,
@@ -394,7 +380,6 @@ class SampledDynamics(OutcomeMixture):
         reward_weight: float = 10.0,
         termination_weight: float = 10.0,
         head_time_bits: bool = True,
-        time_periods: tuple[int, ...] = (),
         spread: float = 0.01,
         event_frame_weight: float = 1.0,
         calibrated_outcomes: bool = False,
@@ -422,14 +407,6 @@ class SampledDynamics(OutcomeMixture):
         if not isinstance(event_first, bool):
             raise ValueError(f"model_kwargs['event_first']={event_first!r} must be True or False")
         self.event_first = event_first
-        periods_ok = isinstance(time_periods, (list, tuple)) and all(
-            isinstance(p, int) and not isinstance(p, bool) and p >= 2 for p in time_periods
-        )
-        if not periods_ok:
-            raise ValueError(f"model_kwargs['time_periods']={time_periods!r} must be a list of integers >= 2 (empty: none)")
-        self.time_periods = tuple(time_periods)
-        # on the module's device, not saved: models saved before the setting load unchanged
-        self.register_buffer("periods", th.tensor(self.time_periods, dtype=th.long), persistent=False)
         events = N_EVENTS if event_first else 0  # the event's one-hot, read by the decoder (as planes) and the prior
         self.n_channels, self.n_actions, self.height, self.width = n_channels, n_actions, height, width
         self.history, self.n_outcomes, self.time_bits = history, n_outcomes, time_bits
@@ -498,19 +475,6 @@ class SampledDynamics(OutcomeMixture):
             self.outcome_fc = nn.Sequential(
                 nn.Linear(head_width * cells, 2 * hidden), nn.ReLU(), nn.Linear(2 * hidden, len(REWARD_VALUES) + 1)
             )
-        # the step's phases enter as a bias of the trunk's first conv (and the heads', which read the step too), zero
-        # at the start: the model begins as it would without them (as constant input planes, 28 of them beside
-        # the frames, they slowed the training: Asterix's frame loss 2.8 nats after 6,000 updates against 1.3)
-        self.trunk_phase = self._phase_bias(hidden)
-        self.head_phase = self._phase_bias(head_width) if head_time_bits and not event_first else None
-
-    def _phase_bias(self, width: int) -> nn.Linear | None:
-        if not self.time_periods:
-            return None
-        layer = nn.Linear(2 * len(self.time_periods), width)
-        nn.init.zeros_(layer.weight)
-        nn.init.zeros_(layer.bias)
-        return layer
 
     # ---- inputs -------------------------------------------------------------------------------------------------
 
@@ -523,13 +487,6 @@ class SampledDynamics(OutcomeMixture):
 
     def _time_planes(self, episode_steps: th.Tensor, like: th.Tensor) -> th.Tensor:
         return self._planes(step_bits(episode_steps, self.time_bits), like)
-
-    def _first_layer(self, layers: nn.Sequential, phase: nn.Linear | None, x: th.Tensor, episode_steps: th.Tensor) -> th.Tensor:
-        """``layers`` on ``x``, with the step's phases (``time_periods``) added as a bias of its first conv."""
-        if phase is None:
-            return layers(x)
-        first = layers[0](x) + phase(step_phases(episode_steps, self.periods).to(x.dtype))[:, :, None, None]
-        return layers[1:](first)
 
     def _check(self, frames: th.Tensor) -> None:
         expected = (self.history, self.n_channels, self.height, self.width)
@@ -566,7 +523,7 @@ class SampledDynamics(OutcomeMixture):
         stack = frames.float().flatten(1, 2)
         action_planes = self._action_planes(actions, stack)
         x = th.cat([stack, self._action_planes(previous_actions, stack), action_planes, self._time_planes(episode_steps, stack)], 1)
-        h = self._first_layer(self.trunk, self.trunk_phase, x, episode_steps)
+        h = self.trunk(x)
         u = self.trunk_fc(h)
         g = self.trunk_planes(u).view(-1, self.global_planes, self.height, self.width)
         laid_out = self.outcome_planes(u).view(-1, self.global_planes, self.height, self.width)
@@ -682,7 +639,7 @@ class SampledDynamics(OutcomeMixture):
         parts = [newest_frame, next_frame.to(newest_frame.dtype), self._action_planes(actions, newest_frame)]
         if self.head_time_bits:
             parts.append(self._time_planes(episode_steps, newest_frame))
-        out = self.outcome_fc(self._first_layer(self.outcome_conv, self.head_phase, th.cat(parts, 1), episode_steps))
+        out = self.outcome_fc(self.outcome_conv(th.cat(parts, 1)))
         return out[:, : len(REWARD_VALUES)], out[:, -1]
 
     @staticmethod
@@ -1085,11 +1042,11 @@ class SampledWorldModel(WorldModel):
         in ``SimulatedStep.extras["cell_confidence"]`` for an acceptance rule of your own
     :param dynamics_kwargs: the other arguments of ``SampledDynamics`` (``n_outcomes``, ``hidden``, ``time_bits``,
         ``reward_weight``, ``termination_weight``, ``head_time_bits``, ``spread``, ``event_frame_weight``,
-        ``calibrated_outcomes``, ``frame_prior``, ``event_first``, ``keep_unsure``, ``one_cell``, ``time_periods``), of
-        ``PixelSampledDynamics`` (the same but ``head_time_bits``, ``frame_prior``, ``event_first``, ``keep_unsure``,
-        ``one_cell`` and ``time_periods``; ``min_log_scale``) or of ``VectorSampledDynamics``
-        (the same but ``head_time_bits``, ``event_frame_weight``, ``frame_prior``, ``event_first``, ``keep_unsure``,
-        ``one_cell`` and ``time_periods``; ``min_std``)
+        ``calibrated_outcomes``, ``frame_prior``, ``event_first``, ``keep_unsure``, ``one_cell``), of
+        ``PixelSampledDynamics`` (the same but ``head_time_bits``, ``frame_prior``, ``event_first``, ``keep_unsure``
+        and ``one_cell``; ``min_log_scale``) or of ``VectorSampledDynamics``
+        (the same but ``head_time_bits``, ``event_frame_weight``, ``frame_prior``, ``event_first``, ``keep_unsure``
+        and ``one_cell``; ``min_std``)
     """
 
     def __init__(

@@ -151,41 +151,6 @@ def test_a_channel_with_one_cell_in_every_real_frame_is_drawn_with_one_cell_wher
         SampledDynamics(2, 2, one_cell=1)
 
 
-def test_a_timer_of_period_five_is_drawn_at_steps_past_those_trained_on_with_the_steps_phases_and_not_with_its_bits():
-    """A cell lights up on every fifth step of the episode (a spawn timer, SpaceInvaders' alien shots), and no frame
-    shows when: only the episode step does. The model trains on steps 0-999 (short early episodes) and draws at
-    steps 1000-1999 (the agent now lives longer). With ``time_periods=[5]`` the phase is the same feature at every
-    step, and the draws are right at 99% of the unseen steps or more; from the bits alone, bit 10 was never set in training, and a
-    period that is not a power of two is a function of all the low bits: the draws miss many of the timer's steps."""
-
-    def accuracy(time_periods: list[int]) -> float:
-        th.manual_seed(0)
-        model = SampledDynamics(1, 1, height=3, width=3, history=1, n_outcomes=1, hidden=16, time_periods=time_periods)
-        optimizer = th.optim.Adam(model.parameters(), 3e-3)
-        frames, actions = th.zeros(128, 1, 1, 3, 3), th.zeros(128, dtype=th.long)
-
-        def next_frames(steps: th.Tensor) -> th.Tensor:
-            frame = th.zeros(len(steps), 1, 3, 3)
-            frame[:, 0, 1, 1] = (steps % 5 == 4).float()
-            return frame
-
-        for _ in range(400):
-            steps = th.randint(0, 1000, (128,))
-            parts = model.loss(frames, actions, actions, steps, next_frames(steps), th.zeros(128), th.zeros(128, dtype=th.bool))
-            optimizer.zero_grad()
-            parts["loss"].backward()
-            optimizer.step()
-        unseen = th.arange(1000, 2000)
-        n = len(unseen)
-        drawn = model.sample(th.zeros(n, 1, 1, 3, 3), th.zeros(n, dtype=th.long), th.zeros(n, dtype=th.long), unseen).frame
-        return float((drawn == next_frames(unseen)).all(3).all(2).all(1).float().mean())
-
-    assert accuracy([5]) >= 0.99
-    assert accuracy([]) < 0.9  # the bits alone (always "off" would be 0.8)
-    with pytest.raises(ValueError, match=r"model_kwargs\['time_periods'\]=\[1\] must be a list of integers >= 2"):
-        SampledDynamics(2, 2, time_periods=[1])
-
-
 def test_event_first_draws_the_events_at_their_calibrated_probabilities_and_the_frames_that_go_with_them():
     """Action 1 collects the cell (reward +1, the episode ends, the frame empties) with probability 0.7, else
     nothing happens (a sticky action); action 0 ends the episode without a reward with probability 0.4 (the cell
@@ -756,16 +721,11 @@ def test_dynadqn_plans_on_stacked_grey_atari_frames_with_the_sampling_model(memo
         SampledWorldModel(FrameSpec(spaces.Box(0, 255, (4, 84, 84), np.uint8), n_stack=4), 6, min_cell_confidence=0.99)
 
 
-@pytest.mark.parametrize(
-    "variant",
-    [{}, {"frame_prior": 8}, {"event_first": True}, {"time_periods": [3, 5]}],
-    ids=["default", "frame_prior", "event_first", "time_periods"],
-)
+@pytest.mark.parametrize("variant", [{}, {"frame_prior": 8}, {"event_first": True}], ids=["default", "frame_prior", "event_first"])
 def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_path, memory_logger, variant):
     """The model plugs in by class: it trains on windows with their history, plans from the recent buffer's starts,
     its rows are judged valid against 64 draws (logged as dyna/imagined_valid_fraction), and it saves and loads,
-    with the prior's frame scorer (``frame_prior``) or the step's phases (``time_periods``) trained from their zero
-    start and kept, or its events drawn first."""
+    with the prior's frame scorer (``frame_prior``) trained from its zero start and kept, or its events drawn first."""
     kwargs = dict(
         seed=0,
         learning_starts=200,
@@ -789,8 +749,6 @@ def test_dynadqn_plans_with_the_sampling_model_and_judges_it_by_validity(tmp_pat
     scorer = model.env_model.dynamics.frame_scorer
     assert (scorer is not None and scorer[-1].weight.abs().sum() > 0) if "frame_prior" in variant else scorer is None  # CE reached it
     assert (model.env_model.dynamics.event_head is not None) == ("event_first" in variant)
-    phase = model.env_model.dynamics.trunk_phase
-    assert (phase is not None and phase.weight.abs().sum() > 0) if "time_periods" in variant else phase is None
     totals = model.diagnostics.validator_truth_totals
     assert totals["injected"] == model.n_imagined and 0 < totals["injected_correct"] <= totals["injected"]
     with open(f"{memory_logger.get_dir()}/progress.csv") as file:
