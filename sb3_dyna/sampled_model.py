@@ -990,11 +990,11 @@ class PixelSampledDynamics(OutcomeMixture):
         return self._mode(outcomes[0][th.arange(len(z), device=z.device), z])
 
     def _confidence(self, outcomes: tuple[th.Tensor, th.Tensor], z: th.Tensor, frame: th.Tensor) -> th.Tensor:
-        """The least sure pixel of outcome ``z``'s frame: min over pixels of the probability of its drawn level (its
-        mode, which ``_draw`` gives as ``frame``)."""
+        """The least sure pixel of outcome ``z``'s frame: min over pixels of the probability of the level ``_draw``
+        gave it (``frame``, its mode: not computed again)."""
         rows = th.arange(len(z), device=z.device)
         mean, log_scale = outcomes[0][rows, z], outcomes[1][rows, z]
-        return discretized_logistic_log_prob(self._mode(mean), mean, log_scale).flatten(1).amin(1).exp()
+        return discretized_logistic_log_prob(frame.to(mean.dtype), mean, log_scale).flatten(1).amin(1).exp()
 
     def _winner(self, log_prior: th.Tensor, per_outcome: th.Tensor) -> th.Tensor:
         """
