@@ -402,6 +402,13 @@ METHODS: dict[str, Method] = {
         {"ground_truth_acceptance": True, "use_validator": False, "n_rollouts": 500},
         controls="the volume of valid rows: do the model's valid rows pay at the ceiling's count?",
     ),
+    "dyna_sampled_truth_x2": sampled(
+        "dyna_sampled_truth with twice the rollouts (n_rollouts=200): about as many rows as dyna_sampled_sure_x5 passed "
+        "on SpaceInvaders (163k), all of them valid",
+        {"ground_truth_acceptance": True, "use_validator": False, "n_rollouts": 200},
+        controls="volume against precision: do valid rows at the volume both judges pass pay, where those judges' "
+        "rows (some of them invalid) did not?",
+    ),
     "dyna_sampled_sure": sampled(
         "dyna_sampled with the model vouching only for draws whose every cell is at least 0.99 sure (model_kwargs "
         "min_cell_confidence=0.99), beside the validator's D > T: on eight online models' own play the least sure cell "
