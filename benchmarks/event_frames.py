@@ -21,7 +21,7 @@ import torch as th
 from minatar import Environment
 from sampled_screen import GAMES, collect, load_policy, policy_arguments
 
-from sb3_dyna.sampled_model import SampledDynamics
+from sb3_dyna.binary_frame_dynamics import SampledDynamics
 
 
 def main() -> None:

@@ -34,7 +34,9 @@ import torch as th
 from machine import provenance
 
 from sb3_dyna import DynaDQN, make_minatar_env
-from sb3_dyna.sampled_model import OutcomeMixture, SampledDynamics, SampledWorldModel
+from sb3_dyna.binary_frame_dynamics import SampledDynamics
+from sb3_dyna.outcome_mixture import OutcomeMixture
+from sb3_dyna.sampled_model import SampledWorldModel
 from sb3_dyna.trainer import reinitialise
 from sb3_dyna.visualize import EpisodeContext
 

@@ -22,7 +22,7 @@ from machine import provenance
 
 from sb3_dyna import make_atari_vec_env
 from sb3_dyna.frames import FrameSpec
-from sb3_dyna.sampled_model import PixelSampledDynamics
+from sb3_dyna.grey_frame_dynamics import PixelSampledDynamics
 
 RESULTS = Path(__file__).resolve().parent / "results" / "pixel_screen"
 

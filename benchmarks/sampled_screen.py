@@ -1,5 +1,5 @@
 """
-Offline screen of the sampling world model (``sb3_dyna.sampled_model.SampledDynamics``) on one MinAtar game: is
+Offline screen of the sampling world model (``sb3_dyna.binary_frame_dynamics.SampledDynamics``) on one MinAtar game: is
 each drawn step one the emulator can produce?
 
 Random play (uniform actions) of MinAtar's own ``Environment(game, sticky_action_prob=0.1)``: ``--train``
@@ -41,8 +41,8 @@ import torch as th
 from machine import provenance
 from minatar import Environment
 
+from sb3_dyna.binary_frame_dynamics import SampledDynamics
 from sb3_dyna.emulator import freeway_scoring_outcome
-from sb3_dyna.sampled_model import SampledDynamics
 
 RESULTS = Path(__file__).resolve().parent / "results" / "sampled_screen"
 GAMES = ("breakout", "freeway", "space_invaders", "asterix", "seaquest")

@@ -39,7 +39,7 @@ from validator_choice import outcome_logits, validated_play
 
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import FrameValidator
-from sb3_dyna.sampled_model import OutcomeMixture, least_sure_cell
+from sb3_dyna.outcome_mixture import OutcomeMixture, least_sure_cell
 
 RESULTS = Path(__file__).resolve().parent / "results" / "self_judgment"
 LEAST_SURE_LEVELS = (0.6, 0.75, 0.9, 0.97, 0.99, 0.999)

@@ -24,7 +24,7 @@ from outcome_heads import load_sampling_model, play, play_arguments, write_resul
 from sb3_dyna import DynaDQN
 from sb3_dyna.frames import FrameSpec
 from sb3_dyna.interfaces import FrameValidator
-from sb3_dyna.sampled_model import OutcomeMixture
+from sb3_dyna.outcome_mixture import OutcomeMixture
 
 RESULTS = Path(__file__).resolve().parent / "results" / "validator_choice"
 CHUNK = 4096  # rows per validator call

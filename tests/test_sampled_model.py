@@ -12,18 +12,15 @@ import torch as th
 from gymnasium import spaces
 
 from sb3_dyna import DynaDQN, make_atari_vec_env, make_minatar_env
+from sb3_dyna.binary_frame_dynamics import SampledDynamics
 from sb3_dyna.emulator import Emulator, EmulatorStep, freeway_scoring_outcome, make_emulator
 from sb3_dyna.frames import FrameSpec
+from sb3_dyna.grey_frame_dynamics import PixelSampledDynamics, discretized_logistic_log_prob
 from sb3_dyna.interfaces import ModelState, SimulatedStep
-from sb3_dyna.sampled_model import (
-    PixelSampledDynamics,
-    SampledDynamics,
-    SampledWorldModel,
-    VectorSampledDynamics,
-    discretized_logistic_log_prob,
-)
+from sb3_dyna.sampled_model import SampledWorldModel
 from sb3_dyna.simulators import ValidityJudge
 from sb3_dyna.trainer import reinitialise
+from sb3_dyna.vector_dynamics import VectorSampledDynamics
 from sb3_dyna.visualize import draw_outcomes, imagine_beside_real, rollout_beside_real
 
 
