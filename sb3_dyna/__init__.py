@@ -8,6 +8,7 @@ from sb3_dyna.envs import MinAtarWrapper, make_atari_vec_env, make_minatar_env
 from sb3_dyna.frame_buffer import FrameStackDynaReplayBuffer, FrameStackReplayBuffer
 from sb3_dyna.planner import Planner
 from sb3_dyna.policies import MinAtarCNN, MinAtarPolicy
+from sb3_dyna.sampled_model import SampledWorldModel
 from sb3_dyna.schedules import SAGreedySchedule
 from sb3_dyna.validator import Validator
 
@@ -26,6 +27,7 @@ __all__ = [
     "Planner",
     "RecentRealBuffer",
     "SAGreedySchedule",
+    "SampledWorldModel",
     "Validator",
     "make_atari_vec_env",
     "make_minatar_env",
