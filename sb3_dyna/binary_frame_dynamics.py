@@ -7,8 +7,8 @@ with the inputs. Plain tensors in and out: what the offline screen ``benchmarks/
 Data flow of one step::
 
     last `history` frames + one-hot a_{t-1}, a_t + bits of the episode step --3x3 convs--> h --fc--> u --> planes g
-                                         features = h + g
-               prior(z | u) over n_outcomes classes;  decoder(features, u) --> n_outcomes frames of logits
+                     features = h, g and planes of u laid out for the outcomes (concatenated)
+               prior(z | u) over n_outcomes classes;  decoder(features) --> n_outcomes frames of logits
                (frame_prior: + a conv net's score of each outcome's drawn frame beside the newest frame and a_t)
     outcome heads: (newest frame, next frame, a_t planes, step bits) --convs--> reward over {-1, 0, +1}, termination
     (event_first: h --conv, fc--> the event e = (reward, termination) drawn first; the prior and the decoder read e)

@@ -1,15 +1,19 @@
 """
 What the sampling models share (``OutcomeMixture``): the randomness of a step in a discrete latent ``z``, one
 categorical of ``n_outcomes`` classes; one next frame (or state) per class, all decoded in one pass; a learned prior
-over the classes, from which planning draws ``z``; and outcome heads that read the transition's frames for its
-reward class and termination.
+over the classes, from which planning draws ``z``; and the loss weights and decision rule of the outcome heads,
+which the subclasses build to read the transition's frames for its reward class and termination (with
+``event_first``, an event head on the trunk instead).
 
-In training ``z`` is inferred from the real next frame *exactly*: with one categorical, the posterior
-q(z | x) = prior(z) p(x | z) / p(x) is a softmax over the classes, and the loss is the exact negative
-log-likelihood ``-log sum_z prior(z) p(x | z)``. An amortised posterior network with straight-through samples
-(DreamerV2's) collapsed on MinAtar frames within a few hundred updates (its gradient was about 1/3000 of the
-decoder's, and the latent went unused); exact inference cannot collapse that way, and the bits per frame are exact,
-not a bound. The likelihood of one outcome is the subclass's: per-cell Bernoulli
+In training the outcome that explains the real next frame best learns it (winner-takes-all, with a small
+``spread`` to every outcome; ``PixelSampledDynamics`` draws the winner from the exact posterior
+q(z | x) = prior(z) p(x | z) / p(x)), and the prior learns which outcome wins. With one categorical the exact
+negative log-likelihood ``-log sum_z prior(z) p(x | z)`` is cheap, so the bits per frame (``log_likelihood_bits``)
+are exact, not a bound. Two other ways failed on the coin-flip test of ``tests/test_sampled_model.py``: an amortised
+posterior network with straight-through samples (DreamerV2's) collapsed within a few hundred updates (its gradient
+was about 1/3000 of the decoder's, and the latent went unused), and the exact mixture's soft gradient kept all
+outcomes identical (a symmetric saddle at the averaged frame). The likelihood of one outcome is the subclass's:
+per-cell Bernoulli
 (``sb3_dyna.binary_frame_dynamics``), a discretised logistic per pixel (``sb3_dyna.grey_frame_dynamics``), a
 diagonal Gaussian (``sb3_dyna.vector_dynamics``).
 """

@@ -4,7 +4,7 @@ from what the game can produce, not the mean of those outcomes.
 
 A deterministic model of a game with random spawns or hidden timers predicts the average next frame, a frame the
 emulator never produces (half a car, a faint enemy in every free row). Here the randomness of a step lives in a
-discrete latent, inferred exactly in training and drawn from a learned prior when planning
+discrete latent, trained winner-takes-all and drawn from a learned prior when planning
 (``sb3_dyna.outcome_mixture``). The networks, one per kind of observation: ``SampledDynamics`` for binary frames
 (``sb3_dyna.binary_frame_dynamics``), ``PixelSampledDynamics`` for grey frames (``sb3_dyna.grey_frame_dynamics``),
 ``VectorSampledDynamics`` for state vectors (``sb3_dyna.vector_dynamics``). ``SampledWorldModel`` puts the one that

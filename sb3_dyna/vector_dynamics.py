@@ -14,7 +14,7 @@ from sb3_dyna.outcome_mixture import REWARD_VALUES, OutcomeMixture, check_sizes,
 
 class VectorSampledDynamics(OutcomeMixture):
     """
-    The same model for state vectors (classic control): a mixture of ``n_outcomes`` diagonal Gaussians over the
+    The sampling model for state vectors (classic control): a mixture of ``n_outcomes`` diagonal Gaussians over the
     next state, each mean the newest state plus a learned change, one standard deviation per entry and outcome.
     A draw takes ``z`` from the prior and the mean of its Gaussian (the mode: as the binary model thresholds its
     cells, the latent carries the step's randomness and the entries are not drawn apart). The outcome heads read the
