@@ -420,7 +420,7 @@ METHODS: dict[str, Method] = {
     "dyna_sampled_sure_x5": sampled(
         "dyna_sampled_sure with five times the rollouts (n_rollouts=500), validity not logged (the 64-draw judge would "
         "dominate the cost): with the model's doubt beside D the rows were 85-89% valid but a third as many, and valid "
-        "rows at the ceiling's volume (dyna_sampled_truth_x5) recovered 80% of its gain on SpaceInvaders",
+        "rows at the ceiling's volume (dyna_sampled_truth_x5) recovered 80% of its gain on SpaceInvaders seed 0",
         {"n_rollouts": 500, "model_kwargs": {**SURE}},
         controls="the volume of rows both judges pass, without the emulator",
     ),
