@@ -40,6 +40,7 @@ class Method:
 
 
 NO_PLANNING = {"planning_horizon": 0}
+VALID_ONLY = {"ground_truth_acceptance": True, "use_validator": False}  # ground-truth acceptance, no validator
 X4_BUDGET = {"planning_freq": 250, "imagined_train_freq": 4}  # dyna_emulator_x4's: 4x the imagined data, same updates
 DVS_X4 = {"ground_truth_metrics": True, **X4_BUDGET}
 DVS_X4_FIXED = {**DVS_X4, "validator_acceptance": "calibrated", "model_predict_termination": True, "model_round_reward": True}
@@ -143,7 +144,7 @@ METHODS: dict[str, Method] = {
     "dyna_truth": strong(
         STRONG,
         "the learned model, each frame accepted while it equals the emulator's (ground truth; no validator is trained)",
-        {"ground_truth_acceptance": True, "use_validator": False},
+        VALID_ONLY,
         controls="the validator's mistakes",
     ),
     "dyna_validator_strong": strong(
@@ -286,7 +287,7 @@ METHODS: dict[str, Method] = {
     "dyna_truth_x4": strong(
         X4,
         "the learned model with ground-truth frame acceptance at the x4 budget (no validator)",
-        {"ground_truth_acceptance": True, "use_validator": False, **X4_BUDGET},
+        {**VALID_ONLY, **X4_BUDGET},
         controls="the validator's mistakes at the x4 budget",
     ),
     "dyna_truth_x4_transition": strong(
@@ -386,26 +387,26 @@ METHODS: dict[str, Method] = {
     ),
     "dyna_sampled_truth": sampled(
         "the sampling model, each imagined step accepted while it is valid (one of 64 emulator draws); no validator",
-        {"ground_truth_acceptance": True, "use_validator": False},
+        VALID_ONLY,
         controls="the validator's mistakes on sampled steps: what valid sampled rows can buy",
     ),
     "dyna_sampled_truth_k10": sampled(
         "dyna_sampled_truth with rollouts up to 10 steps, the ceiling's own depth (planning_horizon=10; the sampling "
         "model's config uses 5)",
-        {"ground_truth_acceptance": True, "use_validator": False, "planning_horizon": 10},
+        {**VALID_ONLY, "planning_horizon": 10},
         controls="the rollouts' depth: the ceiling's gain on SpaceInvaders needs 10-step rollouts (2-step ones at 4x "
         "the rollouts gain little)",
     ),
     "dyna_sampled_truth_x5": sampled(
         "dyna_sampled_truth with five times the rollouts (n_rollouts=500): rollouts stop at the first invalid step, so "
         "at 100 they inject about 77k rows on SpaceInvaders against the ceiling's 376k; at 500 about as many",
-        {"ground_truth_acceptance": True, "use_validator": False, "n_rollouts": 500},
+        {**VALID_ONLY, "n_rollouts": 500},
         controls="the volume of valid rows: do the model's valid rows pay at the ceiling's count?",
     ),
     "dyna_sampled_truth_x2": sampled(
         "dyna_sampled_truth with twice the rollouts (n_rollouts=200): about as many rows as dyna_sampled_sure_x5 passed "
         "on SpaceInvaders (163k), all of them valid",
-        {"ground_truth_acceptance": True, "use_validator": False, "n_rollouts": 200},
+        {**VALID_ONLY, "n_rollouts": 200},
         controls="volume against precision: do valid rows at the volume both judges pass pay, where those judges' "
         "rows (some of them invalid) did not?",
     ),
