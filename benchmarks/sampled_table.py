@@ -50,8 +50,16 @@ def table(folder: Path) -> str:
 
 
 ONLINE = Path(__file__).resolve().parent / "results" / "strong_minatar"
-# the grid's references at the same protocol and budget, then every method of the sampling model's config
-REFERENCES = ("dqn_strong", "dqn_strong_sampled_updates", "dqn_strong_emulator_x4_updates", "dyna_emulator_x4", "dyna_validator_tuned")
+# the grid's references at the same protocol and budget (the ceiling also in 2-step rollouts, as short as the model's
+# valid ones), then every method of the sampling model's config
+REFERENCES = (
+    "dqn_strong",
+    "dqn_strong_sampled_updates",
+    "dqn_strong_emulator_x4_updates",
+    "dyna_emulator_x4",
+    "dyna_emulator_x4_k2",
+    "dyna_validator_tuned",
+)
 ONLINE_METHODS = REFERENCES + tuple(name for name, method in METHODS.items() if method.config == "dyna_dqn_sampled.yml")
 MINATAR = ("Breakout", "Freeway", "SpaceInvaders", "Asterix", "Seaquest")
 
