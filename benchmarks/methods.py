@@ -428,7 +428,7 @@ METHODS: dict[str, Method] = {
     "dyna_sampled_sure_x15": sampled(
         "dyna_sampled_sure with fifteen times the rollouts (n_rollouts=1500), validity not logged (as "
         "dyna_sampled_sure_x5): at 500 both judges passed 163k rows on SpaceInvaders, a third of the ceiling's "
-        "volume, at which valid rows (dyna_sampled_truth_x5) paid; three times the starts should pass about as many",
+        "volume, at which valid rows (dyna_sampled_truth_x5) paid on seeds 0-1; three times the starts pass about as many",
         {"n_rollouts": 1500, "model_kwargs": {**SURE}},
         controls="the volume of rows both judges pass, at the count where valid rows paid, without the emulator",
     ),
