@@ -91,6 +91,16 @@ SURE = {"min_cell_confidence": 0.99}  # the model vouches only for draws whose e
 FREEWAY_BUFFER = {"recent_buffer_kwargs": {"buffer_size": 40000}}  # the model trains on it; 10k steps are four Freeway episodes
 
 
+# SpaceInvaders' timers offline, on a trained agent's play: the step's phase in every period to 12 (the aliens shoot
+# every 10 frames), 40k recent steps and twice the updates (offline 40k steps and 12,000 updates: 75.0% valid one step
+# ahead against 66.8% at 10k and 6,000)
+TIMERS = {
+    "model_kwargs": {"time_periods": 12},
+    "model_training_kwargs": {"gradient_steps": 50},
+    "recent_buffer_kwargs": {"buffer_size": 40000},
+}
+
+
 def longer_history(frames: int, why: str) -> Method:
     """``dyna_sampled`` with the model reading ``frames`` frames of history instead of 4, for hidden timers."""
     return sampled(
@@ -431,6 +441,21 @@ METHODS: dict[str, Method] = {
         "volume, at which valid rows (dyna_sampled_truth_x5) paid on seeds 0-1; three times the starts pass about as many",
         {"n_rollouts": 1500, "model_kwargs": {**SURE}},
         controls="the volume of rows both judges pass, at the count where valid rows paid, without the emulator",
+    ),
+    "dyna_sampled_sure_x5_timers": sampled(
+        "dyna_sampled_sure_x5 with the model reading the episode step's phase in every period 3 to 12 (model_kwargs "
+        "time_periods=12), a recent buffer of 40,000 steps and 50 model updates every 500 real steps: valid-only rows "
+        "matched the emulator's 2-step rollouts, so the lever is valid depth; offline on a trained agent's SpaceInvaders "
+        "play the phases lifted one-step validity from 66.8% to 70.2%, the data and updates to 75.0%",
+        {"n_rollouts": 500, **TIMERS, "model_kwargs": {**SURE, "time_periods": 12}},
+        controls="the model's valid depth on the agent's own play: timers, data, updates",
+    ),
+    "dyna_sampled_truth_timers": sampled(
+        "dyna_sampled_truth with dyna_sampled_sure_x5_timers' model (model_kwargs time_periods=12, a recent buffer of "
+        "40,000 steps, 50 model updates every 500 real steps): each rollout stops at its first invalid step, so its rows "
+        "per rollout are the model's valid depth online (dyna_sampled_truth: 74k rows from 100 rollouts a round)",
+        {**VALID_ONLY, **TIMERS},
+        controls="the valid depth of the timers' model online, at the sampling config's budget",
     ),
     "dyna_sampled_all": sampled(
         "the sampling model, every imagined step accepted (no validator); validity logged",

@@ -11,7 +11,9 @@ its step. On the held-out states the model draws one step, and the emulator rest
   recorded real step; ``copy_last_exact`` / ``copy_last_valid``: the baselines of repeating the current frame;
   ``unseen_mass``: the Good-Turing estimate (singletons / draws) of the emulator's outcomes the draws missed, mean
   over states (where it is large, ``--draws`` is too few to call a miss invalid);
-- ``valid_through_k``: on ``--chains`` held-out states the model is rolled ``--depth`` steps with random actions;
+- ``valid_through_k``: on ``--chains`` held-out states the model is rolled ``--depth`` steps with random actions
+  with ``--policy-chains`` also ``valid_through_k_policy``, the chains following the ``--policy`` agent's
+  epsilon-greedy choices on the drawn frames, as planning's rollouts follow the Q-network;
   each step must be one of the draws of the emulator at the chain's current state, and the emulator chain goes on
   from the draw that matched, so the whole imagined chain is one the emulator can produce;
 - ``rewarded_share_imagined`` beside ``rewarded_share_emulator``, and ``rewarded_valid``; ``rewarded_frame_valid``
@@ -104,15 +106,11 @@ def collect(
     window, previous, step = [frame] * history, 0, 0
     cols: dict[str, list[Any]] = {name: [] for name in ARRAYS}
     snapshots: list[bytes] = []
-    if policy is not None:  # the gym id's action i is MinAtar's action action_set[i] (its minimal set, or all of them)
-        from sb3_dyna import make_minatar_env
-
-        gym_id = "MinAtar/" + "".join(word.capitalize() for word in game.split("_")) + "-v1"
-        action_set = make_minatar_env(gym_id).envs[0].unwrapped.action_set  # type: ignore[attr-defined]
+    action_set = minatar_action_set(game) if policy is not None else None
     for i in range(n_train + n_held_out):
         action = int(rng.integers(n_actions))
         if policy is not None and (i >= n_train or policy_trains) and rng.random() >= epsilon:
-            action = int(action_set[int(policy.predict(frame[None], deterministic=True)[0][0])])
+            action = int(action_set[int(policy.predict(frame[None], deterministic=True)[0][0])])  # type: ignore[index]
         if i >= n_train:
             snapshots.append(pickle.dumps(env, protocol=pickle.HIGHEST_PROTOCOL))
         reward, done = env.act(action)
@@ -134,6 +132,15 @@ def collect(
         )  # fmt: skip
 
     return rows(slice(0, n_train), []), rows(slice(n_train, None), snapshots), n_actions
+
+
+def minatar_action_set(game: str) -> np.ndarray:
+    """The MinAtar action of each of the gym id's actions (its minimal set, or all of them): what maps a trained
+    agent's choice into the emulator's action space."""
+    from sb3_dyna import make_minatar_env
+
+    gym_id = "MinAtar/" + "".join(word.capitalize() for word in game.split("_")) + "-v1"
+    return np.asarray(make_minatar_env(gym_id).envs[0].unwrapped.action_set)  # type: ignore[attr-defined]
 
 
 def policy_arguments(parser: argparse.ArgumentParser) -> None:
@@ -332,10 +339,13 @@ def one_step(held_out: Transitions, keys: list[Outcome], confidence: np.ndarray,
 
 def chains(
     model: SampledDynamics, held_out: Transitions, n_chains: int, depth: int, n_draws: int, n_actions: int,
-    rng: np.random.Generator, generator: th.Generator, device: th.device,
+    rng: np.random.Generator, generator: th.Generator, device: th.device, policy: Any = None,
+    action_set: np.ndarray | None = None, epsilon: float = 0.05,
 ) -> dict[str, Any]:  # fmt: skip
     """
-    Roll the model ``depth`` steps from ``n_chains`` held-out states with uniformly random actions. A chain is
+    Roll the model ``depth`` steps from ``n_chains`` held-out states with uniformly random actions, or with
+    ``policy``'s epsilon-greedy choice on each drawn frame (``action_set`` maps its actions to MinAtar's), as
+    planning's rollouts follow the agent's Q-network. A chain is
     valid through step k when each of its first k steps is one of ``n_draws`` emulator outcomes of the emulator at
     the chain's state with the same action, that state being the one reached by the draw that matched the step
     before (so the imagined chain is a path the emulator can take). A chain whose valid step is terminal has ended:
@@ -351,6 +361,10 @@ def chains(
     through, ended_by = [], []
     for _ in range(depth):
         actions = rng.integers(n_actions, size=n)
+        if policy is not None:
+            assert action_set is not None
+            greedy = action_set[policy.predict(frames[:, -1].to(th.uint8).cpu().numpy(), deterministic=True)[0]]
+            actions = np.where(rng.random(n) >= epsilon, greedy, actions)
         actions_t = th.as_tensor(actions, device=device)
         frame, reward, done, _ = model.sample(frames, previous, actions_t, steps, generator)
         drawn = zip(frame.to(th.uint8).cpu().numpy(), reward.cpu().numpy(), done.cpu().numpy(), strict=True)
@@ -382,10 +396,15 @@ def main() -> None:
     parser.add_argument("--draws", type=int, default=64, help="emulator outcomes drawn per state")
     parser.add_argument("--chains", type=int, default=300, help="held-out states the multi-step chains start from")
     parser.add_argument("--depth", type=int, default=5)
+    parser.add_argument(
+        "--policy-chains", action="store_true",
+        help="also roll the chains with --policy's epsilon-greedy choice on each drawn frame, as planning's rollouts (valid_through_k_policy)",
+    )  # fmt: skip
     parser.add_argument("--history", type=int, default=4)
     parser.add_argument("--n-outcomes", type=int, default=32, help="classes of the latent (1: a deterministic model)")
     parser.add_argument("--hidden", type=int, default=64)
     parser.add_argument("--time-bits", type=int, default=12)
+    parser.add_argument("--time-periods", type=int, default=0, help="the step's phases in every period 3 to this (0: none)")
     parser.add_argument("--reward-weight", type=float, default=10.0)
     parser.add_argument("--event-frame-weight", type=float, default=1.0, help="weight of rewarded and terminal rows' frames")
     parser.add_argument("--termination-weight", type=float, default=10.0)
@@ -420,6 +439,8 @@ def main() -> None:
     device = th.device(("cuda" if th.cuda.is_available() else "cpu") if args.device == "auto" else args.device)
 
     t0 = time.perf_counter()
+    if args.policy_chains and not args.policy:
+        parser.error("--policy-chains needs --policy (the trained agent whose choices the chains follow)")
     policy = load_policy(args)
     train_rows, held_out, n_actions = collect(
         args.game, args.train, args.held_out, args.history, args.seed, policy, args.policy_epsilon, args.policy_trains
@@ -434,7 +455,7 @@ def main() -> None:
 
     model_kwargs = {
         "n_channels": channels, "n_actions": n_actions, "height": height, "width": width, "history": args.history,
-        "n_outcomes": args.n_outcomes, "hidden": args.hidden, "time_bits": args.time_bits,
+        "n_outcomes": args.n_outcomes, "hidden": args.hidden, "time_bits": args.time_bits, "time_periods": args.time_periods,
         "reward_weight": args.reward_weight, "termination_weight": args.termination_weight,
         "head_time_bits": bool(args.head_time_bits), "spread": args.spread, "event_frame_weight": args.event_frame_weight,
         "frame_prior": args.frame_prior, "event_first": args.event_first, "one_cell": args.one_cell,
@@ -460,6 +481,12 @@ def main() -> None:
         t0 = time.perf_counter()
         numbers = one_step(held_out, keys, confidence, args.draws, rng)
         numbers.update(chains(model, held_out, args.chains, args.depth, args.draws, n_actions, rng, generator, device))
+        if args.policy_chains:  # after the random chains, which keep their random numbers
+            followed = chains(
+                model, held_out, args.chains, args.depth, args.draws, n_actions, rng, generator, device, policy,
+                minatar_action_set(args.game), args.policy_epsilon,
+            )  # fmt: skip
+            numbers["valid_through_k_policy"], numbers["ended_by_k_policy"] = followed["valid_through_k"], followed["ended_by_k"]
         return numbers, sample_s / max(len(keys), 1), time.perf_counter() - t0
 
     numbers, sample_s, emulator_s = judged(False)
@@ -519,7 +546,10 @@ def main() -> None:
     calibrated = numbers["calibrated"]
     print(f"  calibrated heads: valid_1step {calibrated['valid_1step']:.3f}, rewarded_valid {calibrated['rewarded_valid']}, "
           f"terminal_share {calibrated['terminal_share_imagined']:.4f}", flush=True)  # fmt: skip
-    print(f"  {summary}\n  valid_through_k {[round(v, 3) for v in numbers['valid_through_k']]}\n  wrote {path}", flush=True)
+    chained = "".join(
+        f"\n  {name} {[round(v, 3) for v in numbers[name]]}" for name in ("valid_through_k", "valid_through_k_policy") if name in numbers
+    )
+    print(f"  {summary}{chained}\n  wrote {path}", flush=True)
 
 
 if __name__ == "__main__":

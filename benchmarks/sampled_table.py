@@ -18,7 +18,7 @@ from methods import METHODS
 RESULTS = Path(__file__).resolve().parent / "results" / "sampled_screen"
 GAMES = ("breakout", "space_invaders", "freeway", "asterix", "seaquest")
 COLUMNS = (
-    "game | model | held-out play | valid 1 step | valid through 5 | exact 1 step | copy-last exact | unseen mass of 64 draws | "
+    "game | model | held-out play | valid 1 step | valid through 5 | valid through 5, the agent's actions | exact 1 step | copy-last exact | unseen mass of 64 draws | "
     "rewarded rows: imagined / emulator | rewarded rows valid | terminal rows: imagined / emulator | terminal rows valid | "
     "bits per frame | train s | s per 1k samples"
 )
@@ -35,13 +35,15 @@ def table(folder: Path) -> str:
     lines = [f"| {COLUMNS} |", "|" + "---|" * (COLUMNS.count("|") + 1)]
     for run in runs:
         n, model = run["numbers"], run["settings"]["model"]
-        name = f"{run['tag']} (n_outcomes {model['n_outcomes']}, history {model['history']})"
+        periods = f", time_periods {model['time_periods']}" if model.get("time_periods") else ""
+        name = f"{run['tag']} (n_outcomes {model['n_outcomes']}, history {model['history']}{periods})"
+        followed = n.get("valid_through_k_policy")  # sampled_screen.py --policy-chains
         play = "random"
         if run["settings"].get("policy"):
             play = "trained agent (also trained on)" if run["settings"].get("policy_trains") else "trained agent"
         lines.append(
             f"| {run['game']} | {name} | {play} | {percent(n['valid_1step'])} | {percent(n['valid_through_k'][-1])} | "
-            f"{percent(n['exact_1step'])} | {percent(n['copy_last_exact'])} | {n['unseen_mass']:.3f} | "
+            f"{percent(followed[-1] if followed else None)} | {percent(n['exact_1step'])} | {percent(n['copy_last_exact'])} | {n['unseen_mass']:.3f} | "
             f"{percent(n['rewarded_share_imagined'])} / {percent(n['rewarded_share_emulator'])} | {percent(n['rewarded_valid'])} | "
             f"{percent(n['terminal_share_imagined'])} / {percent(n['terminal_share_emulator'])} | {percent(n['terminal_valid'])} | "
             f"{n['bits_per_frame']:.2f} | {n['train_seconds']:.0f} | {n['seconds_per_1000_sampled_steps']:.2f} |"

@@ -30,6 +30,7 @@ from sb3_dyna.outcome_mixture import (
     reward_classes,
     reward_values,
     step_bits,
+    step_phases,
 )
 
 
@@ -48,6 +49,9 @@ class SampledDynamics(OutcomeMixture):
     :param hidden: channels of the conv layers (the fc layers have ``4 * hidden`` units)
     :param time_bits: bit planes of the episode step: timers that are functions of the frame count (and their power-of-two
         moduli) read off the low bits; steps past ``2 ** time_bits`` wrap around
+    :param time_periods: the largest period whose phase the step also gives, as the cosine and sine planes of
+        the step modulo each period 3 to ``time_periods`` (``step_phases``; 0: none). A timer restarted every ``m``
+        frames since the episode began fires at one phase of ``m``, which the bits show only for powers of two
     :param reward_weight: loss weight of transitions with a nonzero reward
     :param termination_weight: loss weight of terminal transitions
     :param head_time_bits: the outcome heads also read the step's bit planes (Freeway ends on a hidden time
@@ -106,6 +110,7 @@ class SampledDynamics(OutcomeMixture):
         event_first: bool = False,
         keep_unsure: float = 0.0,
         one_cell: bool = False,
+        time_periods: int = 0,
     ) -> None:
         super().__init__()
         check_sizes(n_outcomes=n_outcomes, hidden=hidden, history=history)
@@ -121,6 +126,13 @@ class SampledDynamics(OutcomeMixture):
         if isinstance(keep_unsure, bool) or not isinstance(keep_unsure, (int, float)) or not 0.0 <= keep_unsure < 0.5:
             raise ValueError(f"model_kwargs['keep_unsure']={keep_unsure!r} must be a probability in [0, 0.5) (0: every cell its mode)")
         self.keep_unsure = float(keep_unsure)
+        if isinstance(time_periods, bool) or not isinstance(time_periods, int) or time_periods < 0 or time_periods in (1, 2):
+            raise ValueError(
+                f"model_kwargs['time_periods']={time_periods!r} must be 0 (no phases) or an integer >= 3 (the phases of "
+                "the episode step in every period 3 to it; the bits cover 2)"
+            )
+        self.time_periods = time_periods
+        time_planes = time_bits + (2 * (time_periods - 2) if time_periods else 0)
         if isinstance(frame_prior, bool) or not isinstance(frame_prior, int) or frame_prior < 0:
             raise ValueError(f"model_kwargs['frame_prior']={frame_prior!r} must be an integer >= 0 (0: the prior reads no frame)")
         if not isinstance(event_first, bool):
@@ -137,7 +149,7 @@ class SampledDynamics(OutcomeMixture):
         # trunk: local 3x3 convs, then an fc path over the whole grid (the probe's best "global" net): a spawn
         # row or a timer's effect can sit far from anything a few 3x3 convs see
         self.trunk = nn.Sequential(
-            nn.Conv2d(history * n_channels + 2 * n_actions + time_bits, hidden, 3, padding=1),
+            nn.Conv2d(history * n_channels + 2 * n_actions + time_planes, hidden, 3, padding=1),
             nn.ReLU(),
             nn.Conv2d(hidden, hidden, 3, padding=1),
             nn.ReLU(),
@@ -183,7 +195,7 @@ class SampledDynamics(OutcomeMixture):
         else:
             # outcome heads read the transition's frames, not the trunk: a drawn frame then comes with the reward
             # and termination that frame implies (a brick gone, the ball on the floor)
-            head_in = 2 * n_channels + n_actions + (time_bits if head_time_bits else 0)
+            head_in = 2 * n_channels + n_actions + (time_planes if head_time_bits else 0)
             self.outcome_conv = nn.Sequential(
                 nn.Conv2d(head_in, head_width, 3, padding=1),
                 nn.ReLU(),
@@ -205,7 +217,11 @@ class SampledDynamics(OutcomeMixture):
         return self._planes(F.one_hot(actions.long(), self.n_actions), like)
 
     def _time_planes(self, episode_steps: th.Tensor, like: th.Tensor) -> th.Tensor:
-        return self._planes(step_bits(episode_steps, self.time_bits), like)
+        """The episode step's bits, then its phases (``time_periods``), as constant planes."""
+        bits = self._planes(step_bits(episode_steps, self.time_bits), like)
+        if not self.time_periods:
+            return bits
+        return th.cat([bits, self._planes(step_phases(episode_steps, self.time_periods), like)], 1)
 
     def _check(self, frames: th.Tensor) -> None:
         expected = (self.history, self.n_channels, self.height, self.width)

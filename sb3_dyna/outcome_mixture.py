@@ -67,6 +67,17 @@ def step_bits(episode_steps: th.Tensor, n_bits: int) -> th.Tensor:
     return (episode_steps.long()[:, None] >> th.arange(n_bits, device=episode_steps.device)) & 1
 
 
+def step_phases(episode_steps: th.Tensor, max_period: int) -> th.Tensor:
+    """``(B, 2 * (max_period - 2))`` the cosine and sine of each episode step's phase in every period 3 to
+    ``max_period`` (none below 3). A timer that restarts every ``m`` frames from the episode's start fires at one
+    phase of period ``m``, which the binary digits of ``step_bits`` only show for powers of two (MinAtar
+    SpaceInvaders' aliens shoot every 10 frames); the phase is taken modulo ``m`` on integers first, so it stays
+    exact however long the episode."""
+    periods = th.arange(3, max_period + 1, device=episode_steps.device)
+    angle = (episode_steps.long()[:, None] % periods).double() * (2 * math.pi) / periods
+    return th.cat([th.cos(angle), th.sin(angle)], 1).float()
+
+
 def check_sizes(**sizes: Any) -> None:
     """Each of ``model_kwargs``' sizes an integer >= 1, or an error naming it."""
     for name, value in sizes.items():

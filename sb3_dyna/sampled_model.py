@@ -60,11 +60,11 @@ class SampledWorldModel(WorldModel):
         in ``SimulatedStep.extras["cell_confidence"]`` for an acceptance rule of your own
     :param dynamics_kwargs: the other arguments of ``SampledDynamics`` (``n_outcomes``, ``hidden``, ``time_bits``,
         ``reward_weight``, ``termination_weight``, ``head_time_bits``, ``spread``, ``event_frame_weight``,
-        ``calibrated_outcomes``, ``frame_prior``, ``event_first``, ``keep_unsure``, ``one_cell``), of
-        ``PixelSampledDynamics`` (the same but ``head_time_bits``, ``frame_prior``, ``event_first``, ``keep_unsure``
-        and ``one_cell``; ``min_log_scale``) or of ``VectorSampledDynamics``
-        (the same but ``head_time_bits``, ``event_frame_weight``, ``frame_prior``, ``event_first``, ``keep_unsure``
-        and ``one_cell``; ``min_std``)
+        ``calibrated_outcomes``, ``frame_prior``, ``event_first``, ``keep_unsure``, ``one_cell``, ``time_periods``), of
+        ``PixelSampledDynamics`` (the same but ``head_time_bits``, ``frame_prior``, ``event_first``, ``keep_unsure``,
+        ``one_cell`` and ``time_periods``; ``min_log_scale``) or of ``VectorSampledDynamics``
+        (the same but ``head_time_bits``, ``event_frame_weight``, ``frame_prior``, ``event_first``, ``keep_unsure``,
+        ``one_cell`` and ``time_periods``; ``min_std``)
     """
 
     def __init__(

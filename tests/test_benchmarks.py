@@ -749,7 +749,12 @@ def test_the_sampled_model_tables_show_each_run_beside_the_references(tmp_path):
     (tmp_path / "screen").mkdir()
     (tmp_path / "screen" / "asterix__mix32.json").write_text(json.dumps(screen))
     (line,) = sampled_table.table(tmp_path / "screen").splitlines()[2:]
-    assert line.startswith("| asterix | mix32 (n_outcomes 32, history 4) | random | 87.1% | 46.3% | 76.1% | 33.5% | 0.012 |")
+    assert line.startswith("| asterix | mix32 (n_outcomes 32, history 4) | random | 87.1% | 46.3% | - | 76.1% | 33.5% | 0.012 |")
+    screen["settings"]["model"]["time_periods"] = 12
+    screen["numbers"]["valid_through_k_policy"] = [0.75, 0.297]
+    (tmp_path / "screen" / "asterix__mix32.json").write_text(json.dumps(screen))
+    (line,) = sampled_table.table(tmp_path / "screen").splitlines()[2:]
+    assert line.startswith("| asterix | mix32 (n_outcomes 32, history 4, time_periods 12) | random | 87.1% | 46.3% | 29.7% | 76.1% |")
     assert "| 4.1% / 1.5% | 19.5% | 1.82 |" in line
 
 

@@ -54,6 +54,40 @@ def test_the_latent_draws_each_outcome_of_a_coin_flip_where_a_deterministic_mode
     assert (bits < 1.6).all() and never.item() > 5.0
 
 
+def fit_a_ten_frame_timer(time_periods: int, seed: int = 0) -> float:
+    """Train a small model on a game whose only change is a cell lit on every step that is a multiple of 10 (MinAtar
+    SpaceInvaders' aliens shoot every 10 frames); return how often its drawn frame is the real one on held-out steps."""
+    th.manual_seed(seed)
+    model = SampledDynamics(1, 1, height=3, width=3, history=1, n_outcomes=2, hidden=16, time_periods=time_periods)
+    optimizer = th.optim.Adam(model.parameters(), 3e-3)
+    lit = th.zeros(1, 3, 3)
+    lit[0, 1, 1] = 1.0
+    zeros = th.zeros(64, dtype=th.long)
+    generator = th.Generator().manual_seed(seed)
+    for _ in range(800):
+        steps = th.randint(0, 2000, (64,), generator=generator)
+        targets = lit * (steps % 10 == 0).float()[:, None, None, None]
+        parts = model.loss(th.zeros(64, 1, 1, 3, 3), zeros, zeros, steps, targets, th.zeros(64), th.zeros(64, dtype=th.bool))
+        optimizer.zero_grad()
+        parts["loss"].backward()
+        optimizer.step()
+    steps = th.arange(2000, 3000)  # steps never trained on
+    frames, _, _, _ = model.sample(th.zeros(1000, 1, 1, 3, 3), zeros[:1].expand(1000), zeros[:1].expand(1000), steps)
+    real = lit * (steps % 10 == 0).float()[:, None, None, None]
+    return (frames == real).flatten(1).all(1).float().mean().item()
+
+
+def test_a_timer_of_ten_frames_is_read_off_the_steps_phases_where_the_bits_show_only_powers_of_two():
+    """The bits of the step give its value modulo 2, 4, 8, ..., not modulo 10; the phases of ``time_periods`` do.
+    The baseline is the frame that never lights, right on 90% of the steps."""
+    with_phases = fit_a_ten_frame_timer(time_periods=12)
+    bits_only = fit_a_ten_frame_timer(time_periods=0)
+    assert with_phases > 0.99
+    assert bits_only < 0.93  # the bits alone: about the never-lit frame's 90%
+    with pytest.raises(ValueError, match="time_periods"):
+        SampledDynamics(1, 1, height=3, width=3, time_periods=2)
+
+
 def test_unsure_cells_kept_from_the_newest_frame_draw_a_real_outcome_where_the_modes_draw_none():
     """Each step lights one of ten cells at random (Freeway's score gives each car one of ten trail cells). A model
     that cannot tell which learns each cell at about 1/10, so the per-cell modes draw the empty frame, which never
