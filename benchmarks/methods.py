@@ -91,9 +91,9 @@ SURE = {"min_cell_confidence": 0.99}  # the model vouches only for draws whose e
 FREEWAY_BUFFER = {"recent_buffer_kwargs": {"buffer_size": 40000}}  # the model trains on it; 10k steps are four Freeway episodes
 
 
-# SpaceInvaders' timers offline, on a trained agent's play: the step's phase in every period to 12 (the aliens shoot
-# every 10 frames), 40k recent steps and twice the updates (offline 40k steps and 12,000 updates: 75.0% valid one step
-# ahead against 66.8% at 10k and 6,000)
+# SpaceInvaders' timers on a trained agent's play: the step's phase in every period to 12 (the aliens shoot every 10
+# frames), 40k recent steps and twice the updates (offline, 40k steps and 12,000 updates: 75.0% valid one step ahead
+# against 66.8% at 10k and 6,000; with the phases 78.5%)
 TIMERS = {
     "model_kwargs": {"time_periods": 12},
     "model_training_kwargs": {"gradient_steps": 50},
@@ -446,7 +446,8 @@ METHODS: dict[str, Method] = {
         "dyna_sampled_sure_x5 with the model reading the episode step's phase in every period 3 to 12 (model_kwargs "
         "time_periods=12), a recent buffer of 40,000 steps and 50 model updates every 500 real steps: valid-only rows "
         "matched the emulator's 2-step rollouts, so the lever is valid depth; offline on a trained agent's SpaceInvaders "
-        "play the phases lifted one-step validity from 66.8% to 70.2%, the data and updates to 75.0%",
+        "play (40k steps, 12,000 updates) the phases lifted one-step validity from 75.0% to 78.5% and five-step validity "
+        "from 14.3% to 24.7%",
         {"n_rollouts": 500, **TIMERS, "model_kwargs": {**SURE, "time_periods": 12}},
         controls="the model's valid depth on the agent's own play: timers, data, updates",
     ),
