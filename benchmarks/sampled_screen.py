@@ -11,11 +11,11 @@ its step. On the held-out states the model draws one step, and the emulator rest
   recorded real step; ``copy_last_exact`` / ``copy_last_valid``: the baselines of repeating the current frame;
   ``unseen_mass``: the Good-Turing estimate (singletons / draws) of the emulator's outcomes the draws missed, mean
   over states (where it is large, ``--draws`` is too few to call a miss invalid);
-- ``valid_through_k``: on ``--chains`` held-out states the model is rolled ``--depth`` steps with random actions
-  with ``--policy-chains`` also ``valid_through_k_policy``, the chains following the ``--policy`` agent's
-  epsilon-greedy choices on the drawn frames, as planning's rollouts follow the Q-network;
+- ``valid_through_k``: on ``--chains`` held-out states the model is rolled ``--depth`` steps with random actions;
   each step must be one of the draws of the emulator at the chain's current state, and the emulator chain goes on
-  from the draw that matched, so the whole imagined chain is one the emulator can produce;
+  from the draw that matched, so the whole imagined chain is one the emulator can produce. With
+  ``--policy-chains``, also ``valid_through_k_policy``: the chains follow the ``--policy`` agent's epsilon-greedy
+  choices on the drawn frames, as planning's rollouts follow the Q-network;
 - ``rewarded_share_imagined`` beside ``rewarded_share_emulator``, and ``rewarded_valid``; ``rewarded_frame_valid``
   (of the rewarded rows, those whose frame alone is one of the draws': the reward, not the frame, is then wrong) and
   ``rewarded_recall`` (of the recorded rewarded steps, those drawn rewarded); the same for terminal rows;
