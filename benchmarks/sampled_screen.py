@@ -469,6 +469,7 @@ def main() -> None:
 
     model.eval()
     data = to_device(held_out, device)
+    chain_action_set = minatar_action_set(args.game) if args.policy_chains else None  # once: it builds an environment
 
     def judged(calibrated: bool) -> tuple[dict[str, Any], float, float]:
         """The draws of the trained model against the emulator, its heads deciding with or without the loss weights
@@ -484,7 +485,7 @@ def main() -> None:
         if args.policy_chains:  # after the random chains, which keep their random numbers
             followed = chains(
                 model, held_out, args.chains, args.depth, args.draws, n_actions, rng, generator, device, policy,
-                minatar_action_set(args.game), args.policy_epsilon,
+                chain_action_set, args.policy_epsilon,
             )  # fmt: skip
             numbers["valid_through_k_policy"], numbers["ended_by_k_policy"] = followed["valid_through_k"], followed["ended_by_k"]
         return numbers, sample_s / max(len(keys), 1), time.perf_counter() - t0
